@@ -1,0 +1,115 @@
+"""Forward kinematics by continuation: follow one assembly mode along a joint path."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .forward import newton_polish
+from .geometry import Geometry
+from .inverse import as_poses
+from .jacobian import normalized_det_a
+
+__all__ = ["Tracking", "track_assembly_mode"]
+
+# Newton's iterations per step: the steps are small, so the previous pose
+# is an excellent start and a few iterations reach machine precision.
+_ITERATIONS = 4
+
+
+@dataclass(frozen=True)
+class Tracking:
+    """Result of following assembly modes along joint paths.
+
+    Attributes
+    ----------
+    poses : array, shape (k, s, 3)
+        The tracked pose at every joint point; NaN after the track is lost.
+    ok : array of bool, shape (k,)
+        The track reached the end of its path with a small residual and
+        without ``det A`` changing sign.
+    lost_at : array of int, shape (k,)
+        Index of the first joint point where the track was lost, ``s`` if never.
+    det_sign : array, shape (k,)
+        Sign of ``det A`` at the start.
+    """
+
+    poses: np.ndarray
+    ok: np.ndarray
+    lost_at: np.ndarray
+    det_sign: np.ndarray
+
+    @property
+    def final(self):
+        """Last tracked pose of each path, shape (k, 3); NaN where lost."""
+        return self.poses[:, -1]
+
+
+def track_assembly_mode(geometry: Geometry, start_poses, joint_paths, *, tol=None,
+                        allow_sign_change=False, max_jump=None):
+    """Follow each start pose's assembly mode along its joint path.
+
+    At every joint point the pose of the previous point seeds Newton's
+    method.  A track is lost when Newton's method no longer meets the leg
+    lengths, or when ``det A`` changes sign (the path met the singular
+    surface: the robot cannot go on in the same aspect), unless
+    ``allow_sign_change``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    start_poses : array, shape (k, 3)
+        Poses whose leg lengths are ``joint_paths[:, 0]``.
+    joint_paths : array, shape (k, s, 3)
+        Leg lengths along each path, in small steps.
+    tol : float, optional
+        Largest leg-length error accepted, by default ``1e-7 * max(rho)``.
+    allow_sign_change : bool
+        Keep tracking through a change of sign of ``det A``.
+    max_jump : float, optional
+        Largest pose change accepted in one step, in the metric
+        ``sqrt(dx^2 + dy^2 + (L dphi)^2)``; by default ``L / 4`` with L the
+        platform's characteristic length.  A larger change means Newton's
+        method left a dying solution for another assembly mode.
+
+    Returns
+    -------
+    Tracking
+    """
+    start_poses = as_poses(start_poses)
+    joint_paths = np.asarray(joint_paths, dtype=float)
+    if joint_paths.ndim != 3 or joint_paths.shape[0] != len(start_poses) or joint_paths.shape[2] != 3:
+        raise ValueError("joint_paths must have shape (k, s, 3) matching start_poses")
+    k, steps, _ = joint_paths.shape
+    if tol is None:
+        tol = 1e-7 * max(float(np.abs(joint_paths).max()) if joint_paths.size else 1.0, 1.0)
+    poses = np.full((k, steps, 3), np.nan)
+    poses[:, 0] = start_poses
+    sign = np.sign(normalized_det_a(geometry, start_poses)) if k else np.zeros(0)
+    length = geometry.characteristic_length
+    if max_jump is None:
+        max_jump = 0.25 * length
+    alive = np.ones(k, dtype=bool)
+    lost_at = np.full(k, steps)
+    current = start_poses.copy()
+    for step in range(1, steps):
+        index = np.nonzero(alive)[0]
+        if not len(index):
+            break
+        previous = current[index]
+        polished, residual = newton_polish(geometry, previous, joint_paths[index, step], _ITERATIONS)
+        # Unwrap so that a track crossing phi = +-pi stays continuous.
+        polished[:, 2] = previous[:, 2] + np.angle(np.exp(1j * (polished[:, 2] - previous[:, 2])))
+        jump = polished - previous
+        jump[:, 2] *= length
+        good = (residual <= tol) & (np.linalg.norm(jump, axis=1) <= max_jump)
+        if not allow_sign_change:
+            good &= np.sign(normalized_det_a(geometry, polished)) == sign[index]
+        lost = index[~good]
+        alive[lost] = False
+        lost_at[lost] = step
+        kept = index[good]
+        current[kept] = polished[good]
+        poses[kept, step] = polished[good]
+    poses[..., 2] = (poses[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return Tracking(poses=poses, ok=alive, lost_at=lost_at, det_sign=sign)

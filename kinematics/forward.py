@@ -1,0 +1,784 @@
+"""Forward kinematics of the planar 3-RPR: every real assembly mode.
+
+Method
+------
+Put the origin of the base frame at ``A_1`` and of the platform frame at
+``p_1``.  With ``Q = B_1 - A_1``, ``a_i = A_i - A_1`` and ``u_i = p_i - p_1``
+the leg equations read ``|Q|^2 = rho_1^2`` and
+``|Q + R(phi) u_i - a_i|^2 = rho_i^2`` (i = 2, 3).  Subtracting leg 1 leaves
+two equations linear in ``Q``; Cramer's rule gives ``Q = N(phi) / D(phi)``
+and leg 1 becomes ``E(phi) = |N|^2 - rho_1^2 D^2 = 0``.  In ``z = e^{i phi}``
+``D`` has degree 2 and the degree-4 harmonics of ``|N|^2`` cancel, so ``E`` is
+a trigonometric polynomial of degree 3: ``z^3 E(z)`` is a polynomial of
+degree 6 whose unit-circle roots are the solutions, at most six.  ``E`` is
+quadratic in ``rho^2``: the coefficients of a whole batch are one small
+matrix product (seven monomials of ``rho^2`` times a per-geometry table).
+
+Certified root isolation (``_isolate_roots``).  The circle is cut into
+``_CHARTS`` arcs of width ``h``, the first centred on ``-pi + h``, so that
+``phi = +-pi`` is an interior point of the last arc and needs no special
+case.  On the arc centred on ``m`` the half-angle ``t = tan((phi - m) / 2)``
+turns ``E`` into the polynomial ``P(t) = (1 + t^2)^3 E`` of degree 6 on
+``[-tan(h/4), tan(h/4)]``, and one matrix product gives the Bernstein
+coefficients of every arc of every joint vector.  By Descartes' rule of
+signs (in Bernstein form) an interval whose seven coefficients all have
+one sign holds no root, and one whose coefficients change sign exactly
+once holds exactly one.  A coefficient within the rounding margin of zero
+(``_ROUNDING`` times the natural scale of ``E``) counts as of unknown sign.
+Every other interval is split in two by de Casteljau's algorithm and
+tested again, up to ``_LEVELS`` times; a joint vector left with an
+undecided interval (its roots closer than about ``h / 2^_LEVELS``: a near
+double root) or with too many of them goes to the fallback.  Each
+one-root interval is refined by bracketed Newton's method on ``P`` (Horner,
+no trigonometric function), and the angle comes back as
+``m + 2 atan(t)``, its cosine and sine as rational functions of ``t``.
+
+The fallback finds the roots of ``z^3 E(z)`` as eigenvalues of batched
+companion matrices and tries every near-unit-circle root.
+
+Every root is turned into a pose by Cramer's rule; near the angles where
+``D(phi) = 0`` the two lines are nearly parallel, and the two intersections
+of the better-conditioned line with the leg-1 circle are tried as well
+(there two assembly modes can share one orientation, which makes a double
+root of ``E``).  Each candidate is polished by Newton's method on the three
+leg equations (only the unconverged ones iterate), validated by its
+leg-length residual, and merged with its duplicates (double roots, which
+are singular poses, and the extra candidates).
+
+Architecture singularities: ``E`` vanishing identically, and a platform
+congruent to the base (``R(phi_0) u_i = a_i``) with three equal leg lengths,
+where the platform translates on the leg-1 circle at ``phi_0``, raise
+:class:`ArchitectureSingularityError`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from math import comb
+
+import numpy as np
+
+from .geometry import Geometry, wrap_angle
+from .inverse import as_joints, as_poses
+
+__all__ = ["MAX_SOLUTIONS", "ForwardSolutions", "ArchitectureSingularityError",
+           "forward_kinematics", "newton_polish", "fk_polynomial"]
+
+MAX_SOLUTIONS = 6
+
+# A root this close to the unit circle is tried as a real solution; the
+# residual check afterwards decides.  Loose on purpose: near a double root
+# the two roots leave the circle by about sqrt(machine epsilon).
+_CIRCLE_TOLERANCE = 1e-3
+# Below this share of |m_2| |m_3| the Cramer step is ill-conditioned and
+# skipped; below _LINE_CIRCLE the line-circle candidates are added.
+_CRAMER_TOLERANCE = 1e-9
+_LINE_CIRCLE = 1e-3
+# A polynomial whose coefficients are all below this share of their
+# natural scale vanishes identically.
+_IDENTICALLY_ZERO = 1e-11
+# Relative tolerance of the congruence test of base and platform.
+_CONGRUENT = 1e-9
+_NEWTON_ITERATIONS = 8
+# Newton's method stops on a candidate once its residual is below this
+# share of the largest leg length.
+_POLISH_TARGET = 1e-13
+
+# The certified isolation: arcs, rounding margin (share of the natural
+# scale of E, about ten times the coefficients' rounding error), split
+# levels, undecided intervals allowed per joint vector and level.
+_CHARTS = 8
+_ROUNDING = 3e-14
+_LEVELS = 40
+_MAX_PENDING = 8
+_CHUNK = 2048
+_ROOT_ITERATIONS = 12
+
+
+class ArchitectureSingularityError(ValueError):
+    """The forward kinematics has a continuum of solutions.
+
+    Raised for architecture-singular designs (for example congruent base
+    and platform triangles) at the joint vectors where the leg equations no
+    longer determine the pose.
+    """
+
+
+@dataclass(frozen=True)
+class ForwardSolutions:
+    """Every real assembly mode of a batch of joint vectors.
+
+    Attributes
+    ----------
+    poses : array, shape (n, 6, 3)
+        Solutions sorted by phi, padded with NaN.
+    count : array of int, shape (n,)
+        Number of real solutions of each joint vector.
+    det_a : array, shape (n, 6)
+        ``det A`` of each solution, NaN in the padding.
+    residual : array, shape (n, 6)
+        Largest leg-length error of each solution, NaN in the padding.
+    """
+
+    poses: np.ndarray
+    count: np.ndarray
+    det_a: np.ndarray
+    residual: np.ndarray
+
+    @property
+    def valid(self):
+        """Mask of the real solutions, shape (n, 6)."""
+        return np.arange(MAX_SOLUTIONS) < self.count[:, None]
+
+    def solutions(self, index):
+        """Poses of one joint vector, shape (count, 3)."""
+        return self.poses[index, : self.count[index]]
+
+
+# --------------------------------------------------------------------------
+# The polynomial E, per geometry and per joint vector.
+
+def _mul(p, q):
+    """Product of trigonometric polynomials stored by harmonic (last axis)."""
+    out = np.zeros(p.shape[:-1] + (p.shape[-1] + q.shape[-1] - 1,), dtype=complex)
+    for k in range(p.shape[-1]):
+        out[..., k : k + q.shape[-1]] += p[..., k : k + 1] * q
+    return out
+
+
+def _harmonics(a, u):
+    """Coefficients of the linear system in z, harmonics -1, 0, 1.
+
+    ``a`` and ``u`` are the complex ``a_i``, ``u_i`` (i = 2, 3).  Returns ``m``
+    of shape (2, 2, 3) (equation, component, harmonic) and the rho-free part
+    ``g`` of the right-hand side, shape (2, 3).
+    """
+    m = np.zeros((2, 2, 3), dtype=complex)
+    # Row 2(R u_i - a_i): 2 Re(z u) = u z + conj(u) / z; 2 Im(z u) = -i u z + i conj(u) / z.
+    m[:, 0, 2], m[:, 0, 0], m[:, 0, 1] = u, np.conj(u), -2 * a.real
+    m[:, 1, 2], m[:, 1, 0], m[:, 1, 1] = -1j * u, 1j * np.conj(u), -2 * a.imag
+    g = np.zeros((2, 3), dtype=complex)
+    w = np.conj(a) * u
+    g[:, 2], g[:, 0], g[:, 1] = w, np.conj(w), -(np.abs(u) ** 2 + np.abs(a) ** 2)
+    return m, g
+
+
+@dataclass(frozen=True, eq=False)
+class _Model:
+    """Everything the solver needs from a geometry, computed once per call."""
+
+    base: np.ndarray         # (3, 2)
+    platform: np.ndarray     # (3, 2)
+    a: np.ndarray            # (2, 2)  A_i - A_1, i = 2, 3
+    u: np.ndarray            # (2, 2)  p_i - p_1, i = 2, 3
+    table: np.ndarray        # (7, 7) complex: monomials -> harmonics -3..3 of E
+    real_table: np.ndarray   # (7, 7) real: monomials -> [c0, alpha1, beta1, ...]
+    numerators: np.ndarray   # (2, 3, 5) complex: [1, w2, w3] -> harmonics of N_x, N_y
+    numerator_sizes: np.ndarray  # (2, 3): sum over the harmonics of |numerators|
+    d_size: float            # sum of |harmonics of D|
+    congruent: bool          # R(phi_0) u_i = a_i for some phi_0
+    length_scale: float
+
+
+def _model(geometry: Geometry) -> _Model:
+    base = np.asarray(geometry.base, dtype=float)
+    platform = np.asarray(geometry.platform, dtype=float)
+    a = base[1:] - base[0]
+    u = platform[1:] - platform[0]
+    ac, uc = a[:, 0] + 1j * a[:, 1], u[:, 0] + 1j * u[:, 1]
+    m, g = _harmonics(ac, uc)
+    (m2x, m2y), (m3x, m3y) = m
+    pad = lambda p: np.pad(p, (1, 1))  # noqa: E731  degree 1 -> width 5
+    # N = N_0 + w2 N_2 + w3 N_3 with w_i = rho_i^2 - rho_1^2.
+    nx = np.stack([_mul(g[0], m3y) - _mul(g[1], m2y), pad(m3y), pad(-m2y)])
+    ny = np.stack([_mul(g[1], m2x) - _mul(g[0], m3x), pad(-m3x), pad(m2x)])
+    d = _mul(m2x, m3y) - _mul(m2y, m3x)
+    pair = lambda i, j: _mul(nx[i], nx[j]) + _mul(ny[i], ny[j])  # noqa: E731
+    # Monomials [1, w2, w3, w2^2, w2 w3, w3^2, rho_1^2]; E has width 9, and its
+    # degree-4 harmonics cancel.
+    table = np.stack([pair(0, 0), 2 * pair(0, 1), 2 * pair(0, 2), pair(1, 1),
+                      2 * pair(1, 2), pair(2, 2), -_mul(d, d)])[:, 1:-1]
+    real_table = np.column_stack([table[:, 3].real]
+                                 + [f(table[:, 3 + k]) for k in (1, 2, 3)
+                                    for f in (lambda c: 2 * c.real, lambda c: -2 * c.imag)])
+    # Congruence: the rotation z0 taking u_2 to a_2 also takes u_3 to a_3.
+    size = max(float(np.abs(base).max()), float(np.abs(platform).max()), 1.0)
+    z0 = ac[0] / uc[0]
+    z0 /= abs(z0)
+    congruent = bool(np.abs(z0 * uc - ac).max() <= _CONGRUENT * size)
+    numerators = np.stack([nx, ny])
+    return _Model(base=base, platform=platform, a=a, u=u, table=table, real_table=real_table,
+                  numerators=numerators, numerator_sizes=np.abs(numerators).sum(axis=2),
+                  d_size=float(np.abs(d).sum()), congruent=congruent,
+                  length_scale=geometry.characteristic_length)
+
+
+def _monomials(joints):
+    sq = joints**2
+    w2, w3 = sq[:, 1] - sq[:, 0], sq[:, 2] - sq[:, 0]
+    return np.column_stack([np.ones(len(sq)), w2, w3, w2 * w2, w2 * w3, w3 * w3, sq[:, 0]])
+
+
+def _scale(model, monomials):
+    """Natural magnitude of the terms of E: ``(sum|N_x|)^2 + (sum|N_y|)^2 + rho_1^2 (sum|D|)^2``."""
+    sizes = np.abs(np.einsum("nm,cmh->nch", monomials[:, :3], model.numerators)).sum(axis=2)
+    return (sizes**2).sum(axis=1) + monomials[:, 6] * model.d_size**2
+
+
+def _scale_bound(model, monomials):
+    """An upper bound of :func:`_scale` (triangle inequality), in real arithmetic.
+
+    It also bounds every term of the monomial expansion of E, so it sets
+    the rounding error of the coefficients.
+    """
+    sizes = np.abs(monomials[:, :3]) @ model.numerator_sizes.T
+    return (sizes**2).sum(axis=1) + monomials[:, 6] * model.d_size**2
+
+
+def fk_polynomial(geometry: Geometry, joints):
+    """The trigonometric polynomial ``E(phi)`` of each joint vector.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joints : array, shape (n, 3)
+
+    Returns
+    -------
+    coefficients : array of complex, shape (n, 7)
+        ``E(phi) = sum_k c[:, k + 3] e^{i k phi}`` for k = -3..3.
+    scale : array, shape (n,)
+        Natural magnitude of the terms of E, for relative tolerances.
+    """
+    joints = as_joints(joints)
+    model = _model(geometry)
+    monomials = _monomials(joints)
+    return monomials @ model.table, _scale(model, monomials)
+
+
+def _to_complex(real):
+    """Real coefficients [c0, alpha1, beta1, ...] -> complex c_-3..c_3."""
+    pos = 0.5 * (real[:, 1::2] - 1j * real[:, 2::2])  # c_1, c_2, c_3
+    return np.concatenate([np.conj(pos[:, ::-1]), real[:, :1].astype(complex), pos], axis=1)
+
+
+# --------------------------------------------------------------------------
+# Certified root isolation: Bernstein coefficients on half-angle charts.
+
+def _chart_tables(charts):
+    """Constant tables of the charts (they do not depend on the geometry).
+
+    Returns the chart centres, ``tau = tan(h / 4)``, the maps from the real
+    coefficients of E to the monomial coefficients of each chart's ``P(t)``,
+    shape (charts, 7, 7), and to its Bernstein coefficients on
+    ``[-tau, tau]``, shape (7 * charts, 7) with row ``i * charts + j`` for
+    coefficient i of chart j.
+    """
+    poly = np.polynomial.polynomial
+    h = 2 * np.pi / charts
+    centres = -np.pi + h * np.arange(1, charts + 1)
+    tau = np.tan(h / 4)
+    # (1 + t^2)^3 times 1, cos k theta, sin k theta, with theta = 2 atan t:
+    # cos k theta + i sin k theta = (1 + i t)^(2k) / (1 + t^2)^k.
+    half_angle = np.zeros((7, 7))
+    half_angle[0] = poly.polypow([1.0, 0.0, 1.0], 3)
+    for k in (1, 2, 3):
+        power = poly.polypow(np.array([1.0, 1j]), 2 * k)
+        rest = poly.polypow([1.0, 0.0, 1.0], 3 - k)
+        for row, part in ((2 * k - 1, power.real), (2 * k, power.imag)):
+            product = poly.polymul(part, rest)
+            half_angle[row, : len(product)] = product
+    # Monomials in t -> monomials in s on [0, 1] with t = -tau + 2 tau s -> Bernstein.
+    shift = np.zeros((7, 7))
+    for i in range(7):
+        row = poly.polypow([-tau, 2 * tau], i)
+        shift[i, : len(row)] = row
+    bernstein = np.array([[comb(k, i) / comb(6, i) if i <= k else 0.0 for k in range(7)]
+                          for i in range(7)])
+    monomial = np.zeros((charts, 7, 7))
+    for j, centre in enumerate(centres):
+        rotation = np.eye(7)  # coefficients of E(centre + theta)
+        for k in (1, 2, 3):
+            c, s = np.cos(k * centre), np.sin(k * centre)
+            rotation[2 * k - 1, 2 * k - 1] = rotation[2 * k, 2 * k] = c
+            rotation[2 * k, 2 * k - 1], rotation[2 * k - 1, 2 * k] = s, -s
+        monomial[j] = rotation @ half_angle
+    to_bernstein = (monomial @ shift @ bernstein).transpose(2, 0, 1).reshape(7 * charts, 7)
+    return centres, tau, monomial, to_bernstein
+
+
+_CENTRES, _TAU, _CHART_MONOMIAL, _TO_BERNSTEIN = _chart_tables(_CHARTS)
+_CENTRE_COS, _CENTRE_SIN = np.cos(_CENTRES), np.sin(_CENTRES)
+# The rounding margin grows with the size of the map to Bernstein form.
+_BERNSTEIN_GAIN = float(np.abs(_TO_BERNSTEIN).sum(axis=1).max())
+
+
+def _classify(b, margin):
+    """Roots in each interval from its Bernstein coefficients ``b`` (7, ...).
+
+    Returns ``(none, one)``: certified root-free, certified one root.
+    """
+    positive = b > margin
+    certain = positive | (b < -margin)
+    changes = np.zeros(b.shape[1:], dtype=np.int8)
+    for i in range(6):
+        certain[i + 1] &= certain[i]
+        changes += positive[i] != positive[i + 1]
+    certain = certain[6]
+    return certain & (changes == 0), certain & (changes == 1)
+
+
+def _split(b):
+    """De Casteljau at the midpoint: the two halves' Bernstein coefficients."""
+    left, right = [b[0]], [b[6]]
+    rows = list(b)
+    for level in range(1, 7):
+        rows = [0.5 * (rows[i] + rows[i + 1]) for i in range(7 - level)]
+        left.append(rows[0])
+        right.append(rows[-1])
+    return np.stack(left), np.stack(right[::-1])
+
+
+def _isolate_roots(real, scale):
+    """Certified one-root intervals of E, and the rows needing the fallback.
+
+    Returns ``(rows, charts, t_lo, t_hi, p_lo, p_hi)`` (``p`` is P at the
+    interval ends) and the fallback mask.
+    """
+    n = len(real)
+    margin = _ROUNDING * _BERNSTEIN_GAIN * scale
+    real_t = real.T
+    found, pending = [], []
+    for start in range(0, n, _CHUNK):
+        stop = min(start + _CHUNK, n)
+        b = (_TO_BERNSTEIN @ real_t[:, start:stop]).reshape(7, _CHARTS, stop - start)
+        none, one = _classify(b, margin[start:stop])
+        j, r = np.nonzero(one)
+        found.append((r + start, j, np.full(len(r), -_TAU), np.full(len(r), _TAU),
+                      b[0, j, r], b[6, j, r]))
+        j, r = np.nonzero(~(none | one))
+        pending.append((r + start, j, b[:, j, r]))
+    rows, charts, b = (np.concatenate(x, axis=-1) for x in zip(*pending))
+    lo, hi = np.full(len(rows), -_TAU), np.full(len(rows), _TAU)
+    fallback = np.zeros(n, dtype=bool)
+    for _ in range(_LEVELS):
+        if not len(rows):
+            break
+        mid = 0.5 * (lo + hi)
+        left, right = _split(b)
+        rows, charts = np.concatenate([rows, rows]), np.concatenate([charts, charts])
+        lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
+        b = np.concatenate([left, right], axis=1)
+        none, one = _classify(b, margin[rows])
+        found.append((rows[one], charts[one], lo[one], hi[one], b[0, one], b[6, one]))
+        undecided = ~(none | one)
+        # A joint vector with many undecided intervals is no longer worth
+        # splitting (E nearly vanishes on a whole arc): fallback.
+        crowded = np.bincount(rows[undecided], minlength=n) > _MAX_PENDING
+        fallback |= crowded
+        keep = undecided & ~crowded[rows]
+        rows, charts, lo, hi, b = rows[keep], charts[keep], lo[keep], hi[keep], b[:, keep]
+    fallback[rows] = True
+    rows, charts, lo, hi, p_lo, p_hi = (np.concatenate(x) for x in zip(*found))
+    # E is periodic: its sign changes come in pairs, at most six of them.
+    count = np.bincount(rows, minlength=n)
+    fallback |= (count % 2 == 1) | (count > MAX_SOLUTIONS)
+    keep = ~fallback[rows]
+    return (rows[keep], charts[keep], lo[keep], hi[keep], p_lo[keep], p_hi[keep]), fallback
+
+
+def _horner(p, t):
+    """P and P' at t; ``p`` is (7, m), ascending powers."""
+    value, slope = p[6] * t + p[5], p[6]
+    for k in range(4, -1, -1):
+        slope = slope * t + value
+        value = value * t + p[k]
+    return value, slope
+
+
+def _refine(p, lo, hi, p_lo, p_hi):
+    """The root of P in each one-root interval, by safeguarded Newton's method."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = lo - p_lo * (hi - lo) / (p_hi - p_lo)
+    t = np.where((t > lo) & (t < hi), t, 0.5 * (lo + hi))
+    lo, hi = lo.copy(), hi.copy()
+    negative_lo = p_lo < 0.0
+    active = np.arange(len(t))
+    for _ in range(_ROOT_ITERATIONS):
+        if not len(active):
+            break
+        ta = t[active]
+        value, slope = _horner(p[:, active], ta)
+        # Shrink the bracket on the side where P has the sign of P(lo).
+        below = (value < 0.0) == negative_lo[active]
+        la = np.where(below, ta, lo[active])
+        ha = np.where(below, hi[active], ta)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            newton = value / slope
+        step = ta - newton
+        inside = (step >= la) & (step <= ha)
+        step = np.where(inside, step, 0.5 * (la + ha))
+        lo[active], hi[active], t[active] = la, ha, step
+        active = active[~(inside & (np.abs(newton) <= 4e-16)) & (value != 0.0)]
+    return t
+
+
+def _fast_roots(real, scale):
+    """Angles of the certified roots: rows, phi, cos phi, sin phi; fallback mask."""
+    (rows, charts, lo, hi, p_lo, p_hi), fallback = _isolate_roots(real, scale)
+    p = np.empty((7, len(rows)))
+    order = np.argsort(charts, kind="stable")
+    bounds = np.searchsorted(charts[order], np.arange(_CHARTS + 1))
+    for j in range(_CHARTS):
+        index = order[bounds[j] : bounds[j + 1]]
+        p[:, index] = _CHART_MONOMIAL[j].T @ real[rows[index]].T
+    t = _refine(p, lo, hi, p_lo, p_hi)
+    tt = t * t
+    cos_half, sin_half = (1.0 - tt) / (1.0 + tt), 2.0 * t / (1.0 + tt)
+    cm, sm = _CENTRE_COS[charts], _CENTRE_SIN[charts]
+    phi = wrap_angle(_CENTRES[charts] + 2.0 * np.arctan(t))
+    return rows, phi, cm * cos_half - sm * sin_half, sm * cos_half + cm * sin_half, fallback
+
+
+# --------------------------------------------------------------------------
+# The eigenvalue fallback.
+
+def _unit_circle_roots(coefficients, scale):
+    """Near-unit-circle roots of each polynomial: rows, phi, cos phi, sin phi."""
+    magnitude = np.abs(coefficients)
+    rows, roots = [np.zeros(0, int)], [np.zeros(0, complex)]
+    # The polynomial is self-reciprocal, so its two end coefficients vanish
+    # together and the degree drops symmetrically: solve each degree apart.
+    remaining = magnitude.max(axis=1) > _IDENTICALLY_ZERO * scale
+    for degree in (3, 2, 1):
+        lead = magnitude[:, 3 + degree]
+        group = remaining & (lead > 1e-12 * magnitude.max(axis=1))
+        remaining &= ~group
+        if not group.any():
+            continue
+        # Highest power first: c_degree, ..., c_-degree.
+        poly = coefficients[group][:, 3 - degree : 4 + degree][:, ::-1]
+        size = 2 * degree
+        companion = np.zeros((group.sum(), size, size), dtype=complex)
+        companion[:, 0, :] = -poly[:, 1:] / poly[:, :1]
+        companion[:, np.arange(1, size), np.arange(size - 1)] = 1.0
+        values = np.linalg.eigvals(companion)
+        near = np.abs(np.abs(values) - 1.0) < _CIRCLE_TOLERANCE
+        row, col = np.nonzero(near)
+        rows.append(np.nonzero(group)[0][row])
+        roots.append(values[row, col])
+    rows, roots = np.concatenate(rows), np.concatenate(roots)
+    unit = roots / np.abs(roots)
+    return rows, wrap_angle(np.angle(unit)), unit.real, unit.imag
+
+
+# --------------------------------------------------------------------------
+# From angles to poses: Cramer's rule, line-circle, Newton's method.
+
+def _candidate_positions(model, rho, c, s):
+    """Positions ``Q = B_1 - A_1`` for candidate angles (cosine c, sine s).
+
+    Returns the positions, possibly more rows than the input (two candidates
+    from a line-circle intersection where the two lines are nearly
+    parallel), and the input row each comes from (None when they are the
+    input rows, one to one).
+    """
+    ux, uy = model.u[:, 0, None], model.u[:, 1, None]
+    # Rows m_i = 2 v_i with v_i = R u_i - a_i; right-hand sides r_i.
+    vx = c * ux - s * uy - model.a[:, 0, None]
+    vy = s * ux + c * uy - model.a[:, 1, None]
+    sq = rho.T**2
+    r = sq[1:] - sq[0] - (vx * vx + vy * vy)
+    mx, my = 2.0 * vx, 2.0 * vy
+    det = mx[0] * my[1] - my[0] * mx[1]
+    norms = np.sqrt(mx * mx + my * my)
+    conditioning = np.abs(det) / np.maximum(norms[0] * norms[1], 1e-300)
+    well_posed = conditioning > _CRAMER_TOLERANCE
+    if well_posed.all():
+        return np.column_stack([(r[0] * my[1] - my[0] * r[1]) / det,
+                                (mx[0] * r[1] - r[0] * mx[1]) / det]), None
+    safe_det = np.where(well_posed, det, 1.0)
+    qx = (r[0] * my[1] - my[0] * r[1]) / safe_det
+    qy = (mx[0] * r[1] - r[0] * mx[1]) / safe_det
+    index = np.nonzero(well_posed)[0]
+    positions = [np.column_stack([qx[index], qy[index]])]
+    source = [index]
+
+    # Near the angles where D(phi) = 0 the two lines are (nearly) parallel:
+    # intersect the better conditioned one with the leg-1 circle |Q| = rho_1
+    # and keep both points.
+    ill = np.nonzero(conditioning <= _LINE_CIRCLE)[0]
+    if len(ill):
+        which = np.argmax(norms[:, ill], axis=0)
+        length = norms[which, ill]
+        usable = length > _CRAMER_TOLERANCE * max(float(np.abs(model.base).max()), 1.0)
+        ill, which, length = ill[usable], which[usable], length[usable]
+        unit = np.column_stack([mx[which, ill], my[which, ill]]) / length[:, None]
+        offset = r[which, ill] / length
+        foot = offset[:, None] * unit
+        half = np.sqrt(np.clip(rho[ill, 0] ** 2 - offset**2, 0.0, None))
+        tangent = np.column_stack([-unit[:, 1], unit[:, 0]])
+        for sign in (1.0, -1.0):
+            positions.append(foot + sign * half[:, None] * tangent)
+            source.append(ill)
+    return np.concatenate(positions), np.concatenate(source)
+
+
+def _legs(model, x, y, c, s):
+    """Leg vectors ``d_i = B_i - A_i`` and arms ``R p_i``, each (3, m)."""
+    px, py = model.platform[:, 0, None], model.platform[:, 1, None]
+    arm_x, arm_y = c * px - s * py, s * px + c * py
+    return x + arm_x - model.base[:, 0, None], y + arm_y - model.base[:, 1, None], arm_x, arm_y
+
+
+def _newton(model, state, rho, iterations, target):
+    """Newton's method on ``|d_i|^2 = rho_i^2``, only on unconverged rows.
+
+    ``state`` (k, 5) holds ``[x, y, phi, cos phi, sin phi]`` and is updated
+    in place (phi not wrapped); returns the largest leg-length error (k,).
+    """
+    residual = np.full(len(state), np.inf)
+    active = np.arange(len(state))
+    rho_t = rho.T
+    for iteration in range(iterations + 1):
+        if not len(active):
+            break
+        x, y, phi, c, s = state[active].T
+        dx, dy, arm_x, arm_y = _legs(model, x, y, c, s)
+        ra = rho_t[:, active]
+        norm2 = dx * dx + dy * dy
+        residual[active] = np.abs(np.sqrt(norm2) - ra).max(axis=0)
+        stepping = residual[active] > target[active]
+        if iteration == iterations or not stepping.any():
+            break
+        if not stepping.all():
+            active = active[stepping]
+            x, y, phi, c, s = x[stepping], y[stepping], phi[stepping], c[stepping], s[stepping]
+            dx, dy, arm_x, arm_y, ra, norm2 = (
+                v[:, stepping] for v in (dx, dy, arm_x, arm_y, ra, norm2))
+        # The gradient of |d_i|^2 / 2 is [d_i, R p_i x d_i]; solve by the
+        # adjugate so that a singular Jacobian (a double root) stops the step.
+        g0, g1, g2 = 0.5 * (norm2 - ra * ra)
+        a0, a1, a2 = dx
+        b0, b1, b2 = dy
+        c0, c1, c2 = arm_x * dy - arm_y * dx
+        k00, k01, k02 = b1 * c2 - b2 * c1, a2 * c1 - a1 * c2, a1 * b2 - a2 * b1
+        det = a0 * k00 + b0 * k01 + c0 * k02
+        ok = np.abs(det) > 1e-300
+        inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
+        step_x = (k00 * g0 + (b2 * c0 - b0 * c2) * g1 + (b0 * c1 - b1 * c0) * g2) * inv
+        step_y = (k01 * g0 + (a0 * c2 - a2 * c0) * g1 + (a1 * c0 - a0 * c1) * g2) * inv
+        step_phi = (k02 * g0 + (a2 * b0 - a0 * b2) * g1 + (a0 * b1 - a1 * b0) * g2) * inv
+        # Rotate (cos, sin) by -step_phi; a short series is exact to rounding
+        # for small steps.
+        d2 = step_phi * step_phi
+        cos_step = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
+        sin_step = step_phi * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
+        large = np.abs(step_phi) > 1e-2
+        if large.any():
+            cos_step[large], sin_step[large] = np.cos(step_phi[large]), np.sin(step_phi[large])
+        state[active, 0] = x - step_x
+        state[active, 1] = y - step_y
+        state[active, 2] = phi - step_phi
+        state[active, 3] = c * cos_step + s * sin_step
+        state[active, 4] = s * cos_step - c * sin_step
+    return residual
+
+
+def _det_a(model, state):
+    """``det[B_i - A_i, A_i x B_i]`` (the reference-free form), shape (k,)."""
+    x, y, _, c, s = state.T
+    dx, dy, _, _ = _legs(model, x, y, c, s)
+    ax, ay = model.base[:, 0, None], model.base[:, 1, None]
+    moment = ax * (dy + ay) - ay * (dx + ax)
+    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = dx, dy, moment
+    return a0 * (b1 * c2 - b2 * c1) - b0 * (a1 * c2 - a2 * c1) + c0 * (a1 * b2 - a2 * b1)
+
+
+def newton_polish(geometry: Geometry, poses, joints, iterations=_NEWTON_ITERATIONS):
+    """Newton's method on the leg equations ``|B_i - A_i|^2 = rho_i^2``.
+
+    A pose stops iterating once its leg-length error is below
+    ``1e-13 * max(rho)``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array, shape (k, 3)
+        Starting poses.
+    joints : array, shape (k, 3)
+        Target leg lengths.
+    iterations : int
+        Largest number of Newton steps.
+
+    Returns
+    -------
+    poses : array, shape (k, 3)
+        Polished poses, phi wrapped to ``[-pi, pi)``.
+    residual : array, shape (k,)
+        Largest leg-length error after the last iteration.
+    """
+    poses = as_poses(poses)
+    joints = as_joints(joints)
+    if joints.shape != poses.shape:
+        raise ValueError(f"poses and joints must have the same shape, got {poses.shape} "
+                         f"and {joints.shape}")
+    state = np.column_stack([poses, np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+    target = _POLISH_TARGET * np.maximum(joints.max(axis=1), 1.0)
+    residual = _newton(_model(geometry), state, joints, int(iterations), target)
+    return np.column_stack([state[:, :2], wrap_angle(state[:, 2])]), residual
+
+
+# --------------------------------------------------------------------------
+# Merging and the result table.
+
+def _keep_distinct(poses, rows, length_scale):
+    """Mask of the candidates to keep: drop later duplicates of one pose.
+
+    The candidates are sorted by (row, phi).  Duplicates have nearly equal
+    phi, so only rows with two candidates close in phi (the first and last
+    of a row included, across phi = +-pi) are compared pairwise.
+    """
+    keep = np.ones(len(rows), dtype=bool)
+    if len(rows) < 2:
+        return keep
+    radius = 1e-6 * max(length_scale, 1.0)
+    phi_radius = radius / max(length_scale, 1e-300)
+    close = (rows[1:] == rows[:-1]) & (np.diff(poses[:, 2]) < phi_radius)
+    first = np.searchsorted(rows, rows, side="left")
+    last = np.searchsorted(rows, rows, side="right") - 1
+    wrap = (last > first) & (2 * np.pi - (poses[last, 2] - poses[first, 2]) < phi_radius)
+    flagged = np.zeros(int(rows.max()) + 1, dtype=bool)
+    flagged[rows[1:][close]] = True
+    flagged[rows[wrap]] = True
+    index = np.nonzero(flagged[rows])[0]
+    if not len(index):
+        return keep
+    sub_rows = rows[index]
+    slot = np.arange(len(index)) - np.searchsorted(sub_rows, sub_rows)
+    _, group = np.unique(sub_rows, return_inverse=True)
+    width = int(slot.max()) + 1
+    table = np.full((group.max() + 1, width, 3), np.nan)
+    table[group, slot] = poses[index]
+    delta = table[:, :, None, :] - table[:, None, :, :]
+    delta[..., 2] = wrap_angle(delta[..., 2]) * length_scale
+    distance = np.linalg.norm(delta, axis=-1)
+    earlier = np.tril(np.ones((width, width), bool), k=-1)
+    duplicate = np.any((distance < radius) & earlier, axis=2)
+    keep[index] = ~duplicate[group, slot]
+    return keep
+
+
+def _table(model, n, rows, state, residual):
+    """Group the accepted solutions by joint vector, sorted by phi."""
+    order = np.lexsort((state[:, 2], rows))
+    rows, state, residual = rows[order], state[order], residual[order]
+    keep = _keep_distinct(state[:, :3], rows, model.length_scale)
+    if not keep.all():
+        rows, state, residual = rows[keep], state[keep], residual[keep]
+    slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
+    # Six is the proven bound; anything beyond would be numerical noise.
+    fits = slot < MAX_SOLUTIONS
+    if not fits.all():
+        rows, slot, state, residual = rows[fits], slot[fits], state[fits], residual[fits]
+    table = np.full((n, MAX_SOLUTIONS, 3), np.nan)
+    res = np.full((n, MAX_SOLUTIONS), np.nan)
+    dets = np.full((n, MAX_SOLUTIONS), np.nan)
+    table[rows, slot] = state[:, :3]
+    res[rows, slot] = residual
+    dets[rows, slot] = _det_a(model, state)
+    count = np.bincount(rows, minlength=n)
+    return ForwardSolutions(poses=table, count=count, det_a=dets, residual=res)
+
+
+# --------------------------------------------------------------------------
+
+def _poses_from_angles(model, joints, rows, phi, c, s, tol):
+    """Candidate poses at the given angles, polished; the accepted ones.
+
+    Returns the accepted rows, states ``[x, y, phi, cos, sin]`` and
+    residuals, and the rows that had a candidate rejected.
+    """
+    positions, source = _candidate_positions(model, joints[rows], c, s)
+    if source is not None:
+        rows, phi, c, s = rows[source], phi[source], c[source], s[source]
+    p1x, p1y = model.platform[0]
+    state = np.column_stack([model.base[0, 0] + positions[:, 0] - (c * p1x - s * p1y),
+                             model.base[0, 1] + positions[:, 1] - (s * p1x + c * p1y),
+                             phi, c, s])
+    rho = joints[rows]
+    target = np.minimum(_POLISH_TARGET * np.maximum(rho.max(axis=1), 1.0), tol)
+    residual = _newton(model, state, rho, _NEWTON_ITERATIONS, target)
+    state[:, 2] = wrap_angle(state[:, 2])
+    good = residual <= tol
+    if good.all():
+        return rows, state, residual, np.zeros(0, int)
+    return rows[good], state[good], residual[good], np.unique(rows[~good])
+
+
+def forward_kinematics(geometry: Geometry, joints, *, tol=None):
+    """Every real assembly mode of each joint vector.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joints : array, shape (n, 3)
+        Leg lengths ``[rho1, rho2, rho3]``; limits are not enforced.
+    tol : float, optional
+        Largest leg-length error accepted for a solution, by default
+        ``1e-9 * max(rho)``.
+
+    Returns
+    -------
+    ForwardSolutions
+
+    Raises
+    ------
+    ArchitectureSingularityError
+        Where the leg equations admit a continuum of poses.
+    """
+    joints = as_joints(joints)
+    n = len(joints)
+    if tol is None:
+        tol = 1e-9 * max(float(joints.max()) if n else 1.0, 1.0)
+    model = _model(geometry)
+    if model.congruent:
+        equal = np.abs(joints - joints[:, :1]).max(axis=1) <= tol
+        if equal.any():
+            raise ArchitectureSingularityError(
+                "architecture singularity: the platform is congruent to the base and joint "
+                f"vector(s) {np.nonzero(equal)[0][:10].tolist()} have three equal leg lengths: "
+                "the platform can translate on a circle (a continuum of solutions)")
+    monomials = _monomials(joints)
+    real = monomials @ model.real_table
+    scale = _scale_bound(model, monomials)
+    magnitude = np.maximum(np.abs(real[:, 0]),
+                           0.5 * np.sqrt(real[:, 1::2] ** 2 + real[:, 2::2] ** 2).max(axis=1))
+    identically_zero = magnitude <= _IDENTICALLY_ZERO * scale
+    if identically_zero.any():
+        bad = np.nonzero(identically_zero)[0]
+        raise ArchitectureSingularityError(
+            f"architecture singularity: joint vector(s) {bad[:10].tolist()} have a continuum "
+            "of forward-kinematics solutions")
+    if not n:
+        return _table(model, 0, np.zeros(0, int), np.zeros((0, 5)), np.zeros(0))
+
+    # Fast path: certified isolation, then bracketed refinement.
+    rows, phi, c, s, fallback = _fast_roots(real, scale)
+    rows, state, residual, rejected = _poses_from_angles(model, joints, rows, phi, c, s, tol)
+    # A certified root whose pose fails the residual check sends its joint
+    # vector to the fallback too (it should not happen: belt and braces).
+    if len(rejected):
+        fallback[rejected] = True
+        keep = ~fallback[rows]
+        rows, state, residual = rows[keep], state[keep], residual[keep]
+
+    # Fallback: eigenvalues of the companion matrices.
+    index = np.nonzero(fallback)[0]
+    if len(index):
+        sub_rows, sub_phi, sub_c, sub_s = _unit_circle_roots(_to_complex(real[index]),
+                                                              scale[index])
+        more = _poses_from_angles(model, joints, index[sub_rows], sub_phi, sub_c, sub_s, tol)
+        rows = np.concatenate([rows, more[0]])
+        state = np.concatenate([state, more[1]])
+        residual = np.concatenate([residual, more[2]])
+    return _table(model, n, rows, state, residual)

@@ -1,0 +1,91 @@
+"""Inverse kinematics of the planar 3-RPR: unique, closed form."""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import Geometry
+
+__all__ = ["as_poses", "as_joints", "platform_points", "inverse_kinematics", "within_limits"]
+
+
+def _as_rows(values, name):
+    try:
+        array = np.asarray(values, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be numeric") from None
+    if array.ndim == 1:
+        array = array[None, :]
+    if array.ndim != 2 or array.shape[1] != 3:
+        raise ValueError(f"{name} must have shape (n, 3), got {np.shape(values)}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite")
+    return array
+
+
+def as_poses(poses):
+    """Validate poses ``[x, y, phi]``; returns an array of shape (n, 3)."""
+    return _as_rows(poses, "poses")
+
+
+def as_joints(joints):
+    """Validate joint vectors ``[rho1, rho2, rho3]``; returns shape (n, 3)."""
+    joints = _as_rows(joints, "joints")
+    if np.any(joints <= 0.0):
+        raise ValueError("joints must be positive leg lengths")
+    return joints
+
+
+def platform_points(geometry: Geometry, poses):
+    """Platform points ``B_i`` in the base frame.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array, shape (n, 3)
+
+    Returns
+    -------
+    points : array, shape (n, 3, 2)
+        ``points[k, i] = (x, y) + R(phi) p_i``.
+    """
+    poses = as_poses(poses)
+    cos, sin = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+    px, py = geometry.platform[:, 0], geometry.platform[:, 1]
+    bx = poses[:, 0, None] + cos[:, None] * px - sin[:, None] * py
+    by = poses[:, 1, None] + sin[:, None] * px + cos[:, None] * py
+    return np.stack([bx, by], axis=-1)
+
+
+def inverse_kinematics(geometry: Geometry, poses):
+    """Leg lengths of each pose.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array, shape (n, 3)
+
+    Returns
+    -------
+    joints : array, shape (n, 3)
+        ``rho_i = |B_i - A_i|``.
+    """
+    legs = platform_points(geometry, poses) - geometry.base
+    return np.hypot(legs[..., 0], legs[..., 1])
+
+
+def within_limits(geometry: Geometry, joints, tol=0.0):
+    """Whether every leg length is within its limits.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joints : array, shape (n, 3)
+    tol : float
+        Slack allowed on each side of the limits.
+
+    Returns
+    -------
+    inside : array of bool, shape (n,)
+    """
+    joints = np.asarray(joints, dtype=float).reshape(-1, 3)
+    return np.all((joints >= geometry.rho_min - tol) & (joints <= geometry.rho_max + tol), axis=1)

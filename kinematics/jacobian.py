@@ -1,0 +1,113 @@
+"""Velocity model ``A t + B rho_dot = 0`` and parallel singularities."""
+from __future__ import annotations
+
+import numpy as np
+
+from .geometry import Geometry
+from .inverse import as_poses, platform_points
+
+__all__ = ["jacobian_matrices", "det_a", "normalized_det_a", "is_singular", "concurrency_point"]
+
+
+def _cross(a, b):
+    return a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]
+
+
+def jacobian_matrices(geometry: Geometry, poses):
+    """The matrices A and B of the velocity model ``A t + B rho_dot = 0``.
+
+    ``t = (x_dot, y_dot, phi_dot)``.  Row i of A is
+    ``[d_i, r_i x d_i]`` with ``d_i = B_i - A_i`` and ``r_i = B_i - P``;
+    ``B = -diag(rho)``.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array, shape (n, 3)
+
+    Returns
+    -------
+    a : array, shape (n, 3, 3)
+    b : array, shape (n, 3, 3)
+    """
+    poses = as_poses(poses)
+    points = platform_points(geometry, poses)
+    legs = points - geometry.base
+    arms = points - poses[:, None, :2]
+    a = np.concatenate([legs, _cross(arms, legs)[..., None]], axis=-1)
+    rho = np.hypot(legs[..., 0], legs[..., 1])
+    b = -rho[:, :, None] * np.eye(3)
+    return a, b
+
+
+def det_a(geometry: Geometry, poses):
+    """``det A`` of each pose, shape (n,).
+
+    Uses the reference-free form ``det[B_i - A_i, A_i x B_i]``.
+    """
+    points = platform_points(geometry, poses)
+    legs = points - geometry.base
+    moments = _cross(geometry.base, points)
+    rows = np.concatenate([legs, moments[..., None]], axis=-1)
+    return np.linalg.det(rows)
+
+
+def normalized_det_a(geometry: Geometry, poses):
+    """``det A`` divided by its natural scale, shape (n,).
+
+    The scale is ``|d_1| |d_2| |d_3| L`` with L the platform's
+    characteristic length, so the value is dimensionless and at most of
+    order one; it vanishes exactly at parallel singularities.
+    """
+    points = platform_points(geometry, poses)
+    legs = points - geometry.base
+    scale = np.prod(np.hypot(legs[..., 0], legs[..., 1]), axis=1) * geometry.characteristic_length
+    # A zero-length leg has no direction: the pose is singular (0).
+    return np.divide(det_a(geometry, poses), scale, out=np.zeros(len(scale)), where=scale > 0)
+
+
+def is_singular(geometry: Geometry, poses, rtol=1e-9):
+    """Whether each pose is a parallel singularity, shape (n,) bool.
+
+    A pose is singular when ``|normalized_det_a| <= rtol`` (a zero-length
+    leg counts as singular).
+    """
+    return np.abs(normalized_det_a(geometry, poses)) <= rtol
+
+
+def concurrency_point(geometry: Geometry, poses):
+    """Where the three leg lines meet.
+
+    At a parallel singularity the leg lines meet in one point or are all
+    parallel.  This returns the least-squares meeting point of the three
+    lines, which is exact at a singular pose with concurrent legs.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    poses : array, shape (n, 3)
+
+    Returns
+    -------
+    point : array, shape (n, 2)
+        NaN where the legs are (nearly) parallel: the point is at infinity.
+    residual : array, shape (n,)
+        Largest distance from the point to a leg line; near zero when the
+        legs really are concurrent.
+    """
+    points = platform_points(geometry, poses)
+    legs = points - geometry.base
+    normals = np.stack([-legs[..., 1], legs[..., 0]], axis=-1)
+    normals /= np.linalg.norm(normals, axis=-1, keepdims=True)
+    offsets = np.einsum("nij,ij->ni", normals, geometry.base)
+    normal_matrix = np.einsum("nia,nib->nab", normals, normals)
+    rhs = np.einsum("nia,ni->na", normals, offsets)
+    # The normal matrix is singular exactly when the leg directions are
+    # parallel; its smallest eigenvalue tells how close that is.
+    smallest = np.linalg.eigvalsh(normal_matrix)[:, 0]
+    parallel = smallest < 1e-12
+    safe = np.where(parallel[:, None, None], np.eye(2), normal_matrix)
+    point = np.linalg.solve(safe, rhs[..., None])[..., 0]
+    point[parallel] = np.nan
+    residual = np.abs(np.einsum("nia,na->ni", normals, point) - offsets).max(axis=1)
+    return point, residual

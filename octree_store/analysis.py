@@ -1,0 +1,518 @@
+"""The analysis of one manipulator: workspace, aspects, basic regions, uniqueness domains.
+
+The construction follows DESIGN.md section 2:
+
+1. The workspace octree over ``(x, y, phi)`` (phi periodic) is refined
+   where a cell may straddle the workspace boundary (a rigorous bound on
+   the leg lengths over the cell) or the singular surface (``det A``
+   changes sign over the cell's centre and corners).
+2. The image of the singular cells marks the singular image in the joint
+   space; its complement splits into basic components
+   (:mod:`octree_store.joint_space`).
+3. The workspace is refined again until every cell maps, with the same
+   rigorous bound, into one basic component, or reaches the maximum depth
+   (a boundary leaf).  Boundary leaves belong to a surface and carry no
+   region label.
+4. Face adjacency and union-find give the workspace components, the
+   aspects and the sheets: connected regions of one aspect over one basic
+   component.  These are the basic regions; sheets over one component
+   are associated.
+5. Sheets are glued across the singular image by following FK solutions
+   along short joint paths (:mod:`octree_store.domains`); uniqueness
+   domains are the connected transversals of the gluing graph.
+6. Every domain is verified by sampling (:mod:`octree_store.verify`).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from kinematics import Geometry, det_a, inverse_kinematics, normalized_det_a, within_limits
+from kinematics.inverse import as_poses
+
+from .domains import glue_sheets, uniqueness_domains
+from .growth import aspect_counts_per_component, grow_labels, same_aspect_counts
+from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
+from .labels import label_components, union_find_components
+from .octree import LinearOctree
+from .verify import verify_domains
+
+__all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
+           "analysis_key", "build_analysis"]
+
+ALGORITHM_VERSION = "1"
+DEFAULT_DEPTH = 7
+MIN_DEPTH = 4
+MAX_DEPTH = 8
+_START_DEPTH = 3
+
+OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
+
+Progress = Callable[[float, str], None]
+
+_CORNER_SIGNS = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float) * 2 - 1
+
+
+def analysis_key(geometry: Geometry, depth: int) -> str:
+    """Content hash of (geometry, depth, algorithm version)."""
+    text = json.dumps([geometry.fingerprint(), int(depth), ALGORITHM_VERSION])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def check_depth(depth) -> int:
+    """Validate an octree depth."""
+    if isinstance(depth, bool) or not isinstance(depth, (int, np.integer)):
+        raise ValueError("depth must be an integer")
+    if not MIN_DEPTH <= depth <= MAX_DEPTH:
+        raise ValueError(f"depth must be between {MIN_DEPTH} and {MAX_DEPTH}")
+    return int(depth)
+
+
+def workspace_box(geometry: Geometry):
+    """Root box of the workspace octree: positions from the geometry, phi in [-pi, pi)."""
+    lower, upper = geometry.position_box()
+    return np.array([lower[0], lower[1], -np.pi]), np.array([upper[0], upper[1], np.pi])
+
+
+def _workspace_status(geometry, joints, delta):
+    inside = np.all((joints - delta >= geometry.rho_min) & (joints + delta <= geometry.rho_max), axis=1)
+    outside = np.any((joints + delta < geometry.rho_min) | (joints - delta > geometry.rho_max), axis=1)
+    return np.where(inside, INSIDE, np.where(outside, OUTSIDE, STRADDLE)).astype(np.int8)
+
+
+def det_sign_over_cells(geometry, centres, half_sizes):
+    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0."""
+    points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half_sizes[:, None, :]],
+                            axis=1)
+    signs = np.sign(normalized_det_a(geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
+    agree = np.all(signs == signs[:, :1], axis=1)
+    return np.where(agree, signs[:, 0], 0).astype(np.int8)
+
+
+class _Workspace:
+    """Refinement of the workspace octree, carrying per-leaf labels across splits."""
+
+    def __init__(self, geometry, depth):
+        self.geometry = geometry
+        self.depth = depth
+        lower, upper = workspace_box(geometry)
+        self.tree = LinearOctree.uniform(lower, upper, _START_DEPTH, periodic=(False, False, True),
+                                         max_depth=depth)
+        self.joint_space: JointSpace | None = None
+        self.state = self._evaluate(np.arange(self.tree.n_leaves))
+
+    def _evaluate(self, index):
+        centres = self.tree.centers()[index]
+        half = self.tree.half_sizes()[index]
+        joints = inverse_kinematics(self.geometry, centres)
+        delta = leg_variation(self.geometry, half)
+        workspace = _workspace_status(self.geometry, joints, delta)
+        sign = det_sign_over_cells(self.geometry, centres, half)
+        component = np.full(len(index), -1, dtype=np.int64)
+        if self.joint_space is not None:
+            candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
+            component[candidate] = self._basic_component(centres[candidate], half[candidate])
+        return {"workspace": workspace, "sign": sign, "component": component}
+
+    def _basic_component(self, centres, half):
+        """Basic component that a cell's centre and corners all map to, else -1.
+
+        Sampling the corners, not a rigorous box, keeps the bands around the
+        characteristic surfaces thin; the marked image itself is rigorous.
+        """
+        points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]],
+                                axis=1)
+        joints = inverse_kinematics(self.geometry, points.reshape(-1, 3))
+        labels = self.joint_space.component_of(joints).reshape(len(centres), 9)
+        agree = np.all(labels == labels[:, :1], axis=1)
+        return np.where(agree, labels[:, 0], -1)
+
+    def _wants_split(self):
+        s = self.state
+        split = (s["workspace"] == STRADDLE) | ((s["workspace"] == INSIDE) & (s["sign"] == 0))
+        if self.joint_space is not None:
+            split |= (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
+        return split & (self.tree.levels < self.depth)
+
+    def refine(self):
+        while True:
+            split = self._wants_split()
+            if not split.any():
+                return
+            self.tree, parent = self.tree.refine(split)
+            fresh = np.nonzero(split[parent])[0]
+            self.state = {k: v[parent] for k, v in self.state.items()}
+            for k, v in self._evaluate(fresh).items():
+                self.state[k][fresh] = v
+
+    def singular_cells(self, extra_levels=2):
+        """Finest cells that may hold singular poses, split ``extra_levels`` more times.
+
+        Splitting the straddling leaves further before mapping them to the
+        joint space shrinks the rigorous bound, hence the thickness of the
+        marked singular image; only the sub-cells that still straddle are kept.
+        """
+        s = self.state
+        leaves = np.nonzero((s["sign"] == 0) & (s["workspace"] != OUTSIDE))[0]
+        centres = self.tree.centers()[leaves]
+        half = self.tree.half_sizes()[leaves]
+        for _ in range(extra_levels):
+            half = half / 2
+            centres = (centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]).reshape(-1, 3)
+            half = np.repeat(half, 8, axis=0)
+            straddle = det_sign_over_cells(self.geometry, centres, half) == 0
+            centres, half = centres[straddle], half[straddle]
+        return centres, half, len(leaves)
+
+    def set_joint_space(self, joint_space):
+        self.joint_space = joint_space
+        self.state.update(self._evaluate(np.arange(self.tree.n_leaves)))
+
+
+@dataclass
+class Analysis:
+    """A labelled analysis of one manipulator at one depth.
+
+    Attributes
+    ----------
+    geometry : Geometry
+    depth : int
+    summary : dict
+        The contract's Summary, JSON-ready.
+    tree : LinearOctree
+        The workspace octree over ``(x, y, phi)``.
+    labels : dict of arrays, shape (m,)
+        Per workspace leaf: ``workspace`` status (0 out, 1 in, 2 straddle),
+        ``sign`` of det A (0 if it changes), ``component`` (workspace
+        component), ``aspect``, ``basic_component`` and ``basic_region``
+        (-1 where unlabelled).
+    joint_space : JointSpace
+    regions : dict of arrays, shape (r,)
+        Per basic region: ``aspect``, ``basic_component``, ``volume``.
+    membership : array of bool, shape (d, r)
+        ``membership[k, j]``: basic region j belongs to uniqueness domain k.
+    glue : array of int, shape (e, 2)
+        Glued pairs of basic regions.
+    """
+
+    geometry: Geometry
+    depth: int
+    summary: dict
+    tree: LinearOctree
+    labels: dict
+    joint_space: JointSpace
+    regions: dict
+    membership: np.ndarray
+    glue: np.ndarray
+
+    @property
+    def key(self) -> str:
+        return analysis_key(self.geometry, self.depth)
+
+    def locate(self, poses):
+        """Workspace leaf of each pose, shape (n,)."""
+        return self.tree.locate(as_poses(poses))
+
+    def classify_arrays(self, poses):
+        """Labels of each pose, as arrays of shape (n,) (region ids -1 where none).
+
+        Returns
+        -------
+        dict with ``pose (n, 3)``, ``joints (n, 3)``, ``in_workspace``,
+        ``det_a``, ``component``, ``aspect``, ``basic_region``,
+        ``on_boundary`` and ``domains (n, d)`` bool.
+        """
+        poses = as_poses(poses).copy()
+        poses[:, 2] = (poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
+        joints = inverse_kinematics(self.geometry, poses)
+        inside = within_limits(self.geometry, joints)
+        leaf = self.tree.locate(poses)
+        found = inside & (leaf >= 0)
+        safe = np.maximum(leaf, 0)
+
+        def pick(name):
+            return np.where(found, self.labels[name][safe], -1)
+
+        region = pick("basic_region")
+        domains = np.zeros((len(poses), len(self.membership)), bool)
+        has_region = region >= 0
+        domains[has_region] = self.membership[:, region[has_region]].T
+        return {
+            "pose": poses, "joints": joints, "in_workspace": inside,
+            "det_a": det_a(self.geometry, poses), "component": pick("component"),
+            "aspect": pick("aspect"), "basic_region": region,
+            "on_boundary": inside & ~has_region, "domains": domains,
+        }
+
+    def classify(self, poses):
+        """The contract's PoseInfo of each pose, as JSON-ready dicts."""
+        arrays = self.classify_arrays(poses)
+        return [pose_info(arrays, i) for i in range(len(arrays["pose"]))]
+
+    def to_arrays(self):
+        arrays = {f"ws_{k}": v for k, v in self.tree.to_arrays().items()}
+        arrays.update({f"label_{k}": v for k, v in self.labels.items()})
+        arrays.update({f"js_{k}": v for k, v in self.joint_space.to_arrays().items()})
+        arrays.update({f"region_{k}": v for k, v in self.regions.items()})
+        arrays["membership"] = self.membership
+        arrays["glue"] = self.glue
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, geometry, depth, summary, arrays):
+        def part(prefix):
+            return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
+
+        return cls(
+            geometry=geometry, depth=depth, summary=summary,
+            tree=LinearOctree.from_arrays(part("ws_")), labels=part("label_"),
+            joint_space=JointSpace.from_arrays(geometry, depth, part("js_")),
+            regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
+            glue=np.asarray(arrays["glue"]),
+        )
+
+
+def pose_info(arrays, i):
+    """One PoseInfo dict from :meth:`Analysis.classify_arrays` output."""
+    def optional(name):
+        value = int(arrays[name][i])
+        return value if value >= 0 else None
+
+    inside = bool(arrays["in_workspace"][i])
+    return {
+        "pose": arrays["pose"][i].tolist(),
+        "in_workspace": inside,
+        "joints": arrays["joints"][i].tolist(),
+        "det_a": float(arrays["det_a"][i]),
+        "component": optional("component"),
+        "aspect": optional("aspect"),
+        "basic_region": optional("basic_region"),
+        "uniqueness_domains": np.nonzero(arrays["domains"][i])[0].tolist(),
+        "on_boundary": bool(arrays["on_boundary"][i]),
+    }
+
+
+def _renumber(labels, weights, groups=None):
+    """Renumber labels >= 0 by (group, decreasing weight); -1 stays."""
+    valid = labels >= 0
+    count = int(labels.max()) + 1 if valid.any() else 0
+    total = np.bincount(labels[valid], weights=weights[valid], minlength=count)
+    group = np.zeros(count) if groups is None else groups
+    order = np.lexsort((-total, group))
+    new = np.empty(count, dtype=np.int64)
+    new[order] = np.arange(count)
+    out = np.where(valid, new[np.maximum(labels, 0)], -1)
+    return out, total[order]
+
+
+def _first_of(labels, values):
+    """Value at the first node of each label (the value is constant on a label)."""
+    count = int(labels.max()) + 1 if (labels >= 0).any() else 0
+    out = np.zeros(count, dtype=values.dtype)
+    valid = labels >= 0
+    out[labels[valid]] = values[valid]
+    return out
+
+
+def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Progress | None = None,
+                   *, seed: int | None = None) -> Analysis:
+    """Build and verify the analysis of a manipulator.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    depth : int
+        Maximum octree depth, in ``[MIN_DEPTH, MAX_DEPTH]``.
+    progress : callable(fraction, stage), optional
+        Called as the build goes, with fraction in [0, 1].
+    seed : int, optional
+        Seed of the sampling; by default derived from the analysis key, so
+        a build is reproducible.
+
+    Returns
+    -------
+    Analysis
+    """
+    depth = check_depth(depth)
+    report = progress or (lambda fraction, stage: None)
+    started = time.perf_counter()
+    if seed is None:
+        seed = int(analysis_key(geometry, depth)[:12], 16)
+    rng = np.random.default_rng(seed)
+
+    report(0.0, "workspace and singular surface")
+    workspace = _Workspace(geometry, depth)
+    workspace.refine()
+    report(0.25, "singular image in joint space")
+    known_singular = -1
+    # Cells split in the second pass may reveal singular cells the first
+    # pass missed; their image must be marked too, so repeat until stable.
+    for _ in range(3):
+        centres, half, n_singular = workspace.singular_cells()
+        if n_singular == known_singular:
+            break
+        known_singular = n_singular
+        joint_space = build_joint_space(geometry, depth, centres, half, rng=rng)
+        workspace.set_joint_space(joint_space)
+        report(0.4, "basic regions")
+        workspace.refine()
+    tree, state = workspace.tree, workspace.state
+
+    report(0.55, "labels")
+    pairs, _, _ = tree.face_adjacency()
+    volumes = tree.volumes()
+    inside = state["workspace"] == INSIDE
+    component = _drop_specks(label_components(tree.n_leaves, pairs, mask=inside), volumes, SPECK_SHARE)
+    component, component_volume = _renumber(component, volumes)
+    in_aspect = inside & (state["sign"] != 0)
+    aspect = label_components(tree.n_leaves, pairs, mask=in_aspect, values=state["sign"])
+    aspect, aspect_volume = _renumber(_drop_specks(aspect, volumes, SPECK_SHARE), volumes)
+    in_aspect &= aspect >= 0
+    aspect_sign = _first_of(aspect, state["sign"].astype(np.int64))
+    regular = in_aspect & (state["component"] >= 0)
+    report(0.6, "growing basic regions")
+    basic_component = _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect,
+                                             aspect_sign, regular, in_aspect, rng)
+    labelled = basic_component >= 0
+    region = label_components(tree.n_leaves, pairs, mask=labelled,
+                              values=np.stack([aspect, basic_component], axis=1))
+    region_aspect = _first_of(region, aspect)
+    region_component = _first_of(region, basic_component)
+    region, region_volume = _renumber(region, volumes, groups=region_aspect * 10**6 + region_component)
+    region_aspect = _first_of(region, aspect)
+    region_component = _first_of(region, basic_component)
+    labels = {"workspace": state["workspace"], "sign": state["sign"], "component": component,
+              "aspect": aspect, "basic_component": basic_component,
+              "basic_region": region}
+    regions = {"aspect": region_aspect, "basic_component": region_component, "volume": region_volume}
+
+    analysis = Analysis(geometry=geometry, depth=depth, summary={}, tree=tree, labels=labels,
+                        joint_space=joint_space, regions=regions,
+                        membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64))
+
+    report(0.65, "gluing basic regions")
+    glue, same, glue_report = glue_sheets(analysis, rng=rng)
+    if len(same):
+        region, glue = _merge_regions(analysis, same, glue)
+        region_aspect, region_component = analysis.regions["aspect"], analysis.regions["basic_component"]
+    analysis.glue = glue
+    domains = uniqueness_domains(region_aspect, region_component, glue)
+    analysis.membership = domains.membership
+    report(0.8, "verification")
+    verification = verify_domains(analysis, rng=rng)
+
+    analysis.summary = _summary(analysis, component_volume, aspect_volume, aspect_sign, domains,
+                                verification, glue_report, time.perf_counter() - started)
+    report(1.0, "ready")
+    return analysis
+
+
+def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, aspect_sign, regular,
+                           in_aspect, rng):
+    """Basic component of every aspect cell: regular cells, then grown through the bands."""
+    counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
+    n_components = joint_space.n_components
+    seeds = np.where(regular, aspect * n_components + state["component"], -1)
+    candidates = np.nonzero(in_aspect & ~regular)[0]
+    same_aspect = np.full(tree.n_leaves, -1)
+    same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign, candidates)
+
+    def accepts(nodes, labels):
+        label_aspect, label_component = labels // n_components, labels % n_components
+        return ((aspect[nodes] == label_aspect) & in_aspect[nodes]
+                & (same_aspect[nodes] == counts[label_component, label_aspect]))
+
+    grown = grow_labels(pairs, seeds, accepts)
+    return np.where(grown >= 0, grown % n_components, -1)
+
+
+def _merge_regions(analysis, same, glue):
+    """Merge labelled pieces of one basic region; renumber the regions and the glued pairs."""
+    labels, regions = analysis.labels, analysis.regions
+    old = labels["basic_region"]
+    merged = union_find_components(len(regions["volume"]), same)
+    valid = old >= 0
+    joined = np.where(valid, merged[np.maximum(old, 0)], -1)
+    groups = _first_of(merged, regions["aspect"]) * 10**6 + _first_of(merged, regions["basic_component"])
+    region, volume = _renumber(joined, analysis.tree.volumes(), groups=groups)
+    old_to_new = np.zeros(len(regions["volume"]), np.int64)
+    old_to_new[old[valid]] = region[valid]
+    labels["basic_region"] = region
+    analysis.regions = {"aspect": _first_of(region, labels["aspect"]),
+                        "basic_component": _first_of(region, labels["basic_component"]),
+                        "volume": volume}
+    glue = np.unique(np.sort(old_to_new[glue], axis=1), axis=0).reshape(-1, 2)
+    return region, glue[glue[:, 0] != glue[:, 1]]
+
+
+def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification,
+             glue_report, seconds):
+    tree, labels, js = analysis.tree, analysis.labels, analysis.joint_space
+    volumes = tree.volumes()
+    inside = labels["workspace"] == INSIDE
+    straddle = labels["workspace"] == STRADDLE
+    # Straddling leaves count by whether their centre is in the workspace.
+    centre_in = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, tree.centers()[straddle]))
+    volume = float(volumes[inside].sum() + volumes[straddle][centre_in].sum())
+    dextrous = _dextrous(tree, inside)
+    js_volume = np.bincount(np.maximum(js.component, 0), weights=js.tree.volumes() * (js.component >= 0),
+                            minlength=js.n_components)
+    regions_by_count = {}
+    for k, v in zip(js.solutions.tolist(), js_volume.tolist()):
+        entry = regions_by_count.setdefault(k, {"solutions": k, "count": 0, "volume": 0.0})
+        entry["count"] += 1
+        entry["volume"] += v
+    region_aspect = analysis.regions["aspect"]
+    region_component = analysis.regions["basic_component"]
+    aspects = []
+    for a, (vol, sign) in enumerate(zip(aspect_volume.tolist(), aspect_sign.tolist())):
+        mine = region_aspect == a
+        sizes = np.bincount(region_component[mine], minlength=js.n_components)
+        aspects.append({
+            "id": a, "det_sign": int(sign), "volume": vol,
+            "basic_regions": int(mine.sum()),
+            "associated_sets": sorted((int(s) for s in sizes if s > 0), reverse=True),
+            "max_solutions": int(sizes.max()) if mine.any() else 0,
+            "uniqueness_domains": [int(d) for d in np.nonzero(domains.aspect == a)[0]],
+        })
+    domain_entries = []
+    for d in range(len(domains.aspect)):
+        members = np.nonzero(analysis.membership[d])[0]
+        domain_entries.append({
+            "id": d, "aspect": int(domains.aspect[d]),
+            "volume": float(analysis.regions["volume"][members].sum()),
+            "basic_regions": members.tolist(),
+            "verification": verification[d],
+        })
+    return {
+        "workspace": {"volume": volume, "components": int(len(component_volume)), "dextrous": dextrous,
+                      "component_volumes": component_volume.tolist()},
+        "fk_max_solutions": int(js.solutions.max()) if js.n_components else 0,
+        "joint_space": {"regions": sorted(regions_by_count.values(), key=lambda r: -r["solutions"]),
+                        "leaves": int(js.tree.n_leaves),
+                        "count_agreement": float(js.agreement.min()) if js.n_components else 1.0},
+        "aspects": aspects,
+        "uniqueness_domains": domain_entries,
+        "gluing": glue_report,
+        "domain_enumeration": domains.report,
+        "octree": {"depth": analysis.depth, "leaves": int(tree.n_leaves),
+                   "boundary_leaves": int((labels["basic_region"] < 0).sum() - (labels["workspace"] == OUTSIDE).sum()),
+                   "build_seconds": round(seconds, 3)},
+    }
+
+
+def _dextrous(tree, inside):
+    """Whether every orientation is reached: the inside leaves cover every phi slab."""
+    depth = tree.max_depth
+    levels = tree.levels[inside].astype(np.int64)
+    first = tree.coords[inside, 2] << (depth - levels)
+    last = (tree.coords[inside, 2] + 1) << (depth - levels)
+    cover = np.zeros(2**depth + 1, dtype=np.int64)
+    np.add.at(cover, first, 1)
+    np.add.at(cover, last, -1)
+    return bool(np.all(np.cumsum(cover)[:-1] > 0))

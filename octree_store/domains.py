@@ -1,0 +1,174 @@
+"""Gluing basic regions across the singular image, and the uniqueness domains.
+
+Two basic regions (sheets) of one aspect are glued when an FK solution in
+one continues into the other along a short joint path that crosses one
+patch of the singular image.  The paths run along a joint axis from a
+joint leaf next to the marked image, across it, to the first unmarked
+voxel beyond.  Only pairs of basic components whose FK counts differ by
+exactly two are used: a generic crossing of one fold changes the count by
+two, while components that touch only along a curve (where two folds
+cross) have equal counts or differ by four and are not adjacent.
+"""
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics import forward_kinematics, track_assembly_mode
+
+from .joint_space import STEPS_PER_VOXEL, crossing_rays
+
+__all__ = ["glue_sheets", "uniqueness_domains", "Domains"]
+
+_MAX_TRANSVERSALS = 200_000
+
+
+def _accepted_votes(votes, n_regions, target_component):
+    """Edges carried by a fair share of the votes from their region towards their component.
+
+    A stray vote (a path that clipped a second fold) must not glue.
+    """
+    if not len(votes):
+        return np.zeros((0, 2), np.int64), 0
+    edges, counts = np.unique(votes, axis=0, return_counts=True)
+    group = edges[:, 0] * (n_regions + 1) + target_component[edges[:, 1]]
+    _, inverse = np.unique(group, return_inverse=True)
+    totals = np.bincount(inverse, weights=counts)[inverse]
+    accepted = (counts >= 2) & (counts >= 0.2 * totals)
+    return edges[accepted], int(counts[~accepted].sum())
+
+
+def glue_sheets(analysis, *, rng):
+    """Glued pairs of basic regions, by FK continuation across the singular image.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        With its workspace labels and joint space.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    glue : array of int, shape (e, 2)
+        Pairs ``(i, j)``, ``i < j``, of basic regions glued across a fold.
+    same : array of int, shape (f, 2)
+        Pairs of labelled pieces of one basic region, joined by a path that
+        crosses no fold (the marked image had cut them apart).
+    report : dict
+        Counts of rays, tracks, votes and rejected votes.
+    """
+    geometry = analysis.geometry
+    space = analysis.joint_space
+    rays = crossing_rays(space, rng)
+    solutions = space.solutions
+    fold = np.abs(solutions[rays.start_component] - solutions[rays.end_component]) == 2
+    usable_ray = (fold | rays.constant_count) & (solutions[rays.start_component] > 0)
+    start, end = rays.start[usable_ray], rays.end[usable_ray]
+    end_component = rays.end_component[usable_ray]
+    fk = forward_kinematics(geometry, start)
+    ray, slot = np.nonzero(fk.valid)
+    poses = fk.poses[ray, slot]
+    region = _region_of(analysis, poses)
+    usable = region >= 0
+    ray, poses, region = ray[usable], poses[usable], region[usable]
+    length = np.linalg.norm(end - start, axis=1)
+    voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2**space.depth))
+    steps = max(int(np.ceil(length.max() / voxel * STEPS_PER_VOXEL)) if len(length) else 2, 2)
+    fraction = np.linspace(0.0, 1.0, steps)
+    paths = start[ray, None, :] + fraction[None, :, None] * (end - start)[ray, None, :]
+    tracking = track_assembly_mode(geometry, poses, paths)
+    arrived = tracking.ok
+    final_region = np.full(len(ray), -1)
+    final_region[arrived] = _region_of(analysis, tracking.final[arrived])
+    regions = analysis.regions
+    target = np.maximum(final_region, 0)
+    consistent = ((final_region >= 0) & (regions["aspect"][region] == regions["aspect"][target])
+                  & (regions["basic_component"][target] == end_component[ray]))
+    votes = np.stack([region[consistent], final_region[consistent]], axis=1)
+    edges, rejected = _accepted_votes(votes, len(regions["volume"]), regions["basic_component"])
+    edges = edges[edges[:, 0] != edges[:, 1]]
+    same_component = regions["basic_component"][edges[:, 0]] == regions["basic_component"][edges[:, 1]]
+    glue = np.unique(np.sort(edges[~same_component], axis=1), axis=0).reshape(-1, 2)
+    same = np.unique(np.sort(edges[same_component], axis=1), axis=0).reshape(-1, 2)
+    report = {
+        "rays": int(len(start)), "tracks": int(len(ray)), "arrived": int(arrived.sum()),
+        "lost_at_singularity": int((~arrived).sum()),
+        "inconsistent": int((arrived & ~consistent).sum()),
+        "edges": int(len(glue)), "merged_pieces": int(len(same)), "rejected_votes": rejected,
+    }
+    return glue.astype(np.int64), same.astype(np.int64), report
+
+
+def _region_of(analysis, poses):
+    leaf = analysis.tree.locate(poses)
+    return np.where(leaf >= 0, analysis.labels["basic_region"][np.maximum(leaf, 0)], -1)
+
+
+@dataclass(frozen=True)
+class Domains:
+    """Uniqueness domains.
+
+    Attributes
+    ----------
+    membership : array of bool, shape (d, r)
+    aspect : array of int, shape (d,)
+    report : dict
+    """
+
+    membership: np.ndarray
+    aspect: np.ndarray
+    report: dict
+
+
+def _connected(chosen, adjacency):
+    chosen = set(chosen)
+    seen, stack = set(), [next(iter(chosen))]
+    while stack:
+        node = stack.pop()
+        if node in seen:
+            continue
+        seen.add(node)
+        stack.extend(n for n in adjacency.get(node, ()) if n in chosen and n not in seen)
+    return seen == chosen
+
+
+def uniqueness_domains(region_aspect, region_component, glue):
+    """Connected transversals of the gluing graph, one per aspect and choice.
+
+    A uniqueness domain takes one basic region over every basic component
+    reachable from its aspect, such that the chosen regions are connected
+    through glued pairs.
+
+    Parameters
+    ----------
+    region_aspect, region_component : array of int, shape (r,)
+    glue : array of int, shape (e, 2)
+
+    Returns
+    -------
+    Domains
+    """
+    adjacency: dict[int, set[int]] = {}
+    for i, j in glue.tolist():
+        adjacency.setdefault(i, set()).add(j)
+        adjacency.setdefault(j, set()).add(i)
+    rows, aspects, report = [], [], {"transversals": 0, "connected": 0, "capped": False}
+    for aspect in np.unique(region_aspect):
+        mine = np.nonzero(region_aspect == aspect)[0]
+        groups = [mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
+        size = int(np.prod([len(g) for g in groups], dtype=float))
+        if size > _MAX_TRANSVERSALS:
+            report["capped"] = True
+            continue
+        report["transversals"] += size
+        for choice in itertools.product(*groups):
+            if _connected(choice, adjacency):
+                row = np.zeros(len(region_aspect), bool)
+                row[list(choice)] = True
+                rows.append(row)
+                aspects.append(int(aspect))
+    report["connected"] = len(rows)
+    membership = np.array(rows, dtype=bool).reshape(len(rows), len(region_aspect))
+    return Domains(membership=membership, aspect=np.array(aspects, dtype=np.int64), report=report)

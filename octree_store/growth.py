@@ -1,0 +1,127 @@
+"""Growing the basic regions through the bands the conservative marking leaves.
+
+A workspace cell is *regular* when its centre and corners map to one basic
+component, away from the marked singular image.  The marked image is
+thick, and near the singular surface the inverse kinematics folds (joint
+distance grows like the square of workspace distance), so a thin joint band
+becomes a thick workspace band.  Those band cells still have a well-defined
+count ``n(X)`` of same-aspect FK solutions, and crossing a characteristic
+surface changes ``n`` by exactly one.  Growing each labelled region into the
+band cells whose ``n`` equals the region's own count therefore stops at the
+right surface; only where two regions of equal count meet (along the
+crossing curve of two characteristic surfaces) can a cell go to the wrong
+one, and the error stays local.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from kinematics import forward_kinematics, inverse_kinematics
+
+__all__ = ["same_aspect_counts", "grow_labels", "aspect_counts_per_component"]
+
+
+def _aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values):
+    """Aspect of FK solutions: the aspect of their leaf, or by det sign where unlabelled."""
+    leaf = analysis_tree.locate(poses)
+    aspect = np.where(leaf >= 0, aspect_labels[np.maximum(leaf, 0)], -1)
+    unlabelled = aspect < 0
+    if unlabelled.any() and len(aspect_signs):
+        # The largest aspect of a sign (the first) stands in for an unlabelled solution.
+        by_sign = np.full(3, -1)
+        for sign in (-1, 1):
+            match = np.nonzero(aspect_signs == sign)[0]
+            if len(match):
+                by_sign[sign + 1] = match[0]
+        aspect[unlabelled] = by_sign[np.sign(det_values[unlabelled]).astype(int) + 1]
+    return aspect
+
+
+def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, nodes):
+    """``n(X)`` at the centre of some leaves: FK solutions of ``IK(X)`` in X's aspect.
+
+    Parameters
+    ----------
+    nodes : array of int, shape (k,)
+        Leaves with an aspect label.
+
+    Returns
+    -------
+    counts : array of int, shape (k,)
+    """
+    centres = tree.centers()[nodes]
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, centres))
+    valid = fk.valid
+    aspect = np.full(valid.shape, -1)
+    aspect[valid] = _aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    return (aspect == aspect_labels[nodes][:, None]).sum(axis=1)
+
+
+def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, rng,
+                                samples=32):
+    """FK solutions of each basic component in each aspect, shape (c, a).
+
+    The majority over ``samples`` random joint vectors of the component.
+    """
+    space = joint_space
+    n_aspects = len(aspect_signs)
+    table = np.zeros((space.n_components, n_aspects), dtype=np.int64)
+    leaves = np.nonzero(space.component >= 0)[0]
+    if not len(leaves) or not n_aspects:
+        return table
+    volumes = space.tree.volumes()[leaves]
+    comp = space.component[leaves]
+    key = np.log(rng.random(len(leaves))) / volumes
+    order = np.lexsort((-key, comp))
+    rank = np.arange(len(order)) - np.searchsorted(comp[order], comp[order])
+    chosen = leaves[order[rank < samples]]
+    points = space.tree.centers()[chosen] + (rng.random((len(chosen), 3)) * 2 - 1) * space.tree.half_sizes()[chosen]
+    fk = forward_kinematics(geometry, points)
+    valid = fk.valid
+    aspect = np.full(valid.shape, -1)
+    aspect[valid] = _aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    per_sample = np.stack([(aspect == a).sum(axis=1) for a in range(n_aspects)], axis=1)
+    sample_component = space.component[chosen]
+    for a in range(n_aspects):
+        votes = np.zeros((space.n_components, 7), dtype=np.int64)
+        np.add.at(votes, (sample_component, per_sample[:, a]), 1)
+        table[:, a] = votes.argmax(axis=1)
+    return table
+
+
+def grow_labels(pairs, labels, accepts):
+    """Seeded region growth over a graph.
+
+    Parameters
+    ----------
+    pairs : array of int, shape (e, 2)
+        Undirected edges.
+    labels : array of int, shape (n,)
+        Seed labels, -1 for unlabelled nodes.
+    accepts : callable(nodes, labels) -> array of bool
+        Whether each unlabelled node may take the label offered to it.
+
+    Returns
+    -------
+    labels : array of int, shape (n,)
+        Every node reachable from a seed through accepting nodes is labelled;
+        a node offered several labels at once takes the smallest.
+    """
+    labels = labels.copy()
+    source = np.concatenate([pairs[:, 0], pairs[:, 1]])
+    target = np.concatenate([pairs[:, 1], pairs[:, 0]])
+    refused = np.zeros(len(source), bool)
+    while True:
+        offer = (labels[source] >= 0) & (labels[target] < 0) & ~refused
+        if not offer.any():
+            return labels
+        index = np.nonzero(offer)[0]
+        ok = accepts(target[index], labels[source[index]])
+        refused[index[~ok]] = True
+        index = index[ok]
+        if not len(index):
+            return labels
+        best = np.full(len(labels), np.iinfo(np.int64).max)
+        np.minimum.at(best, target[index], labels[source[index]])
+        taken = np.unique(target[index])
+        labels[taken] = best[taken]

@@ -1,0 +1,156 @@
+"""Connected components of graphs given as edge lists, vectorised."""
+import operator
+
+import numpy as np
+
+
+def _check_graph(n_nodes, pairs):
+    try:
+        n_nodes = operator.index(n_nodes)
+    except TypeError:
+        raise ValueError("n_nodes must be an integer") from None
+    if n_nodes < 0:
+        raise ValueError("n_nodes must be non-negative")
+    pairs = np.asarray(pairs)
+    if pairs.size == 0:
+        return n_nodes, np.empty((0, 2), dtype=np.int64)
+    if pairs.ndim != 2 or pairs.shape[1] != 2:
+        raise ValueError("pairs must have shape (e, 2)")
+    if not np.issubdtype(pairs.dtype, np.integer):
+        raise ValueError("pairs must be integers")
+    if pairs.min() < 0 or pairs.max() >= n_nodes:
+        raise ValueError("pairs must index nodes in [0, n_nodes)")
+    return n_nodes, pairs.astype(np.int64)
+
+
+def _roots(n_nodes, pairs):
+    """Smallest node index of each node's component, shape (n_nodes,),
+    given edges ``pairs`` of shape (e, 2)."""
+    parent = np.arange(n_nodes, dtype=np.int64)
+    heads, tails = pairs[:, 0], pairs[:, 1]
+    while True:
+        head_roots, tail_roots = parent[heads], parent[tails]
+        # Edges inside one component can never matter again.
+        open_ = head_roots != tail_roots
+        if not open_.any():
+            return parent
+        heads, tails = heads[open_], tails[open_]
+        head_roots, tail_roots = head_roots[open_], tail_roots[open_]
+        # parent[i] <= i holds throughout, so hooking a root onto a smaller
+        # one cannot close a cycle. Every component with a smaller neighbour
+        # hooks, so each round at least halves the number of components.
+        np.minimum.at(parent, np.maximum(head_roots, tail_roots),
+                      np.minimum(head_roots, tail_roots))
+        # Pointer jumping flattens the trees so that parent is a root again.
+        while True:
+            grandparent = parent[parent]
+            if np.array_equal(grandparent, parent):
+                break
+            parent = grandparent
+
+
+def _number_roots(roots, selected):
+    """Renumber components 0..k-1 by their smallest node, -1 off selected.
+
+    Components with a selected node must consist of selected nodes only.
+    """
+    is_root = (roots == np.arange(len(roots))) & selected
+    rank = np.cumsum(is_root) - 1
+    return np.where(selected, rank[roots], -1)
+
+
+def union_find_components(n_nodes, pairs):
+    """Connected components of an undirected graph.
+
+    Parameters
+    ----------
+    n_nodes : int
+        Number of nodes.
+
+    pairs : array-like, shape (e, 2)
+        Edges as pairs of node indices; self-loops and repeated edges are
+        allowed.
+
+    Returns
+    -------
+    labels : array, shape (n_nodes,), dtype int64
+        Component of each node, numbered 0..k-1 in order of first appearance
+        by node index.
+    """
+    n_nodes, pairs = _check_graph(n_nodes, pairs)
+    return _number_roots(_roots(n_nodes, pairs), np.ones(n_nodes, dtype=bool))
+
+
+def label_components(n_nodes, pairs, *, mask=None, values=None):
+    """Connected components over the edges joining selected, equal nodes.
+
+    Parameters
+    ----------
+    n_nodes : int
+        Number of nodes.
+
+    pairs : array-like, shape (e, 2)
+        Edges as pairs of node indices.
+
+    mask : array-like, shape (n_nodes,), dtype bool, optional
+        Nodes taking part; default all. An edge counts only if both its
+        nodes are in the mask.
+
+    values : array-like, shape (n_nodes,) or (n_nodes, k), optional
+        If given, an edge counts only if its nodes have equal values (all
+        k of them).
+
+    Returns
+    -------
+    labels : array, shape (n_nodes,), dtype int64
+        Component of each node in the mask, numbered 0..k-1 in order of
+        first appearance by node index; -1 for nodes outside the mask.
+    """
+    n_nodes, pairs = _check_graph(n_nodes, pairs)
+    if mask is None:
+        mask = np.ones(n_nodes, dtype=bool)
+    mask = np.asarray(mask)
+    if mask.dtype != bool or mask.shape != (n_nodes,):
+        raise ValueError("mask must be a boolean array of shape (n_nodes,)")
+    heads, tails = pairs[:, 0], pairs[:, 1]
+    keep = mask[heads] & mask[tails]
+    if values is not None:
+        values = np.asarray(values)
+        if values.ndim not in (1, 2) or len(values) != n_nodes:
+            raise ValueError(
+                "values must have shape (n_nodes,) or (n_nodes, k)")
+        same = values[heads] == values[tails]
+        keep &= same if values.ndim == 1 else same.all(axis=1)
+    return _number_roots(_roots(n_nodes, pairs[keep]), mask)
+
+
+def component_sizes(labels, weights=None):
+    """Total weight of each component.
+
+    Parameters
+    ----------
+    labels : array-like, shape (n,)
+        Component labels 0..k-1; negative labels are ignored.
+
+    weights : array-like, shape (n,), optional
+        Weight of each node, e.g. leaf volumes; default 1 per node.
+
+    Returns
+    -------
+    sizes : array, shape (k,)
+        Node count (int64) or summed weight (float64) per component, k being
+        the largest label + 1.
+    """
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or (labels.size
+                            and not np.issubdtype(labels.dtype, np.integer)):
+        raise ValueError("labels must be integers of shape (n,)")
+    counted = labels >= 0
+    n_components = int(labels.max()) + 1 if counted.any() else 0
+    if weights is None:
+        return np.bincount(labels[counted], minlength=n_components)
+    weights = np.asarray(weights, dtype=float)
+    if weights.shape != labels.shape:
+        raise ValueError("weights must have the shape of labels")
+    return np.bincount(labels[counted], weights=weights[counted],
+                       minlength=n_components)

@@ -1,0 +1,542 @@
+"""Linear octree over a 3-D box whose axes may be periodic.
+
+A linear octree stores only the leaves of an octree. A leaf is given by its
+level ``l`` and integer coordinates ``c`` with ``0 <= c < 2**l`` per axis and
+covers the half-open box ``lower + (upper - lower) * [c, c + 1) / 2**l``.
+Leaves are kept sorted by their Morton key, so that point location is a
+binary search over the keys.
+"""
+import operator
+
+import numpy as np
+
+MAX_DEPTH_LIMIT = 20
+"""Deepest supported level: 3 * 20 interleaved bits fit an int64 key."""
+
+# Child j of a leaf is offset by bit i of j along axis i. Axis 0 takes the
+# lowest interleaved bit, so children 0..7 are in Morton order and the key of
+# child j is the parent's key + j * 8**(max_depth - level - 1).
+_CHILD_OFFSETS = (np.arange(8)[:, np.newaxis] >> np.arange(3)) & 1
+
+_SPREAD_STEPS = tuple(
+    (np.uint64(shift), np.uint64(mask))
+    for shift, mask in (
+        (32, 0x001F00000000FFFF),
+        (16, 0x001F0000FF0000FF),
+        (8, 0x100F00F00F00F00F),
+        (4, 0x10C30C30C30C30C3),
+        (2, 0x1249249249249249),
+    )
+)
+
+_ARRAY_NAMES = ("lower", "upper", "periodic", "max_depth", "levels", "coords")
+
+
+def _spread_bits(values):
+    """Insert two zero bits above each of the lowest 21 bits.
+
+    Parameters
+    ----------
+    values : array, shape (n,), dtype uint64
+
+    Returns
+    -------
+    spread : array, shape (n,), dtype uint64
+    """
+    values = values & np.uint64(0x1FFFFF)
+    for shift, mask in _SPREAD_STEPS:
+        values = (values | (values << shift)) & mask
+    return values
+
+
+def _axis_keys(values, axis):
+    """Bits of one coordinate placed where a Morton key holds that axis.
+
+    Parameters
+    ----------
+    values : array, shape (n,)
+        Non-negative integers below 2**21.
+
+    axis : int
+        Axis 0, 1 or 2.
+
+    Returns
+    -------
+    bits : array, shape (n,), dtype int64
+    """
+    return _spread_bits(values.astype(np.uint64)).astype(np.int64) << axis
+
+
+def morton_keys(finest):
+    """Morton codes of integer coordinates at the finest level.
+
+    Parameters
+    ----------
+    finest : array, shape (n, 3)
+        Non-negative integer coordinates below 2**21.
+
+    Returns
+    -------
+    keys : array, shape (n,), dtype int64
+        Bit-interleaved codes, axis 0 in the lowest bit.
+    """
+    finest = np.asarray(finest)
+    return (_axis_keys(finest[:, 0], 0) | _axis_keys(finest[:, 1], 1)
+            | _axis_keys(finest[:, 2], 2))
+
+
+def _as_index(value, name):
+    try:
+        return operator.index(value)
+    except TypeError:
+        raise ValueError(f"{name} must be an integer") from None
+
+
+def _check_box(lower, upper, periodic, max_depth):
+    lower = np.array(lower, dtype=float)
+    upper = np.array(upper, dtype=float)
+    periodic = np.array(periodic, dtype=bool)
+    if lower.shape != (3,) or upper.shape != (3,) or periodic.shape != (3,):
+        raise ValueError("lower, upper and periodic must have shape (3,)")
+    if not (np.all(np.isfinite(lower)) and np.all(np.isfinite(upper))):
+        raise ValueError("box bounds must be finite")
+    if np.any(upper <= lower):
+        raise ValueError("upper must exceed lower on every axis")
+    max_depth = _as_index(max_depth, "max_depth")
+    if not 0 <= max_depth <= MAX_DEPTH_LIMIT:
+        raise ValueError(f"max_depth must be in [0, {MAX_DEPTH_LIMIT}]")
+    return lower, upper, periodic, max_depth
+
+
+def _key_spans(levels, max_depth):
+    """Key range length 8**(max_depth - level) of leaves, shape (m,)."""
+    return np.left_shift(np.int64(1),
+                         3 * (max_depth - levels.astype(np.int64)))
+
+
+def _as_int_array(values, name):
+    values = np.asarray(values)
+    # An empty list arrives as float64; it carries no value to misread.
+    if values.size and not np.issubdtype(values.dtype, np.integer):
+        raise ValueError(f"{name} must be integers")
+    return values.astype(np.int64)
+
+
+class LinearOctree:
+    """Immutable linear octree: the leaves of an octree over a box.
+
+    Parameters
+    ----------
+    lower : array-like, shape (3,)
+        Lower corner of the box.
+
+    upper : array-like, shape (3,)
+        Upper corner of the box, greater than `lower` on every axis.
+
+    levels : array-like, shape (m,)
+        Level of each leaf, in ``[0, max_depth]``.
+
+    coords : array-like, shape (m, 3)
+        Integer coordinates of each leaf at its level, in ``[0, 2**level)``.
+
+    periodic : array-like, shape (3,), optional (default: no periodic axis)
+        Whether each axis wraps around, ``upper`` being identified with
+        ``lower``.
+
+    max_depth : int
+        Deepest level a leaf may have, at most 20.
+
+    Notes
+    -----
+    Leaves are stored sorted by Morton key, so their order may differ from
+    the input order. The constructor does not require the leaves to tile the
+    box; see :meth:`check_tiling`. Queries on a tree that does not tile the
+    box are well-defined only where leaves do not overlap.
+    """
+
+    __slots__ = (
+        "_lower", "_upper", "_periodic", "_max_depth", "_levels", "_coords",
+        "_keys",
+    )
+
+    def __init__(self, lower, upper, levels, coords, *,
+                 periodic=(False, False, False), max_depth):
+        lower, upper, periodic, max_depth = _check_box(
+            lower, upper, periodic, max_depth)
+        levels = _as_int_array(levels, "levels")
+        coords = _as_int_array(coords, "coords")
+        if levels.ndim != 1:
+            raise ValueError("levels must have shape (m,)")
+        if coords.shape != (len(levels), 3):
+            raise ValueError("coords must have shape (m, 3)")
+        if np.any(levels < 0) or np.any(levels > max_depth):
+            raise ValueError("levels must be in [0, max_depth]")
+        if np.any(coords < 0) or np.any(
+                coords >= np.left_shift(1, levels)[:, np.newaxis]):
+            raise ValueError("coords must be in [0, 2**level)")
+        keys = morton_keys(
+            coords << (max_depth - levels)[:, np.newaxis])
+        order = np.argsort(keys, kind="stable")
+        self._set_fields(lower, upper, periodic, max_depth,
+                         levels[order], coords[order], keys[order])
+
+    def _set_fields(self, lower, upper, periodic, max_depth, levels, coords,
+                    keys):
+        arrays = (lower, upper, periodic, levels.astype(np.uint8), coords,
+                  keys)
+        for array in arrays:
+            array.flags.writeable = False
+        (self._lower, self._upper, self._periodic, self._levels,
+         self._coords, self._keys) = arrays
+        self._max_depth = max_depth
+
+    def _derive(self, levels, coords, keys):
+        """Tree on the same box from leaves already sorted by key."""
+        tree = object.__new__(type(self))
+        tree._set_fields(self._lower, self._upper, self._periodic,
+                         self._max_depth, levels, coords, keys)
+        return tree
+
+    @classmethod
+    def uniform(cls, lower, upper, depth, *, periodic=(False, False, False),
+                max_depth):
+        """Tree whose leaves are all 8**depth cells of one level.
+
+        Parameters
+        ----------
+        lower : array-like, shape (3,)
+            Lower corner of the box.
+
+        upper : array-like, shape (3,)
+            Upper corner of the box.
+
+        depth : int
+            Level of every leaf, in ``[0, max_depth]``.
+
+        periodic : array-like, shape (3,), optional
+            Whether each axis wraps around.
+
+        max_depth : int
+            Deepest level a leaf may have, at most 20.
+
+        Returns
+        -------
+        tree : LinearOctree
+            Tree with 8**depth leaves.
+        """
+        tree = cls(lower, upper, [0], [[0, 0, 0]], periodic=periodic,
+                   max_depth=max_depth)
+        depth = _as_index(depth, "depth")
+        if not 0 <= depth <= tree.max_depth:
+            raise ValueError("depth must be in [0, max_depth]")
+        for _ in range(depth):
+            tree, _ = tree.refine(np.ones(tree.n_leaves, dtype=bool))
+        return tree
+
+    @property
+    def lower(self):
+        """Lower corner of the box, array, shape (3,)."""
+        return self._lower
+
+    @property
+    def upper(self):
+        """Upper corner of the box, array, shape (3,)."""
+        return self._upper
+
+    @property
+    def periodic(self):
+        """Whether each axis wraps around, array, shape (3,), dtype bool."""
+        return self._periodic
+
+    @property
+    def max_depth(self):
+        """Deepest level a leaf may have, int."""
+        return self._max_depth
+
+    @property
+    def levels(self):
+        """Level of each leaf, array, shape (m,), dtype uint8."""
+        return self._levels
+
+    @property
+    def coords(self):
+        """Integer coordinates of each leaf at its level, array, shape (m, 3),
+        dtype int64."""
+        return self._coords
+
+    @property
+    def keys(self):
+        """Morton key of each leaf's lowest corner at max_depth, array,
+        shape (m,), dtype int64, increasing."""
+        return self._keys
+
+    @property
+    def n_leaves(self):
+        """Number of leaves m, int."""
+        return len(self._levels)
+
+    def _spans(self):
+        """Number of finest cells in each leaf, i.e. its key range length."""
+        return _key_spans(self._levels, self._max_depth)
+
+    def _physical(self, unit):
+        """Map unit-cube coordinates, shape (..., 3), into the box."""
+        return self._lower + (self._upper - self._lower) * unit
+
+    def centers(self):
+        """Centre of each leaf.
+
+        Returns
+        -------
+        centers : array, shape (m, 3)
+        """
+        # ldexp scales by 2**-level exactly: cell bounds stay dyadic.
+        exponents = -self._levels.astype(np.int64)[:, np.newaxis]
+        return self._physical(np.ldexp(self._coords + 0.5, exponents))
+
+    def half_sizes(self):
+        """Half of each leaf's edge length per axis.
+
+        Returns
+        -------
+        half_sizes : array, shape (m, 3)
+        """
+        scale = np.ldexp(0.5, -self._levels.astype(np.int64))
+        return (self._upper - self._lower) * scale[:, np.newaxis]
+
+    def volumes(self):
+        """Volume of each leaf.
+
+        Returns
+        -------
+        volumes : array, shape (m,)
+        """
+        return np.prod(self._upper - self._lower) * np.ldexp(
+            1.0, -3 * self._levels.astype(np.int64))
+
+    def corners(self):
+        """Eight corners of each leaf.
+
+        Returns
+        -------
+        corners : array, shape (m, 8, 3)
+            Corner j is offset towards the upper side along axis i iff bit i
+            of j is set.
+        """
+        exponents = -self._levels.astype(np.int64)[:, np.newaxis, np.newaxis]
+        return self._physical(np.ldexp(
+            self._coords[:, np.newaxis] + _CHILD_OFFSETS, exponents))
+
+    def refine(self, mask):
+        """Replace leaves by their eight children.
+
+        Parameters
+        ----------
+        mask : array-like, shape (m,), dtype bool
+            Leaves to split; none of them may be at max_depth.
+
+        Returns
+        -------
+        tree : LinearOctree
+            Refined tree with m_new = m + 7 * mask.sum() leaves.
+
+        parent : array, shape (m_new,), dtype int64
+            Index in this tree of the leaf each new leaf is or came from.
+        """
+        mask = np.asarray(mask)
+        if mask.dtype != bool or mask.shape != (self.n_leaves,):
+            raise ValueError("mask must be a boolean array of shape (m,)")
+        if np.any(self._levels[mask] >= self._max_depth):
+            raise ValueError("cannot refine a leaf at max_depth")
+        counts = np.where(mask, 8, 1)
+        parent = np.repeat(np.arange(self.n_leaves), counts)
+        first = np.cumsum(counts) - counts
+        child = np.arange(len(parent)) - first[parent]
+        split = mask[parent]
+        levels = self._levels[parent] + split
+        coords = np.where(split[:, np.newaxis],
+                          2 * self._coords[parent] + _CHILD_OFFSETS[child],
+                          self._coords[parent])
+        # Children inherit the parent's key, shifted by their Morton rank;
+        # unsplit leaves have child == 0 and keep theirs.
+        keys = self._keys[parent] + child * _key_spans(levels,
+                                                       self._max_depth)
+        return self._derive(levels, coords, keys), parent
+
+    def _locate_keys(self, keys):
+        """Leaf index containing each finest-level cell, -1 in gaps.
+
+        Parameters
+        ----------
+        keys : array, shape (k,), dtype int64
+            Morton keys of cells at max_depth.
+
+        Returns
+        -------
+        indices : array, shape (k,), dtype int64
+        """
+        indices = np.searchsorted(self._keys, keys, side="right") - 1
+        found = indices >= 0
+        candidates = indices[found]
+        found[found] = keys[found] < self._keys[candidates] + _key_spans(
+            self._levels[candidates], self._max_depth)
+        return np.where(found, indices, -1)
+
+    def locate(self, points):
+        """Index of the leaf containing each point.
+
+        Parameters
+        ----------
+        points : array-like, shape (k, 3)
+            Points in physical coordinates. On a periodic axis a value v is
+            taken as ``lower + (v - lower) mod (upper - lower)``; on other
+            axes the box is closed, the upper face belonging to the last
+            cell.
+
+        Returns
+        -------
+        indices : array, shape (k,), dtype int64
+            Leaf index, or -1 for points outside the box on a non-periodic
+            axis, points with a NaN or infinite periodic coordinate, and
+            points in no leaf.
+        """
+        points = np.asarray(points, dtype=float)
+        if points.ndim != 2 or points.shape[1] != 3:
+            raise ValueError("points must have shape (k, 3)")
+        size = self._upper - self._lower
+        offsets = points - self._lower
+        with np.errstate(invalid="ignore"):
+            offsets = np.where(self._periodic, np.mod(offsets, size), offsets)
+        unit = offsets / size
+        inside = np.all((unit >= 0.0) & (unit <= 1.0), axis=1)
+        n_cells = 1 << self._max_depth
+        # Clipping puts the closed upper face, and periodic values that
+        # round up to the period, into the last cell.
+        finest = np.clip(np.floor(unit[inside] * n_cells), 0, n_cells - 1)
+        indices = np.full(len(points), -1, dtype=np.int64)
+        indices[inside] = self._locate_keys(
+            morton_keys(finest.astype(np.int64)))
+        return indices
+
+    def face_adjacency(self):
+        """Pairs of leaves sharing a face patch of positive area.
+
+        Returns
+        -------
+        pairs : array, shape (e, 2), dtype int64
+            Leaf indices, each pair once, ``pairs[:, 0] < pairs[:, 1]``,
+            sorted lexicographically. Pairs across the seam of a periodic
+            axis are included; a leaf spanning a whole periodic axis is not
+            paired with itself.
+
+        axis : array, shape (e,), dtype int8
+            Axis normal to the shared face.
+
+        contact_area : array, shape (e,)
+            Area of the shared face, that of the smaller leaf's face. Two
+            leaves of a periodic axis split in two halves touch on both
+            sides; their two patches are summed.
+        """
+        n_cells = 1 << self._max_depth
+        shift = self._max_depth - self._levels.astype(np.int64)
+        lowest = self._coords << shift[:, np.newaxis]
+        extent = np.left_shift(1, shift)
+        # A probe cell at the face centre lies inside any neighbour that is
+        # as large or larger; smaller neighbours find this leaf from their
+        # own side, so only those hits are kept.
+        middle_keys = morton_keys(lowest + (extent >> 1)[:, np.newaxis])
+        leaf_area = self.half_sizes() * 2.0
+        sources, hits, axes, areas = [], [], [], []
+        for axis in range(3):
+            others = [a for a in range(3) if a != axis]
+            area = leaf_area[:, others[0]] * leaf_area[:, others[1]]
+            # Probes differ from the face centre only along axis, so only
+            # that axis' bits of the key are replaced.
+            other_bits = middle_keys & ~_axis_keys(
+                np.array([n_cells - 1]), axis)
+            for step_up in (True, False):
+                probe = (lowest[:, axis] + extent if step_up
+                         else lowest[:, axis] - 1)
+                if self._periodic[axis]:
+                    probe %= n_cells
+                    source = np.arange(self.n_leaves)
+                else:
+                    source = np.flatnonzero((probe >= 0) & (probe < n_cells))
+                hit = self._locate_keys(other_bits[source]
+                                        | _axis_keys(probe[source], axis))
+                source, hit = source[hit >= 0], hit[hit >= 0]
+                # Equal leaves see each other from both sides: keep one.
+                keep = ((self._levels[hit] < self._levels[source])
+                        | ((self._levels[hit] == self._levels[source])
+                           & step_up))
+                keep &= hit != source
+                sources.append(source[keep])
+                hits.append(hit[keep])
+                axes.append(np.full(np.count_nonzero(keep), axis, np.int8))
+                areas.append(area[source[keep]])
+        sources, hits = np.concatenate(sources), np.concatenate(hits)
+        codes = (np.minimum(sources, hits) * self.n_leaves
+                 + np.maximum(sources, hits))
+        codes, first, inverse = np.unique(codes, return_index=True,
+                                          return_inverse=True)
+        pairs = np.stack(np.divmod(codes, self.n_leaves), axis=1)
+        contact_area = np.bincount(inverse, weights=np.concatenate(areas),
+                                   minlength=len(codes)).astype(float)
+        return pairs, np.concatenate(axes)[first], contact_area
+
+    def check_tiling(self):
+        """Whether the leaves tile the box exactly.
+
+        Returns
+        -------
+        tiles : bool
+            True iff the leaves' key ranges are disjoint and cover
+            ``[0, 8**max_depth)``, i.e. no two leaves overlap and their
+            volumes sum to the box volume.
+        """
+        if self.n_leaves == 0:
+            return False
+        ends = self._keys + self._spans()
+        return bool(self._keys[0] == 0
+                    and ends[-1] == 8 ** self._max_depth
+                    and np.array_equal(ends[:-1], self._keys[1:]))
+
+    def to_arrays(self):
+        """Plain numeric arrays describing the tree.
+
+        Returns
+        -------
+        arrays : dict of str to array
+            ``lower`` (3,) float64, ``upper`` (3,) float64, ``periodic`` (3,)
+            bool, ``max_depth`` () int64, ``levels`` (m,) uint8, ``coords``
+            (m, 3) int64; storable with ``np.save(allow_pickle=False)``.
+        """
+        return {
+            "lower": self._lower.copy(),
+            "upper": self._upper.copy(),
+            "periodic": self._periodic.copy(),
+            "max_depth": np.array(self._max_depth, dtype=np.int64),
+            "levels": self._levels.copy(),
+            "coords": self._coords.copy(),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays):
+        """Tree from the output of :meth:`to_arrays`.
+
+        Parameters
+        ----------
+        arrays : mapping of str to array
+            Must hold the arrays named by :meth:`to_arrays`; other entries
+            are ignored.
+
+        Returns
+        -------
+        tree : LinearOctree
+        """
+        missing = [name for name in _ARRAY_NAMES if name not in arrays]
+        if missing:
+            raise ValueError(f"missing arrays: {', '.join(missing)}")
+        return cls(arrays["lower"], arrays["upper"], arrays["levels"],
+                   arrays["coords"], periodic=arrays["periodic"],
+                   max_depth=arrays["max_depth"])

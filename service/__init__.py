@@ -1,0 +1,1 @@
+"""HTTP API, job queue, SDK and CLI of assembly-modes (DESIGN.md section 4)."""

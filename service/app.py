@@ -1,0 +1,117 @@
+"""The FastAPI application (``create_app``)."""
+from __future__ import annotations
+
+import logging
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
+from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
+from fastapi.responses import HTMLResponse, JSONResponse
+from fastapi.staticfiles import StaticFiles
+
+from octree_store.analysis import ALGORITHM_VERSION
+
+from .errors import ServiceError, validation_errors
+from .jobs import EmbeddedWorker
+from .registry import Registry
+from .routes import health, kinematics, manipulators
+from .settings import Settings
+
+__all__ = ["create_app"]
+
+log = logging.getLogger(__name__)
+
+STATIC_DIR = Path(__file__).parent / "static"
+STATIC_URL = "/static"
+OPENAPI_URL = "/openapi.json"
+
+_TAGS = [
+    {"name": "kinematics", "description": "Stateless inverse and forward kinematics of any geometry."},
+    {"name": "manipulators", "description": "Analyses (workspace, aspects, uniqueness domains), built "
+                                            "by workers and cached by content hash, and queries on them."},
+    {"name": "health", "description": "Probes for orchestrators."},
+]
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """The API, bound to the database of ``settings`` (from the environment by default).
+
+    Building the app connects to the database, creates missing tables and
+    registers ``wenger-chablat`` at the default depth, so the app is usable
+    by any ASGI transport, with or without lifespan events.  With
+    ``settings.embedded_worker`` the lifespan also runs a worker process.
+    """
+    settings = settings or Settings()
+    registry = Registry(settings)
+    registry.register_seed()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI):
+        worker = EmbeddedWorker(settings).start() if settings.embedded_worker else None
+        try:
+            yield
+        finally:
+            if worker is not None:
+                worker.stop()
+            registry.close()
+
+    app = FastAPI(
+        title="assembly-modes",
+        version=f"1 (algorithm {ALGORITHM_VERSION})",
+        summary="Assembly modes and uniqueness domains of planar 3-RPR parallel manipulators.",
+        openapi_tags=_TAGS,
+        openapi_url=OPENAPI_URL,
+        docs_url=None,  # served below with local assets
+        redoc_url=None,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.registry = registry
+
+    @app.exception_handler(ServiceError)
+    async def _service_error(_request: Request, error: ServiceError):
+        return JSONResponse(error.body(), status_code=error.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def _invalid(_request: Request, error: RequestValidationError):
+        return JSONResponse({"detail": validation_errors(error.errors())}, status_code=422)
+
+    if settings.cors_origins:
+        app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
+                           allow_methods=["GET", "POST"], allow_headers=["*"])
+
+    app.include_router(kinematics.router)
+    app.include_router(manipulators.router)
+    app.include_router(health.router)
+    _add_docs(app)
+    return app
+
+
+def _add_docs(app: FastAPI) -> None:
+    """Swagger UI at /docs and ReDoc at /redoc, from ``service/static`` only.
+
+    Nothing is fetched from another host: the pages work offline and leak
+    no visit to a CDN (see ``static/VERSIONS``).
+    """
+    app.mount(STATIC_URL, StaticFiles(directory=STATIC_DIR), name="static")
+
+    @app.get("/docs", include_in_schema=False)
+    async def swagger_ui() -> HTMLResponse:
+        return get_swagger_ui_html(
+            openapi_url=OPENAPI_URL, title=f"{app.title} - Swagger UI",
+            swagger_js_url=f"{STATIC_URL}/swagger-ui/swagger-ui-bundle.js",
+            swagger_css_url=f"{STATIC_URL}/swagger-ui/swagger-ui.css",
+            swagger_favicon_url=f"{STATIC_URL}/swagger-ui/favicon-32x32.png",
+            # The default shows a badge loaded from the online validator.
+            swagger_ui_parameters={"validatorUrl": None})
+
+    @app.get("/redoc", include_in_schema=False)
+    async def redoc() -> HTMLResponse:
+        return get_redoc_html(
+            openapi_url=OPENAPI_URL, title=f"{app.title} - ReDoc",
+            redoc_js_url=f"{STATIC_URL}/redoc/redoc.standalone.js",
+            redoc_favicon_url=f"{STATIC_URL}/swagger-ui/favicon-32x32.png",
+            with_google_fonts=False)

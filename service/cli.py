@@ -1,0 +1,311 @@
+"""``assembly-modes``: the command line.
+
+Every command works on the seed example (``wenger-chablat``) unless given
+``--geometry FILE.json``.  With ``--json`` a command prints exactly the body
+its HTTP twin answers: both run the same code (:mod:`service.operations`,
+:class:`service.registry.Registry`) on the same request models.  Invalid
+input exits with status 2 (and, with ``--json``, prints the 422 body).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import logging
+import signal
+import sys
+import threading
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+from pydantic import BaseModel, ValidationError
+
+from kinematics import SEED_NAME
+
+from . import operations
+from .errors import ServiceError, validation_errors
+from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate
+from .settings import Settings
+
+__all__ = ["build_parser", "main"]
+
+_EPILOG = ("Configuration comes from ASSEMBLY_MODES_* environment variables, e.g. "
+           "ASSEMBLY_MODES_DATABASE_URL (default sqlite:///./assembly_modes.db).")
+
+
+class UsageError(Exception):
+    """Bad command-line input (exit status 2)."""
+
+
+# -- input ------------------------------------------------------------------
+def _read_json(source: str, what: str) -> Any:
+    try:
+        text = sys.stdin.read() if source == "-" else Path(source).read_text()
+        return json.loads(text)
+    except (OSError, ValueError) as error:
+        raise UsageError(f"cannot read {what} from {source}: {error}") from None
+
+
+def _geometry(args) -> Any:
+    return _read_json(args.geometry, "the geometry") if args.geometry else SEED_GEOMETRY
+
+
+def _vectors(args, name: str) -> Any:
+    given, path = getattr(args, name), getattr(args, f"{name}_file")
+    if path is not None:
+        return _read_json(path, name)
+    if given:
+        return given
+    raise UsageError(f"give --{name} or --{name}-file")
+
+
+def _request(model: type[BaseModel], data: dict[str, Any]) -> BaseModel:
+    try:
+        return model.model_validate(data)
+    except ValidationError as error:
+        raise _Invalid(validation_errors(error.errors(), prefix=("body",))) from None
+
+
+class _Invalid(Exception):
+    def __init__(self, errors: list[dict]):
+        super().__init__(errors)
+        self.errors = errors
+
+
+# -- output -----------------------------------------------------------------
+def _emit(args, model: BaseModel, readable: Callable[[Any], str]) -> None:
+    print(operations.render_json(model) if args.json else readable(model))
+
+
+def _number(value: float, width: int = 10) -> str:
+    return f"{value:{width}.4f}"
+
+
+def _ik_table(poses, response) -> str:
+    head = f"{'x':>10} {'y':>10} {'phi':>10} | {'rho1':>10} {'rho2':>10} {'rho3':>10} | limits | {'det A':>12}"
+    lines = [head, "-" * len(head)]
+    for pose, result in zip(poses, response.results):
+        lines.append(" ".join(_number(v) for v in pose) + " | "
+                     + " ".join(_number(v) for v in result.joints)
+                     + f" | {'yes' if result.within_limits else 'no':^6} | {result.det_a:12.5g}")
+    return "\n".join(lines)
+
+
+def _fk_table(joint_vectors, response) -> str:
+    head = (f"{'rho1':>10} {'rho2':>10} {'rho3':>10} | {'#':>2} | {'x':>10} {'y':>10} {'phi':>10} | "
+            f"{'det A':>12}")
+    lines = [head, "-" * len(head)]
+    for joints, result in zip(joint_vectors, response.results):
+        left = " ".join(_number(v) for v in joints)
+        if not result.solutions:
+            lines.append(f"{left} |  - | no real solution")
+        for k, solution in enumerate(result.solutions, 1):
+            lines.append(f"{left if k == 1 else ' ' * len(left)} | {k:>2} | "
+                         + " ".join(_number(v) for v in solution.pose) + f" | {solution.det_a:12.5g}")
+    return "\n".join(lines)
+
+
+def _manipulator_text(manipulator: Manipulator) -> str:
+    lines = [f"id:       {manipulator.id}", f"name:     {manipulator.name or '-'}",
+             f"depth:    {manipulator.depth}", f"status:   {manipulator.status}"]
+    if manipulator.error:
+        lines.append(f"error:    {manipulator.error}")
+    summary = manipulator.summary or {}
+    workspace = summary.get("workspace", {})
+    if workspace:
+        lines.append(f"workspace: volume {workspace.get('volume', float('nan')):.4g}, "
+                     f"{workspace.get('components')} component(s), "
+                     f"{'dextrous' if workspace.get('dextrous') else 'not dextrous'}")
+    if "fk_max_solutions" in summary:
+        lines.append(f"forward kinematics: up to {summary['fk_max_solutions']} solutions")
+    regions = summary.get("joint_space", {}).get("regions", [])
+    if regions:
+        lines.append("joint space: " + ", ".join(f"{r['count']} region(s) with {r['solutions']} solutions"
+                                                 for r in regions))
+    for aspect in summary.get("aspects", []):
+        lines.append(f"aspect {aspect['id']} (det A {'+' if aspect['det_sign'] > 0 else '-'}): "
+                     f"volume {aspect['volume']:.4g}, {aspect['basic_regions']} basic regions, "
+                     f"uniqueness domains {aspect['uniqueness_domains']}")
+    for domain in summary.get("uniqueness_domains", []):
+        passed = domain.get("verification", {}).get("passed")
+        lines.append(f"domain {domain['id']} (aspect {domain['aspect']}): volume {domain['volume']:.4g}, "
+                     f"verification {'passed' if passed else 'FAILED' if passed is False else '-'}")
+    octree = summary.get("octree", {})
+    if octree:
+        lines.append(f"octree: depth {octree.get('depth')}, {octree.get('leaves')} leaves, "
+                     f"built in {octree.get('build_seconds')} s")
+    return "\n".join(lines)
+
+
+class ProgressBar:
+    """A textual progress bar on stderr: redrawn in place on a terminal, one
+    line per stage otherwise (logs stay readable)."""
+
+    def __init__(self, stream=None, width: int = 30):
+        self.stream = stream or sys.stderr
+        self.width = width
+        self.stage = None
+        self.tty = self.stream.isatty()
+
+    def __call__(self, fraction: float, stage: str) -> None:
+        fraction = min(max(fraction, 0.0), 1.0)
+        filled = int(round(fraction * self.width))
+        bar = f"[{'#' * filled}{'.' * (self.width - filled)}] {fraction:4.0%} {stage}"
+        if self.tty:
+            self.stream.write(f"\r{bar:<{self.width + 50}}")
+            if fraction >= 1.0:
+                self.stream.write("\n")
+        elif stage != self.stage:
+            self.stream.write(bar + "\n")
+        self.stream.flush()
+        self.stage = stage
+
+
+# -- commands ---------------------------------------------------------------
+def _cmd_ik(args, settings: Settings) -> None:
+    request = _request(InverseRequest, {"geometry": _geometry(args), "poses": _vectors(args, "poses")})
+    _emit(args, operations.inverse(request, max_poses=settings.max_poses),
+          lambda response: _ik_table(request.poses, response))
+
+
+def _cmd_fk(args, settings: Settings) -> None:
+    request = _request(ForwardRequest, {"geometry": _geometry(args), "joints": _vectors(args, "joints")})
+    _emit(args, operations.forward(request, max_poses=settings.max_poses),
+          lambda response: _fk_table(request.joints, response))
+
+
+def _cmd_analyze(args, settings: Settings) -> None:
+    from .registry import Registry
+
+    registry = Registry(settings)
+    try:
+        depth = args.depth if args.depth is not None else settings.default_depth
+        if args.geometry:
+            request = _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": args.name})
+            seed = False
+        else:
+            request = registry.seed_request(depth)
+            seed = request.name == SEED_NAME and args.name is None
+            if args.name is not None:
+                request = request.model_copy(update={"name": args.name})
+        manipulator = registry.analyze(request, progress=ProgressBar(), take_name=seed)
+    finally:
+        registry.close()
+    _emit(args, manipulator, _manipulator_text)
+
+
+def _cmd_serve(args, settings: Settings) -> None:
+    import uvicorn
+
+    from .app import create_app
+
+    embedded = args.worker
+    if embedded is None:
+        # The environment decides when it says something; serve's own
+        # default is an embedded worker.
+        embedded = settings.embedded_worker if "embedded_worker" in settings.model_fields_set else True
+    app = create_app(settings.model_copy(update={"embedded_worker": embedded}))
+    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level)
+
+
+def _cmd_worker(args, settings: Settings) -> None:
+    from .jobs import worker_from_settings
+
+    stop = threading.Event()
+    # SIGTERM (docker stop) and Ctrl-C give the running build back to the queue.
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, lambda *_: stop.set())
+    worker = worker_from_settings(settings, stop=stop)
+    logging.getLogger(__name__).info("worker %s on %s", worker.owner, settings.database_url)
+    worker.run(exit_when_idle=args.exit_when_idle)
+
+
+# -- parser -----------------------------------------------------------------
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="assembly-modes", epilog=_EPILOG,
+        description="Assembly modes and uniqueness domains of planar 3-RPR parallel manipulators.")
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    geometry = argparse.ArgumentParser(add_help=False)
+    geometry.add_argument("--geometry", metavar="FILE.json",
+                          help="a Geometry as JSON (default: the seed example wenger-chablat)")
+    geometry.add_argument("--json", action="store_true",
+                          help="print exactly the JSON body of the HTTP twin")
+
+    serve = commands.add_parser("serve", help="run the API (with an embedded worker process)", epilog=_EPILOG)
+    serve.add_argument("--host", default="127.0.0.1")
+    serve.add_argument("--port", type=int, default=8000)
+    serve.add_argument("--worker", action=argparse.BooleanOptionalAction, default=None,
+                       help="run a worker process beside the API (default: yes, unless "
+                            "ASSEMBLY_MODES_EMBEDDED_WORKER says otherwise)")
+    serve.add_argument("--log-level", default="info", choices=["critical", "error", "warning", "info", "debug"])
+    serve.set_defaults(handler=_cmd_serve)
+
+    worker = commands.add_parser("worker", help="run a worker process only", epilog=_EPILOG)
+    worker.add_argument("--exit-when-idle", action="store_true", help="exit once the queue is empty")
+    worker.set_defaults(handler=_cmd_worker)
+
+    ik = commands.add_parser("ik", parents=[geometry], epilog=_EPILOG,
+                             help="inverse kinematics (twin of POST /v1/kinematics/inverse)")
+    source = ik.add_mutually_exclusive_group()
+    source.add_argument("--poses", action="append", nargs=3, type=float, metavar=("X", "Y", "PHI"),
+                        help="a pose; repeat for more")
+    source.add_argument("--poses-file", metavar="F|-", help="a JSON list of poses, '-' for stdin")
+    ik.set_defaults(handler=_cmd_ik)
+
+    fk = commands.add_parser("fk", parents=[geometry], epilog=_EPILOG,
+                             help="forward kinematics (twin of POST /v1/kinematics/forward)")
+    source = fk.add_mutually_exclusive_group()
+    source.add_argument("--joints", action="append", nargs=3, type=float, metavar=("R1", "R2", "R3"),
+                        help="a joint vector; repeat for more")
+    source.add_argument("--joints-file", metavar="F|-", help="a JSON list of joint vectors, '-' for stdin")
+    fk.set_defaults(handler=_cmd_fk)
+
+    analyze = commands.add_parser("analyze", parents=[geometry], epilog=_EPILOG,
+                                  help="build (or load from the cache) an analysis and print its "
+                                       "Manipulator (twin of GET /v1/manipulators/{ref})")
+    analyze.add_argument("--depth", type=int, default=None,
+                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    analyze.add_argument("--name", default=None, help="a name for the manipulator")
+    analyze.set_defaults(handler=_cmd_analyze)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    # The long-running commands log their work; the others only print results.
+    logging.basicConfig(level=logging.INFO if args.command in ("serve", "worker") else logging.WARNING,
+                        stream=sys.stderr,
+                        format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    try:
+        settings = Settings()
+    except ValidationError as error:
+        print(f"error: invalid configuration: {error}", file=sys.stderr)
+        return 2
+    try:
+        args.handler(args, settings)
+    except UsageError as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    except (_Invalid, ServiceError) as error:
+        status, body = ((422, {"detail": error.errors}) if isinstance(error, _Invalid)
+                        else (error.status_code, error.body()))
+        if getattr(args, "json", False):
+            print(json.dumps(body, separators=(",", ":")))
+        else:
+            _print_error(body)
+        return 2 if status in (413, 422) else 1
+    return 0
+
+
+def _print_error(body: dict) -> None:
+    detail = body.get("detail")
+    if isinstance(detail, list):
+        for error in detail:
+            print(f"error: {'.'.join(map(str, error['loc']))}: {error['msg']}", file=sys.stderr)
+    else:
+        print(f"error: {detail}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,378 @@
+"""Python SDK of the assembly-modes API: :class:`Client` and :class:`AsyncClient`.
+
+Both speak the models of :mod:`service.schemas`; requests are validated
+locally with the same models before they are sent, so an invalid request
+raises :class:`InvalidInput` without a round trip::
+
+    from service.client import Client
+    from service.schemas import SEED_GEOMETRY
+
+    with Client("http://127.0.0.1:8000") as api:
+        modes = api.forward(SEED_GEOMETRY, [[20, 22, 18]])
+        seed = api.wait_until_ready("wenger-chablat", timeout=600,
+                                    on_progress=lambda m: print(m.status, m.progress))
+        info = api.classify(seed.id, [[10, 12, 0.5]]).results[0]
+
+Errors
+------
+:class:`APIError` is the base of every error raised here.
+``NotFound`` (404), ``NotReady`` (409, with ``status`` and ``progress``),
+``InvalidInput`` (422, and its subclass ``RequestTooLarge`` for 413, with the
+server's ``errors``), ``ServerError`` (5xx), ``ServiceConnectionError`` (the
+server could not be reached; also exported as ``ConnectionError``, which
+shadows the builtin only when imported by that name), ``BuildFailed`` (from
+:meth:`Client.wait_until_ready`).
+
+Retries
+-------
+Only idempotent calls are retried, on connection errors and on 503:
+``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
+``inverse``, ``forward`` and ``classify`` (pure POSTs), and
+``create_manipulator``: its id is a content hash, so a repeated POST returns
+the same manipulator and builds nothing new.
+"""
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+from urllib.parse import quote
+
+import httpx
+import numpy as np
+from pydantic import BaseModel, TypeAdapter, ValidationError
+
+import kinematics
+
+from .errors import validation_errors
+from .schemas import (ClassifyRequest, ClassifyResponse, ForwardRequest, ForwardResponse, Health,
+                      InverseRequest, InverseResponse, Manipulator, ManipulatorCreate, Readiness)
+
+__all__ = [
+    "APIError", "AsyncClient", "BuildFailed", "Client", "ConnectionError", "InvalidInput", "NotFound",
+    "NotReady", "RequestTooLarge", "ServerError", "ServiceConnectionError",
+]
+
+DEFAULT_URL = "http://127.0.0.1:8000"
+
+
+class APIError(Exception):
+    """An error answer of the API (or no answer at all)."""
+
+    def __init__(self, message: str, *, status_code: int | None = None, body: Any = None):
+        super().__init__(message)
+        self.status_code = status_code
+        self.body = body
+
+
+class NotFound(APIError):
+    """404: no manipulator has this id or name."""
+
+
+class NotReady(APIError):
+    """409: the analysis is queued, running or failed."""
+
+    @property
+    def status(self) -> str | None:
+        return (self.body or {}).get("status")
+
+    @property
+    def progress(self) -> float | None:
+        return (self.body or {}).get("progress")
+
+
+class InvalidInput(APIError):
+    """422: ``errors`` lists ``{loc, msg, type}``, ``loc`` naming the field."""
+
+    @property
+    def errors(self) -> list[dict[str, Any]]:
+        detail = (self.body or {}).get("detail")
+        return detail if isinstance(detail, list) else []
+
+
+class RequestTooLarge(InvalidInput):
+    """413: more poses or joint vectors than the server accepts."""
+
+
+class ServerError(APIError):
+    """5xx: the server failed (or stayed unavailable through the retries)."""
+
+
+class ServiceConnectionError(APIError):
+    """The server could not be reached (after the retries, for idempotent calls)."""
+
+
+ConnectionError = ServiceConnectionError  # noqa: A001 - the documented short name
+
+
+class BuildFailed(APIError):
+    """The analysis awaited by ``wait_until_ready`` failed; ``manipulator`` tells why."""
+
+    def __init__(self, manipulator: Manipulator):
+        super().__init__(f"analysis {manipulator.id} failed: {manipulator.error}")
+        self.manipulator = manipulator
+
+
+_BY_STATUS = {404: NotFound, 409: NotReady, 413: RequestTooLarge, 422: InvalidInput}
+_MANIPULATORS = TypeAdapter(list[Manipulator])
+
+
+def _error_for(response: httpx.Response) -> APIError:
+    try:
+        body = response.json()
+    except ValueError:
+        body = {"detail": response.text}
+    detail = body.get("detail") if isinstance(body, dict) else body
+    if isinstance(detail, list):
+        message = "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in detail)
+    else:
+        message = str(detail)
+    kind = _BY_STATUS.get(response.status_code)
+    if kind is None:
+        kind = ServerError if response.status_code >= 500 else APIError
+    return kind(f"{response.status_code}: {message}", status_code=response.status_code, body=body)
+
+
+def _validated(model: type[BaseModel], data: dict[str, Any]) -> dict[str, Any]:
+    """The JSON body of a request, validated locally with the server's model."""
+    try:
+        request = model.model_validate(data)
+    except ValidationError as error:
+        errors = validation_errors(error.errors(), prefix=("body",))
+        raise InvalidInput("invalid request: " + "; ".join(
+            f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors),
+            status_code=None, body={"detail": errors}) from None
+    return request.model_dump(mode="json", exclude_none=True)
+
+
+def _geometry(geometry) -> Any:
+    if isinstance(geometry, kinematics.Geometry):
+        return geometry.to_dict()
+    if isinstance(geometry, BaseModel):
+        return geometry.model_dump(mode="json", exclude_none=True)
+    return geometry
+
+
+def _rows(values) -> Any:
+    """Poses or joint vectors as JSON lists; one vector may be given alone."""
+    try:
+        return np.atleast_2d(np.asarray(values, dtype=float)).tolist()
+    except (TypeError, ValueError):
+        return values  # let validation name the problem
+
+
+@dataclass(frozen=True)
+class _Call:
+    method: str
+    path: str
+    parse: Callable[[Any], Any]
+    json: Any = None
+    idempotent: bool = True
+
+
+class _Endpoints:
+    """Every endpoint, once, for both clients.
+
+    Each method describes its call; ``_call`` performs it: synchronously in
+    :class:`Client`, as a coroutine in :class:`AsyncClient` (whose methods
+    therefore return awaitables).
+    """
+
+    def _call(self, call: _Call):  # pragma: no cover - implemented by the clients
+        raise NotImplementedError
+
+    def health(self) -> Health:
+        """``GET /healthz``."""
+        return self._call(_Call("GET", "/healthz", Health.model_validate))
+
+    def readiness(self) -> Readiness:
+        """``GET /readyz`` (a 503 answer is retried, then raised as ServerError)."""
+        return self._call(_Call("GET", "/readyz", Readiness.model_validate))
+
+    def inverse(self, geometry, poses) -> InverseResponse:
+        """``POST /v1/kinematics/inverse``: poses (n, 3) → joints, limits, det A."""
+        body = _validated(InverseRequest, {"geometry": _geometry(geometry), "poses": _rows(poses)})
+        return self._call(_Call("POST", "/v1/kinematics/inverse", InverseResponse.model_validate, body))
+
+    def forward(self, geometry, joints) -> ForwardResponse:
+        """``POST /v1/kinematics/forward``: joint vectors (n, 3) → every assembly mode."""
+        body = _validated(ForwardRequest, {"geometry": _geometry(geometry), "joints": _rows(joints)})
+        return self._call(_Call("POST", "/v1/kinematics/forward", ForwardResponse.model_validate, body))
+
+    def create_manipulator(self, geometry, *, depth: int | None = None, name: str | None = None) -> Manipulator:
+        """``POST /v1/manipulators``: register (and queue) an analysis."""
+        body = _validated(ManipulatorCreate, {"geometry": _geometry(geometry), "depth": depth, "name": name})
+        return self._call(_Call("POST", "/v1/manipulators", Manipulator.model_validate, body))
+
+    def list_manipulators(self) -> list[Manipulator]:
+        """``GET /v1/manipulators``."""
+        return self._call(_Call("GET", "/v1/manipulators", _MANIPULATORS.validate_python))
+
+    def get_manipulator(self, ref: str) -> Manipulator:
+        """``GET /v1/manipulators/{ref}``, ref an id or a name."""
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}", Manipulator.model_validate))
+
+    def classify(self, ref: str, poses) -> ClassifyResponse:
+        """``POST /v1/manipulators/{ref}/classify``: raises NotReady until the analysis is ready."""
+        body = _validated(ClassifyRequest, {"poses": _rows(poses)})
+        return self._call(_Call("POST", f"/v1/manipulators/{quote(ref, safe='')}/classify",
+                                ClassifyResponse.model_validate, body))
+
+
+class _Waiter:
+    """The decision logic of ``wait_until_ready``, shared by both clients."""
+
+    def __init__(self, ref: str, timeout: float, on_progress: Callable[[Manipulator], None] | None):
+        self.ref = ref
+        self.deadline = time.monotonic() + timeout
+        self.on_progress = on_progress
+        self.timeout = timeout
+
+    def done(self, manipulator: Manipulator) -> bool:
+        if self.on_progress is not None:
+            self.on_progress(manipulator)
+        if manipulator.status == "ready":
+            return True
+        if manipulator.status == "failed":
+            raise BuildFailed(manipulator)
+        if time.monotonic() >= self.deadline:
+            raise TimeoutError(f"{self.ref} is still {manipulator.status} ({manipulator.progress:.0%}) "
+                               f"after {self.timeout} s")
+        return False
+
+
+class _Retrying:
+    def __init__(self, retries: int, backoff: float):
+        self.retries = retries
+        self.backoff = backoff
+
+    def delays(self, call: _Call):
+        """Pauses before each retry of ``call`` (none for a non-idempotent call)."""
+        return [self.backoff * 2**i for i in range(self.retries if call.idempotent else 0)]
+
+    @staticmethod
+    def outcome(call: _Call, response: httpx.Response | None, error: Exception | None):
+        """``(retry?, result)``: whether to try again, else the parsed result or the error to raise."""
+        if error is not None:
+            return True, ServiceConnectionError(f"cannot reach the service: {error}")
+        if response.status_code == 503:
+            return True, _error_for(response)
+        if response.is_success:
+            return False, call.parse(response.json())
+        return False, _error_for(response)
+
+
+class Client(_Endpoints):
+    """Synchronous client.
+
+    Parameters
+    ----------
+    base_url : str
+    timeout : float
+        Seconds per HTTP request.
+    retries : int
+        Retries of an idempotent call after a connection error or a 503.
+    backoff : float
+        First pause between retries, doubled each time.
+    http_client : httpx.Client, optional
+        A client to use instead (e.g. Starlette's TestClient); its base URL
+        is used and it is not closed by :meth:`close`.
+    """
+
+    def __init__(self, base_url: str = DEFAULT_URL, *, timeout: float = 60.0, retries: int = 3,
+                 backoff: float = 0.2, transport: httpx.BaseTransport | None = None,
+                 http_client: httpx.Client | None = None):
+        self._owned = http_client is None
+        self._http = http_client or httpx.Client(base_url=base_url, timeout=timeout, transport=transport)
+        self._retry = _Retrying(retries, backoff)
+
+    def _call(self, call: _Call):
+        for delay in [*self._retry.delays(call), None]:
+            response, error = None, None
+            try:
+                response = self._http.request(call.method, call.path, json=call.json)
+            except httpx.TransportError as caught:
+                error = caught
+            retry, result = self._retry.outcome(call, response, error)
+            if not retry or delay is None:
+                break
+            time.sleep(delay)
+        if isinstance(result, Exception):
+            raise result
+        return result
+
+    def wait_until_ready(self, ref: str, timeout: float = 600.0, *, poll_interval: float = 0.5,
+                         on_progress: Callable[[Manipulator], None] | None = None) -> Manipulator:
+        """Poll until the analysis is ready and return it.
+
+        ``on_progress(manipulator)`` is called after each poll.  Raises
+        :class:`BuildFailed` if the build failed, ``TimeoutError`` after
+        ``timeout`` seconds.
+        """
+        waiter = _Waiter(ref, timeout, on_progress)
+        while True:
+            manipulator = self.get_manipulator(ref)
+            if waiter.done(manipulator):
+                return manipulator
+            time.sleep(poll_interval)
+
+    def close(self) -> None:
+        if self._owned:
+            self._http.close()
+
+    def __enter__(self) -> "Client":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class AsyncClient(_Endpoints):
+    """Asynchronous client: the same methods as :class:`Client`, awaited.
+
+    ``transport`` may be ``httpx.ASGITransport(app=...)`` to call an app in
+    process.
+    """
+
+    def __init__(self, base_url: str = DEFAULT_URL, *, timeout: float = 60.0, retries: int = 3,
+                 backoff: float = 0.2, transport: httpx.AsyncBaseTransport | None = None,
+                 http_client: httpx.AsyncClient | None = None):
+        self._owned = http_client is None
+        self._http = http_client or httpx.AsyncClient(base_url=base_url, timeout=timeout, transport=transport)
+        self._retry = _Retrying(retries, backoff)
+
+    async def _call(self, call: _Call):
+        for delay in [*self._retry.delays(call), None]:
+            response, error = None, None
+            try:
+                response = await self._http.request(call.method, call.path, json=call.json)
+            except httpx.TransportError as caught:
+                error = caught
+            retry, result = self._retry.outcome(call, response, error)
+            if not retry or delay is None:
+                break
+            await asyncio.sleep(delay)
+        if isinstance(result, Exception):
+            raise result
+        return result
+
+    async def wait_until_ready(self, ref: str, timeout: float = 600.0, *, poll_interval: float = 0.5,
+                               on_progress: Callable[[Manipulator], None] | None = None) -> Manipulator:
+        """As :meth:`Client.wait_until_ready`, awaited."""
+        waiter = _Waiter(ref, timeout, on_progress)
+        while True:
+            manipulator = await self.get_manipulator(ref)
+            if waiter.done(manipulator):
+                return manipulator
+            await asyncio.sleep(poll_interval)
+
+    async def aclose(self) -> None:
+        if self._owned:
+            await self._http.aclose()
+
+    async def __aenter__(self) -> "AsyncClient":
+        return self
+
+    async def __aexit__(self, *exc) -> None:
+        await self.aclose()

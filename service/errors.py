@@ -1,0 +1,81 @@
+"""Errors of the service layer and the HTTP answers they map to.
+
+They are raised by the code that both the routes and the CLI run, so the CLI
+reports exactly what the API would answer.  Every 4xx body is JSON with a
+``detail``: a list of ``{loc, msg, type}`` for invalid input (FastAPI's own
+shape), a string otherwise.
+"""
+from __future__ import annotations
+
+from typing import Any, Sequence
+
+__all__ = ["InvalidRequest", "ManipulatorNotReady", "RequestTooLarge", "ServiceError",
+           "UnknownManipulator", "validation_errors"]
+
+
+def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
+    """``{loc, msg, type}`` entries from pydantic-style errors.
+
+    The offending input and pydantic's context are dropped on purpose: they
+    can hold NaN or infinities, which JSON cannot carry, and echoing a large
+    body back helps nobody.
+    """
+    return [{"loc": [*prefix, *error["loc"]], "msg": str(error["msg"]), "type": str(error["type"])}
+            for error in errors]
+
+
+class ServiceError(Exception):
+    """An error with an HTTP status and a JSON body."""
+
+    status_code = 500
+
+    def body(self) -> dict[str, Any]:
+        return {"detail": str(self)}
+
+
+class InvalidRequest(ServiceError):
+    """422: the request is well-formed JSON but its content is not acceptable."""
+
+    status_code = 422
+
+    def __init__(self, loc: Sequence[str | int], message: str, kind: str = "value_error"):
+        super().__init__(message)
+        self.errors = [{"loc": list(loc), "msg": message, "type": kind}]
+
+    def body(self) -> dict[str, Any]:
+        return {"detail": self.errors}
+
+
+class RequestTooLarge(InvalidRequest):
+    """413: more items than the server accepts in one request."""
+
+    status_code = 413
+
+    def __init__(self, loc: Sequence[str | int], count: int, limit: int):
+        super().__init__(loc, f"{loc[-1]} has {count} items, more than the limit of {limit}", "too_long")
+
+
+class UnknownManipulator(ServiceError):
+    """404: no manipulator has this id or name."""
+
+    status_code = 404
+
+    def __init__(self, ref: str):
+        super().__init__(f"no manipulator with id or name {ref!r}")
+
+
+class ManipulatorNotReady(ServiceError):
+    """409: the analysis is queued, running or failed."""
+
+    status_code = 409
+
+    def __init__(self, manipulator_id: str, status: str, progress: float, error: str | None):
+        super().__init__(f"manipulator {manipulator_id} is {status}, not ready")
+        self.manipulator_id = manipulator_id
+        self.status = status
+        self.progress = progress
+        self.error = error
+
+    def body(self) -> dict[str, Any]:
+        return {"detail": str(self), "id": self.manipulator_id, "status": self.status,
+                "progress": self.progress, "error": self.error}

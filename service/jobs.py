@@ -1,0 +1,507 @@
+"""The build queue: a ``jobs`` table beside ``analyses``, and the worker.
+
+A job's id is its analysis key, so a job is submitted at most once per
+(geometry, depth, algorithm version).
+
+Life of a job
+-------------
+``queued`` → ``running`` (claimed, with a lease) → ``ready`` | ``failed``.
+
+* **Claim** is atomic: on SQLite inside ``BEGIN IMMEDIATE`` (one writer at a
+  time, across processes), on PostgreSQL with ``SELECT … FOR UPDATE SKIP
+  LOCKED`` so that concurrent workers skip each other's rows instead of
+  waiting on them.
+* **Lease**: the claiming worker owns the job until ``lease_expires``.  A
+  heartbeat thread renews the lease and writes progress every
+  ``heartbeat_seconds``.  A worker that dies stops renewing; once the lease
+  has expired any worker may claim the job again.  After ``max_attempts``
+  claims whose workers were lost, the job is failed instead.
+* A build that raises fails the job at once with its error (a deterministic
+  build would raise again); the worker goes on with the next job.
+* Every update a worker makes is guarded by its ownership, so a worker that
+  lost its lease (it was too slow, not dead) cannot overwrite the new
+  owner's progress; it notices at its next progress report and gives up.
+  Marking a job ready is the exception: the analysis is content-addressed,
+  so whichever build finishes first is as good as any.
+
+Lease clocks are the workers' own clocks (``time.time()``): machines that
+share a queue must keep their clocks synchronised to well under a lease.
+"""
+from __future__ import annotations
+
+import logging
+import multiprocessing
+import os
+import socket
+import threading
+import time
+import uuid
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from typing import Any, Callable, Protocol
+
+import sqlalchemy as sa
+from sqlalchemy.engine import Engine
+from sqlalchemy.exc import IntegrityError, SQLAlchemyError
+
+from kinematics import Geometry
+from octree_store.analysis import Analysis, build_analysis
+from octree_store.store import (AnalysisStore, CorruptAnalysisError, create_tables, make_engine,
+                                write_transaction)
+
+from .settings import Settings
+
+__all__ = ["Builder", "Job", "JobQueue", "LeaseLost", "NameTaken", "Worker", "WorkerStopping",
+           "EmbeddedWorker", "default_owner", "jobs", "worker_from_settings"]
+
+log = logging.getLogger(__name__)
+
+STATUSES = ("queued", "running", "ready", "failed")
+
+metadata = sa.MetaData()
+
+jobs = sa.Table(
+    "jobs",
+    metadata,
+    sa.Column("id", sa.String(64), primary_key=True),
+    sa.Column("name", sa.String(200), nullable=True, unique=True),
+    sa.Column("geometry", sa.JSON, nullable=False),
+    sa.Column("depth", sa.Integer, nullable=False),
+    sa.Column("status", sa.String(16), nullable=False, index=True),
+    sa.Column("progress", sa.Float, nullable=False, default=0.0),
+    sa.Column("stage", sa.String(200), nullable=True),
+    sa.Column("error", sa.Text, nullable=True),
+    sa.Column("attempts", sa.Integer, nullable=False, default=0),
+    sa.Column("lease_owner", sa.String(200), nullable=True),
+    # Seconds since the epoch: compared in SQL, identically on every backend.
+    sa.Column("lease_expires", sa.Float, nullable=True),
+    sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),
+    sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
+    sa.Column("started_at", sa.DateTime(timezone=True), nullable=True),
+    sa.Column("finished_at", sa.DateTime(timezone=True), nullable=True),
+)
+
+
+def _now() -> datetime:
+    return datetime.now(timezone.utc)
+
+
+def default_owner() -> str:
+    """A worker identity unique across machines and processes."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+@dataclass(frozen=True)
+class Job:
+    """One row of the job table."""
+
+    id: str
+    name: str | None
+    geometry: dict[str, Any]
+    depth: int
+    status: str
+    progress: float
+    stage: str | None
+    error: str | None
+    attempts: int
+    lease_owner: str | None
+    lease_expires: float | None
+    created_at: datetime
+    updated_at: datetime
+    started_at: datetime | None
+    finished_at: datetime | None
+
+
+class NameTaken(Exception):
+    """The name is already given to another job."""
+
+    def __init__(self, name: str, job_id: str):
+        super().__init__(f"name {name!r} is already used by manipulator {job_id}")
+        self.name = name
+        self.job_id = job_id
+
+
+class JobQueue:
+    """The job table of one database.
+
+    Parameters
+    ----------
+    engine : Engine
+        From :func:`octree_store.store.make_engine` (shared with the store).
+    lease_seconds : float
+        How long a claim lasts without a heartbeat.
+    max_attempts : int
+        Claims whose worker was lost before the job is failed.
+    """
+
+    def __init__(self, engine: Engine, *, lease_seconds: float = 30.0, max_attempts: int = 3):
+        self.engine = engine
+        self.lease_seconds = lease_seconds
+        self.max_attempts = max_attempts
+        create_tables(engine, metadata)
+
+    # -- reading ---------------------------------------------------------
+    def _select(self, where=None) -> list[Job]:
+        query = sa.select(jobs).order_by(jobs.c.created_at, jobs.c.id)
+        if where is not None:
+            query = query.where(where)
+        with self.engine.connect() as connection:
+            return [Job(**row._asdict()) for row in connection.execute(query)]
+
+    def get(self, job_id: str) -> Job | None:
+        found = self._select(jobs.c.id == job_id)
+        return found[0] if found else None
+
+    def find(self, ref: str) -> Job | None:
+        """The job whose id, else whose name, is ``ref``."""
+        found = self._select(sa.or_(jobs.c.id == ref, jobs.c.name == ref))
+        return next((job for job in found if job.id == ref), found[0] if found else None)
+
+    def list(self) -> list[Job]:
+        """Every job, oldest first."""
+        return self._select()
+
+    def counts(self) -> dict[str, int]:
+        """Number of jobs by status (every status present, 0 if none)."""
+        query = sa.select(jobs.c.status, sa.func.count()).group_by(jobs.c.status)
+        with self.engine.connect() as connection:
+            found = dict(connection.execute(query).all())
+        return {status: int(found.get(status, 0)) for status in STATUSES}
+
+    # -- submitting ------------------------------------------------------
+    def submit(self, job_id: str, geometry: dict[str, Any], depth: int, *, name: str | None = None,
+               status: str = "queued") -> tuple[Job, bool]:
+        """Add a job unless its id is known; returns the job and whether it is new.
+
+        ``status="ready"`` records an analysis that is already stored.
+
+        Raises
+        ------
+        NameTaken
+            ``name`` belongs to another job.
+        """
+        now = _now()
+        ready = status == "ready"
+        try:
+            with write_transaction(self.engine) as connection:
+                existing = connection.execute(sa.select(jobs.c.id).where(jobs.c.id == job_id)).first()
+                if existing is not None:
+                    created = False
+                else:
+                    connection.execute(jobs.insert().values(
+                        id=job_id, name=name, geometry=geometry, depth=depth, status=status,
+                        progress=1.0 if ready else 0.0, stage="ready" if ready else None, attempts=0,
+                        created_at=now, updated_at=now, finished_at=now if ready else None))
+                    created = True
+        except IntegrityError:
+            # Lost a race on the id (someone else submitted the same job) or
+            # the name is taken; which one decides the answer.
+            if self.get(job_id) is None:
+                raise self._name_taken(name) from None
+            created = False
+        return self.get(job_id), created
+
+    def _name_taken(self, name):
+        owner = self.find(name) if name else None
+        return NameTaken(name, owner.id if owner else "?")
+
+    def set_name(self, job_id: str, name: str, *, take_over: bool = False) -> None:
+        """Give ``name`` to a job.
+
+        With ``take_over`` the name is first removed from any other job (the
+        server moves its canonical seed name to the current default depth);
+        otherwise a name held by another job raises :class:`NameTaken`.
+        """
+        with write_transaction(self.engine) as connection:
+            holder = connection.execute(sa.select(jobs.c.id).where(jobs.c.name == name)).first()
+            if holder is not None and holder.id != job_id:
+                if not take_over:
+                    raise NameTaken(name, holder.id)
+                connection.execute(jobs.update().where(jobs.c.id == holder.id).values(name=None))
+            connection.execute(jobs.update().where(jobs.c.id == job_id).values(name=name, updated_at=_now()))
+
+    # -- claiming and leases ---------------------------------------------
+    def claim(self, owner: str) -> Job | None:
+        """Take the oldest claimable job for ``owner``, or ``None`` if there is none.
+
+        Claimable: queued, or running with an expired lease (its worker is
+        presumed dead).  A job whose workers were lost ``max_attempts``
+        times is failed instead of claimed.
+        """
+        while True:
+            now = time.time()
+            claimable = sa.or_(jobs.c.status == "queued",
+                               sa.and_(jobs.c.status == "running", jobs.c.lease_expires < now))
+            query = (sa.select(jobs.c.id, jobs.c.status, jobs.c.attempts).where(claimable)
+                     .order_by(jobs.c.created_at, jobs.c.id).limit(1)
+                     # Rendered as FOR UPDATE SKIP LOCKED on PostgreSQL and
+                     # dropped on SQLite, where BEGIN IMMEDIATE serialises.
+                     .with_for_update(skip_locked=True))
+            with write_transaction(self.engine) as connection:
+                row = connection.execute(query).first()
+                if row is None:
+                    return None
+                stamp = _now()
+                if row.status == "running" and row.attempts >= self.max_attempts:
+                    log.warning("job %s: %d workers lost, giving up", row.id, row.attempts)
+                    connection.execute(jobs.update().where(jobs.c.id == row.id).values(
+                        status="failed", lease_owner=None, lease_expires=None, updated_at=stamp,
+                        finished_at=stamp, stage="failed",
+                        error=f"abandoned after {row.attempts} attempts: each worker stopped "
+                              "renewing its lease (crashed or killed)"))
+                    continue
+                connection.execute(jobs.update().where(jobs.c.id == row.id).values(
+                    status="running", attempts=row.attempts + 1, lease_owner=owner,
+                    lease_expires=now + self.lease_seconds, progress=0.0, stage="claimed",
+                    error=None, started_at=stamp, updated_at=stamp))
+            return self.get(row.id)
+
+    def _update_owned(self, job_id: str, owner: str, **values) -> bool:
+        """Update a job only while ``owner`` still holds its lease."""
+        with write_transaction(self.engine) as connection:
+            result = connection.execute(
+                jobs.update()
+                .where(jobs.c.id == job_id, jobs.c.lease_owner == owner, jobs.c.status == "running")
+                .values(updated_at=_now(), **values))
+            return result.rowcount == 1
+
+    def heartbeat(self, job_id: str, owner: str, progress: float, stage: str | None) -> bool:
+        """Renew the lease and record progress; False if the lease was lost."""
+        return self._update_owned(job_id, owner, lease_expires=time.time() + self.lease_seconds,
+                                  progress=min(max(float(progress), 0.0), 1.0), stage=stage)
+
+    def fail(self, job_id: str, owner: str, error: str) -> bool:
+        """Mark an owned job failed with ``error``."""
+        return self._update_owned(job_id, owner, status="failed", error=error[:10_000], stage="failed",
+                                  lease_owner=None, lease_expires=None, finished_at=_now())
+
+    def release(self, job_id: str, owner: str) -> bool:
+        """Give an owned job back to the queue, without counting the attempt.
+
+        For a worker asked to stop: its interrupted build is not a failure.
+        """
+        return self._update_owned(job_id, owner, status="queued", attempts=jobs.c.attempts - 1,
+                                  lease_owner=None, lease_expires=None, progress=0.0, stage=None)
+
+    def release_owner(self, owner: str) -> int:
+        """Release every job held by ``owner`` (a worker that was terminated)."""
+        held = self._select(sa.and_(jobs.c.lease_owner == owner, jobs.c.status == "running"))
+        return sum(self.release(job.id, owner) for job in held)
+
+    def mark_ready(self, job_id: str) -> None:
+        """Record that the analysis of ``job_id`` is stored."""
+        stamp = _now()
+        with write_transaction(self.engine) as connection:
+            connection.execute(jobs.update().where(jobs.c.id == job_id).values(
+                status="ready", progress=1.0, stage="ready", error=None, lease_owner=None,
+                lease_expires=None, updated_at=stamp, finished_at=stamp))
+
+    def requeue(self, job_id: str) -> None:
+        """Queue a job again from scratch (its stored analysis was lost or corrupt)."""
+        with write_transaction(self.engine) as connection:
+            connection.execute(jobs.update().where(jobs.c.id == job_id).values(
+                status="queued", progress=0.0, stage=None, error=None, attempts=0, lease_owner=None,
+                lease_expires=None, updated_at=_now(), finished_at=None))
+
+
+class LeaseLost(Exception):
+    """Another worker owns the job now; this build is abandoned."""
+
+
+class WorkerStopping(Exception):
+    """The worker was asked to stop; the job goes back to the queue."""
+
+
+Builder = Callable[[Geometry, int, Callable[[float, str], None]], Analysis]
+"""``builder(geometry, depth, progress) -> Analysis``, like :func:`build_analysis`."""
+
+
+class _StopFlag(Protocol):
+    def is_set(self) -> bool: ...
+    def wait(self, timeout: float | None = None) -> bool: ...
+
+
+class _LeaseKeeper:
+    """Heartbeat thread of one claimed job, and the build's progress callback.
+
+    The build runs in the worker's thread and reports progress here; the
+    thread writes the latest report with each lease renewal, so a fast
+    stream of reports costs no more database writes than the heartbeat.
+    """
+
+    def __init__(self, queue: JobQueue, job: Job, owner: str, interval: float, stop: _StopFlag):
+        self.queue, self.job, self.owner, self.interval, self.stop_flag = queue, job, owner, interval, stop
+        self.latest = (0.0, "claimed")
+        self.lost = False
+        self._done = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=f"lease-{job.id[:8]}", daemon=True)
+
+    def __enter__(self):
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc):
+        self._done.set()
+        self._thread.join()
+
+    def _run(self):
+        while not self._done.wait(self.interval):
+            try:
+                if not self.queue.heartbeat(self.job.id, self.owner, *self.latest):
+                    log.warning("job %s: lease lost to another worker", self.job.id)
+                    self.lost = True
+                    return
+            except SQLAlchemyError:
+                # A database hiccup: keep trying; the lease has slack.
+                log.exception("job %s: heartbeat failed", self.job.id)
+
+    def progress(self, fraction: float, stage: str) -> None:
+        if self.lost:
+            raise LeaseLost(self.job.id)
+        if self.stop_flag.is_set():
+            raise WorkerStopping(self.job.id)
+        self.latest = (fraction, stage)
+
+
+class Worker:
+    """Claims jobs, builds their analyses, stores them, marks them ready.
+
+    Parameters
+    ----------
+    queue : JobQueue
+    store : AnalysisStore
+    builder : callable, optional
+        ``builder(geometry, depth, progress) -> Analysis``; by default
+        :func:`octree_store.analysis.build_analysis`.
+    owner : str, optional
+        Identity written on claimed jobs; unique by default.
+    heartbeat_seconds, poll_seconds : float
+    stop : Event-like, optional
+        ``threading.Event`` or ``multiprocessing.Event``; setting it makes
+        :meth:`run` return and gives a build in progress back to the queue.
+    """
+
+    def __init__(self, queue: JobQueue, store: AnalysisStore, *, builder: Builder = build_analysis,
+                 owner: str | None = None, heartbeat_seconds: float = 5.0, poll_seconds: float = 1.0,
+                 stop: _StopFlag | None = None):
+        self.queue = queue
+        self.store = store
+        self.builder = builder
+        self.owner = owner or default_owner()
+        self.heartbeat_seconds = heartbeat_seconds
+        self.poll_seconds = poll_seconds
+        self.stop_flag: _StopFlag = stop if stop is not None else threading.Event()
+
+    def run_once(self) -> Job | None:
+        """Claim and process one job; the job as it ended, or None if idle."""
+        job = self.queue.claim(self.owner)
+        if job is None:
+            return None
+        log.info("worker %s: job %s (depth %d, attempt %d)", self.owner, job.id, job.depth, job.attempts)
+        if self._already_stored(job.id):
+            self.queue.mark_ready(job.id)
+            return self.queue.get(job.id)
+        with _LeaseKeeper(self.queue, job, self.owner, self.heartbeat_seconds, self.stop_flag) as keeper:
+            try:
+                analysis = self.builder(Geometry.from_dict(job.geometry), job.depth, keeper.progress)
+                if analysis.key != job.id:
+                    raise RuntimeError(f"the builder returned analysis {analysis.key}, not {job.id}")
+                self.store.save(analysis, name=job.name)
+                self.queue.mark_ready(job.id)
+                log.info("worker %s: job %s ready", self.owner, job.id)
+            except LeaseLost:
+                log.warning("worker %s: abandoned job %s (lease lost)", self.owner, job.id)
+            except WorkerStopping:
+                self.queue.release(job.id, self.owner)
+                log.info("worker %s: stopping, job %s back in the queue", self.owner, job.id)
+            except Exception as error:  # noqa: BLE001 - any build error fails the job, not the worker
+                log.exception("worker %s: job %s failed", self.owner, job.id)
+                self.queue.fail(job.id, self.owner, f"{type(error).__name__}: {error}")
+        return self.queue.get(job.id)
+
+    def _already_stored(self, key: str) -> bool:
+        # Another process (the CLI's analyze, say) may have built it already.
+        try:
+            return self.store.load(key) is not None
+        except CorruptAnalysisError:
+            return False
+
+    def run(self, *, exit_when_idle: bool = False, should_continue: Callable[[], bool] | None = None) -> int:
+        """Process jobs until stopped; returns how many jobs were processed.
+
+        ``exit_when_idle`` returns as soon as the queue is empty;
+        ``should_continue`` is polled between jobs (e.g. the parent is alive).
+        """
+        done = 0
+        while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
+            try:
+                job = self.run_once()
+            except SQLAlchemyError:
+                log.exception("worker %s: database error, retrying", self.owner)
+                job = None
+            if job is not None:
+                done += 1
+                continue
+            if exit_when_idle:
+                break
+            self.stop_flag.wait(self.poll_seconds)
+        return done
+
+    def stop(self) -> None:
+        self.stop_flag.set()
+
+
+def worker_from_settings(settings: Settings, *, stop: _StopFlag | None = None, owner: str | None = None,
+                         builder: Builder = build_analysis) -> Worker:
+    """A worker on the database and leases that ``settings`` describe."""
+    engine = make_engine(settings.database_url)
+    return Worker(JobQueue(engine, lease_seconds=settings.lease_seconds, max_attempts=settings.max_attempts),
+                  AnalysisStore(engine=engine), builder=builder, owner=owner,
+                  heartbeat_seconds=settings.heartbeat_seconds, poll_seconds=settings.poll_seconds, stop=stop)
+
+
+def _embedded_worker_main(settings_data: dict, stop, owner: str, parent_pid: int) -> None:
+    # Runs in a spawned process: nothing is inherited but these arguments.
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s")
+    worker = worker_from_settings(Settings(**settings_data), stop=stop, owner=owner)
+    # Exit with the API process even when it is killed without a goodbye.
+    worker.run(should_continue=lambda: os.getppid() == parent_pid)
+
+
+class EmbeddedWorker:
+    """A worker in a child process of the API, so that a build (CPU-bound,
+    holding the GIL for long stretches) never delays a request."""
+
+    def __init__(self, settings: Settings, *, grace_seconds: float = 10.0):
+        self.settings = settings
+        self.grace_seconds = grace_seconds
+        self.owner = f"{default_owner()}:embedded"
+        context = multiprocessing.get_context("spawn")
+        self._stop = context.Event()
+        self._process = context.Process(
+            target=_embedded_worker_main, name="assembly-modes-worker", daemon=True,
+            args=(settings.model_dump(), self._stop, self.owner, os.getpid()))
+
+    def start(self) -> "EmbeddedWorker":
+        self._process.start()
+        return self
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    def stop(self) -> None:
+        """Ask the worker to stop; terminate it if it does not within the grace period.
+
+        A build in progress goes back to the queue either way.
+        """
+        self._stop.set()
+        self._process.join(self.grace_seconds)
+        if self._process.is_alive():
+            self._process.terminate()
+            self._process.join(5)
+        engine = make_engine(self.settings.database_url)
+        try:
+            JobQueue(engine, lease_seconds=self.settings.lease_seconds).release_owner(self.owner)
+        finally:
+            engine.dispose()

@@ -1,0 +1,59 @@
+"""The stateless kinematics operations, shared by the routes and the CLI.
+
+Each function takes the validated request model and returns the response
+model, so ``assembly-modes ik --json`` prints what ``POST
+/v1/kinematics/inverse`` answers, by construction.
+"""
+from __future__ import annotations
+
+import json
+from typing import Sequence
+
+import numpy as np
+from pydantic import BaseModel
+
+from kinematics import ArchitectureSingularityError, det_a, forward_kinematics, inverse_kinematics, within_limits
+
+from .errors import InvalidRequest, RequestTooLarge
+from .schemas import ForwardRequest, ForwardResponse, InverseRequest, InverseResponse
+
+__all__ = ["check_count", "forward", "inverse", "render_json"]
+
+
+def check_count(items: Sequence, loc: Sequence[str], limit: int) -> None:
+    """Refuse a request with more than ``limit`` poses or joint vectors (413)."""
+    if len(items) > limit:
+        raise RequestTooLarge(loc, len(items), limit)
+
+
+def render_json(model: BaseModel) -> str:
+    """A response model as the API sends it (Starlette's JSONResponse encoding)."""
+    return json.dumps(model.model_dump(mode="json"), ensure_ascii=False, allow_nan=False,
+                      separators=(",", ":"))
+
+
+def inverse(request: InverseRequest, *, max_poses: int) -> InverseResponse:
+    """``POST /v1/kinematics/inverse``: joints, limits and det A of each pose."""
+    check_count(request.poses, ("body", "poses"), max_poses)
+    geometry = request.geometry.to_kinematics()
+    poses = np.asarray(request.poses, dtype=float)
+    joints = inverse_kinematics(geometry, poses)
+    inside = within_limits(geometry, joints)
+    dets = det_a(geometry, poses)
+    return InverseResponse.model_validate({"results": [
+        {"joints": j, "within_limits": w, "det_a": d}
+        for j, w, d in zip(joints.tolist(), inside.tolist(), dets.tolist())]})
+
+
+def forward(request: ForwardRequest, *, max_poses: int) -> ForwardResponse:
+    """``POST /v1/kinematics/forward``: every real assembly mode of each joint vector."""
+    check_count(request.joints, ("body", "joints"), max_poses)
+    geometry = request.geometry.to_kinematics()
+    try:
+        solutions = forward_kinematics(geometry, np.asarray(request.joints, dtype=float))
+    except ArchitectureSingularityError as error:
+        raise InvalidRequest(("body", "joints"), str(error), "architecture_singularity") from None
+    poses, dets = solutions.poses.tolist(), solutions.det_a.tolist()
+    return ForwardResponse.model_validate({"results": [
+        {"solutions": [{"pose": p, "det_a": d} for p, d in zip(poses[i][:count], dets[i][:count])]}
+        for i, count in enumerate(solutions.count.tolist())]})

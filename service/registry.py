@@ -1,0 +1,203 @@
+"""Manipulators: the job queue and the analysis store seen through the API.
+
+:class:`Registry` builds every manipulator response, for the routes and for
+``assembly-modes analyze``, so both print the same Manipulator.
+"""
+from __future__ import annotations
+
+import threading
+from collections import OrderedDict
+from typing import Callable
+
+import numpy as np
+from kinematics import SEED_NAME, WENGER_CHABLAT
+from octree_store.analysis import Analysis, analysis_key, build_analysis
+from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
+
+from .errors import InvalidRequest, ManipulatorNotReady, UnknownManipulator
+from .jobs import Builder, Job, JobQueue, NameTaken
+from .operations import check_count
+from .schemas import ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate
+from .settings import Settings
+
+__all__ = ["AnalysisCache", "Registry"]
+
+
+class AnalysisCache:
+    """A thread-safe LRU of loaded analyses, keyed by analysis key.
+
+    Loading decodes a compressed blob, so repeated queries on the same
+    manipulator must not pay for it each time.
+    """
+
+    def __init__(self, load: Callable[[str], Analysis | None], size: int):
+        self._load = load
+        self._size = size
+        self._items: OrderedDict[str, Analysis] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: str) -> Analysis | None:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        # Load outside the lock: a slow load must not stall other keys.
+        analysis = self._load(key)
+        if analysis is not None:
+            with self._lock:
+                self._items[key] = analysis
+                self._items.move_to_end(key)
+                while len(self._items) > self._size:
+                    self._items.popitem(last=False)
+        return analysis
+
+    def discard(self, key: str) -> None:
+        with self._lock:
+            self._items.pop(key, None)
+
+
+class Registry:
+    """Registers, describes and queries manipulators.
+
+    Parameters
+    ----------
+    settings : Settings
+    builder : callable, optional
+        Used by :meth:`analyze` (the CLI's in-process build).
+    """
+
+    def __init__(self, settings: Settings, *, builder: Builder = build_analysis):
+        self.settings = settings
+        self.engine = make_engine(settings.database_url)
+        self.store = AnalysisStore(engine=self.engine)
+        self.queue = JobQueue(self.engine, lease_seconds=settings.lease_seconds,
+                              max_attempts=settings.max_attempts)
+        self.cache = AnalysisCache(self.store.load, settings.cache_size)
+        self.builder = builder
+
+    def close(self) -> None:
+        self.engine.dispose()
+
+    # -- responses -------------------------------------------------------
+    def _manipulators(self, found: list[Job]) -> list[Manipulator]:
+        summaries = self.store.summaries([job.id for job in found if job.status == "ready"])
+        out = []
+        for job in found:
+            if job.status == "ready" and job.id not in summaries:
+                # The stored analysis vanished (deleted as corrupt): build again.
+                self.queue.requeue(job.id)
+                job = self.queue.get(job.id)
+            out.append(Manipulator(
+                id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry), depth=job.depth,
+                status=job.status, progress=job.progress, error=job.error,
+                summary=summaries.get(job.id) if job.status == "ready" else None))
+        return out
+
+    def _find(self, ref: str) -> Job:
+        job = self.queue.find(ref)
+        if job is None:
+            raise UnknownManipulator(ref)
+        return job
+
+    def get(self, ref: str) -> Manipulator:
+        """``GET /v1/manipulators/{ref}``."""
+        return self._manipulators([self._find(ref)])[0]
+
+    def list(self) -> list[Manipulator]:
+        """``GET /v1/manipulators``."""
+        return self._manipulators(self.queue.list())
+
+    # -- registration ----------------------------------------------------
+    def _resolve(self, request: ManipulatorCreate) -> tuple[str, int]:
+        depth = request.depth if request.depth is not None else self.settings.default_depth
+        if depth > self.settings.max_depth:
+            raise InvalidRequest(("body", "depth"), f"depth must be at most {self.settings.max_depth}",
+                                 "less_than_equal")
+        geometry = request.geometry.to_kinematics()
+        try:
+            geometry.position_box()
+        except ValueError as error:
+            raise InvalidRequest(("body", "geometry", "rho_max"), str(error), "geometry") from None
+        return analysis_key(geometry, depth), depth
+
+    def register(self, request: ManipulatorCreate, *, take_name: bool = False) -> tuple[Manipulator, bool]:
+        """``POST /v1/manipulators``: the manipulator and whether it is new.
+
+        A known manipulator is returned as it is; it only takes the request's
+        name when it has none yet.  A new one is queued, or recorded ready
+        when its analysis is already stored (built by the CLI, say).
+        """
+        key, depth = self._resolve(request)
+        try:
+            job, created = self.queue.submit(
+                key, request.geometry.to_kinematics().to_dict(), depth,
+                name=None if take_name else request.name,
+                status="ready" if self.store.exists(key) else "queued")
+            if request.name is not None and (take_name or job.name is None) and job.name != request.name:
+                self.queue.set_name(key, request.name, take_over=take_name)
+        except NameTaken as error:
+            raise InvalidRequest(("body", "name"), str(error), "name_taken") from None
+        return self.get(key), created
+
+    def register_seed(self) -> tuple[Manipulator, bool]:
+        """Register ``wenger-chablat`` at the default depth (at start-up).
+
+        The canonical name follows the default depth: if it named another
+        depth before, it moves.
+        """
+        return self.register(self.seed_request(), take_name=True)
+
+    def seed_request(self, depth: int | None = None) -> ManipulatorCreate:
+        """The seed example, named ``wenger-chablat`` at the default depth only."""
+        depth = self.settings.default_depth if depth is None else depth
+        return ManipulatorCreate(geometry=Geometry.from_kinematics(WENGER_CHABLAT), depth=depth,
+                                 name=SEED_NAME if depth == self.settings.default_depth else None)
+
+    def analyze(self, request: ManipulatorCreate, progress: Callable[[float, str], None] | None = None,
+                *, take_name: bool = False) -> Manipulator:
+        """Build in this process (or load from the store) and record it ready.
+
+        The CLI's ``analyze``: the twin of ``GET /v1/manipulators/{ref}``.
+        """
+        key, depth = self._resolve(request)
+        try:
+            stored = self.store.load(key) is not None
+        except CorruptAnalysisError:
+            stored = False
+        if not stored:
+            analysis = self.builder(request.geometry.to_kinematics(), depth, progress)
+            self.store.save(analysis, name=request.name)
+        manipulator, _ = self.register(request, take_name=take_name)
+        # A worker may hold this job; ready now, it gives up at its next heartbeat.
+        self.queue.mark_ready(key)
+        return self.get(manipulator.id)
+
+    # -- queries ---------------------------------------------------------
+    def ready_analysis(self, ref: str) -> Analysis:
+        """The loaded analysis of a ready manipulator.
+
+        Raises
+        ------
+        UnknownManipulator, ManipulatorNotReady
+        """
+        job = self._find(ref)
+        if job.status == "ready":
+            try:
+                analysis = self.cache.get(job.id)
+            except CorruptAnalysisError:
+                analysis = None
+            if analysis is not None:
+                return analysis
+            # Ready in the queue, yet gone from the store: rebuild it.
+            self.cache.discard(job.id)
+            self.queue.requeue(job.id)
+            job = self.queue.get(job.id)
+        raise ManipulatorNotReady(job.id, job.status, job.progress, job.error)
+
+    def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:
+        """``POST /v1/manipulators/{ref}/classify``."""
+        check_count(request.poses, ("body", "poses"), self.settings.max_poses)
+        analysis = self.ready_analysis(ref)
+        return ClassifyResponse.model_validate(
+            {"results": analysis.classify(np.asarray(request.poses, dtype=float))})
+

@@ -1,0 +1,52 @@
+"""Analyses: ``/v1/manipulators`` and the queries on one of them."""
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Path, Response, status
+
+from ..schemas import ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate
+from .deps import RegistryDep, error_responses
+
+router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
+
+Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_length=200)]
+
+
+@router.post("", operation_id="create_manipulator", response_model=Manipulator,
+             status_code=status.HTTP_202_ACCEPTED,
+             responses={200: {"model": Manipulator, "description": "Already known: nothing new is built."},
+                        202: {"description": "Newly queued for analysis."}, **error_responses(422)})
+def create(request: ManipulatorCreate, registry: RegistryDep, response: Response) -> Manipulator:
+    """Register a manipulator and queue its analysis.
+
+    The id is a content hash of (geometry, depth, algorithm version), so a
+    repeated request builds nothing new and answers 200.
+    """
+    manipulator, created = registry.register(request)
+    if not created:
+        response.status_code = status.HTTP_200_OK
+    return manipulator
+
+
+@router.get("", operation_id="list_manipulators", response_model=list[Manipulator])
+def list_all(registry: RegistryDep) -> list[Manipulator]:
+    """Every registered manipulator, oldest first."""
+    return registry.list()
+
+
+@router.get("/{ref}", operation_id="get_manipulator", response_model=Manipulator,
+            responses=error_responses(404, 422))
+def get(ref: Ref, registry: RegistryDep) -> Manipulator:
+    """One manipulator, by id or name: its status, progress and, once ready, its summary."""
+    return registry.get(ref)
+
+
+@router.post("/{ref}/classify", operation_id="classify_poses", response_model=ClassifyResponse,
+             responses=error_responses(404, 409, 413, 422))
+def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> ClassifyResponse:
+    """Where each pose lies: workspace component, aspect, basic region, uniqueness domains.
+
+    Answered only when the analysis is ready; otherwise 409 with its status.
+    """
+    return registry.classify(ref, request)

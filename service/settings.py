@@ -1,0 +1,61 @@
+"""Service configuration, read from ``ASSEMBLY_MODES_*`` environment variables."""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Annotated
+
+from pydantic import Field, field_validator, model_validator
+from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
+
+from octree_store import analysis
+from octree_store.store import DEFAULT_DATABASE_URL
+
+__all__ = ["Settings", "get_settings"]
+
+
+class Settings(BaseSettings):
+    """Every knob of the API, the workers and the CLI.
+
+    Each field ``foo`` is read from ``ASSEMBLY_MODES_FOO``.
+    """
+
+    model_config = SettingsConfigDict(env_prefix="ASSEMBLY_MODES_", extra="ignore", frozen=True)
+
+    database_url: str = Field(DEFAULT_DATABASE_URL, description="SQLAlchemy URL shared by the API and workers.")
+    default_depth: int = Field(analysis.DEFAULT_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
+                               description="Octree depth used when a request gives none.")
+    max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
+                           description="Deepest analysis a request may ask for.")
+    max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
+    lease_seconds: float = Field(30.0, gt=0, description="A running job is reclaimed this long after its "
+                                                         "worker's last heartbeat.")
+    heartbeat_seconds: float = Field(5.0, gt=0, description="How often a worker renews its lease.")
+    max_attempts: int = Field(3, ge=1, description="Workers lost on one job before it is marked failed.")
+    poll_seconds: float = Field(1.0, gt=0, description="How often an idle worker looks for a job.")
+    cache_size: int = Field(8, ge=1, description="Loaded analyses kept in memory by the API.")
+    cors_origins: Annotated[list[str], NoDecode] = Field(
+        default_factory=list, description="Origins allowed by CORS, comma-separated; empty turns CORS off.")
+    embedded_worker: bool = Field(False, description="Run a worker process beside the API.")
+
+    @field_validator("cors_origins", mode="before")
+    @classmethod
+    def _split_origins(cls, value):
+        # A comma-separated environment variable reads better than JSON.
+        if isinstance(value, str):
+            return [origin.strip() for origin in value.split(",") if origin.strip()]
+        return value
+
+    @model_validator(mode="after")
+    def _consistent(self):
+        if self.default_depth > self.max_depth:
+            raise ValueError("default_depth must not exceed max_depth")
+        # A lease renewed less often than it lasts would expire under a live worker.
+        if self.heartbeat_seconds >= self.lease_seconds:
+            raise ValueError("heartbeat_seconds must be smaller than lease_seconds")
+        return self
+
+
+@lru_cache
+def get_settings() -> Settings:
+    """The process-wide settings from the environment (cached)."""
+    return Settings()

@@ -1,0 +1,129 @@
+"""The analysis of the seed example, checked against the paper and against FK directly."""
+import numpy as np
+import pytest
+
+from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
+from octree_store import Analysis, analysis_key, build_analysis, check_depth
+
+DEPTH = 6
+
+
+@pytest.fixture(scope="module")
+def seed_analysis():
+    stages = []
+    analysis = build_analysis(WENGER_CHABLAT, DEPTH, progress=lambda f, s: stages.append((f, s)))
+    analysis.stages = stages
+    return analysis
+
+
+def test_progress_is_reported_in_order(seed_analysis):
+    fractions = [f for f, _ in seed_analysis.stages]
+    assert fractions[0] == 0.0 and fractions[-1] == 1.0
+    assert fractions == sorted(fractions)
+
+
+def test_workspace_is_one_dextrous_component(seed_analysis):
+    workspace = seed_analysis.summary["workspace"]
+    assert workspace["dextrous"] is True
+    assert workspace["components"] == 1
+
+
+def test_dextrous_against_brute_force():
+    # Every orientation has a pose with all legs in limits: search a grid of positions per phi.
+    rng = np.random.default_rng(1)
+    for phi in rng.uniform(-np.pi, np.pi, 24).tolist() + [np.pi, -np.pi]:
+        x, y = np.meshgrid(np.linspace(-32, 32, 81), np.linspace(-32, 32, 81))
+        poses = np.column_stack([x.ravel(), y.ravel(), np.full(x.size, phi)])
+        assert within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses)).any()
+
+
+def test_two_aspects_of_opposite_sign(seed_analysis):
+    aspects = seed_analysis.summary["aspects"]
+    assert len(aspects) == 2
+    assert sorted(a["det_sign"] for a in aspects) == [-1, 1]
+    total = seed_analysis.summary["workspace"]["volume"]
+    assert sum(a["volume"] for a in aspects) <= total
+
+
+def test_fk_bounds_of_the_paper(seed_analysis):
+    summary = seed_analysis.summary
+    assert summary["fk_max_solutions"] == 6
+    assert all(a["max_solutions"] <= 3 for a in summary["aspects"])
+    regions = {r["solutions"]: r["count"] for r in summary["joint_space"]["regions"]}
+    assert regions[6] == 1
+    assert regions[2] == 1
+
+
+def test_component_counts_agree_with_fk(seed_analysis):
+    # Independent check: FK at random joint vectors of each labelled component.
+    space = seed_analysis.joint_space
+    rng = np.random.default_rng(2)
+    joints = WENGER_CHABLAT.rho_min + rng.random((4000, 3)) * (WENGER_CHABLAT.rho_max - WENGER_CHABLAT.rho_min)
+    component = space.component_of(joints)
+    labelled = component >= 0
+    counts = forward_kinematics(WENGER_CHABLAT, joints[labelled]).count
+    agreement = np.mean(counts == space.solutions[component[labelled]])
+    assert agreement >= 0.99
+
+
+def test_basic_regions_carry_their_component(seed_analysis):
+    # A pose of a basic region maps by IK into that region's basic component (or onto the image).
+    analysis = seed_analysis
+    rng = np.random.default_rng(3)
+    leaves = np.nonzero(analysis.labels["basic_region"] >= 0)[0]
+    pick = rng.choice(leaves, 3000, p=analysis.tree.volumes()[leaves] / analysis.tree.volumes()[leaves].sum())
+    poses = analysis.tree.centers()[pick]
+    component = analysis.joint_space.component_of(inverse_kinematics(WENGER_CHABLAT, poses))
+    expected = analysis.regions["basic_component"][analysis.labels["basic_region"][pick]]
+    resolved = component >= 0
+    assert np.mean(component[resolved] == expected[resolved]) >= 0.97
+
+
+def test_summary_has_the_contract_fields(seed_analysis):
+    summary = seed_analysis.summary
+    assert set(summary["workspace"]) >= {"volume", "components", "dextrous"}
+    for aspect in summary["aspects"]:
+        assert set(aspect) >= {"id", "det_sign", "volume", "basic_regions", "associated_sets", "uniqueness_domains"}
+    for domain in summary["uniqueness_domains"]:
+        assert set(domain) >= {"id", "aspect", "volume", "basic_regions", "verification"}
+        assert set(domain["verification"]) >= {"injectivity", "covering", "passed"}
+    assert summary["octree"]["depth"] == DEPTH
+    assert summary["octree"]["leaves"] == seed_analysis.tree.n_leaves
+    assert seed_analysis.tree.check_tiling()
+
+
+def test_classify_matches_direct_computation(seed_analysis):
+    rng = np.random.default_rng(4)
+    poses = np.column_stack([rng.uniform(-32, 32, 500), rng.uniform(-32, 32, 500), rng.uniform(-np.pi, np.pi, 500)])
+    info = seed_analysis.classify(poses)
+    inside = within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))
+    signs = {a["id"]: a["det_sign"] for a in seed_analysis.summary["aspects"]}
+    for pose_info, expected_inside, det in zip(info, inside, det_a(WENGER_CHABLAT, poses)):
+        assert pose_info["in_workspace"] == bool(expected_inside)
+        assert pose_info["det_a"] == pytest.approx(det)
+        if not expected_inside:
+            assert pose_info["aspect"] is None and pose_info["uniqueness_domains"] == []
+        elif pose_info["aspect"] is not None:
+            assert signs[pose_info["aspect"]] == np.sign(det)
+        if pose_info["basic_region"] is None:
+            assert pose_info["uniqueness_domains"] == [] or pose_info["on_boundary"] is False
+
+
+def test_round_trip_through_arrays_is_bit_exact(seed_analysis):
+    arrays = seed_analysis.to_arrays()
+    assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arrays.values())
+    copy = Analysis.from_arrays(WENGER_CHABLAT, DEPTH, seed_analysis.summary, arrays)
+    again = copy.to_arrays()
+    assert arrays.keys() == again.keys()
+    for key in arrays:
+        np.testing.assert_array_equal(arrays[key], again[key])
+    rng = np.random.default_rng(5)
+    poses = np.column_stack([rng.uniform(-20, 20, 300), rng.uniform(-20, 20, 300), rng.uniform(-np.pi, np.pi, 300)])
+    assert copy.classify(poses) == seed_analysis.classify(poses)
+    assert copy.key == seed_analysis.key == analysis_key(WENGER_CHABLAT, DEPTH)
+
+
+@pytest.mark.parametrize("depth", [3, 9, 7.5, "7", True])
+def test_bad_depth(depth):
+    with pytest.raises(ValueError, match="depth"):
+        check_depth(depth)

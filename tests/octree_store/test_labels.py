@@ -1,0 +1,217 @@
+import numpy as np
+import pytest
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from octree_store.labels import (
+    component_sizes, label_components, union_find_components)
+from octree_store.octree import LinearOctree
+
+
+def _scipy_labels(n_nodes, pairs):
+    graph = coo_matrix((np.ones(len(pairs)), (pairs[:, 0], pairs[:, 1])),
+                       shape=(n_nodes, n_nodes))
+    return connected_components(graph, directed=False)[1]
+
+
+def _assert_same_partition(labels, expected):
+    """Equal up to renaming, both given as one label per node."""
+    assert labels.shape == expected.shape
+    n_joint = len(np.unique(np.stack([labels, expected]), axis=1).T)
+    assert len(np.unique(labels)) == len(np.unique(expected)) == n_joint
+
+
+def _assert_numbered_by_first_appearance(labels):
+    inside = labels[labels >= 0]
+    values, first = np.unique(inside, return_index=True)
+    np.testing.assert_array_equal(values, np.arange(len(values)))
+    assert np.all(np.diff(first) > 0)
+
+
+def _random_graph(rng, n_nodes, n_edges):
+    return rng.integers(0, n_nodes, size=(n_edges, 2))
+
+
+@pytest.mark.parametrize("n_nodes, n_edges", [
+    (1, 0), (1, 3), (50, 20), (1000, 600), (1000, 1500), (5000, 20000)])
+def test_union_find_agrees_with_scipy(n_nodes, n_edges):
+    rng = np.random.default_rng(n_nodes + n_edges)
+    pairs = _random_graph(rng, n_nodes, n_edges)
+    labels = union_find_components(n_nodes, pairs)
+    assert labels.dtype == np.int64
+    _assert_same_partition(labels, _scipy_labels(n_nodes, pairs))
+    _assert_numbered_by_first_appearance(labels)
+
+
+def test_union_find_joins_a_long_shuffled_path():
+    rng = np.random.default_rng(8)
+    order = rng.permutation(20000)
+    pairs = np.stack([order[:-1], order[1:]], axis=1)
+    np.testing.assert_array_equal(
+        union_find_components(20000, pairs[rng.permutation(len(pairs))]), 0)
+    descending = np.stack([np.arange(19999, 0, -1),
+                           np.arange(19998, -1, -1)], axis=1)
+    np.testing.assert_array_equal(union_find_components(20000, descending), 0)
+
+
+def test_union_find_without_edges():
+    assert union_find_components(0, []).shape == (0,)
+    np.testing.assert_array_equal(union_find_components(4, []), np.arange(4))
+
+
+@pytest.mark.parametrize("n_nodes, pairs", [
+    (-1, []), (2.0, []), (3, [[0, 1, 2]]), (3, [[0, 3]]), (3, [[-1, 0]]),
+    (3, [[0.0, 1.0]])])
+def test_union_find_rejects_bad_graphs(n_nodes, pairs):
+    with pytest.raises(ValueError):
+        union_find_components(n_nodes, pairs)
+
+
+@pytest.mark.parametrize("value_columns", [None, 0, 2])
+def test_label_components_keeps_edges_inside_mask_with_equal_values(
+        value_columns):
+    rng = np.random.default_rng(9)
+    n_nodes = 3000
+    pairs = _random_graph(rng, n_nodes, 4000)
+    mask = rng.random(n_nodes) < 0.7
+    values = None
+    if value_columns is not None:
+        shape = (n_nodes,) if value_columns == 0 else (n_nodes, value_columns)
+        values = rng.integers(0, 2, size=shape)
+    labels = label_components(n_nodes, pairs, mask=mask, values=values)
+
+    kept = [(a, b) for a, b in pairs if mask[a] and mask[b]
+            and (values is None or np.array_equal(values[a], values[b]))]
+    kept = np.array(kept).reshape(-1, 2)
+    selected = np.flatnonzero(mask)
+    renamed = np.full(n_nodes, -1)
+    renamed[selected] = np.arange(len(selected))
+    expected = _scipy_labels(len(selected), renamed[kept])
+    np.testing.assert_array_equal(labels[~mask], -1)
+    _assert_same_partition(labels[mask], expected)
+    _assert_numbered_by_first_appearance(labels)
+
+
+def test_label_components_rejects_bad_mask_and_values():
+    pairs = [[0, 1]]
+    with pytest.raises(ValueError):
+        label_components(3, pairs, mask=[1, 0, 1])
+    with pytest.raises(ValueError):
+        label_components(3, pairs, mask=np.ones(2, dtype=bool))
+    with pytest.raises(ValueError):
+        label_components(3, pairs, values=np.zeros(2))
+    with pytest.raises(ValueError):
+        label_components(3, pairs, values=np.zeros((3, 1, 1)))
+
+
+def test_component_sizes_sum_weights_per_label():
+    rng = np.random.default_rng(10)
+    labels = rng.integers(-1, 6, size=200)
+    labels[labels == 3] = 4
+    weights = rng.random(200)
+    expected_counts, expected_weights = [0] * 6, [0.0] * 6
+    for label, weight in zip(labels, weights):
+        if label >= 0:
+            expected_counts[label] += 1
+            expected_weights[label] += weight
+    np.testing.assert_array_equal(component_sizes(labels), expected_counts)
+    np.testing.assert_allclose(component_sizes(labels, weights),
+                               expected_weights)
+    assert component_sizes(np.full(3, -1)).shape == (0,)
+    with pytest.raises(ValueError):
+        component_sizes(labels, weights[:-1])
+    with pytest.raises(ValueError):
+        component_sizes(labels.astype(float))
+
+
+def _indicator(depth):
+    """Dense test region on the finest grid, periodic along axis 2.
+
+    A ball centred on the periodic seam, which the unwrapped grid sees as two
+    blobs; a box split in two by a one-cell wall; and a tube running round
+    the whole period.
+    """
+    n = 2 ** depth
+    index = np.indices((n, n, n))
+    unit = (index + 0.5) / n
+    dz = np.abs(unit[2])
+    dz = np.minimum(dz, 1.0 - dz)
+    ball = (unit[0] - 0.3) ** 2 + (unit[1] - 0.5) ** 2 + dz ** 2 < 0.2 ** 2
+    walled = ((index[0] >= 18) & (index[0] <= 29) & (index[0] != 23)
+              & (index[1] >= 4) & (index[1] <= 27)
+              & (index[2] >= 10) & (index[2] <= 21))
+    tube = ((index[0] >= 2) & (index[0] <= 4)
+            & (index[1] >= 28) & (index[1] <= 30))
+    return ball | walled | tube
+
+
+def _periodic_grid_labels(indicator):
+    """ndimage labels, 0 outside, merged across the seam of axis 2."""
+    labels, n_labels = ndimage.label(indicator)
+    bottom, top = labels[:, :, 0].ravel(), labels[:, :, -1].ravel()
+    across = (bottom > 0) & (top > 0)
+    seam_pairs = np.stack([bottom[across], top[across]], axis=1)
+    merged = _scipy_labels(n_labels + 1, seam_pairs)
+    return np.where(labels > 0, merged[labels] + 1, 0)
+
+
+def _inside_counts(indicator, tree):
+    """Number of inside finest cells within each leaf."""
+    counts = np.zeros(tree.n_leaves, dtype=np.int64)
+    for level in range(tree.max_depth + 1):
+        n, block = 2 ** level, 2 ** (tree.max_depth - level)
+        per_cell = indicator.reshape(n, block, n, block, n, block).sum(
+            axis=(1, 3, 5))
+        at_level = tree.levels == level
+        counts[at_level] = per_cell[tuple(tree.coords[at_level].T)]
+    return counts
+
+
+def _adaptive_tree_of(indicator, lower, upper, depth):
+    """Tree refined wherever a leaf holds both inside and outside cells, and
+    which of its leaves are inside."""
+    tree = LinearOctree.uniform(lower, upper, 0, periodic=(False, False, True),
+                                max_depth=depth)
+    while True:
+        counts = _inside_counts(indicator, tree)
+        capacity = 8 ** (depth - tree.levels.astype(np.int64))
+        mixed = (counts > 0) & (counts < capacity)
+        if not mixed.any():
+            return tree, counts == capacity
+        tree, _ = tree.refine(mixed)
+
+
+def test_octree_components_match_dense_grid_labelling():
+    rng = np.random.default_rng(11)
+    depth = 5
+    lower, upper = np.array([-1.0, -1.0, -np.pi]), np.array([1.0, 1.0, np.pi])
+    indicator = _indicator(depth)
+    expected = _periodic_grid_labels(indicator)
+    assert ndimage.label(indicator)[1] == 5
+    assert len(np.unique(expected[expected > 0])) == 4
+
+    tree, inside = _adaptive_tree_of(indicator, lower, upper, depth)
+    assert tree.check_tiling() and tree.n_leaves < 8 ** depth / 2
+    pairs, _, _ = tree.face_adjacency()
+    labels = label_components(tree.n_leaves, pairs, mask=inside)
+    assert labels.max() + 1 == 4
+
+    # Every finest cell centre, plus random points inside random cells.
+    n = 2 ** depth
+    centres = np.indices((n, n, n)).reshape(3, -1).T
+    random_cells = rng.integers(0, n, size=(5000, 3))
+    cells = np.concatenate([centres, random_cells])
+    offsets = np.concatenate([np.full((len(centres), 3), 0.5),
+                              rng.uniform(0.01, 0.99, (5000, 3))])
+    points = lower + (upper - lower) * (cells + offsets) / n
+    found = labels[tree.locate(points)]
+    oracle = expected[tuple(cells.T)]
+    np.testing.assert_array_equal(found == -1, oracle == 0)
+    _assert_same_partition(found[oracle > 0], oracle[oracle > 0])
+
+    cell_counts = np.bincount(expected.ravel())[1:]
+    cell_volume = np.prod(upper - lower) / n ** 3
+    np.testing.assert_allclose(
+        np.sort(component_sizes(labels, tree.volumes())),
+        np.sort(cell_counts[cell_counts > 0]) * cell_volume)

@@ -1,0 +1,159 @@
+"""The analysis store: exact round trips, corruption detection, both databases."""
+from __future__ import annotations
+
+import contextlib
+import time
+import uuid
+
+import numpy as np
+import pytest
+import sqlalchemy as sa
+
+from kinematics import WENGER_CHABLAT
+from octree_store.analysis import build_analysis
+from octree_store.store import AnalysisStore, CorruptAnalysisError, analyses
+
+POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+
+
+@pytest.fixture(scope="session")
+def seed_analysis():
+    return build_analysis(WENGER_CHABLAT, depth=5)
+
+
+@contextlib.contextmanager
+def _postgres_schema():
+    """A PostgreSQL URL whose connections see only a fresh schema."""
+    admin = sa.create_engine(POSTGRES)
+    schema = f"store_{uuid.uuid4().hex[:12]}"
+    try:
+        with admin.begin() as connection:
+            connection.exec_driver_sql(f"CREATE SCHEMA {schema}")
+    except sa.exc.OperationalError as error:
+        admin.dispose()
+        pytest.skip(f"PostgreSQL unreachable: {error}")
+    try:
+        yield f"{POSTGRES}?options=-csearch_path%3D{schema}"
+    finally:
+        with admin.begin() as connection:
+            connection.exec_driver_sql(f"DROP SCHEMA {schema} CASCADE")
+        admin.dispose()
+
+
+@pytest.fixture(params=["sqlite", "postgresql"])
+def store(request, tmp_path):
+    if request.param == "sqlite":
+        store = AnalysisStore(f"sqlite:///{tmp_path / 'store.db'}")
+        yield store
+        store.engine.dispose()
+    else:
+        with _postgres_schema() as url:
+            store = AnalysisStore(url)
+            yield store
+            store.engine.dispose()
+
+
+def _assert_same_arrays(expected, actual):
+    assert set(expected) == set(actual)
+    for name, array in expected.items():
+        array = np.asarray(array)
+        assert actual[name].dtype == array.dtype, name
+        assert actual[name].shape == array.shape, name
+        assert actual[name].tobytes() == array.tobytes(), name
+
+
+def test_round_trip_is_bit_exact(store, seed_analysis):
+    key = store.save(seed_analysis, name="seed")
+    assert key == seed_analysis.key
+    assert store.exists(key)
+    started = time.perf_counter()
+    loaded = store.load(key)
+    print(f"\nreload of a depth-5 analysis ({store.engine.dialect.name}): "
+          f"{(time.perf_counter() - started) * 1e3:.1f} ms, {store.info(key).size_bytes} bytes")
+    _assert_same_arrays(seed_analysis.to_arrays(), loaded.to_arrays())
+    assert loaded.summary == seed_analysis.summary
+    assert loaded.depth == seed_analysis.depth
+    assert loaded.geometry == seed_analysis.geometry
+    # The loaded analysis answers queries exactly like the built one.
+    poses = np.array([[10.0, 12.0, 0.5], [5.0, 15.0, -2.0], [100.0, 0.0, 0.0]])
+    assert loaded.classify(poses) == seed_analysis.classify(poses)
+
+
+def test_info_list_and_missing(store, seed_analysis):
+    assert store.load("0" * 64) is None
+    assert not store.exists("0" * 64)
+    assert store.list() == []
+    store.save(seed_analysis, name="seed")
+    (info,) = store.list()
+    assert info.key == seed_analysis.key and info.name == "seed" and info.depth == 5
+    assert info.summary == seed_analysis.summary
+    assert info.size_bytes > 0 and len(info.checksum) == 64
+    assert store.summaries([info.key, "x"]) == {info.key: seed_analysis.summary}
+    # Saving again replaces the row (keeping its name) instead of failing.
+    store.save(seed_analysis)
+    assert [i.name for i in store.list()] == ["seed"]
+
+
+def _tamper(store, key, **values):
+    with store.engine.begin() as connection:
+        connection.execute(analyses.update().where(analyses.c.key == key).values(**values))
+
+
+def _blob(store, key) -> bytes:
+    with store.engine.connect() as connection:
+        return connection.execute(sa.select(analyses.c.blob).where(analyses.c.key == key)).scalar_one()
+
+
+def test_flipped_byte_fails_the_checksum(store, seed_analysis):
+    key = store.save(seed_analysis)
+    blob = bytearray(_blob(store, key))
+    blob[len(blob) // 2] ^= 0xFF
+    _tamper(store, key, blob=bytes(blob))
+    with pytest.raises(CorruptAnalysisError, match="checksum"):
+        store.load(key)
+    # The row was deleted, so the next load is a plain miss: rebuild.
+    assert not store.exists(key)
+    assert store.load(key) is None
+
+
+def test_undecodable_blob_with_valid_checksum(store, seed_analysis):
+    import hashlib
+
+    key = store.save(seed_analysis)
+    garbage = b"not an npz archive at all"
+    _tamper(store, key, blob=garbage, checksum=hashlib.sha256(garbage).hexdigest())
+    with pytest.raises(CorruptAnalysisError, match="undecodable"):
+        store.load(key)
+    assert not store.exists(key)
+
+
+def test_pickled_arrays_are_refused(store, seed_analysis):
+    """An object array in a blob (which would need pickle) is corruption, never code."""
+    import hashlib
+    import io
+
+    key = store.save(seed_analysis)
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, payload=np.array([{"x": 1}], dtype=object))
+    blob = buffer.getvalue()
+    _tamper(store, key, blob=blob, checksum=hashlib.sha256(blob).hexdigest())
+    with pytest.raises(CorruptAnalysisError):
+        store.load(key)
+
+
+def test_metadata_must_match_the_key(store, seed_analysis):
+    key = store.save(seed_analysis)
+    _tamper(store, key, depth=6)
+    with pytest.raises(CorruptAnalysisError, match="key"):
+        store.load(key)
+
+
+def test_object_arrays_are_not_saved(store, seed_analysis):
+    class Bad:
+        geometry, depth, summary, key = seed_analysis.geometry, 5, {}, seed_analysis.key
+
+        def to_arrays(self):
+            return {"x": np.array([object()])}
+
+    with pytest.raises(TypeError, match="numeric"):
+        store.save(Bad())

@@ -1,0 +1,128 @@
+"""Fixtures of the service tests: databases, settings, apps and a real server."""
+from __future__ import annotations
+
+import socket
+import threading
+import time
+import uuid
+
+import pytest
+import sqlalchemy as sa
+import uvicorn
+
+from kinematics import WENGER_CHABLAT
+from octree_store.analysis import build_analysis
+from service.settings import Settings
+
+POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+SEED_DEPTH = 5  # the tests' default depth: a real build in seconds
+
+
+@pytest.fixture(scope="session")
+def seed_analysis():
+    """The real analysis of the seed example at the tests' depth."""
+    return build_analysis(WENGER_CHABLAT, depth=SEED_DEPTH)
+
+
+@pytest.fixture(scope="session")
+def postgres_admin():
+    engine = sa.create_engine(POSTGRES)
+    try:
+        with engine.connect():
+            pass
+    except sa.exc.OperationalError as error:
+        engine.dispose()
+        pytest.skip(f"PostgreSQL unreachable at {POSTGRES}: {error}")
+    yield engine
+    engine.dispose()
+
+
+@pytest.fixture
+def postgres_url(postgres_admin):
+    """A URL on a fresh PostgreSQL schema (via search_path), dropped afterwards.
+
+    The schema travels in the URL, so worker subprocesses see it too.
+    """
+    schema = f"svc_{uuid.uuid4().hex[:12]}"
+    with postgres_admin.begin() as connection:
+        connection.exec_driver_sql(f"CREATE SCHEMA {schema}")
+    # application_name tags every connection of the test, subprocesses included.
+    yield f"{POSTGRES}?options=-csearch_path%3D{schema}&application_name={schema}"
+    with postgres_admin.begin() as connection:
+        # Workers of a failed test may still hold connections: end them first.
+        connection.exec_driver_sql(
+            f"SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE application_name = '{schema}'")
+        connection.exec_driver_sql(f"DROP SCHEMA {schema} CASCADE")
+
+
+@pytest.fixture
+def sqlite_url(tmp_path):
+    return f"sqlite:///{tmp_path / 'service.db'}"
+
+
+@pytest.fixture(params=["sqlite", "postgres"])
+def database_url(request):
+    """Each database the service supports, for real."""
+    return request.getfixturevalue(f"{request.param}_url")
+
+
+def _make_settings(url: str, **overrides) -> Settings:
+    values = dict(database_url=url, default_depth=SEED_DEPTH, lease_seconds=2.0, heartbeat_seconds=0.2,
+                  poll_seconds=0.05, max_poses=1000)
+    values.update(overrides)
+    return Settings(**values)
+
+
+@pytest.fixture
+def make_settings():
+    """``make_settings(url, **overrides)``: settings with the small depth and short leases."""
+    return _make_settings
+
+
+def free_port() -> int:
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+class LiveServer:
+    """uvicorn serving an app on a free loopback port, in a thread."""
+
+    def __init__(self, app):
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.server = uvicorn.Server(uvicorn.Config(app, host="127.0.0.1", port=self.port,
+                                                    log_level="warning", lifespan="on"))
+        self.thread = threading.Thread(target=self.server.run, daemon=True)
+
+    def __enter__(self):
+        self.thread.start()
+        deadline = time.monotonic() + 20
+        while not self.server.started:
+            if time.monotonic() > deadline or not self.thread.is_alive():
+                raise RuntimeError("uvicorn did not start")
+            time.sleep(0.02)
+        return self
+
+    def __exit__(self, *exc):
+        self.server.should_exit = True
+        self.thread.join(10)
+
+
+@pytest.fixture
+def serve():
+    """``with serve(app) as server:`` runs a real uvicorn server (``server.url``)."""
+    return LiveServer
+
+
+@pytest.fixture
+def live_server(sqlite_url, seed_analysis):
+    """A real uvicorn server whose seed analysis is already stored."""
+    from octree_store.store import AnalysisStore
+    from service.app import create_app
+
+    store = AnalysisStore(sqlite_url)
+    store.save(seed_analysis)
+    store.engine.dispose()
+    with LiveServer(create_app(_make_settings(sqlite_url))) as server:
+        yield server

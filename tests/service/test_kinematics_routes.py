@@ -1,0 +1,144 @@
+"""POST /v1/kinematics/inverse and /forward: results and errors."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics
+from service import operations
+from service.app import create_app
+from service.errors import InvalidRequest
+from service.schemas import SEED_GEOMETRY, ForwardRequest
+
+SEED_POINTS = WENGER_CHABLAT.to_dict()  # the same geometry with platform points
+
+
+@pytest.fixture
+def api(sqlite_url, make_settings):
+    with TestClient(create_app(make_settings(sqlite_url, max_poses=50))) as client:
+        yield client
+
+
+def test_inverse_matches_kinematics(api):
+    poses = np.array([[10.0, 12.0, 0.5], [1.0, 2.0, 3.0], [8.0, 20.0, -2.5]])
+    response = api.post("/v1/kinematics/inverse", json={"geometry": SEED_GEOMETRY, "poses": poses.tolist()})
+    assert response.status_code == 200
+    results = response.json()["results"]
+    joints = inverse_kinematics(WENGER_CHABLAT, poses)
+    assert np.allclose([r["joints"] for r in results], joints, rtol=0, atol=1e-12)
+    assert np.allclose([r["det_a"] for r in results], det_a(WENGER_CHABLAT, poses))
+    assert [r["within_limits"] for r in results] == [True, False, True]
+
+
+def test_platform_points_and_sides_agree(api):
+    body = {"poses": [[10.0, 12.0, 0.5]]}
+    by_sides = api.post("/v1/kinematics/inverse", json={**body, "geometry": SEED_GEOMETRY}).json()
+    by_points = api.post("/v1/kinematics/inverse", json={**body, "geometry": SEED_POINTS}).json()
+    assert by_sides == by_points
+
+
+def test_forward_returns_every_assembly_mode(api):
+    joints = [[20.0, 22.0, 18.0], [12.0, 12.0, 12.0], [1.0, 1.0, 1.0]]
+    response = api.post("/v1/kinematics/forward", json={"geometry": SEED_GEOMETRY, "joints": joints})
+    assert response.status_code == 200
+    results = response.json()["results"]
+    expected = forward_kinematics(WENGER_CHABLAT, np.array(joints))
+    assert [len(r["solutions"]) for r in results] == expected.count.tolist() == [2, 6, 0]
+    # Each solution really has the requested leg lengths.
+    for vector, result in zip(joints, results):
+        for solution in result["solutions"]:
+            assert np.allclose(inverse_kinematics(WENGER_CHABLAT, [solution["pose"]])[0], vector, atol=1e-8)
+            assert -np.pi <= solution["pose"][2] < np.pi
+
+
+def _error_locs(response):
+    return [tuple(error["loc"]) for error in response.json()["detail"]]
+
+
+@pytest.mark.parametrize("change, loc, text", [
+    ({"base": [[0, 0], [1, 1], [2, 2]]}, ("body", "geometry", "base"), "collinear"),
+    ({"rho_min": 40}, ("body", "geometry", "rho_min"), "smaller than rho_max"),
+    ({"rho_min": -1}, ("body", "geometry", "rho_min", 0), "greater than 0"),
+    ({"platform_sides": [1, 1, 5]}, ("body", "geometry", "platform_sides"), "triangle"),
+    ({"platform": [[0, 0], [1, 0], [0, 1]]}, ("body", "geometry", "platform"), "exactly one"),
+    ({"platform_sides": None}, ("body", "geometry", "platform"), "exactly one"),
+    ({"base": [[0, 0], [1, 0]]}, ("body", "geometry", "base", 2), "required"),
+    ({"base": [[0, 0], [1e300, 0], [0, 1]]}, ("body", "geometry", "base", 1, 0), "less than or equal"),
+    ({"colour": "red"}, ("body", "geometry", "colour"), "not permitted"),
+])
+def test_invalid_geometry_names_the_field(api, change, loc, text):
+    geometry = {**SEED_GEOMETRY, **change}
+    response = api.post("/v1/kinematics/inverse", json={"geometry": geometry, "poses": [[1, 2, 3]]})
+    assert response.status_code == 422
+    assert loc in _error_locs(response)
+    assert any(text in error["msg"] for error in response.json()["detail"])
+
+
+@pytest.mark.parametrize("path, body, loc", [
+    ("inverse", {"poses": [[1, 2]]}, ("body", "poses", 0, 2)),
+    ("inverse", {"poses": []}, ("body", "poses")),
+    ("forward", {"joints": [[1, 2, -3]]}, ("body", "joints", 0, 2)),
+    ("forward", {"joints": [[1, 2, 3], ["a", 2, 3]]}, ("body", "joints", 1, 0)),
+])
+def test_invalid_vectors_name_the_field(api, path, body, loc):
+    response = api.post(f"/v1/kinematics/{path}", json={"geometry": SEED_GEOMETRY, **body})
+    assert response.status_code == 422
+    assert loc in _error_locs(response)
+
+
+def test_non_finite_numbers_are_422_not_500(api):
+    # Python's JSON parser accepts NaN and Infinity; they must not get through
+    # (nor be echoed back, since a JSON answer cannot carry them).
+    body = '{"geometry": %s, "joints": [[NaN, 1, Infinity]]}' % str(SEED_POINTS).replace("'", '"')
+    response = api.post("/v1/kinematics/forward", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 422
+    assert {("body", "joints", 0, 0), ("body", "joints", 0, 2)} <= set(_error_locs(response))
+
+
+def test_malformed_json_is_422(api):
+    response = api.post("/v1/kinematics/inverse", content="{", headers={"content-type": "application/json"})
+    assert response.status_code == 422
+
+
+def test_too_many_poses_is_413(api):
+    poses = [[10.0, 12.0, 0.5]] * 51
+    response = api.post("/v1/kinematics/inverse", json={"geometry": SEED_GEOMETRY, "poses": poses})
+    assert response.status_code == 413
+    assert _error_locs(response) == [("body", "poses")]
+    response = api.post("/v1/kinematics/forward", json={"geometry": SEED_GEOMETRY, "joints": poses})
+    assert response.status_code == 413
+
+
+def test_architecture_singularity_is_422(monkeypatch):
+    """The mapping of kinematics' ArchitectureSingularityError (a ValueError) to 422."""
+    from kinematics import ArchitectureSingularityError
+
+    def continuum(geometry, joints):
+        raise ArchitectureSingularityError("architecture singularity: joint vector(s) [0] have a continuum")
+
+    monkeypatch.setattr(operations, "forward_kinematics", continuum)
+    request = ForwardRequest(geometry=SEED_GEOMETRY, joints=[[20, 22, 18]])
+    with pytest.raises(InvalidRequest) as caught:
+        operations.forward(request, max_poses=10)
+    assert caught.value.status_code == 422
+    assert caught.value.errors[0]["loc"] == ["body", "joints"]
+    assert caught.value.errors[0]["type"] == "architecture_singularity"
+
+
+def test_openapi_operation_ids_and_tags(api):
+    spec = api.get("/openapi.json").json()
+    operations_by_id = {op["operationId"]: (method, path, op["tags"])
+                        for path, item in spec["paths"].items() for method, op in item.items()}
+    assert operations_by_id == {
+        "inverse_kinematics": ("post", "/v1/kinematics/inverse", ["kinematics"]),
+        "forward_kinematics": ("post", "/v1/kinematics/forward", ["kinematics"]),
+        "create_manipulator": ("post", "/v1/manipulators", ["manipulators"]),
+        "list_manipulators": ("get", "/v1/manipulators", ["manipulators"]),
+        "get_manipulator": ("get", "/v1/manipulators/{ref}", ["manipulators"]),
+        "classify_poses": ("post", "/v1/manipulators/{ref}/classify", ["manipulators"]),
+        "health": ("get", "/healthz", ["health"]),
+        "readiness": ("get", "/readyz", ["health"]),
+    }
+    assert spec["paths"]["/v1/manipulators/{ref}/classify"]["post"]["responses"].keys() >= {
+        "200", "404", "409", "413", "422"}
