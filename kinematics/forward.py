@@ -79,9 +79,15 @@ _IDENTICALLY_ZERO = 1e-11
 # Relative tolerance of the congruence test of base and platform.
 _CONGRUENT = 1e-9
 _NEWTON_ITERATIONS = 8
+_FALLBACK_ITERATIONS = 40
 # Newton's method stops on a candidate once its residual is below this
 # share of the largest leg length.
 _POLISH_TARGET = 1e-13
+# Below this normalized det A the target shrinks in proportion.
+_WELL_CONDITIONED = 1e-2
+# Below this multiple of the target, a step that does not lower the
+# residual is rounding noise.
+_NOISE_FLOOR = 1e3
 
 # The certified isolation: arcs, rounding margin (share of the natural
 # scale of E, about ten times the coefficients' rounding error), split
@@ -90,8 +96,15 @@ _CHARTS = 8
 _ROUNDING = 3e-14
 _LEVELS = 40
 _MAX_PENDING = 8
-_CHUNK = 2048
-_ROOT_ITERATIONS = 12
+_CHUNK = 4096
+# forward_kinematics works on blocks of this many joint vectors.
+_BLOCK = 32768
+# Root refinement: plain Newton iterations on every interval and their
+# convergence test, then safeguarded iterations on the rest.
+_PLAIN_ITERATIONS = 6
+_PLAIN_TOLERANCE = 1e-8
+_ROOT_ITERATIONS = 60
+_ROOT_TOLERANCE = 4e-15
 
 
 class ArchitectureSingularityError(ValueError):
@@ -267,11 +280,12 @@ def _to_complex(real):
 def _chart_tables(charts):
     """Constant tables of the charts (they do not depend on the geometry).
 
-    Returns the chart centres, ``tau = tan(h / 4)``, the maps from the real
-    coefficients of E to the monomial coefficients of each chart's ``P(t)``,
-    shape (charts, 7, 7), and to its Bernstein coefficients on
-    ``[-tau, tau]``, shape (7 * charts, 7) with row ``i * charts + j`` for
-    coefficient i of chart j.
+    Returns the chart centres, ``tau = tan(h / 4)``, the map from the real
+    coefficients of E to the Bernstein coefficients of each chart's ``P(t)``
+    on ``[-tau, tau]``, shape (7 * charts, 7) with row ``i * charts + j``
+    for coefficient i of chart j, and the map from the Bernstein
+    coefficients on any interval to the monomial ones in the centred
+    variable ``u`` in ``[-1, 1]``, shape (7, 7).
     """
     poly = np.polynomial.polynomial
     h = 2 * np.pi / charts
@@ -294,19 +308,23 @@ def _chart_tables(charts):
         shift[i, : len(row)] = row
     bernstein = np.array([[comb(k, i) / comb(6, i) if i <= k else 0.0 for k in range(7)]
                           for i in range(7)])
-    monomial = np.zeros((charts, 7, 7))
+    to_bernstein = np.zeros((charts, 7, 7))
     for j, centre in enumerate(centres):
         rotation = np.eye(7)  # coefficients of E(centre + theta)
         for k in (1, 2, 3):
             c, s = np.cos(k * centre), np.sin(k * centre)
             rotation[2 * k - 1, 2 * k - 1] = rotation[2 * k, 2 * k] = c
             rotation[2 * k, 2 * k - 1], rotation[2 * k - 1, 2 * k] = s, -s
-        monomial[j] = rotation @ half_angle
-    to_bernstein = (monomial @ shift @ bernstein).transpose(2, 0, 1).reshape(7 * charts, 7)
-    return centres, tau, monomial, to_bernstein
+        to_bernstein[j] = rotation @ half_angle @ shift @ bernstein
+    # Bernstein basis comb(6, i) s^i (1 - s)^(6 - i) with s = (1 + u) / 2, in powers of u.
+    centred = np.zeros((7, 7))
+    for i in range(7):
+        basis = poly.polymul(poly.polypow([0.5, 0.5], i), poly.polypow([0.5, -0.5], 6 - i))
+        centred[:, i] = comb(6, i) * basis
+    return centres, tau, to_bernstein.transpose(2, 0, 1).reshape(7 * charts, 7), centred
 
 
-_CENTRES, _TAU, _CHART_MONOMIAL, _TO_BERNSTEIN = _chart_tables(_CHARTS)
+_CENTRES, _TAU, _TO_BERNSTEIN, _TO_CENTRED = _chart_tables(_CHARTS)
 _CENTRE_COS, _CENTRE_SIN = np.cos(_CENTRES), np.sin(_CENTRES)
 # The rounding margin grows with the size of the map to Bernstein form.
 _BERNSTEIN_GAIN = float(np.abs(_TO_BERNSTEIN).sum(axis=1).max())
@@ -341,20 +359,20 @@ def _split(b):
 def _isolate_roots(real, scale):
     """Certified one-root intervals of E, and the rows needing the fallback.
 
-    Returns ``(rows, charts, t_lo, t_hi, p_lo, p_hi)`` (``p`` is P at the
-    interval ends) and the fallback mask.
+    Returns ``(rows, charts, t_lo, t_hi, b)`` (``b`` (7, m): the Bernstein
+    coefficients of each interval) and the fallback mask.
     """
     n = len(real)
     margin = _ROUNDING * _BERNSTEIN_GAIN * scale
-    real_t = real.T
+    real_t = np.ascontiguousarray(real.T)
     found, pending = [], []
     for start in range(0, n, _CHUNK):
         stop = min(start + _CHUNK, n)
-        b = (_TO_BERNSTEIN @ real_t[:, start:stop]).reshape(7, _CHARTS, stop - start)
+        b = np.einsum("ck,kn->cn", _TO_BERNSTEIN, real_t[:, start:stop]).reshape(
+            7, _CHARTS, stop - start)
         none, one = _classify(b, margin[start:stop])
         j, r = np.nonzero(one)
-        found.append((r + start, j, np.full(len(r), -_TAU), np.full(len(r), _TAU),
-                      b[0, j, r], b[6, j, r]))
+        found.append((r + start, j, np.full(len(r), -_TAU), np.full(len(r), _TAU), b[:, j, r]))
         j, r = np.nonzero(~(none | one))
         pending.append((r + start, j, b[:, j, r]))
     rows, charts, b = (np.concatenate(x, axis=-1) for x in zip(*pending))
@@ -369,21 +387,23 @@ def _isolate_roots(real, scale):
         lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
         b = np.concatenate([left, right], axis=1)
         none, one = _classify(b, margin[rows])
-        found.append((rows[one], charts[one], lo[one], hi[one], b[0, one], b[6, one]))
+        found.append((rows[one], charts[one], lo[one], hi[one], b[:, one]))
         undecided = ~(none | one)
         # A joint vector with many undecided intervals is no longer worth
         # splitting (E nearly vanishes on a whole arc): fallback.
         crowded = np.bincount(rows[undecided], minlength=n) > _MAX_PENDING
-        fallback |= crowded
-        keep = undecided & ~crowded[rows]
+        keep = undecided
+        if crowded.any():
+            fallback |= crowded
+            keep = undecided & ~crowded[rows]
         rows, charts, lo, hi, b = rows[keep], charts[keep], lo[keep], hi[keep], b[:, keep]
     fallback[rows] = True
-    rows, charts, lo, hi, p_lo, p_hi = (np.concatenate(x) for x in zip(*found))
+    rows, charts, lo, hi, b = (np.concatenate(x, axis=-1) for x in zip(*found))
     # E is periodic: its sign changes come in pairs, at most six of them.
     count = np.bincount(rows, minlength=n)
     fallback |= (count % 2 == 1) | (count > MAX_SOLUTIONS)
     keep = ~fallback[rows]
-    return (rows[keep], charts[keep], lo[keep], hi[keep], p_lo[keep], p_hi[keep]), fallback
+    return (rows[keep], charts[keep], lo[keep], hi[keep], b[:, keep]), fallback
 
 
 def _horner(p, t):
@@ -395,43 +415,65 @@ def _horner(p, t):
     return value, slope
 
 
-def _refine(p, lo, hi, p_lo, p_hi):
-    """The root of P in each one-root interval, by safeguarded Newton's method."""
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = lo - p_lo * (hi - lo) / (p_hi - p_lo)
-    t = np.where((t > lo) & (t < hi), t, 0.5 * (lo + hi))
-    lo, hi = lo.copy(), hi.copy()
+def _refine(b):
+    """The root of P in each one-root interval, in the centred variable u.
+
+    ``b`` (7, m) holds the Bernstein coefficients of each interval; the
+    interval is ``u`` in ``[-1, 1]``.  Plain Newton's method from the zero of
+    the Bernstein control polygon first, on every interval at once; an
+    iterate that has converged inside its interval is that interval's only
+    root.  The others go on with Newton's method safeguarded by bisection.
+    """
+    p = _TO_CENTRED @ b
+    # The signs run + ... + - ... - (or the reverse): the polygon crosses zero
+    # after the run of b_0's sign.
+    positive = b > 0.0
+    cross = (positive == positive[0]).sum(axis=0) - 1
+    column = np.arange(b.shape[1])
+    left, right = b[cross, column], b[cross + 1, column]
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        start = (cross + left / (left - right)) / 3.0 - 1.0
+        start = np.where(np.abs(start) <= 1.0, start, 0.0)
+        u = start
+        for _ in range(_PLAIN_ITERATIONS):
+            value, slope = _horner(p, u)
+            newton = value / slope
+            u = u - newton
+        done = (np.abs(newton) <= _PLAIN_TOLERANCE) & (np.abs(u) <= 1.0)
+        if done.all():
+            return u
+        rest = np.nonzero(~done)[0]
+        u[rest] = _safeguarded(p[:, rest], b[0, rest], start[rest])
+    return u
+
+
+def _safeguarded(p, p_lo, u):
+    """Newton's method safeguarded by bisection on ``[-1, 1]``, unconverged intervals."""
     negative_lo = p_lo < 0.0
-    active = np.arange(len(t))
+    lo, hi = np.full(len(u), -1.0), np.full(len(u), 1.0)
+    active = np.arange(len(u))
     for _ in range(_ROOT_ITERATIONS):
         if not len(active):
             break
-        ta = t[active]
-        value, slope = _horner(p[:, active], ta)
+        ua, la, ha = u[active], lo[active], hi[active]
+        value, slope = _horner(p[:, active], ua)
         # Shrink the bracket on the side where P has the sign of P(lo).
         below = (value < 0.0) == negative_lo[active]
-        la = np.where(below, ta, lo[active])
-        ha = np.where(below, hi[active], ta)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            newton = value / slope
-        step = ta - newton
+        la = np.where(below, ua, la)
+        ha = np.where(below, ha, ua)
+        newton = value / slope
+        step = ua - newton
         inside = (step >= la) & (step <= ha)
         step = np.where(inside, step, 0.5 * (la + ha))
-        lo[active], hi[active], t[active] = la, ha, step
-        active = active[~(inside & (np.abs(newton) <= 4e-16)) & (value != 0.0)]
-    return t
+        lo[active], hi[active], u[active] = la, ha, step
+        active = active[~(inside & (np.abs(newton) <= _ROOT_TOLERANCE)) & (value != 0.0)]
+    return u
 
 
 def _fast_roots(real, scale):
     """Angles of the certified roots: rows, phi, cos phi, sin phi; fallback mask."""
-    (rows, charts, lo, hi, p_lo, p_hi), fallback = _isolate_roots(real, scale)
-    p = np.empty((7, len(rows)))
-    order = np.argsort(charts, kind="stable")
-    bounds = np.searchsorted(charts[order], np.arange(_CHARTS + 1))
-    for j in range(_CHARTS):
-        index = order[bounds[j] : bounds[j + 1]]
-        p[:, index] = _CHART_MONOMIAL[j].T @ real[rows[index]].T
-    t = _refine(p, lo, hi, p_lo, p_hi)
+    (rows, charts, lo, hi, b), fallback = _isolate_roots(real, scale)
+    t = 0.5 * (lo + hi) + 0.5 * (hi - lo) * _refine(b)
     tt = t * t
     cos_half, sin_half = (1.0 - tt) / (1.0 + tt), 2.0 * t / (1.0 + tt)
     cm, sm = _CENTRE_COS[charts], _CENTRE_SIN[charts]
@@ -474,53 +516,48 @@ def _unit_circle_roots(coefficients, scale):
 # --------------------------------------------------------------------------
 # From angles to poses: Cramer's rule, line-circle, Newton's method.
 
-def _candidate_positions(model, rho, c, s):
+def _candidate_positions(model, rho_t, c, s):
     """Positions ``Q = B_1 - A_1`` for candidate angles (cosine c, sine s).
 
-    Returns the positions, possibly more rows than the input (two candidates
-    from a line-circle intersection where the two lines are nearly
-    parallel), and the input row each comes from (None when they are the
-    input rows, one to one).
+    ``rho_t`` (3, m) holds the leg lengths.  Returns the positions (2, k),
+    possibly more than the input (two candidates from a line-circle
+    intersection where the two lines are nearly parallel), and the input
+    column each comes from (None when they are the input, one to one).
     """
     ux, uy = model.u[:, 0, None], model.u[:, 1, None]
-    # Rows m_i = 2 v_i with v_i = R u_i - a_i; right-hand sides r_i.
+    # The rows are 2 (R u_i - a_i) = 2 (vx_i, vy_i); the right-hand sides r_i.
     vx = c * ux - s * uy - model.a[:, 0, None]
     vy = s * ux + c * uy - model.a[:, 1, None]
-    sq = rho.T**2
-    r = sq[1:] - sq[0] - (vx * vx + vy * vy)
-    mx, my = 2.0 * vx, 2.0 * vy
-    det = mx[0] * my[1] - my[0] * mx[1]
-    norms = np.sqrt(mx * mx + my * my)
-    conditioning = np.abs(det) / np.maximum(norms[0] * norms[1], 1e-300)
-    well_posed = conditioning > _CRAMER_TOLERANCE
-    if well_posed.all():
-        return np.column_stack([(r[0] * my[1] - my[0] * r[1]) / det,
-                                (mx[0] * r[1] - r[0] * mx[1]) / det]), None
-    safe_det = np.where(well_posed, det, 1.0)
-    qx = (r[0] * my[1] - my[0] * r[1]) / safe_det
-    qy = (mx[0] * r[1] - r[0] * mx[1]) / safe_det
-    index = np.nonzero(well_posed)[0]
-    positions = [np.column_stack([qx[index], qy[index]])]
+    sq = rho_t * rho_t
+    r = 0.5 * (sq[1:] - sq[0] - (vx * vx + vy * vy))  # halved, as the rows
+    det = vx[0] * vy[1] - vy[0] * vx[1]
+    norm2 = vx * vx + vy * vy
+    # The sine of the angle between the two lines, squared.
+    conditioning = det * det / np.maximum(norm2[0] * norm2[1], 1e-300)
+    ill = np.nonzero(conditioning <= _LINE_CIRCLE**2)[0]
+    if not len(ill):
+        return np.stack([(r[0] * vy[1] - vy[0] * r[1]) / det,
+                         (vx[0] * r[1] - r[0] * vx[1]) / det]), None
+    index = np.nonzero(conditioning > _CRAMER_TOLERANCE**2)[0]
+    positions = [np.stack([(r[0] * vy[1] - vy[0] * r[1])[index] / det[index],
+                           (vx[0] * r[1] - r[0] * vx[1])[index] / det[index]])]
     source = [index]
 
     # Near the angles where D(phi) = 0 the two lines are (nearly) parallel:
     # intersect the better conditioned one with the leg-1 circle |Q| = rho_1
     # and keep both points.
-    ill = np.nonzero(conditioning <= _LINE_CIRCLE)[0]
-    if len(ill):
-        which = np.argmax(norms[:, ill], axis=0)
-        length = norms[which, ill]
-        usable = length > _CRAMER_TOLERANCE * max(float(np.abs(model.base).max()), 1.0)
-        ill, which, length = ill[usable], which[usable], length[usable]
-        unit = np.column_stack([mx[which, ill], my[which, ill]]) / length[:, None]
-        offset = r[which, ill] / length
-        foot = offset[:, None] * unit
-        half = np.sqrt(np.clip(rho[ill, 0] ** 2 - offset**2, 0.0, None))
-        tangent = np.column_stack([-unit[:, 1], unit[:, 0]])
-        for sign in (1.0, -1.0):
-            positions.append(foot + sign * half[:, None] * tangent)
-            source.append(ill)
-    return np.concatenate(positions), np.concatenate(source)
+    which = np.argmax(norm2[:, ill], axis=0)
+    length = np.sqrt(norm2[which, ill])
+    usable = length > _CRAMER_TOLERANCE * max(float(np.abs(model.base).max()), 1.0)
+    ill, which, length = ill[usable], which[usable], length[usable]
+    unit_x, unit_y = vx[which, ill] / length, vy[which, ill] / length
+    offset = r[which, ill] / length
+    half = np.sqrt(np.clip(sq[0, ill] - offset**2, 0.0, None))
+    for sign in (1.0, -1.0):
+        positions.append(np.stack([offset * unit_x - sign * half * unit_y,
+                                   offset * unit_y + sign * half * unit_x]))
+        source.append(ill)
+    return np.concatenate(positions, axis=1), np.concatenate(source)
 
 
 def _legs(model, x, y, c, s):
@@ -530,75 +567,86 @@ def _legs(model, x, y, c, s):
     return x + arm_x - model.base[:, 0, None], y + arm_y - model.base[:, 1, None], arm_x, arm_y
 
 
-def _newton(model, state, rho, iterations, target):
-    """Newton's method on ``|d_i|^2 = rho_i^2``, only on unconverged rows.
+def _newton(model, state, rho_t, iterations, target):
+    """Newton's method on ``|d_i|^2 = rho_i^2``, only on unconverged columns.
 
-    ``state`` (k, 5) holds ``[x, y, phi, cos phi, sin phi]`` and is updated
-    in place (phi not wrapped); returns the largest leg-length error (k,).
+    ``state`` (5, k) holds ``[x, y, phi, cos phi, sin phi]`` and is updated
+    in place (phi not wrapped); ``rho_t`` (3, k) the leg lengths.  Returns
+    the largest leg-length error (k,), ``det A`` (k,), both at the returned
+    poses, and whether each met its target (k,).
     """
-    residual = np.full(len(state), np.inf)
-    active = np.arange(len(state))
-    rho_t = rho.T
+    residual, det_a = np.empty(state.shape[1]), np.empty(state.shape[1])
+    converged = np.zeros(state.shape[1], dtype=bool)
+    active = None  # every column, without gathering
     for iteration in range(iterations + 1):
-        if not len(active):
-            break
-        x, y, phi, c, s = state[active].T
+        x, y, phi, c, s = state if active is None else state[:, active]
+        ra = rho_t if active is None else rho_t[:, active]
         dx, dy, arm_x, arm_y = _legs(model, x, y, c, s)
-        ra = rho_t[:, active]
         norm2 = dx * dx + dy * dy
-        residual[active] = np.abs(np.sqrt(norm2) - ra).max(axis=0)
-        stepping = residual[active] > target[active]
-        if iteration == iterations or not stepping.any():
-            break
-        if not stepping.all():
-            active = active[stepping]
-            x, y, phi, c, s = x[stepping], y[stepping], phi[stepping], c[stepping], s[stepping]
-            dx, dy, arm_x, arm_y, ra, norm2 = (
-                v[:, stepping] for v in (dx, dy, arm_x, arm_y, ra, norm2))
-        # The gradient of |d_i|^2 / 2 is [d_i, R p_i x d_i]; solve by the
-        # adjugate so that a singular Jacobian (a double root) stops the step.
-        g0, g1, g2 = 0.5 * (norm2 - ra * ra)
+        res = np.abs(np.sqrt(norm2) - ra).max(axis=0)
+        # The gradient of |d_i|^2 / 2 is row i of A, [d_i, R p_i x d_i].
         a0, a1, a2 = dx
         b0, b1, b2 = dy
         c0, c1, c2 = arm_x * dy - arm_y * dx
         k00, k01, k02 = b1 * c2 - b2 * c1, a2 * c1 - a1 * c2, a1 * b2 - a2 * b1
         det = a0 * k00 + b0 * k01 + c0 * k02
+        # Near a singularity a small residual still leaves a large error in
+        # the pose (it is the residual over the smallest singular value):
+        # there the target shrinks with the normalized det A.
+        conditioning = np.minimum(np.abs(det) / (np.sqrt(norm2[0] * norm2[1] * norm2[2])
+                                                 * model.length_scale * _WELL_CONDITIONED), 1.0)
+        if active is None:
+            stepping = res > target * conditioning
+            residual[:], det_a[:], converged[:] = res, det, ~stepping
+        else:
+            stepping = res > target[active] * conditioning
+            # A step that did not lower an already small residual has reached
+            # the rounding floor: undo it and stop there.
+            worse = (res >= before) & (before <= _NOISE_FLOOR * target[active])
+            if worse.any():
+                undo = active[worse]
+                state[:, undo] = saved[:, worse]
+                res[worse], det[worse] = before[worse], saved_det[worse]
+                stepping &= ~worse
+            residual[active], det_a[active], converged[active] = res, det, ~stepping
+        if iteration == iterations or not stepping.any():
+            break
+        index = np.nonzero(stepping)[0]
+        active = index if active is None else active[index]
+        if len(index) < len(res):
+            x, y, phi, c, s, det = x[index], y[index], phi[index], c[index], s[index], det[index]
+            a0, a1, a2, b0, b1, b2, c0, c1, c2, k00, k01, k02 = (
+                v[index] for v in (a0, a1, a2, b0, b1, b2, c0, c1, c2, k00, k01, k02))
+            ra, norm2, res = ra[:, index], norm2[:, index], res[index]
+        before, saved, saved_det = res, np.stack([x, y, phi, c, s]), det
+        g0, g1, g2 = 0.5 * (norm2 - ra * ra)
+        # Solve by the adjugate so that a singular Jacobian (a double root)
+        # stops the step instead of raising.
         ok = np.abs(det) > 1e-300
         inv = np.where(ok, 1.0 / np.where(ok, det, 1.0), 0.0)
         step_x = (k00 * g0 + (b2 * c0 - b0 * c2) * g1 + (b0 * c1 - b1 * c0) * g2) * inv
         step_y = (k01 * g0 + (a0 * c2 - a2 * c0) * g1 + (a1 * c0 - a0 * c1) * g2) * inv
         step_phi = (k02 * g0 + (a2 * b0 - a0 * b2) * g1 + (a0 * b1 - a1 * b0) * g2) * inv
-        # Rotate (cos, sin) by -step_phi; a short series is exact to rounding
-        # for small steps.
+        # Rotate (cos, sin) by -step_phi; the series is exact to rounding for
+        # |step| <= 1e-2, larger steps call the trigonometric functions.
         d2 = step_phi * step_phi
         cos_step = 1.0 - d2 * (0.5 - d2 * (1.0 / 24.0 - d2 / 720.0))
         sin_step = step_phi * (1.0 - d2 * (1.0 / 6.0 - d2 * (1.0 / 120.0 - d2 / 5040.0)))
         large = np.abs(step_phi) > 1e-2
         if large.any():
             cos_step[large], sin_step[large] = np.cos(step_phi[large]), np.sin(step_phi[large])
-        state[active, 0] = x - step_x
-        state[active, 1] = y - step_y
-        state[active, 2] = phi - step_phi
-        state[active, 3] = c * cos_step + s * sin_step
-        state[active, 4] = s * cos_step - c * sin_step
-    return residual
-
-
-def _det_a(model, state):
-    """``det[B_i - A_i, A_i x B_i]`` (the reference-free form), shape (k,)."""
-    x, y, _, c, s = state.T
-    dx, dy, _, _ = _legs(model, x, y, c, s)
-    ax, ay = model.base[:, 0, None], model.base[:, 1, None]
-    moment = ax * (dy + ay) - ay * (dx + ax)
-    (a0, a1, a2), (b0, b1, b2), (c0, c1, c2) = dx, dy, moment
-    return a0 * (b1 * c2 - b2 * c1) - b0 * (a1 * c2 - a2 * c1) + c0 * (a1 * b2 - a2 * b1)
+        state[:, active] = (x - step_x, y - step_y, phi - step_phi,
+                            c * cos_step + s * sin_step, s * cos_step - c * sin_step)
+    return residual, det_a, converged
 
 
 def newton_polish(geometry: Geometry, poses, joints, iterations=_NEWTON_ITERATIONS):
     """Newton's method on the leg equations ``|B_i - A_i|^2 = rho_i^2``.
 
     A pose stops iterating once its leg-length error is below
-    ``1e-13 * max(rho)``.
+    ``1e-13 * max(rho)``, a bound that shrinks in proportion to the
+    normalized ``det A`` below 0.01 (near a singularity a small residual
+    still leaves a large error in the pose).
 
     Parameters
     ----------
@@ -622,16 +670,18 @@ def newton_polish(geometry: Geometry, poses, joints, iterations=_NEWTON_ITERATIO
     if joints.shape != poses.shape:
         raise ValueError(f"poses and joints must have the same shape, got {poses.shape} "
                          f"and {joints.shape}")
-    state = np.column_stack([poses, np.cos(poses[:, 2]), np.sin(poses[:, 2])])
+    state = np.stack([poses[:, 0], poses[:, 1], poses[:, 2],
+                      np.cos(poses[:, 2]), np.sin(poses[:, 2])])
     target = _POLISH_TARGET * np.maximum(joints.max(axis=1), 1.0)
-    residual = _newton(_model(geometry), state, joints, int(iterations), target)
-    return np.column_stack([state[:, :2], wrap_angle(state[:, 2])]), residual
+    residual, _, _ = _newton(_model(geometry), state, np.ascontiguousarray(joints.T),
+                             int(iterations), target)
+    return np.column_stack([state[0], state[1], wrap_angle(state[2])]), residual
 
 
 # --------------------------------------------------------------------------
 # Merging and the result table.
 
-def _keep_distinct(poses, rows, length_scale):
+def _keep_distinct(x, y, phi, rows, length_scale):
     """Mask of the candidates to keep: drop later duplicates of one pose.
 
     The candidates are sorted by (row, phi).  Duplicates have nearly equal
@@ -643,22 +693,24 @@ def _keep_distinct(poses, rows, length_scale):
         return keep
     radius = 1e-6 * max(length_scale, 1.0)
     phi_radius = radius / max(length_scale, 1e-300)
-    close = (rows[1:] == rows[:-1]) & (np.diff(poses[:, 2]) < phi_radius)
-    first = np.searchsorted(rows, rows, side="left")
-    last = np.searchsorted(rows, rows, side="right") - 1
-    wrap = (last > first) & (2 * np.pi - (poses[last, 2] - poses[first, 2]) < phi_radius)
-    flagged = np.zeros(int(rows.max()) + 1, dtype=bool)
-    flagged[rows[1:][close]] = True
-    flagged[rows[wrap]] = True
-    index = np.nonzero(flagged[rows])[0]
-    if not len(index):
+    new_row = np.flatnonzero(rows[1:] != rows[:-1]) + 1
+    first = np.concatenate([[0], new_row])
+    last = np.concatenate([new_row - 1, [len(rows) - 1]])
+    close = np.diff(phi) < phi_radius
+    close[new_row - 1] = False
+    wrap = (last > first) & (2 * np.pi - (phi[last] - phi[first]) < phi_radius)
+    if not (close.any() or wrap.any()):
         return keep
+    flagged = np.zeros(int(rows[-1]) + 1, dtype=bool)
+    flagged[rows[1:][close]] = True
+    flagged[rows[first[wrap]]] = True
+    index = np.nonzero(flagged[rows])[0]
     sub_rows = rows[index]
     slot = np.arange(len(index)) - np.searchsorted(sub_rows, sub_rows)
     _, group = np.unique(sub_rows, return_inverse=True)
     width = int(slot.max()) + 1
     table = np.full((group.max() + 1, width, 3), np.nan)
-    table[group, slot] = poses[index]
+    table[group, slot] = np.column_stack([x[index], y[index], phi[index]])
     delta = table[:, :, None, :] - table[:, None, :, :]
     delta[..., 2] = wrap_angle(delta[..., 2]) * length_scale
     distance = np.linalg.norm(delta, axis=-1)
@@ -669,50 +721,62 @@ def _keep_distinct(poses, rows, length_scale):
 
 
 def _table(model, n, rows, state, residual):
-    """Group the accepted solutions by joint vector, sorted by phi."""
-    order = np.lexsort((state[:, 2], rows))
-    rows, state, residual = rows[order], state[order], residual[order]
-    keep = _keep_distinct(state[:, :3], rows, model.length_scale)
+    """Group the accepted solutions by joint vector, sorted by phi.
+
+    ``state`` (4, k) holds ``[x, y, phi, det A]``.
+    """
+    order = np.argsort(state[2])
+    order = order[np.argsort(rows[order], kind="stable")]
+    rows, state, residual = rows[order], state[:, order], residual[order]
+    keep = _keep_distinct(state[0], state[1], state[2], rows, model.length_scale)
     if not keep.all():
-        rows, state, residual = rows[keep], state[keep], residual[keep]
-    slot = np.arange(len(rows)) - np.searchsorted(rows, rows)
+        rows, state, residual = rows[keep], state[:, keep], residual[keep]
+    new_row = np.flatnonzero(rows[1:] != rows[:-1]) + 1
+    first = np.concatenate([[0], new_row])
+    slot = np.arange(len(rows)) - np.repeat(first, np.diff(np.concatenate([first, [len(rows)]])))
     # Six is the proven bound; anything beyond would be numerical noise.
     fits = slot < MAX_SOLUTIONS
     if not fits.all():
-        rows, slot, state, residual = rows[fits], slot[fits], state[fits], residual[fits]
-    table = np.full((n, MAX_SOLUTIONS, 3), np.nan)
-    res = np.full((n, MAX_SOLUTIONS), np.nan)
-    dets = np.full((n, MAX_SOLUTIONS), np.nan)
-    table[rows, slot] = state[:, :3]
-    res[rows, slot] = residual
-    dets[rows, slot] = _det_a(model, state)
+        rows, slot, state, residual = rows[fits], slot[fits], state[:, fits], residual[fits]
+    flat = rows * MAX_SOLUTIONS + slot
+    table = np.full((n * MAX_SOLUTIONS, 3), np.nan)
+    res = np.full(n * MAX_SOLUTIONS, np.nan)
+    dets = np.full(n * MAX_SOLUTIONS, np.nan)
+    table[flat] = state[:3].T
+    res[flat] = residual
+    dets[flat] = state[3]
     count = np.bincount(rows, minlength=n)
-    return ForwardSolutions(poses=table, count=count, det_a=dets, residual=res)
+    return ForwardSolutions(poses=table.reshape(n, MAX_SOLUTIONS, 3), count=count,
+                            det_a=dets.reshape(n, MAX_SOLUTIONS),
+                            residual=res.reshape(n, MAX_SOLUTIONS))
 
 
 # --------------------------------------------------------------------------
 
-def _poses_from_angles(model, joints, rows, phi, c, s, tol):
+def _poses_from_angles(model, joints, rows, phi, c, s, tol, iterations=_NEWTON_ITERATIONS):
     """Candidate poses at the given angles, polished; the accepted ones.
 
-    Returns the accepted rows, states ``[x, y, phi, cos, sin]`` and
-    residuals, and the rows that had a candidate rejected.
+    Returns the accepted rows, their ``[x, y, phi, det A]`` (4, k) and
+    residuals, and the rows with an accepted candidate that did not reach
+    the polishing target.
     """
-    positions, source = _candidate_positions(model, joints[rows], c, s)
+    rho_t = np.ascontiguousarray(joints[rows].T)
+    positions, source = _candidate_positions(model, rho_t, c, s)
     if source is not None:
-        rows, phi, c, s = rows[source], phi[source], c[source], s[source]
+        rows, phi, c, s, rho_t = rows[source], phi[source], c[source], s[source], rho_t[:, source]
     p1x, p1y = model.platform[0]
-    state = np.column_stack([model.base[0, 0] + positions[:, 0] - (c * p1x - s * p1y),
-                             model.base[0, 1] + positions[:, 1] - (s * p1x + c * p1y),
-                             phi, c, s])
-    rho = joints[rows]
-    target = np.minimum(_POLISH_TARGET * np.maximum(rho.max(axis=1), 1.0), tol)
-    residual = _newton(model, state, rho, _NEWTON_ITERATIONS, target)
-    state[:, 2] = wrap_angle(state[:, 2])
+    state = np.stack([model.base[0, 0] + positions[0] - (c * p1x - s * p1y),
+                      model.base[0, 1] + positions[1] - (s * p1x + c * p1y),
+                      phi, c, s])
+    target = np.minimum(_POLISH_TARGET * np.maximum(rho_t.max(axis=0), 1.0), tol)
+    residual, dets, converged = _newton(model, state, rho_t, iterations, target)
+    state[3] = dets  # cos and sin are no longer needed: carry det A instead
+    state[2] = wrap_angle(state[2])
     good = residual <= tol
+    unconverged = np.unique(rows[good & ~converged])
     if good.all():
-        return rows, state, residual, np.zeros(0, int)
-    return rows[good], state[good], residual[good], np.unique(rows[~good])
+        return (rows, state[:4], residual), unconverged
+    return (rows[good], state[:4, good], residual[good]), unconverged
 
 
 def forward_kinematics(geometry: Geometry, joints, *, tol=None):
@@ -748,9 +812,14 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
                 "architecture singularity: the platform is congruent to the base and joint "
                 f"vector(s) {np.nonzero(equal)[0][:10].tolist()} have three equal leg lengths: "
                 "the platform can translate on a circle (a continuum of solutions)")
-    monomials = _monomials(joints)
-    real = monomials @ model.real_table
-    scale = _scale_bound(model, monomials)
+    with np.errstate(over="ignore", invalid="ignore"):
+        monomials = _monomials(joints)
+        real = monomials @ model.real_table
+        scale = _scale_bound(model, monomials)
+    if not (np.isfinite(real).all() and np.isfinite(scale).all()):
+        bad = np.nonzero(~(np.isfinite(real).all(axis=1) & np.isfinite(scale)))[0]
+        raise ValueError(f"joints {bad[:10].tolist()} are too large for the geometry: "
+                         "the forward-kinematics polynomial overflows")
     magnitude = np.maximum(np.abs(real[:, 0]),
                            0.5 * np.sqrt(real[:, 1::2] ** 2 + real[:, 2::2] ** 2).max(axis=1))
     identically_zero = magnitude <= _IDENTICALLY_ZERO * scale
@@ -760,25 +829,39 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
             f"architecture singularity: joint vector(s) {bad[:10].tolist()} have a continuum "
             "of forward-kinematics solutions")
     if not n:
-        return _table(model, 0, np.zeros(0, int), np.zeros((0, 5)), np.zeros(0))
+        return _table(model, 0, np.zeros(0, int), np.zeros((4, 0)), np.zeros(0))
+    if n <= _BLOCK:
+        return _solve(model, joints, real, scale, tol)
+    # Blocks keep the working arrays in cache.
+    parts = [_solve(model, joints[a : a + _BLOCK], real[a : a + _BLOCK], scale[a : a + _BLOCK], tol)
+             for a in range(0, n, _BLOCK)]
+    return ForwardSolutions(*(np.concatenate([getattr(p, name) for p in parts])
+                              for name in ("poses", "count", "det_a", "residual")))
 
+
+def _solve(model, joints, real, scale, tol):
+    """Forward kinematics of one block, from the coefficients of E."""
+    n = len(joints)
     # Fast path: certified isolation, then bracketed refinement.
     rows, phi, c, s, fallback = _fast_roots(real, scale)
-    rows, state, residual, rejected = _poses_from_angles(model, joints, rows, phi, c, s, tol)
-    # A certified root whose pose fails the residual check sends its joint
-    # vector to the fallback too (it should not happen: belt and braces).
-    if len(rejected):
-        fallback[rejected] = True
-        keep = ~fallback[rows]
-        rows, state, residual = rows[keep], state[keep], residual[keep]
+    roots = np.bincount(rows, minlength=n)
+    accepted, unconverged = _poses_from_angles(model, joints, rows, phi, c, s, tol)
+    result = _table(model, n, *accepted)
+    # A certified root that yields no accepted pose, or one that Newton's
+    # method left short of its target (a near double root), sends its joint
+    # vector to the fallback too.
+    fallback |= result.count < roots
+    fallback[unconverged] = True
 
     # Fallback: eigenvalues of the companion matrices.
     index = np.nonzero(fallback)[0]
     if len(index):
         sub_rows, sub_phi, sub_c, sub_s = _unit_circle_roots(_to_complex(real[index]),
                                                               scale[index])
-        more = _poses_from_angles(model, joints, index[sub_rows], sub_phi, sub_c, sub_s, tol)
-        rows = np.concatenate([rows, more[0]])
-        state = np.concatenate([state, more[1]])
-        residual = np.concatenate([residual, more[2]])
-    return _table(model, n, rows, state, residual)
+        # Near multiple roots Newton's method converges only linearly: more steps.
+        more, _ = _poses_from_angles(model, joints[index], sub_rows, sub_phi, sub_c, sub_s,
+                                     tol, _FALLBACK_ITERATIONS)
+        extra = _table(model, len(index), *more)
+        for name in ("poses", "count", "det_a", "residual"):
+            getattr(result, name)[index] = getattr(extra, name)
+    return result

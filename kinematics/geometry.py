@@ -43,7 +43,12 @@ def wrap_angle(phi):
     wrapped : array, same shape as ``phi``
     """
     phi = np.asarray(phi, dtype=float)
-    return (phi + np.pi) % (2.0 * np.pi) - np.pi
+    wrapped = (phi + np.pi) % (2.0 * np.pi) - np.pi
+    # Angles already in range stay as they are, and the rounding of the
+    # modulo must not produce +pi (just below -pi it does).
+    wrapped = np.where((phi >= -np.pi) & (phi < np.pi), phi, wrapped)
+    wrapped = np.where(wrapped >= np.pi, -np.pi, wrapped)
+    return wrapped if wrapped.ndim else wrapped[()]
 
 
 def _triangle_area(points):
@@ -97,9 +102,12 @@ def _finite_array(value, shape, name):
 
 
 def _limits(value, name):
-    array = np.asarray(value, dtype=float) if value is not None else None
-    if array is None:
+    if value is None:
         raise ValueError(f"{name} is required")
+    try:
+        array = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number or 3 numbers") from None
     if array.ndim == 0:
         array = np.full(3, float(array))
     return _finite_array(array, (3,), name)

@@ -31,6 +31,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from kinematics import Geometry, det_a, inverse_kinematics, normalized_det_a, within_limits
 from kinematics.inverse import as_poses
@@ -40,6 +41,7 @@ from .growth import aspect_counts_per_component, grow_labels, same_aspect_counts
 from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
+from .sheets import fragment_merges
 from .verify import verify_domains
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
@@ -50,6 +52,8 @@ DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
+# Nearest inside leaves searched for a point label on a boundary leaf.
+_NEIGHBOURS = 48
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -198,6 +202,8 @@ class Analysis:
         ``membership[k, j]``: basic region j belongs to uniqueness domain k.
     glue : array of int, shape (e, 2)
         Glued pairs of basic regions.
+    aspect_counts : array of int, shape (c, a)
+        FK solutions of each basic component in each aspect.
     """
 
     geometry: Geometry
@@ -209,6 +215,7 @@ class Analysis:
     regions: dict
     membership: np.ndarray
     glue: np.ndarray
+    aspect_counts: np.ndarray
 
     @property
     def key(self) -> str:
@@ -234,20 +241,90 @@ class Analysis:
         leaf = self.tree.locate(poses)
         found = inside & (leaf >= 0)
         safe = np.maximum(leaf, 0)
-
-        def pick(name):
-            return np.where(found, self.labels[name][safe], -1)
-
-        region = pick("basic_region")
+        labels = {name: np.where(found, self.labels[name][safe], -1)
+                  for name in ("component", "aspect", "basic_region")}
+        certified = found & (labels["basic_region"] >= 0)
+        # A leaf may straddle a characteristic surface the refinement did not
+        # see; the pose's own FK count in its aspect and its joint component
+        # must agree with its leaf's region, or it gets a point label.
+        index = np.nonzero(certified)[0]
+        if len(index):
+            region = labels["basic_region"][index]
+            region_aspect = self.regions["aspect"][region]
+            region_component = self.regions["basic_component"][region]
+            signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+            n = same_aspect_counts(self.geometry, self.tree, self.labels["aspect"], signs,
+                                   poses[index], region_aspect)
+            component = self.joint_space.component_of(joints[index])
+            wrong = ((n != self.aspect_counts[region_component, region_aspect])
+                     | ((component >= 0) & (component != region_component)))
+            certified[index[wrong]] = False
+            labels["basic_region"][index[wrong]] = -1
+        pending = np.nonzero(inside & ~certified)[0]
+        if len(pending):
+            for name, value in self._point_labels(poses[pending], joints[pending]).items():
+                labels[name][pending] = np.where(labels[name][pending] >= 0, labels[name][pending], value)
+        region = labels["basic_region"]
         domains = np.zeros((len(poses), len(self.membership)), bool)
         has_region = region >= 0
         domains[has_region] = self.membership[:, region[has_region]].T
         return {
             "pose": poses, "joints": joints, "in_workspace": inside,
-            "det_a": det_a(self.geometry, poses), "component": pick("component"),
-            "aspect": pick("aspect"), "basic_region": region,
-            "on_boundary": inside & ~has_region, "domains": domains,
+            "det_a": det_a(self.geometry, poses), "component": labels["component"],
+            "aspect": labels["aspect"], "basic_region": region,
+            "on_boundary": inside & ~certified, "domains": domains,
         }
+
+    def region_at(self, poses):
+        """Basic region of each pose, shape (n,): its leaf's, or a point label on boundary leaves."""
+        return self.classify_arrays(poses)["basic_region"]
+
+    def _nearest_leaves(self):
+        """KD-tree over the centres of the inside leaves, in the planning metric, phi periodic."""
+        if getattr(self, "_kdtree", None) is None:
+            inside = np.nonzero(self.labels["workspace"] == INSIDE)[0]
+            scale = np.array([1.0, 1.0, self.geometry.characteristic_length])
+            lower, upper = self.tree.lower, self.tree.upper
+            points = (self.tree.centers()[inside] - lower) * scale
+            # x and y are not periodic: a box twice their extent never wraps a neighbour.
+            box = (upper - lower) * scale * np.array([2.0, 2.0, 1.0])
+            self._kdtree = (cKDTree(points, boxsize=box), inside, scale, lower)
+        return self._kdtree
+
+    def _point_labels(self, poses, joints):
+        """Labels of poses in the workspace whose leaf straddles a surface.
+
+        The component and the aspect are those of the nearest inside leaf
+        that has one (of the pose's own det sign, for the aspect).  The basic
+        region is the nearest one of that aspect whose FK count in the aspect
+        equals the pose's own ``n(X)`` and, off the marked image, whose basic
+        component is the pose's: crossing a characteristic surface changes
+        ``n``, so this picks the right side of the surface.
+        """
+        tree, inside, scale, lower = self._nearest_leaves()
+        _, near = tree.query((poses - lower) * scale, k=min(_NEIGHBOURS, len(inside)))
+        near = inside[near.reshape(len(poses), -1)]
+        sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
+        component = _first_match(self.labels["component"][near], self.labels["component"][near] >= 0)
+        aspect_of = self.labels["aspect"][near]
+        aspect = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near] == sign[:, None]))
+        region = np.full(len(poses), -1)
+        known = aspect >= 0
+        if known.any():
+            signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+            n = same_aspect_counts(self.geometry, self.tree, self.labels["aspect"], signs,
+                                   poses[known], aspect[known])
+            basic = self.joint_space.component_of(joints[known])
+            candidate = self.labels["basic_region"][near[known]]
+            valid = candidate >= 0
+            safe = np.maximum(candidate, 0)
+            cand_aspect = self.regions["aspect"][safe]
+            cand_component = self.regions["basic_component"][safe]
+            cand_count = self.aspect_counts[cand_component, cand_aspect]
+            ok = (valid & (cand_aspect == aspect[known][:, None]) & (cand_count == n[:, None])
+                  & ((basic[:, None] < 0) | (cand_component == basic[:, None])))
+            region[known] = _first_match(candidate, ok)
+        return {"component": component, "aspect": aspect, "basic_region": region}
 
     def classify(self, poses):
         """The contract's PoseInfo of each pose, as JSON-ready dicts."""
@@ -261,6 +338,7 @@ class Analysis:
         arrays.update({f"region_{k}": v for k, v in self.regions.items()})
         arrays["membership"] = self.membership
         arrays["glue"] = self.glue
+        arrays["aspect_counts"] = self.aspect_counts
         return arrays
 
     @classmethod
@@ -273,8 +351,14 @@ class Analysis:
             tree=LinearOctree.from_arrays(part("ws_")), labels=part("label_"),
             joint_space=JointSpace.from_arrays(geometry, depth, part("js_")),
             regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
-            glue=np.asarray(arrays["glue"]),
+            glue=np.asarray(arrays["glue"]), aspect_counts=np.asarray(arrays["aspect_counts"]),
         )
+
+
+def _first_match(values, mask):
+    """First value along axis 1 where mask holds, -1 where it never does."""
+    index = np.argmax(mask, axis=1)
+    return np.where(mask.any(axis=1), values[np.arange(len(values)), index], -1)
 
 
 def pose_info(arrays, i):
@@ -376,8 +460,9 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     aspect_sign = _first_of(aspect, state["sign"].astype(np.int64))
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
+    counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
     basic_component = _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect,
-                                             aspect_sign, regular, in_aspect, rng)
+                                             aspect_sign, counts, regular, in_aspect)
     labelled = basic_component >= 0
     region = label_components(tree.n_leaves, pairs, mask=labelled,
                               values=np.stack([aspect, basic_component], axis=1))
@@ -393,15 +478,20 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
 
     analysis = Analysis(geometry=geometry, depth=depth, summary={}, tree=tree, labels=labels,
                         joint_space=joint_space, regions=regions,
-                        membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64))
+                        membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64),
+                        aspect_counts=counts)
+
+    fragments, fragment_report = fragment_merges(analysis, counts, rng)
+    if len(fragments):
+        _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
 
     report(0.65, "gluing basic regions")
     glue, same, glue_report = glue_sheets(analysis, rng=rng)
+    glue_report.update(fragment_report)
     if len(same):
-        region, glue = _merge_regions(analysis, same, glue)
-        region_aspect, region_component = analysis.regions["aspect"], analysis.regions["basic_component"]
+        glue = _merge_regions(analysis, same, glue)
     analysis.glue = glue
-    domains = uniqueness_domains(region_aspect, region_component, glue)
+    domains = uniqueness_domains(analysis.regions["aspect"], analysis.regions["basic_component"], glue)
     analysis.membership = domains.membership
     report(0.8, "verification")
     verification = verify_domains(analysis, rng=rng)
@@ -412,15 +502,15 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     return analysis
 
 
-def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, aspect_sign, regular,
-                           in_aspect, rng):
+def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, aspect_sign, counts,
+                           regular, in_aspect):
     """Basic component of every aspect cell: regular cells, then grown through the bands."""
-    counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
     n_components = joint_space.n_components
     seeds = np.where(regular, aspect * n_components + state["component"], -1)
     candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
-    same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign, candidates)
+    same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
+                                                 tree.centers()[candidates], aspect[candidates])
 
     def accepts(nodes, labels):
         label_aspect, label_component = labels // n_components, labels % n_components
@@ -447,7 +537,7 @@ def _merge_regions(analysis, same, glue):
                         "basic_component": _first_of(region, labels["basic_component"]),
                         "volume": volume}
     glue = np.unique(np.sort(old_to_new[glue], axis=1), axis=0).reshape(-1, 2)
-    return region, glue[glue[:, 0] != glue[:, 1]]
+    return glue[glue[:, 0] != glue[:, 1]]
 
 
 def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification,

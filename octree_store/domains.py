@@ -135,7 +135,7 @@ def _connected(chosen, adjacency):
 
 
 def uniqueness_domains(region_aspect, region_component, glue):
-    """Connected transversals of the gluing graph, one per aspect and choice.
+    """Connected transversals of the gluing graph (DESIGN.md section 2, step 3).
 
     A uniqueness domain takes one basic region over every basic component
     reachable from its aspect, such that the chosen regions are connected
@@ -154,21 +154,21 @@ def uniqueness_domains(region_aspect, region_component, glue):
     for i, j in glue.tolist():
         adjacency.setdefault(i, set()).add(j)
         adjacency.setdefault(j, set()).add(i)
-    rows, aspects, report = [], [], {"transversals": 0, "connected": 0, "capped": False}
-    for aspect in np.unique(region_aspect):
+    rows, aspects = [], []
+    report = {"transversals": 0, "domains": 0, "capped": False}
+    for aspect in np.unique(region_aspect).tolist():
         mine = np.nonzero(region_aspect == aspect)[0]
         groups = [mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
-        size = int(np.prod([len(g) for g in groups], dtype=float))
-        if size > _MAX_TRANSVERSALS:
+        if float(np.prod([len(g) for g in groups])) > _MAX_TRANSVERSALS:
             report["capped"] = True
             continue
-        report["transversals"] += size
         for choice in itertools.product(*groups):
+            report["transversals"] += 1
             if _connected(choice, adjacency):
                 row = np.zeros(len(region_aspect), bool)
                 row[list(choice)] = True
                 rows.append(row)
                 aspects.append(int(aspect))
-    report["connected"] = len(rows)
+    report["domains"] = len(rows)
     membership = np.array(rows, dtype=bool).reshape(len(rows), len(region_aspect))
     return Domains(membership=membership, aspect=np.array(aspects, dtype=np.int64), report=report)

@@ -37,24 +37,23 @@ def _aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_
     return aspect
 
 
-def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, nodes):
-    """``n(X)`` at the centre of some leaves: FK solutions of ``IK(X)`` in X's aspect.
+def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect):
+    """``n(X)``: the FK solutions of ``IK(X)`` that lie in X's own aspect.
 
     Parameters
     ----------
-    nodes : array of int, shape (k,)
-        Leaves with an aspect label.
+    poses : array, shape (k, 3)
+    pose_aspect : array of int, shape (k,)
 
     Returns
     -------
     counts : array of int, shape (k,)
     """
-    centres = tree.centers()[nodes]
-    fk = forward_kinematics(geometry, inverse_kinematics(geometry, centres))
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
     aspect[valid] = _aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
-    return (aspect == aspect_labels[nodes][:, None]).sum(axis=1)
+    return (aspect == pose_aspect[:, None]).sum(axis=1)
 
 
 def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, rng,

@@ -31,9 +31,10 @@ import io
 import logging
 import zipfile
 import zlib
+from collections.abc import Iterator
 from dataclasses import dataclass
-from datetime import datetime, timezone
-from typing import Any, Iterator
+from datetime import UTC, datetime
+from typing import Any, NoReturn
 
 import numpy as np
 import sqlalchemy as sa
@@ -225,7 +226,7 @@ class AnalysisStore:
             "summary": analysis.summary,
             "blob": blob,
             "checksum": hashlib.sha256(blob).hexdigest(),
-            "created_at": datetime.now(timezone.utc),
+            "created_at": datetime.now(UTC),
         }
         try:
             with write_transaction(self.engine) as connection:
@@ -271,7 +272,7 @@ class AnalysisStore:
         except _REBUILD_ERRORS as error:
             self._discard(key, f"arrays rejected: {error}")
 
-    def _discard(self, key: str, reason: str):
+    def _discard(self, key: str, reason: str) -> NoReturn:
         log.warning("deleting corrupt analysis %s: %s", key, reason)
         self.delete(key)
         raise CorruptAnalysisError(key, reason)

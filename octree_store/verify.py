@@ -45,13 +45,6 @@ def sample_leaves(tree, leaves, count, rng):
     return tree.centers()[pick] + (rng.random((count, 3)) * 2 - 1) * tree.half_sizes()[pick]
 
 
-def _labels_at(analysis, poses):
-    leaf = analysis.tree.locate(poses)
-    safe = np.maximum(leaf, 0)
-    region = np.where(leaf >= 0, analysis.labels["basic_region"][safe], -1)
-    return region
-
-
 def verify_domains(analysis, *, rng):
     """Verification figures of every uniqueness domain.
 
@@ -71,10 +64,12 @@ def verify_domains(analysis, *, rng):
     valid = fk.valid
     flat = fk.poses[valid]
     solution_region = np.full(valid.shape, -1)
-    solution_region[valid] = _labels_at(analysis, flat)
+    solution_region[valid] = analysis.region_at(flat)
     solution_sign = np.zeros(valid.shape, dtype=np.int64)
     solution_sign[valid] = np.sign(fk.det_a[valid]).astype(np.int64)
-    on_image = analysis.joint_space.component_of(joints) < 0
+    joint_component = analysis.joint_space.component_of(joints)
+    on_image = joint_component < 0
+    sample_component = _component_of_samples(analysis, joint_component, solution_region)
     aspect_sign = {a: int(s) for a, s in enumerate(_aspect_signs(labels))}
 
     for d, members in enumerate(membership):
@@ -84,7 +79,8 @@ def verify_domains(analysis, *, rng):
         leaves = np.nonzero(np.isin(labels["basic_region"], regions))[0]
         results.append({
             "injectivity": _injectivity(analysis, leaves, members, sign, rng),
-            "covering": _covering(valid, solution_region, solution_sign, on_image, members, sign),
+            "covering": _covering(valid, solution_region, solution_sign, on_image, members, sign,
+                                  np.isin(sample_component, analysis.regions["basic_component"][members])),
         })
     for entry in results:
         entry["passed"] = bool(
@@ -93,6 +89,22 @@ def verify_domains(analysis, *, rng):
             and entry["covering"]["error_rate"] <= _TOLERATED_RATE
             and entry["covering"]["unexplained"] == 0)
     return results
+
+
+def _component_of_samples(analysis, joint_component, solution_region):
+    """Basic component of each joint sample.
+
+    Off the marked image it is the joint octree's label.  On it (the marking
+    is thick), it is the component of the basic regions its FK solutions lie
+    in, when they agree.
+    """
+    region_component = analysis.regions["basic_component"]
+    labelled = solution_region >= 0
+    components = np.where(labelled, region_component[np.maximum(solution_region, 0)], -1)
+    highest = components.max(axis=1)
+    lowest = np.where(labelled, components, np.iinfo(np.int64).max).min(axis=1)
+    agreed = labelled.any(axis=1) & (highest == lowest)
+    return np.where(joint_component >= 0, joint_component, np.where(agreed, highest, -1))
 
 
 def _aspect_signs(labels):
@@ -105,7 +117,13 @@ def _aspect_signs(labels):
 
 def _injectivity(analysis, leaves, members, sign, rng):
     geometry = analysis.geometry
-    poses = sample_leaves(analysis.tree, leaves, _INJECTIVITY_SAMPLES, rng)
+    # Sample the domain's leaves, then keep the poses that the classification
+    # itself puts in the domain: that is the membership users are given.
+    poses = sample_leaves(analysis.tree, leaves, 2 * _INJECTIVITY_SAMPLES, rng)
+    own = analysis.classify_arrays(poses)
+    keep = (own["basic_region"] >= 0) & members[np.maximum(own["basic_region"], 0)]
+    poses = poses[keep][:_INJECTIVITY_SAMPLES]
+    pose_on_boundary = own["on_boundary"][keep][:_INJECTIVITY_SAMPLES]
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     delta = fk.poses - poses[:, None, :]
     delta[..., 2] = wrap_angle(delta[..., 2]) * geometry.characteristic_length
@@ -115,24 +133,27 @@ def _injectivity(analysis, leaves, members, sign, rng):
     sibling[np.arange(len(poses)), itself] = False
     sibling &= np.sign(np.nan_to_num(fk.det_a)) == sign
     region = np.full(sibling.shape, -1)
-    region[sibling] = _labels_at(analysis, fk.poses[sibling])
+    on_boundary = np.zeros(sibling.shape, bool)
+    labels = analysis.classify_arrays(fk.poses[sibling])
+    region[sibling], on_boundary[sibling] = labels["basic_region"], labels["on_boundary"]
     in_domain = sibling & (region >= 0) & members[np.maximum(region, 0)]
-    unlabelled = sibling & (region < 0)
     violation = in_domain.any(axis=1)
-    attributable = violation & unlabelled.any(axis=1)
+    # A violation on a boundary leaf (the pose or its sibling) is the
+    # octree's resolution; one between two certified leaves is a labelling error.
+    attributable = violation & (pose_on_boundary | (in_domain & on_boundary).any(axis=1))
     return {
         "samples": int(len(poses)),
         "violations": int(violation.sum()),
-        "violation_rate": float(violation.mean()),
-        "unresolved_siblings": int(unlabelled.any(axis=1).sum()),
+        "violation_rate": float(violation.mean()) if len(poses) else 0.0,
+        "unresolved_siblings": int((sibling & (region < 0)).any(axis=1).sum()),
         "unexplained": int((violation & ~attributable).sum()),
         "self_found": bool(np.all(distance[np.arange(len(poses)), itself] < 1e-6)),
     }
 
 
-def _covering(valid, solution_region, solution_sign, on_image, members, sign):
+def _covering(valid, solution_region, solution_sign, on_image, members, sign, in_domain_components):
     same_aspect = valid & (solution_sign == sign)
-    reachable = same_aspect.any(axis=1)
+    reachable = same_aspect.any(axis=1) & in_domain_components
     in_domain = same_aspect & (solution_region >= 0) & members[np.maximum(solution_region, 0)]
     count = in_domain.sum(axis=1)
     error = reachable & (count != 1)

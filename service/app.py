@@ -6,11 +6,13 @@ from contextlib import asynccontextmanager
 from pathlib import Path
 
 from fastapi import FastAPI, Request
+from fastapi.exception_handlers import http_exception_handler
 from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from octree_store.analysis import ALGORITHM_VERSION
 
@@ -78,6 +80,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, error: RequestValidationError):
         return JSONResponse({"detail": validation_errors(error.errors())}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def _http_error(request: Request, error: StarletteHTTPException):
+        # FastAPI answers 400 only for a body it cannot decode (not UTF-8, a
+        # broken multipart): invalid input, hence 422 like every other.
+        if error.status_code == 400:
+            return JSONResponse({"detail": [{"loc": ["body"], "msg": str(error.detail), "type": "body_decode"}]},
+                                status_code=422)
+        return await http_exception_handler(request, error)
 
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,

@@ -14,15 +14,16 @@ import logging
 import signal
 import sys
 import threading
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any, Callable, Sequence
+from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
 from kinematics import SEED_NAME
 
 from . import operations
-from .errors import ServiceError, validation_errors
+from .errors import InvalidRequest, ServiceError, validation_errors
 from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate
 from .settings import Settings
 
@@ -62,13 +63,11 @@ def _request(model: type[BaseModel], data: dict[str, Any]) -> BaseModel:
     try:
         return model.model_validate(data)
     except ValidationError as error:
-        raise _Invalid(validation_errors(error.errors(), prefix=("body",))) from None
+        raise InvalidRequest.from_errors(validation_errors(error.errors(), prefix=("body",))) from None
 
 
-class _Invalid(Exception):
-    def __init__(self, errors: list[dict]):
-        super().__init__(errors)
-        self.errors = errors
+class _Failed(Exception):
+    """The command printed its answer, which reports a failure (exit status 1)."""
 
 
 # -- output -----------------------------------------------------------------
@@ -83,7 +82,7 @@ def _number(value: float, width: int = 10) -> str:
 def _ik_table(poses, response) -> str:
     head = f"{'x':>10} {'y':>10} {'phi':>10} | {'rho1':>10} {'rho2':>10} {'rho3':>10} | limits | {'det A':>12}"
     lines = [head, "-" * len(head)]
-    for pose, result in zip(poses, response.results):
+    for pose, result in zip(poses, response.results, strict=True):
         lines.append(" ".join(_number(v) for v in pose) + " | "
                      + " ".join(_number(v) for v in result.joints)
                      + f" | {'yes' if result.within_limits else 'no':^6} | {result.det_a:12.5g}")
@@ -94,7 +93,7 @@ def _fk_table(joint_vectors, response) -> str:
     head = (f"{'rho1':>10} {'rho2':>10} {'rho3':>10} | {'#':>2} | {'x':>10} {'y':>10} {'phi':>10} | "
             f"{'det A':>12}")
     lines = [head, "-" * len(head)]
-    for joints, result in zip(joint_vectors, response.results):
+    for joints, result in zip(joint_vectors, response.results, strict=True):
         left = " ".join(_number(v) for v in joints)
         if not result.solutions:
             lines.append(f"{left} |  - | no real solution")
@@ -176,21 +175,20 @@ def _cmd_fk(args, settings: Settings) -> None:
 def _cmd_analyze(args, settings: Settings) -> None:
     from .registry import Registry
 
+    depth = args.depth if args.depth is not None else settings.default_depth
+    name, canonical = args.name, False
+    if not args.geometry and name is None and depth == settings.default_depth:
+        # As at the server's start-up: the seed at the default depth is wenger-chablat.
+        name, canonical = SEED_NAME, True
+    request = _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": name})
     registry = Registry(settings)
     try:
-        depth = args.depth if args.depth is not None else settings.default_depth
-        if args.geometry:
-            request = _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": args.name})
-            seed = False
-        else:
-            request = registry.seed_request(depth)
-            seed = request.name == SEED_NAME and args.name is None
-            if args.name is not None:
-                request = request.model_copy(update={"name": args.name})
-        manipulator = registry.analyze(request, progress=ProgressBar(), take_name=seed)
+        manipulator = registry.analyze(request, progress=ProgressBar(), take_name=canonical)
     finally:
         registry.close()
     _emit(args, manipulator, _manipulator_text)
+    if manipulator.status == "failed":
+        raise _Failed()
 
 
 def _cmd_serve(args, settings: Settings) -> None:
@@ -220,6 +218,17 @@ def _cmd_worker(args, settings: Settings) -> None:
 
 
 # -- parser -----------------------------------------------------------------
+def _vector_command(commands, parent, name: str, option: str, metavar: tuple[str, ...], one: str,
+                    description: str, handler) -> None:
+    """``ik``/``fk``: vectors given one by one (``--poses X Y PHI``) or as a JSON file or stdin."""
+    command = commands.add_parser(name, parents=[parent], epilog=_EPILOG, help=description)
+    source = command.add_mutually_exclusive_group()
+    source.add_argument(f"--{option}", action="append", nargs=3, type=float, metavar=metavar,
+                        help=f"{one}; repeat for more")
+    source.add_argument(f"--{option}-file", metavar="F|-", help=f"a JSON list of {option}, '-' for stdin")
+    command.set_defaults(handler=handler)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assembly-modes", epilog=_EPILOG,
@@ -245,21 +254,10 @@ def build_parser() -> argparse.ArgumentParser:
     worker.add_argument("--exit-when-idle", action="store_true", help="exit once the queue is empty")
     worker.set_defaults(handler=_cmd_worker)
 
-    ik = commands.add_parser("ik", parents=[geometry], epilog=_EPILOG,
-                             help="inverse kinematics (twin of POST /v1/kinematics/inverse)")
-    source = ik.add_mutually_exclusive_group()
-    source.add_argument("--poses", action="append", nargs=3, type=float, metavar=("X", "Y", "PHI"),
-                        help="a pose; repeat for more")
-    source.add_argument("--poses-file", metavar="F|-", help="a JSON list of poses, '-' for stdin")
-    ik.set_defaults(handler=_cmd_ik)
-
-    fk = commands.add_parser("fk", parents=[geometry], epilog=_EPILOG,
-                             help="forward kinematics (twin of POST /v1/kinematics/forward)")
-    source = fk.add_mutually_exclusive_group()
-    source.add_argument("--joints", action="append", nargs=3, type=float, metavar=("R1", "R2", "R3"),
-                        help="a joint vector; repeat for more")
-    source.add_argument("--joints-file", metavar="F|-", help="a JSON list of joint vectors, '-' for stdin")
-    fk.set_defaults(handler=_cmd_fk)
+    _vector_command(commands, geometry, "ik", "poses", ("X", "Y", "PHI"), "a pose",
+                    "inverse kinematics (twin of POST /v1/kinematics/inverse)", _cmd_ik)
+    _vector_command(commands, geometry, "fk", "joints", ("R1", "R2", "R3"), "a joint vector",
+                    "forward kinematics (twin of POST /v1/kinematics/forward)", _cmd_fk)
 
     analyze = commands.add_parser("analyze", parents=[geometry], epilog=_EPILOG,
                                   help="build (or load from the cache) an analysis and print its "
@@ -287,14 +285,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     except UsageError as error:
         print(f"error: {error}", file=sys.stderr)
         return 2
-    except (_Invalid, ServiceError) as error:
-        status, body = ((422, {"detail": error.errors}) if isinstance(error, _Invalid)
-                        else (error.status_code, error.body()))
+    except _Failed:
+        return 1
+    except ServiceError as error:
+        # What the HTTP twin would answer, and an exit status by its class.
         if getattr(args, "json", False):
-            print(json.dumps(body, separators=(",", ":")))
+            print(json.dumps(error.body(), separators=(",", ":")))
         else:
-            _print_error(body)
-        return 2 if status in (413, 422) else 1
+            _print_error(error.body())
+        return 2 if isinstance(error, InvalidRequest) else 1
     return 0
 
 

@@ -27,16 +27,18 @@ Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
 ``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
-``inverse``, ``forward`` and ``classify`` (pure POSTs), and
-``create_manipulator``: its id is a content hash, so a repeated POST returns
-the same manipulator and builds nothing new.
+``inverse``, ``forward`` and ``classify`` (pure POSTs).
+``create_manipulator`` writes, so it is not retried behind the caller's back;
+calling it again is safe, though (the id is a content hash: nothing is built
+twice).
 """
 from __future__ import annotations
 
 import asyncio
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable, Sequence
+from typing import Any
 from urllib.parse import quote
 
 import httpx
@@ -46,8 +48,18 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 import kinematics
 
 from .errors import validation_errors
-from .schemas import (ClassifyRequest, ClassifyResponse, ForwardRequest, ForwardResponse, Health,
-                      InverseRequest, InverseResponse, Manipulator, ManipulatorCreate, Readiness)
+from .schemas import (
+    ClassifyRequest,
+    ClassifyResponse,
+    ForwardRequest,
+    ForwardResponse,
+    Health,
+    InverseRequest,
+    InverseResponse,
+    Manipulator,
+    ManipulatorCreate,
+    Readiness,
+)
 
 __all__ = [
     "APIError", "AsyncClient", "BuildFailed", "Client", "ConnectionError", "InvalidInput", "NotFound",
@@ -118,16 +130,17 @@ _BY_STATUS = {404: NotFound, 409: NotReady, 413: RequestTooLarge, 422: InvalidIn
 _MANIPULATORS = TypeAdapter(list[Manipulator])
 
 
+def _describe(errors: list) -> str:
+    return "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in errors)
+
+
 def _error_for(response: httpx.Response) -> APIError:
     try:
         body = response.json()
     except ValueError:
         body = {"detail": response.text}
     detail = body.get("detail") if isinstance(body, dict) else body
-    if isinstance(detail, list):
-        message = "; ".join(f"{'.'.join(map(str, e.get('loc', [])))}: {e.get('msg')}" for e in detail)
-    else:
-        message = str(detail)
+    message = _describe(detail) if isinstance(detail, list) else str(detail)
     kind = _BY_STATUS.get(response.status_code)
     if kind is None:
         kind = ServerError if response.status_code >= 500 else APIError
@@ -140,9 +153,7 @@ def _validated(model: type[BaseModel], data: dict[str, Any]) -> dict[str, Any]:
         request = model.model_validate(data)
     except ValidationError as error:
         errors = validation_errors(error.errors(), prefix=("body",))
-        raise InvalidInput("invalid request: " + "; ".join(
-            f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errors),
-            status_code=None, body={"detail": errors}) from None
+        raise InvalidInput(f"invalid request: {_describe(errors)}", body={"detail": errors}) from None
     return request.model_dump(mode="json", exclude_none=True)
 
 
@@ -203,7 +214,7 @@ class _Endpoints:
     def create_manipulator(self, geometry, *, depth: int | None = None, name: str | None = None) -> Manipulator:
         """``POST /v1/manipulators``: register (and queue) an analysis."""
         body = _validated(ManipulatorCreate, {"geometry": _geometry(geometry), "depth": depth, "name": name})
-        return self._call(_Call("POST", "/v1/manipulators", Manipulator.model_validate, body))
+        return self._call(_Call("POST", "/v1/manipulators", Manipulator.model_validate, body, idempotent=False))
 
     def list_manipulators(self) -> list[Manipulator]:
         """``GET /v1/manipulators``."""
@@ -321,7 +332,7 @@ class Client(_Endpoints):
         if self._owned:
             self._http.close()
 
-    def __enter__(self) -> "Client":
+    def __enter__(self) -> Client:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -371,7 +382,7 @@ class AsyncClient(_Endpoints):
         if self._owned:
             await self._http.aclose()
 
-    async def __aenter__(self) -> "AsyncClient":
+    async def __aenter__(self) -> AsyncClient:
         return self
 
     async def __aexit__(self, *exc) -> None:

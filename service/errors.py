@@ -7,7 +7,8 @@ shape), a string otherwise.
 """
 from __future__ import annotations
 
-from typing import Any, Sequence
+from collections.abc import Sequence
+from typing import Any
 
 __all__ = ["InvalidRequest", "ManipulatorNotReady", "RequestTooLarge", "ServiceError",
            "UnknownManipulator", "validation_errors"]
@@ -41,6 +42,13 @@ class InvalidRequest(ServiceError):
     def __init__(self, loc: Sequence[str | int], message: str, kind: str = "value_error"):
         super().__init__(message)
         self.errors = [{"loc": list(loc), "msg": message, "type": kind}]
+
+    @classmethod
+    def from_errors(cls, errors: list[dict[str, Any]]) -> InvalidRequest:
+        """Several ``{loc, msg, type}`` errors at once (from :func:`validation_errors`)."""
+        error = cls(errors[0]["loc"], errors[0]["msg"], errors[0]["type"])
+        error.errors = errors
+        return error
 
     def body(self) -> dict[str, Any]:
         return {"detail": self.errors}

@@ -36,9 +36,10 @@ import socket
 import threading
 import time
 import uuid
+from collections.abc import Callable
 from dataclasses import dataclass
-from datetime import datetime, timezone
-from typing import Any, Callable, Protocol
+from datetime import UTC, datetime
+from typing import Any, Protocol
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -46,8 +47,7 @@ from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from kinematics import Geometry
 from octree_store.analysis import Analysis, build_analysis
-from octree_store.store import (AnalysisStore, CorruptAnalysisError, create_tables, make_engine,
-                                write_transaction)
+from octree_store.store import AnalysisStore, CorruptAnalysisError, create_tables, make_engine, write_transaction
 
 from .settings import Settings
 
@@ -83,7 +83,7 @@ jobs = sa.Table(
 
 
 def _now() -> datetime:
-    return datetime.now(timezone.utc)
+    return datetime.now(UTC)
 
 
 def default_owner() -> str:
@@ -270,10 +270,20 @@ class JobQueue:
         return self._update_owned(job_id, owner, lease_expires=time.time() + self.lease_seconds,
                                   progress=min(max(float(progress), 0.0), 1.0), stage=stage)
 
+    @staticmethod
+    def _failed(error: str) -> dict[str, Any]:
+        return {"status": "failed", "error": error[:10_000], "stage": "failed", "lease_owner": None,
+                "lease_expires": None, "finished_at": _now()}
+
     def fail(self, job_id: str, owner: str, error: str) -> bool:
         """Mark an owned job failed with ``error``."""
-        return self._update_owned(job_id, owner, status="failed", error=error[:10_000], stage="failed",
-                                  lease_owner=None, lease_expires=None, finished_at=_now())
+        return self._update_owned(job_id, owner, **self._failed(error))
+
+    def mark_failed(self, job_id: str, error: str) -> None:
+        """Mark a job failed whoever holds it (a build outside the queue failed)."""
+        with write_transaction(self.engine) as connection:
+            connection.execute(jobs.update().where(jobs.c.id == job_id).values(
+                updated_at=_now(), **self._failed(error)))
 
     def release(self, job_id: str, owner: str) -> bool:
         """Give an owned job back to the queue, without counting the attempt.
@@ -482,13 +492,9 @@ class EmbeddedWorker:
             target=_embedded_worker_main, name="assembly-modes-worker", daemon=True,
             args=(settings.model_dump(), self._stop, self.owner, os.getpid()))
 
-    def start(self) -> "EmbeddedWorker":
+    def start(self) -> EmbeddedWorker:
         self._process.start()
         return self
-
-    @property
-    def pid(self) -> int | None:
-        return self._process.pid
 
     def stop(self) -> None:
         """Ask the worker to stop; terminate it if it does not within the grace period.

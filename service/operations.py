@@ -7,7 +7,7 @@ model, so ``assembly-modes ik --json`` prints what ``POST
 from __future__ import annotations
 
 import json
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 from pydantic import BaseModel
@@ -42,7 +42,7 @@ def inverse(request: InverseRequest, *, max_poses: int) -> InverseResponse:
     dets = det_a(geometry, poses)
     return InverseResponse.model_validate({"results": [
         {"joints": j, "within_limits": w, "det_a": d}
-        for j, w, d in zip(joints.tolist(), inside.tolist(), dets.tolist())]})
+        for j, w, d in zip(joints.tolist(), inside.tolist(), dets.tolist(), strict=True)]})
 
 
 def forward(request: ForwardRequest, *, max_poses: int) -> ForwardResponse:
@@ -55,5 +55,5 @@ def forward(request: ForwardRequest, *, max_poses: int) -> ForwardResponse:
         raise InvalidRequest(("body", "joints"), str(error), "architecture_singularity") from None
     poses, dets = solutions.poses.tolist(), solutions.det_a.tolist()
     return ForwardResponse.model_validate({"results": [
-        {"solutions": [{"pose": p, "det_a": d} for p, d in zip(poses[i][:count], dets[i][:count])]}
+        {"solutions": [{"pose": p, "det_a": d} for p, d in zip(poses[i][:count], dets[i][:count], strict=True)]}
         for i, count in enumerate(solutions.count.tolist())]})

@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
+
 from kinematics import SEED_NAME, WENGER_CHABLAT
 from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
@@ -145,32 +146,39 @@ class Registry:
         The canonical name follows the default depth: if it named another
         depth before, it moves.
         """
-        return self.register(self.seed_request(), take_name=True)
-
-    def seed_request(self, depth: int | None = None) -> ManipulatorCreate:
-        """The seed example, named ``wenger-chablat`` at the default depth only."""
-        depth = self.settings.default_depth if depth is None else depth
-        return ManipulatorCreate(geometry=Geometry.from_kinematics(WENGER_CHABLAT), depth=depth,
-                                 name=SEED_NAME if depth == self.settings.default_depth else None)
+        request = ManipulatorCreate(geometry=Geometry.from_kinematics(WENGER_CHABLAT), name=SEED_NAME,
+                                    depth=self.settings.default_depth)
+        return self.register(request, take_name=True)
 
     def analyze(self, request: ManipulatorCreate, progress: Callable[[float, str], None] | None = None,
                 *, take_name: bool = False) -> Manipulator:
-        """Build in this process (or load from the store) and record it ready.
+        """Build in this process (or load from the store) and record the outcome.
 
-        The CLI's ``analyze``: the twin of ``GET /v1/manipulators/{ref}``.
+        The CLI's ``analyze``: the twin of ``GET /v1/manipulators/{ref}``.  A
+        build that raises is recorded as failed, with its error, as a
+        worker would.
         """
         key, depth = self._resolve(request)
         try:
             stored = self.store.load(key) is not None
         except CorruptAnalysisError:
             stored = False
+        failure = None
         if not stored:
-            analysis = self.builder(request.geometry.to_kinematics(), depth, progress)
-            self.store.save(analysis, name=request.name)
-        manipulator, _ = self.register(request, take_name=take_name)
-        # A worker may hold this job; ready now, it gives up at its next heartbeat.
-        self.queue.mark_ready(key)
-        return self.get(manipulator.id)
+            try:
+                analysis = self.builder(request.geometry.to_kinematics(), depth,
+                                        progress or (lambda fraction, stage: None))
+            except Exception as error:  # noqa: BLE001 - recorded as a worker records a failed build
+                failure = f"{type(error).__name__}: {error}"
+            else:
+                self.store.save(analysis, name=request.name)
+        self.register(request, take_name=take_name)
+        if failure is None:
+            # A worker may hold this job; ready now, it gives up at its next heartbeat.
+            self.queue.mark_ready(key)
+        else:
+            self.queue.mark_failed(key, failure)
+        return self.get(key)
 
     # -- queries ---------------------------------------------------------
     def ready_analysis(self, ref: str) -> Analysis:

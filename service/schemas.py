@@ -12,8 +12,16 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
-from pydantic import (BaseModel, BeforeValidator, ConfigDict, Field, PrivateAttr, ValidationError,
-                      WithJsonSchema, model_validator)
+from pydantic import (
+    BaseModel,
+    BeforeValidator,
+    ConfigDict,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    WithJsonSchema,
+    model_validator,
+)
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import kinematics
@@ -22,7 +30,8 @@ from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_
 __all__ = [
     "ClassifyRequest", "ClassifyResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
-    "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness", "Solution", "Status",
+    "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
+    "Solution", "Status",
     "SEED_GEOMETRY",
 ]
 
@@ -106,7 +115,7 @@ class Geometry(BaseModel):
         return self._geometry
 
     @classmethod
-    def from_kinematics(cls, geometry: kinematics.Geometry) -> "Geometry":
+    def from_kinematics(cls, geometry: kinematics.Geometry) -> Geometry:
         return cls.model_validate(geometry.to_dict())
 
 
@@ -169,7 +178,8 @@ class ManipulatorCreate(BaseModel):
 
 class Manipulator(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
-        "id": analysis_key(kinematics.WENGER_CHABLAT, DEFAULT_DEPTH), "name": kinematics.SEED_NAME, "geometry": SEED_GEOMETRY, "depth": 7,
+        "id": analysis_key(kinematics.WENGER_CHABLAT, DEFAULT_DEPTH), "name": kinematics.SEED_NAME,
+        "geometry": SEED_GEOMETRY, "depth": DEFAULT_DEPTH,
         "status": "running", "progress": 0.4, "error": None, "summary": None}]})
 
     id: str = Field(description="Content hash of (geometry, depth, algorithm version).")

@@ -11,13 +11,15 @@ from .deps import RegistryDep
 router = APIRouter(tags=["health"])
 
 
-@router.get("/healthz", operation_id="health", response_model=Health)
+@router.get("/healthz", operation_id="health",
+            summary="Liveness", response_model=Health)
 def health() -> Health:
     """The process is up (it does not look at the database)."""
     return Health(status="ok")
 
 
-@router.get("/readyz", operation_id="readiness", response_model=Readiness,
+@router.get("/readyz", operation_id="readiness",
+            summary="Readiness", response_model=Readiness,
             responses={503: {"model": Readiness, "description": "The database cannot be reached."}})
 def readiness(registry: RegistryDep):
     """The service can answer: the database is reachable. Also counts jobs by status."""

@@ -10,10 +10,12 @@ from .deps import RegistryDep, error_responses
 
 router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
 
-Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_length=200)]
+Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_length=200,
+                          examples=["wenger-chablat"])]
 
 
-@router.post("", operation_id="create_manipulator", response_model=Manipulator,
+@router.post("", operation_id="create_manipulator",
+             summary="Register a manipulator", response_model=Manipulator,
              status_code=status.HTTP_202_ACCEPTED,
              responses={200: {"model": Manipulator, "description": "Already known: nothing new is built."},
                         202: {"description": "Newly queued for analysis."}, **error_responses(422)})
@@ -29,20 +31,23 @@ def create(request: ManipulatorCreate, registry: RegistryDep, response: Response
     return manipulator
 
 
-@router.get("", operation_id="list_manipulators", response_model=list[Manipulator])
+@router.get("", operation_id="list_manipulators",
+            summary="List manipulators", response_model=list[Manipulator])
 def list_all(registry: RegistryDep) -> list[Manipulator]:
     """Every registered manipulator, oldest first."""
     return registry.list()
 
 
-@router.get("/{ref}", operation_id="get_manipulator", response_model=Manipulator,
+@router.get("/{ref}", operation_id="get_manipulator",
+            summary="Get a manipulator", response_model=Manipulator,
             responses=error_responses(404, 422))
 def get(ref: Ref, registry: RegistryDep) -> Manipulator:
     """One manipulator, by id or name: its status, progress and, once ready, its summary."""
     return registry.get(ref)
 
 
-@router.post("/{ref}/classify", operation_id="classify_poses", response_model=ClassifyResponse,
+@router.post("/{ref}/classify", operation_id="classify_poses",
+             summary="Classify poses", response_model=ClassifyResponse,
              responses=error_responses(404, 409, 413, 422))
 def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> ClassifyResponse:
     """Where each pose lies: workspace component, aspect, basic region, uniqueness domains.

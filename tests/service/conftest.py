@@ -85,6 +85,11 @@ def free_port() -> int:
         return probe.getsockname()[1]
 
 
+@pytest.fixture
+def free_port_number() -> int:
+    return free_port()
+
+
 class LiveServer:
     """uvicorn serving an app on a free loopback port, in a thread."""
 

@@ -16,8 +16,6 @@ from octree_store.store import AnalysisStore, make_engine
 from service.jobs import JobQueue, NameTaken, Worker, jobs
 
 
-
-
 @pytest.fixture
 def backend(database_url):
     engine = make_engine(database_url)
@@ -41,6 +39,15 @@ def _sleeper(analysis, seconds=0.6, steps=6, calls=None):
             time.sleep(seconds / steps)
         return analysis
     return build
+
+
+def _building(queue, key, target):
+    """Run ``target`` in a thread and return once it has claimed ``key``."""
+    runner = threading.Thread(target=target)
+    runner.start()
+    while queue.get(key).status != "running":
+        time.sleep(0.01)
+    return runner
 
 
 def _worker(queue, store, builder, **kwargs):
@@ -153,10 +160,7 @@ def test_worker_that_lost_its_lease_gives_up(backend, seed_analysis):
     queue, store = backend
     _submit_seed(queue, seed_analysis)
     worker = _worker(queue, store, _sleeper(seed_analysis, seconds=1.5, steps=30))
-    runner = threading.Thread(target=worker.run_once)
-    runner.start()
-    while queue.get(seed_analysis.key).status != "running":
-        time.sleep(0.01)
+    runner = _building(queue, seed_analysis.key, worker.run_once)
     # Another worker takes over (as after an expired lease).
     with queue.engine.begin() as connection:
         connection.execute(jobs.update().values(lease_owner="usurper"))
@@ -170,10 +174,7 @@ def test_stopping_worker_gives_the_job_back(backend, seed_analysis):
     queue, store = backend
     _submit_seed(queue, seed_analysis)
     worker = _worker(queue, store, _sleeper(seed_analysis, seconds=3, steps=60))
-    runner = threading.Thread(target=worker.run)
-    runner.start()
-    while queue.get(seed_analysis.key).status != "running":
-        time.sleep(0.01)
+    runner = _building(queue, seed_analysis.key, worker.run)
     worker.stop()
     runner.join(5)
     assert not runner.is_alive()
@@ -202,10 +203,8 @@ def test_requeue_and_release_owner(backend, seed_analysis):
     assert (job.status, job.progress, job.attempts) == ("queued", 0.0, 0)
 
 
-def test_claim_uses_skip_locked_on_postgresql(backend):
-    queue, _ = backend
-    if queue.engine.dialect.name != "postgresql":
-        pytest.skip("FOR UPDATE SKIP LOCKED is PostgreSQL's")
+def test_claim_uses_skip_locked_on_postgresql(postgres_url):
+    queue = JobQueue(make_engine(postgres_url), lease_seconds=1.0)
     for i in range(2):
         queue.submit(f"{i:064x}", WENGER_CHABLAT.to_dict(), 5)
     # Hold a row lock on the oldest job, as a claimer in mid-transaction does:
@@ -215,3 +214,4 @@ def test_claim_uses_skip_locked_on_postgresql(backend):
         started = time.monotonic()
         job = queue.claim("other")
         assert job.id == f"{1:064x}" and time.monotonic() - started < 1
+    queue.engine.dispose()

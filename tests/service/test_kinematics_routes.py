@@ -6,10 +6,8 @@ import pytest
 from fastapi.testclient import TestClient
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics
-from service import operations
 from service.app import create_app
-from service.errors import InvalidRequest
-from service.schemas import SEED_GEOMETRY, ForwardRequest
+from service.schemas import SEED_GEOMETRY
 
 SEED_POINTS = WENGER_CHABLAT.to_dict()  # the same geometry with platform points
 
@@ -110,20 +108,14 @@ def test_too_many_poses_is_413(api):
     assert response.status_code == 413
 
 
-def test_architecture_singularity_is_422(monkeypatch):
-    """The mapping of kinematics' ArchitectureSingularityError (a ValueError) to 422."""
-    from kinematics import ArchitectureSingularityError
-
-    def continuum(geometry, joints):
-        raise ArchitectureSingularityError("architecture singularity: joint vector(s) [0] have a continuum")
-
-    monkeypatch.setattr(operations, "forward_kinematics", continuum)
-    request = ForwardRequest(geometry=SEED_GEOMETRY, joints=[[20, 22, 18]])
-    with pytest.raises(InvalidRequest) as caught:
-        operations.forward(request, max_poses=10)
-    assert caught.value.status_code == 422
-    assert caught.value.errors[0]["loc"] == ["body", "joints"]
-    assert caught.value.errors[0]["type"] == "architecture_singularity"
+def test_architecture_singularity_is_422(api):
+    # A platform congruent to the base, with equal legs, translates on a circle.
+    congruent = {**SEED_POINTS, "platform": SEED_POINTS["base"]}
+    response = api.post("/v1/kinematics/forward", json={"geometry": congruent, "joints": [[5, 7, 9], [10, 10, 10]]})
+    assert response.status_code == 422
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "joints"] and error["type"] == "architecture_singularity"
+    assert "continuum" in error["msg"]
 
 
 def test_openapi_operation_ids_and_tags(api):

@@ -1,6 +1,7 @@
 """/v1/manipulators: registration, status, classification, on both databases."""
 from __future__ import annotations
 
+import shutil
 import threading
 
 import numpy as np
@@ -134,3 +135,31 @@ def test_seed_name_follows_the_default_depth(database_url, make_settings):
     with TestClient(create_app(make_settings(database_url, default_depth=6))) as api:
         by_depth = {m["depth"]: m["name"] for m in api.get("/v1/manipulators").json()}
     assert by_depth == {5: None, 6: SEED_NAME}
+
+
+def test_readiness_is_503_without_a_database(tmp_path, make_settings):
+    database = tmp_path / "gone"
+    database.mkdir()
+    with TestClient(create_app(make_settings(f"sqlite:///{database / 'db.sqlite'}"))) as api:
+        assert api.get("/readyz").status_code == 200
+        shutil.rmtree(database)
+        api.app.state.registry.engine.dispose()  # no pooled connection to the deleted file
+        answer = api.get("/readyz")
+        assert answer.status_code == 503 and answer.json()["status"] == "unavailable"
+        assert api.get("/healthz").status_code == 200  # alive all the same
+
+
+def test_failed_local_build_is_recorded(database_url, make_settings):
+    from service.registry import Registry
+    from service.schemas import ManipulatorCreate
+
+    def boom(geometry, depth, progress):  # a stand-in build that fails
+        progress(0.0, "starting")
+        raise ValueError("no workspace")
+
+    registry = Registry(make_settings(database_url), builder=boom)
+    manipulator = registry.analyze(ManipulatorCreate(geometry=OTHER, depth=4, name="broken"))
+    assert (manipulator.status, manipulator.error, manipulator.name) == ("failed", "ValueError: no workspace",
+                                                                          "broken")
+    assert registry.get("broken") == manipulator
+    registry.close()

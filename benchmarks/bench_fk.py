@@ -1,0 +1,226 @@
+"""Forward-kinematics throughput on the seed example, with its naive baseline.
+
+The fast path is :func:`kinematics.forward_kinematics` on a batch of random
+joint vectors, uniform within the seed example's limits.  The baseline, in
+the same run, is what a straightforward implementation does: for one joint
+vector at a time, ``numpy.roots`` on the degree-6 polynomial of
+:func:`kinematics.fk_polynomial` (its coefficients computed in one batch),
+every near-unit-circle root turned into a pose by Cramer's rule, polished
+by Newton's method and accepted by the same residual test, duplicates
+merged.
+It runs on a subsample and is extrapolated per vector.
+
+The run also checks that the fast path finds every real solution the
+baseline finds, pose by pose.
+
+Usage::
+
+    python benchmarks/bench_fk.py            # 10^5 vectors, baseline on 2000
+    python benchmarks/bench_fk.py --quick    # 10^4 vectors, baseline on 200
+    python benchmarks/bench_fk.py --json     # the figures as JSON
+
+Timings are wall-clock; the fast path reports the best of several runs
+(the machine may be shared) and the median.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+try:
+    import kinematics  # noqa: F401
+except ImportError:  # run from a checkout without installing
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import kinematics
+
+from kinematics import WENGER_CHABLAT, fk_polynomial, forward_kinematics, wrap_angle
+
+SEED = 20240607
+# The fast path's acceptance test, reused by the baseline.
+RESIDUAL_TOL = 1e-9
+CIRCLE_TOL = 1e-3
+# Two poses closer than this share of the platform's size (phi weighted by
+# the size) are one pose: the same merge radius as the fast path's.
+MERGE_TOL = 1e-6
+# A baseline solution and a fast one match within this share of the size.
+MATCH_TOL = 1e-5
+
+
+def random_joints(geometry, n, seed=SEED):
+    """``n`` joint vectors uniform in ``[rho_min, rho_max]`` (seeded)."""
+    rng = np.random.default_rng(seed)
+    return rng.uniform(geometry.rho_min, geometry.rho_max, size=(n, 3))
+
+
+def _pose_distance(a, b, length):
+    delta = a[:, None, :] - b[None, :, :]
+    delta[..., 2] = wrap_angle(delta[..., 2]) * length
+    return np.linalg.norm(delta, axis=-1)
+
+
+def _polish(geometry, pose, rho, iterations=8):
+    """Newton's method on the leg equations for one pose; returns it and its residual."""
+    pose = pose.copy()
+    for _ in range(iterations + 1):
+        c, s = np.cos(pose[2]), np.sin(pose[2])
+        arms = geometry.platform @ np.array([[c, s], [-s, c]])   # R(phi) p_i, as rows
+        legs = pose[:2] + arms - geometry.base
+        lengths = np.sqrt((legs**2).sum(axis=1))
+        residual = np.abs(lengths - rho).max()
+        if residual <= 1e-13 * rho.max():
+            break
+        jacobian = np.column_stack([legs, arms[:, 0] * legs[:, 1] - arms[:, 1] * legs[:, 0]])
+        try:
+            pose -= np.linalg.solve(jacobian, 0.5 * (lengths**2 - rho**2))
+        except np.linalg.LinAlgError:
+            break
+    return np.array([pose[0], pose[1], wrap_angle(pose[2])]), residual
+
+
+def naive_forward(geometry, rho, coefficients):
+    """Every real assembly mode of one joint vector, the straightforward way.
+
+    ``coefficients`` are its row of :func:`kinematics.fk_polynomial`.
+    Returns an array of poses, shape (k, 3).
+    """
+    # numpy.roots wants the highest power first: z^3 E(z) = c_3 z^6 + ... + c_-3.
+    roots = np.roots(coefficients[::-1])
+    roots = roots[np.abs(np.abs(roots) - 1.0) < CIRCLE_TOL]
+    a = geometry.base - geometry.base[0]
+    u = geometry.platform - geometry.platform[0]
+    length = geometry.characteristic_length
+    kept = []
+    for phi in np.angle(roots):
+        rotation = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
+        v = u[1:] @ rotation.T - a[1:]          # R u_i - a_i, i = 2, 3
+        matrix = 2.0 * v
+        rhs = rho[1:] ** 2 - rho[0] ** 2 - (v**2).sum(axis=1)
+        det = matrix[0, 0] * matrix[1, 1] - matrix[0, 1] * matrix[1, 0]
+        if abs(det) < 1e-12 * np.abs(matrix).max() ** 2:
+            continue
+        # Cramer's rule.
+        q = np.array([rhs[0] * matrix[1, 1] - matrix[0, 1] * rhs[1],
+                      matrix[0, 0] * rhs[1] - rhs[0] * matrix[1, 0]]) / det
+        origin = geometry.base[0] + q - rotation @ geometry.platform[0]
+        pose, residual = _polish(geometry, np.array([origin[0], origin[1], phi]), rho)
+        if residual > RESIDUAL_TOL * max(rho.max(), 1.0):
+            continue
+        if not kept or _pose_distance(pose[None], np.array(kept), length).min() \
+                >= MERGE_TOL * max(length, 1.0):
+            kept.append(pose)
+    return np.array(kept).reshape(-1, 3)
+
+
+def _time_fast(geometry, joints, repeats):
+    forward_kinematics(geometry, joints[: min(len(joints), 1000)])  # warm-up
+    times, result = [], None
+    for _ in range(repeats):
+        start = time.perf_counter()
+        result = forward_kinematics(geometry, joints)
+        times.append(time.perf_counter() - start)
+    return result, np.array(times)
+
+
+def _time_baseline(geometry, joints):
+    start = time.perf_counter()
+    coefficients, _ = fk_polynomial(geometry, joints)
+    solutions = [naive_forward(geometry, rho, row) for rho, row in zip(joints, coefficients)]
+    return solutions, time.perf_counter() - start
+
+
+def compare(geometry, fast, baseline):
+    """Agreement of the fast solutions with the baseline ones.
+
+    Returns the share of joint vectors with equal counts, the share of the
+    baseline's solutions that the fast path found, the share of the fast
+    path's solutions that the baseline found, and the number of vectors
+    where the fast path missed a baseline solution.
+    """
+    length = geometry.characteristic_length
+    radius = MATCH_TOL * max(length, 1.0)
+    equal, found, total, confirmed, fast_total, missed = 0, 0, 0, 0, 0, 0
+    for index, reference in enumerate(baseline):
+        mine = fast.solutions(index)
+        equal += len(mine) == len(reference)
+        total += len(reference)
+        fast_total += len(mine)
+        if len(reference) and len(mine):
+            distance = _pose_distance(reference, mine, length)
+            hit = (distance.min(axis=1) < radius).sum()
+            found += hit
+            missed += hit < len(reference)
+            confirmed += (distance.min(axis=0) < radius).sum()
+        else:
+            missed += len(reference) > 0
+    return {
+        "count_agreement": equal / max(len(baseline), 1),
+        "baseline_solutions_found": found / max(total, 1),
+        "fast_solutions_confirmed": confirmed / max(fast_total, 1),
+        "vectors_missing_a_solution": int(missed),
+    }
+
+
+def main(argv=None):
+    """Run the benchmark; returns its figures as a dict."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true",
+                        help="smoke run: 10^4 vectors, baseline on 200")
+    parser.add_argument("--n", type=int, help="joint vectors for the fast path")
+    parser.add_argument("--baseline-n", type=int, help="joint vectors for the baseline")
+    parser.add_argument("--repeats", type=int, help="timed runs of the fast path")
+    parser.add_argument("--seed", type=int, default=SEED)
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    args = parser.parse_args(argv)
+    n = args.n or (10_000 if args.quick else 100_000)
+    baseline_n = min(args.baseline_n or (200 if args.quick else 2000), n)
+    repeats = args.repeats or (2 if args.quick else 5)
+
+    geometry = WENGER_CHABLAT
+    joints = random_joints(geometry, n, args.seed)
+    fast, times = _time_fast(geometry, joints, repeats)
+    sample = joints[:baseline_n]
+    baseline, baseline_seconds = _time_baseline(geometry, sample)
+
+    fast_us = times.min() / n * 1e6
+    baseline_us = baseline_seconds / baseline_n * 1e6
+    counts = np.bincount(fast.count, minlength=7)
+    figures = {
+        "geometry": "wenger-chablat",
+        "n": n,
+        "baseline_n": baseline_n,
+        "repeats": repeats,
+        "fast_us_per_vector": fast_us,
+        "fast_us_per_vector_median": float(np.median(times)) / n * 1e6,
+        "baseline_us_per_vector": baseline_us,
+        "speedup": baseline_us / fast_us,
+        "solution_shares": {str(k): counts[k] / n for k in (0, 2, 4, 6)},
+        "odd_counts": int(counts[1::2].sum()),
+        "max_residual": float(np.nanmax(fast.residual)) if fast.count.any() else 0.0,
+    }
+    figures.update(compare(geometry, fast, baseline))
+    if args.json:
+        print(json.dumps(figures, indent=2))
+    else:
+        print("forward kinematics, wenger-chablat, "
+              f"uniform rho in [{geometry.rho_min[0]:g}, {geometry.rho_max[0]:g}]^3")
+        print(f"  fast path   {n:>7} vectors: {fast_us:8.2f} us/vector "
+              f"(best of {repeats}; median {figures['fast_us_per_vector_median']:.2f})")
+        print(f"  baseline    {baseline_n:>7} vectors: {baseline_us:8.2f} us/vector "
+              "(numpy.roots one vector at a time)")
+        print(f"  speed-up    {figures['speedup']:8.1f}x")
+        print("  solutions   " + ", ".join(f"{k}: {100 * v:.2f}%"
+                                          for k, v in figures["solution_shares"].items()))
+        print(f"  agreement on the baseline sample: counts {100 * figures['count_agreement']:.2f}%, "
+              f"baseline solutions found {100 * figures['baseline_solutions_found']:.2f}%, "
+              f"fast solutions confirmed {100 * figures['fast_solutions_confirmed']:.2f}%")
+        print(f"  largest leg residual {figures['max_residual']:.2e}")
+    return figures
+
+
+if __name__ == "__main__":
+    main()

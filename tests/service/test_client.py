@@ -1,0 +1,156 @@
+"""The SDK: both clients against the app, retries, errors, a real server."""
+from __future__ import annotations
+
+import asyncio
+
+import httpx
+import numpy as np
+import pytest
+
+from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics
+from octree_store.store import AnalysisStore
+from service import client as sdk
+from service.app import create_app
+from service.schemas import SEED_GEOMETRY, Manipulator
+
+POSES = [[10.0, 12.0, 0.5], [5.0, 15.0, -2.0]]
+
+
+@pytest.fixture
+def app(sqlite_url, make_settings, seed_analysis):
+    store = AnalysisStore(sqlite_url)
+    store.save(seed_analysis)  # the seed is ready from the start
+    store.engine.dispose()
+    return create_app(make_settings(sqlite_url))
+
+
+def test_async_client_over_asgi(app, seed_analysis):
+    async def scenario():
+        transport = httpx.ASGITransport(app=app)
+        async with sdk.AsyncClient("http://testserver", transport=transport) as api:
+            assert (await api.health()).status == "ok"
+            assert (await api.readiness()).jobs["ready"] == 1
+            inverse = await api.inverse(WENGER_CHABLAT, POSES)
+            assert np.allclose([r.joints for r in inverse.results], inverse_kinematics(WENGER_CHABLAT, POSES))
+            forward = await api.forward(SEED_GEOMETRY, [20, 22, 18])  # one vector alone is fine
+            assert len(forward.results) == 1 and len(forward.results[0].solutions) == 2
+            seed = await api.wait_until_ready(SEED_NAME, timeout=5)
+            assert seed.summary == seed_analysis.summary
+            classified = await api.classify(SEED_NAME, np.array(POSES))
+            assert [r.model_dump(mode="json") for r in classified.results] == seed_analysis.classify(POSES)
+            new = await api.create_manipulator(SEED_GEOMETRY, depth=6, name="deeper")
+            assert new.status == "queued" and new.name == "deeper"
+            listed = await api.list_manipulators()
+            assert [m.name for m in listed] == [SEED_NAME, "deeper"]
+            with pytest.raises(sdk.NotReady) as not_ready:
+                await api.classify("deeper", POSES)
+            assert not_ready.value.status == "queued" and not_ready.value.status_code == 409
+            with pytest.raises(TimeoutError):
+                await api.wait_until_ready("deeper", timeout=0.2, poll_interval=0.05)
+            with pytest.raises(sdk.NotFound):
+                await api.get_manipulator("nothing/here")
+    asyncio.run(scenario())
+
+
+def test_invalid_input_is_refused_before_sending():
+    sent = []
+    transport = httpx.MockTransport(lambda request: sent.append(request) or httpx.Response(200, json={}))
+    with sdk.Client("http://x", transport=transport) as api:
+        with pytest.raises(sdk.InvalidInput) as caught:
+            api.inverse({**SEED_GEOMETRY, "base": [[0, 0], [1, 1], [2, 2]]}, POSES)
+    assert caught.value.errors[0]["loc"] == ["body", "geometry", "base"]
+    assert sent == []
+
+
+def test_server_side_errors_are_typed(app):
+    from fastapi.testclient import TestClient
+
+    with TestClient(app) as http, sdk.Client(http_client=http) as api:
+        with pytest.raises(sdk.RequestTooLarge) as too_large:
+            api.inverse(SEED_GEOMETRY, [[10.0, 12.0, 0.5]] * 1001)
+        assert too_large.value.status_code == 413 and too_large.value.errors[0]["loc"] == ["body", "poses"]
+        api.create_manipulator({**SEED_GEOMETRY, "rho_max": 31}, name="taken")
+        with pytest.raises(sdk.InvalidInput) as invalid:
+            api.create_manipulator({**SEED_GEOMETRY, "rho_max": 30}, name="taken")
+        assert invalid.value.errors[0]["loc"] == ["body", "name"]
+
+
+def _flaky(failures: list, answer: tuple):
+    """A transport that plays ``failures`` (exceptions, or (status, body)) before ``answer``."""
+    calls = []
+
+    def handler(request):
+        calls.append(request)
+        step = failures[len(calls) - 1] if len(calls) <= len(failures) else answer
+        if isinstance(step, Exception):
+            raise step
+        return httpx.Response(step[0], json=step[1])
+    return httpx.MockTransport(handler), calls
+
+
+HEALTHY = (200, {"status": "ok"})
+UNAVAILABLE = (503, {"detail": "starting"})
+
+
+def test_idempotent_calls_are_retried():
+    transport, calls = _flaky([httpx.ConnectError("refused"), UNAVAILABLE], HEALTHY)
+    with sdk.Client("http://x", transport=transport, retries=3, backoff=0.001) as api:
+        assert api.health().status == "ok"
+    assert len(calls) == 3
+
+
+def test_retries_run_out():
+    transport, calls = _flaky([httpx.ConnectError("refused")] * 10, HEALTHY)
+    with sdk.Client("http://x", transport=transport, retries=2, backoff=0.001) as api:
+        with pytest.raises(sdk.ServiceConnectionError):
+            api.health()
+    assert len(calls) == 3
+    assert sdk.ConnectionError is sdk.ServiceConnectionError
+    transport, calls = _flaky([UNAVAILABLE] * 10, HEALTHY)
+    with sdk.Client("http://x", transport=transport, retries=1, backoff=0.001) as api:
+        with pytest.raises(sdk.ServerError):
+            api.health()
+
+
+def test_create_is_not_retried():
+    transport, calls = _flaky([httpx.ConnectError("refused")], HEALTHY)
+    with sdk.Client("http://x", transport=transport, retries=3, backoff=0.001) as api:
+        with pytest.raises(sdk.ServiceConnectionError):
+            api.create_manipulator(SEED_GEOMETRY)
+    assert len(calls) == 1
+
+
+def test_async_retries():
+    async def scenario():
+        transport, calls = _flaky([httpx.ConnectError("refused"), UNAVAILABLE], HEALTHY)
+        async with sdk.AsyncClient("http://x", transport=transport, retries=3, backoff=0.001) as api:
+            assert (await api.health()).status == "ok"
+        return calls
+    assert len(asyncio.run(scenario())) == 3
+
+
+def test_wait_reports_progress_and_failure():
+    base = {"id": "a" * 64, "name": None, "geometry": SEED_GEOMETRY, "depth": 5, "error": None, "summary": None}
+    states = [dict(base, status="queued", progress=0.0), dict(base, status="running", progress=0.5),
+              dict(base, status="failed", progress=0.5, error="IndexError: boom")]
+    transport = httpx.MockTransport(lambda request: httpx.Response(200, json=states.pop(0)))
+    seen = []
+    with sdk.Client("http://x", transport=transport) as api:
+        with pytest.raises(sdk.BuildFailed) as failed:
+            api.wait_until_ready("a" * 64, poll_interval=0.001, on_progress=seen.append)
+    assert [m.status for m in seen] == ["queued", "running", "failed"]
+    assert isinstance(failed.value.manipulator, Manipulator) and "boom" in str(failed.value)
+
+
+def test_sdk_against_a_real_server(live_server, seed_analysis):
+    with sdk.Client(live_server.url, timeout=10) as api:
+        assert api.health().status == "ok"
+        seed = api.get_manipulator(SEED_NAME)
+        assert seed.status == "ready" and seed.id == seed_analysis.key
+        results = api.classify(seed.id, POSES).results
+        assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
+        assert len(api.forward(SEED_GEOMETRY, [[20, 22, 18], [12, 12, 12]]).results[1].solutions) == 6
+    # Nothing listens here: a connection error, after the retries.
+    with sdk.Client("http://127.0.0.1:9", retries=1, backoff=0.001) as api:
+        with pytest.raises(sdk.ServiceConnectionError):
+            api.health()

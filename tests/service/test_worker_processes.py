@@ -1,0 +1,134 @@
+"""Real worker processes (``assembly-modes worker``) sharing one queue."""
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from kinematics import WENGER_CHABLAT, Geometry
+from octree_store.analysis import MIN_DEPTH, analysis_key
+from octree_store.store import AnalysisStore, make_engine
+from service.jobs import JobQueue
+
+
+def _environment(settings) -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({f"ASSEMBLY_MODES_{name.upper()}": str(value)
+                for name, value in settings.model_dump().items() if not isinstance(value, list)})
+    return env
+
+
+def _start_worker(settings, *extra) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "service.cli", "worker", *extra], env=_environment(settings),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_for(predicate, timeout, what):
+    deadline = time.monotonic() + timeout
+    while not (result := predicate()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+    return result
+
+
+def test_two_workers_race_and_build_each_job_once(database_url, make_settings):
+    settings = make_settings(database_url)
+    engine = make_engine(database_url)
+    queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
+    geometries = [Geometry.from_dict({"base": [[0, 0], [12, 0], [3, 9]], "platform_sides": [8, 7, 9],
+                                      "rho_min": 5, "rho_max": rho_max}) for rho_max in (18, 19, 20, 21)]
+    ids = []
+    for geometry in geometries:
+        job, _ = queue.submit(analysis_key(geometry, MIN_DEPTH), geometry.to_dict(), MIN_DEPTH)
+        ids.append(job.id)
+    workers = [_start_worker(settings, "--exit-when-idle") for _ in range(2)]
+    logs = [worker.communicate(timeout=120)[1] for worker in workers]
+    assert [worker.returncode for worker in workers] == [0, 0], logs
+    claimed = [re.findall(r"job ([0-9a-f]{64}) \(depth", log) for log in logs]
+    # Every job was claimed by exactly one worker, once: nothing was built twice.
+    assert sorted(claimed[0] + claimed[1]) == sorted(ids)
+    final = [queue.get(job_id) for job_id in ids]
+    assert all(job.attempts == 1 and job.status in ("ready", "failed") for job in final), final
+    assert any(job.status == "ready" for job in final)
+    store = AnalysisStore(engine=engine)
+    assert sorted(info.key for info in store.list()) == sorted(job.id for job in final if job.status == "ready")
+    engine.dispose()
+
+
+def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, seed_analysis):
+    settings = make_settings(database_url, lease_seconds=2.0, heartbeat_seconds=0.2)
+    engine = make_engine(database_url)
+    queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
+    store = AnalysisStore(engine=engine)
+    key = analysis_key(WENGER_CHABLAT, 5)
+    queue.submit(key, WENGER_CHABLAT.to_dict(), 5)
+
+    first = _start_worker(settings)
+    # Mid-build: claimed, and the heartbeat has written a stage of the build.
+    _wait_for(lambda: (job := queue.get(key)).status == "running" and job.stage != "claimed", 60, "the build")
+    first.send_signal(signal.SIGKILL)
+    first.wait(10)
+    assert queue.get(key).status == "running"  # nobody knows yet
+
+    second = _start_worker(settings)
+    try:
+        job = _wait_for(lambda: (job := queue.get(key)).status == "ready" and job, 120, "the second worker")
+    finally:
+        second.send_signal(signal.SIGTERM)
+        second.communicate(timeout=30)
+    assert second.returncode == 0
+    assert job.attempts == 2 and job.lease_owner is None
+    # One good result in the cache, the same as a build in this process.
+    (info,) = store.list()
+    assert info.key == key
+    loaded = store.load(key).to_arrays()
+    expected = seed_analysis.to_arrays()
+    assert all(np.array_equal(loaded[name], expected[name]) for name in expected)
+    engine.dispose()
+
+
+def _children(pid: int) -> set[int]:
+    found = set()
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        found |= {int(child) for child in (task / "children").read_text().split()}
+    return found
+
+
+def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_settings, free_port_number):
+    from service.client import Client
+
+    environment = _environment(make_settings(sqlite_url))
+    del environment["ASSEMBLY_MODES_EMBEDDED_WORKER"]  # serve's own default: a worker
+    server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(free_port_number),
+                               "--log-level", "warning"], env=environment,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        with Client(f"http://127.0.0.1:{free_port_number}", retries=8, backoff=0.25, timeout=10) as api:
+            api.health()  # retried until the server listens
+            worker_pids = _children(server.pid)
+            assert worker_pids, "serve started no worker process"
+            latencies = []
+
+            def probe(manipulator):
+                started = time.perf_counter()
+                api.health()
+                latencies.append(time.perf_counter() - started)
+
+            seed = api.wait_until_ready("wenger-chablat", timeout=120, poll_interval=0.1, on_progress=probe)
+            assert seed.status == "ready" and seed.summary is not None
+            # The build ran in another process: the API kept answering at once
+            # (a blocked API would stall for the whole build, several seconds).
+            assert len(latencies) > 5 and max(latencies) < 2.5, latencies
+    finally:
+        server.send_signal(signal.SIGTERM)
+        _, log = server.communicate(timeout=30)
+    # uvicorn shuts down gracefully, then re-raises SIGTERM on itself.
+    assert server.returncode in (0, -signal.SIGTERM), log
+    # The worker (and multiprocessing's helper) exit with the server.
+    _wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in worker_pids), 10, "the worker to exit")
