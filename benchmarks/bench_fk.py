@@ -5,9 +5,9 @@ joint vectors, uniform within the seed example's limits.  The baseline, in
 the same run, is what a straightforward implementation does: for one joint
 vector at a time, ``numpy.roots`` on the degree-6 polynomial of
 :func:`kinematics.fk_polynomial` (its coefficients computed in one batch),
-every near-unit-circle root turned into a pose by Cramer's rule, polished
-by Newton's method and accepted by the same residual test, duplicates
-merged.
+every near-unit-circle root turned into a pose by Cramer's rule, the
+vector's poses polished together by Newton's method and accepted by the
+same residual test, duplicates merged.
 It runs on a subsample and is extrapolated per vector.
 
 The run also checks that the fast path finds every real solution the
@@ -63,23 +63,28 @@ def _pose_distance(a, b, length):
     return np.linalg.norm(delta, axis=-1)
 
 
-def _polish(geometry, pose, rho, iterations=8):
-    """Newton's method on the leg equations for one pose; returns it and its residual."""
-    pose = pose.copy()
+def _polish(geometry, poses, rho, iterations=8):
+    """Newton's method on the leg equations for the k poses of one joint vector.
+
+    Returns the poses and their largest leg-length errors.
+    """
+    poses = poses.copy()
     for _ in range(iterations + 1):
-        c, s = np.cos(pose[2]), np.sin(pose[2])
-        arms = geometry.platform @ np.array([[c, s], [-s, c]])   # R(phi) p_i, as rows
-        legs = pose[:2] + arms - geometry.base
-        lengths = np.sqrt((legs**2).sum(axis=1))
-        residual = np.abs(lengths - rho).max()
-        if residual <= 1e-13 * rho.max():
+        c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
+        px, py = geometry.platform[:, 0], geometry.platform[:, 1]
+        arm_x, arm_y = c[:, None] * px - s[:, None] * py, s[:, None] * px + c[:, None] * py
+        dx = poses[:, :1] + arm_x - geometry.base[:, 0]
+        dy = poses[:, 1:2] + arm_y - geometry.base[:, 1]
+        lengths = np.hypot(dx, dy)
+        residual = np.abs(lengths - rho).max(axis=1)
+        if residual.max() <= 1e-13 * rho.max():
             break
-        jacobian = np.column_stack([legs, arms[:, 0] * legs[:, 1] - arms[:, 1] * legs[:, 0]])
-        try:
-            pose -= np.linalg.solve(jacobian, 0.5 * (lengths**2 - rho**2))
-        except np.linalg.LinAlgError:
+        jacobian = np.stack([dx, dy, arm_x * dy - arm_y * dx], axis=-1)     # (k, 3, 3)
+        if np.any(np.abs(np.linalg.det(jacobian)) < 1e-300):
             break
-    return np.array([pose[0], pose[1], wrap_angle(pose[2])]), residual
+        poses -= np.linalg.solve(jacobian, 0.5 * (lengths**2 - rho**2)[..., None])[..., 0]
+    poses[:, 2] = wrap_angle(poses[:, 2])
+    return poses, residual
 
 
 def naive_forward(geometry, rho, coefficients):
@@ -90,26 +95,29 @@ def naive_forward(geometry, rho, coefficients):
     """
     # numpy.roots wants the highest power first: z^3 E(z) = c_3 z^6 + ... + c_-3.
     roots = np.roots(coefficients[::-1])
-    roots = roots[np.abs(np.abs(roots) - 1.0) < CIRCLE_TOL]
-    a = geometry.base - geometry.base[0]
-    u = geometry.platform - geometry.platform[0]
+    phi = np.angle(roots[np.abs(np.abs(roots) - 1.0) < CIRCLE_TOL])
+    a = geometry.base[1:] - geometry.base[0]
+    u = geometry.platform[1:] - geometry.platform[0]
+    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    # Rows 2 (R u_i - a_i) and right-hand sides of the linear step, i = 2, 3.
+    vx, vy = c * u[:, 0] - s * u[:, 1] - a[:, 0], s * u[:, 0] + c * u[:, 1] - a[:, 1]
+    rhs = rho[1:] ** 2 - rho[0] ** 2 - (vx**2 + vy**2)
+    det = 2 * (vx[:, 0] * vy[:, 1] - vy[:, 0] * vx[:, 1])
+    keep = np.abs(det) > 1e-12 * (vx**2 + vy**2).max(axis=1)
+    # Cramer's rule.
+    qx = (rhs[:, 0] * vy[:, 1] - vy[:, 0] * rhs[:, 1]) / det
+    qy = (vx[:, 0] * rhs[:, 1] - rhs[:, 0] * vx[:, 1]) / det
+    p1x, p1y = geometry.platform[0]
+    poses = np.column_stack([geometry.base[0, 0] + qx - (c[:, 0] * p1x - s[:, 0] * p1y),
+                             geometry.base[0, 1] + qy - (s[:, 0] * p1x + c[:, 0] * p1y),
+                             phi])[keep]
+    if not len(poses):
+        return poses
+    poses, residual = _polish(geometry, poses, rho)
+    poses = poses[residual <= RESIDUAL_TOL * max(rho.max(), 1.0)]
     length = geometry.characteristic_length
     kept = []
-    for phi in np.angle(roots):
-        rotation = np.array([[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]])
-        v = u[1:] @ rotation.T - a[1:]          # R u_i - a_i, i = 2, 3
-        matrix = 2.0 * v
-        rhs = rho[1:] ** 2 - rho[0] ** 2 - (v**2).sum(axis=1)
-        det = matrix[0, 0] * matrix[1, 1] - matrix[0, 1] * matrix[1, 0]
-        if abs(det) < 1e-12 * np.abs(matrix).max() ** 2:
-            continue
-        # Cramer's rule.
-        q = np.array([rhs[0] * matrix[1, 1] - matrix[0, 1] * rhs[1],
-                      matrix[0, 0] * rhs[1] - rhs[0] * matrix[1, 0]]) / det
-        origin = geometry.base[0] + q - rotation @ geometry.platform[0]
-        pose, residual = _polish(geometry, np.array([origin[0], origin[1], phi]), rho)
-        if residual > RESIDUAL_TOL * max(rho.max(), 1.0):
-            continue
+    for pose in poses:
         if not kept or _pose_distance(pose[None], np.array(kept), length).min() \
                 >= MERGE_TOL * max(length, 1.0):
             kept.append(pose)

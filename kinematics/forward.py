@@ -28,22 +28,30 @@ once holds exactly one.  A coefficient within the rounding margin of zero
 Every other interval is split in two by de Casteljau's algorithm and
 tested again, up to ``_LEVELS`` times; a joint vector left with an
 undecided interval (its roots closer than about ``h / 2^_LEVELS``: a near
-double root) or with too many of them goes to the fallback.  Each
-one-root interval is refined by bracketed Newton's method on ``P`` (Horner,
-no trigonometric function), and the angle comes back as
-``m + 2 atan(t)``, its cosine and sine as rational functions of ``t``.
+double root), with too many of them, or with an odd count goes to the
+fallback.  Each one-root interval is refined on ``P`` in Horner form (no
+trigonometric function): Newton's method from the zero of the Bernstein
+control polygon, then, for the few iterates that did not settle inside
+their interval, Newton's method safeguarded by bisection.  The angle comes
+back as ``m + 2 atan(t)``, its cosine and sine as rational functions of
+``t``.
 
 The fallback finds the roots of ``z^3 E(z)`` as eigenvalues of batched
 companion matrices and tries every near-unit-circle root.
 
-Every root is turned into a pose by Cramer's rule; near the angles where
-``D(phi) = 0`` the two lines are nearly parallel, and the two intersections
-of the better-conditioned line with the leg-1 circle are tried as well
-(there two assembly modes can share one orientation, which makes a double
-root of ``E``).  Each candidate is polished by Newton's method on the three
-leg equations (only the unconverged ones iterate), validated by its
-leg-length residual, and merged with its duplicates (double roots, which
-are singular poses, and the extra candidates).
+Every root is turned into a pose by Cramer's rule.  Near the angles where
+``D(phi) = 0`` the two lines are nearly parallel (or one of them nearly
+vanishes), and the two intersections of the better-conditioned line with
+the leg-1 circle are tried as well: there two assembly modes can share one
+orientation, which makes a double root of ``E``.  Each candidate is
+polished by Newton's method on the three leg equations, carrying
+``cos phi`` and ``sin phi`` along (only the unconverged candidates
+iterate; the target shrinks near singular poses; a step that no longer
+lowers a small residual is undone), validated by its leg-length residual,
+and merged with its duplicates (double roots, which are singular poses,
+and the extra candidates).  A joint vector whose certified roots do not
+all give an accepted pose, or whose poses did not reach the target, is
+solved again by the fallback, with more Newton steps.
 
 Architecture singularities: ``E`` vanishing identically, and a platform
 congruent to the base (``R(phi_0) u_i = a_i``) with three equal leg lengths,
@@ -69,8 +77,9 @@ MAX_SOLUTIONS = 6
 # residual check afterwards decides.  Loose on purpose: near a double root
 # the two roots leave the circle by about sqrt(machine epsilon).
 _CIRCLE_TOLERANCE = 1e-3
-# Below this share of |m_2| |m_3| the Cramer step is ill-conditioned and
-# skipped; below _LINE_CIRCLE the line-circle candidates are added.
+# When |D| is below this share of the larger squared row norm of the linear
+# system the Cramer step is ill-conditioned and skipped; below _LINE_CIRCLE
+# the line-circle candidates are added.
 _CRAMER_TOLERANCE = 1e-9
 _LINE_CIRCLE = 1e-3
 # A polynomial whose coefficients are all below this share of their
@@ -101,7 +110,7 @@ _CHUNK = 4096
 _BLOCK = 32768
 # Root refinement: plain Newton iterations on every interval and their
 # convergence test, then safeguarded iterations on the rest.
-_PLAIN_ITERATIONS = 6
+_PLAIN_ITERATIONS = 5
 _PLAIN_TOLERANCE = 1e-8
 _ROOT_ITERATIONS = 60
 _ROOT_TOLERANCE = 4e-15
@@ -192,7 +201,24 @@ class _Model:
     length_scale: float
 
 
+_MODELS: dict = {}  # id(geometry) -> (geometry, model); geometries are immutable
+_MODEL_CACHE_SIZE = 16
+
+
 def _model(geometry: Geometry) -> _Model:
+    """The solver's model of a geometry, cached by identity."""
+    entry = _MODELS.get(id(geometry))
+    if entry is not None and entry[0] is geometry:
+        return entry[1]
+    model = _build_model(geometry)
+    if len(_MODELS) >= _MODEL_CACHE_SIZE:
+        _MODELS.pop(next(iter(_MODELS)))
+    # The entry holds the geometry, so its id cannot be reused meanwhile.
+    _MODELS[id(geometry)] = (geometry, model)
+    return model
+
+
+def _build_model(geometry: Geometry) -> _Model:
     base = np.asarray(geometry.base, dtype=float)
     platform = np.asarray(geometry.platform, dtype=float)
     a = base[1:] - base[0]
@@ -243,7 +269,7 @@ def _scale_bound(model, monomials):
     It also bounds every term of the monomial expansion of E, so it sets
     the rounding error of the coefficients.
     """
-    sizes = np.abs(monomials[:, :3]) @ model.numerator_sizes.T
+    sizes = np.einsum("nm,cm->nc", np.abs(monomials[:, :3]), model.numerator_sizes)
     return (sizes**2).sum(axis=1) + monomials[:, 6] * model.d_size**2
 
 
@@ -346,14 +372,18 @@ def _classify(b, margin):
 
 
 def _split(b):
-    """De Casteljau at the midpoint: the two halves' Bernstein coefficients."""
-    left, right = [b[0]], [b[6]]
+    """De Casteljau at the midpoint: both halves' Bernstein coefficients, (7, 2m).
+
+    Columns ``[:m]`` are the left halves, ``[m:]`` the right ones.
+    """
+    m = b.shape[1]
+    out = np.empty((7, 2 * m))
+    out[0, :m], out[6, m:] = b[0], b[6]
     rows = list(b)
     for level in range(1, 7):
         rows = [0.5 * (rows[i] + rows[i + 1]) for i in range(7 - level)]
-        left.append(rows[0])
-        right.append(rows[-1])
-    return np.stack(left), np.stack(right[::-1])
+        out[level, :m], out[6 - level, m:] = rows[0], rows[-1]
+    return out
 
 
 def _isolate_roots(real, scale):
@@ -365,45 +395,52 @@ def _isolate_roots(real, scale):
     n = len(real)
     margin = _ROUNDING * _BERNSTEIN_GAIN * scale
     real_t = np.ascontiguousarray(real.T)
-    found, pending = [], []
+    # An interval is keyed by row * _CHARTS + chart; all the intervals of one
+    # level have the same width, so only their left ends are kept.
+    found, pending = [], []  # found: (keys, left ends, width, b)
+    width = 2 * _TAU
     for start in range(0, n, _CHUNK):
         stop = min(start + _CHUNK, n)
-        b = np.einsum("ck,kn->cn", _TO_BERNSTEIN, real_t[:, start:stop]).reshape(
-            7, _CHARTS, stop - start)
-        none, one = _classify(b, margin[start:stop])
-        j, r = np.nonzero(one)
-        found.append((r + start, j, np.full(len(r), -_TAU), np.full(len(r), _TAU), b[:, j, r]))
-        j, r = np.nonzero(~(none | one))
-        pending.append((r + start, j, b[:, j, r]))
-    rows, charts, b = (np.concatenate(x, axis=-1) for x in zip(*pending))
-    lo, hi = np.full(len(rows), -_TAU), np.full(len(rows), _TAU)
+        size = stop - start
+        b = np.einsum("ck,kn->cn", _TO_BERNSTEIN, real_t[:, start:stop]).reshape(7, -1)
+        none, one = _classify(b.reshape(7, _CHARTS, size), margin[start:stop])
+        for mask, out in ((one, found), (~(none | one), pending)):
+            flat = np.flatnonzero(mask)            # chart * size + local row
+            keys = (flat % size + start) * _CHARTS + flat // size
+            out.append((keys, np.full(len(flat), -_TAU), width, b[:, flat]))
+    keys = np.concatenate([p[0] for p in pending])
+    lo = np.concatenate([p[1] for p in pending])
+    b = np.concatenate([p[3] for p in pending], axis=1)
     fallback = np.zeros(n, dtype=bool)
     for _ in range(_LEVELS):
-        if not len(rows):
+        if not len(keys):
             break
-        mid = 0.5 * (lo + hi)
-        left, right = _split(b)
-        rows, charts = np.concatenate([rows, rows]), np.concatenate([charts, charts])
-        lo, hi = np.concatenate([lo, mid]), np.concatenate([mid, hi])
-        b = np.concatenate([left, right], axis=1)
+        width *= 0.5
+        keys, lo, b = np.concatenate([keys, keys]), np.concatenate([lo, lo + width]), _split(b)
+        rows = keys // _CHARTS
         none, one = _classify(b, margin[rows])
-        found.append((rows[one], charts[one], lo[one], hi[one], b[:, one]))
+        found.append((keys[one], lo[one], width, b[:, one]))
         undecided = ~(none | one)
         # A joint vector with many undecided intervals is no longer worth
         # splitting (E nearly vanishes on a whole arc): fallback.
         crowded = np.bincount(rows[undecided], minlength=n) > _MAX_PENDING
-        keep = undecided
         if crowded.any():
             fallback |= crowded
-            keep = undecided & ~crowded[rows]
-        rows, charts, lo, hi, b = rows[keep], charts[keep], lo[keep], hi[keep], b[:, keep]
-    fallback[rows] = True
-    rows, charts, lo, hi, b = (np.concatenate(x, axis=-1) for x in zip(*found))
+            undecided &= ~crowded[rows]
+        keys, lo, b = keys[undecided], lo[undecided], b[:, undecided]
+    fallback[keys // _CHARTS] = True
+    keys = np.concatenate([f[0] for f in found])
+    lo = np.concatenate([f[1] for f in found])
+    hi = lo + np.concatenate([np.full(len(f[0]), f[2]) for f in found])
+    b = np.concatenate([f[3] for f in found], axis=1)
+    rows = keys // _CHARTS
     # E is periodic: its sign changes come in pairs, at most six of them.
     count = np.bincount(rows, minlength=n)
     fallback |= (count % 2 == 1) | (count > MAX_SOLUTIONS)
     keep = ~fallback[rows]
-    return (rows[keep], charts[keep], lo[keep], hi[keep], b[:, keep]), fallback
+    if not keep.all():
+        keys, rows, lo, hi, b = keys[keep], rows[keep], lo[keep], hi[keep], b[:, keep]
+    return (rows, keys % _CHARTS, lo, hi, b), fallback
 
 
 def _horner(p, t):
@@ -424,11 +461,11 @@ def _refine(b):
     iterate that has converged inside its interval is that interval's only
     root.  The others go on with Newton's method safeguarded by bisection.
     """
-    p = _TO_CENTRED @ b
+    p = np.einsum("ij,jm->im", _TO_CENTRED, b)
     # The signs run + ... + - ... - (or the reverse): the polygon crosses zero
     # after the run of b_0's sign.
     positive = b > 0.0
-    cross = (positive == positive[0]).sum(axis=0) - 1
+    cross = np.count_nonzero(positive == positive[0], axis=0) - 1
     column = np.arange(b.shape[1])
     left, right = b[cross, column], b[cross + 1, column]
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
@@ -532,8 +569,11 @@ def _candidate_positions(model, rho_t, c, s):
     r = 0.5 * (sq[1:] - sq[0] - (vx * vx + vy * vy))  # halved, as the rows
     det = vx[0] * vy[1] - vy[0] * vx[1]
     norm2 = vx * vx + vy * vy
-    # The sine of the angle between the two lines, squared.
-    conditioning = det * det / np.maximum(norm2[0] * norm2[1], 1e-300)
+    # Small when the two lines are nearly parallel or one of them nearly
+    # vanishes (its leg-difference equation holds for every Q): the squared
+    # determinant over the larger squared row norm, squared.
+    larger = np.maximum(norm2[0], norm2[1])
+    conditioning = det * det / np.maximum(larger * larger, 1e-300)
     ill = np.nonzero(conditioning <= _LINE_CIRCLE**2)[0]
     if not len(ill):
         return np.stack([(r[0] * vy[1] - vy[0] * r[1]) / det,
@@ -560,6 +600,11 @@ def _candidate_positions(model, rho_t, c, s):
     return np.concatenate(positions, axis=1), np.concatenate(source)
 
 
+def _largest(rows):
+    """Largest of the three rows of a (3, m) array (faster than max(axis=0))."""
+    return np.maximum(np.maximum(rows[0], rows[1]), rows[2])
+
+
 def _legs(model, x, y, c, s):
     """Leg vectors ``d_i = B_i - A_i`` and arms ``R p_i``, each (3, m)."""
     px, py = model.platform[:, 0, None], model.platform[:, 1, None]
@@ -577,13 +622,14 @@ def _newton(model, state, rho_t, iterations, target):
     """
     residual, det_a = np.empty(state.shape[1]), np.empty(state.shape[1])
     converged = np.zeros(state.shape[1], dtype=bool)
+    resync = np.zeros(state.shape[1], dtype=bool)
     active = None  # every column, without gathering
     for iteration in range(iterations + 1):
         x, y, phi, c, s = state if active is None else state[:, active]
         ra = rho_t if active is None else rho_t[:, active]
         dx, dy, arm_x, arm_y = _legs(model, x, y, c, s)
         norm2 = dx * dx + dy * dy
-        res = np.abs(np.sqrt(norm2) - ra).max(axis=0)
+        res = _largest(np.abs(np.sqrt(norm2) - ra))
         # The gradient of |d_i|^2 / 2 is row i of A, [d_i, R p_i x d_i].
         a0, a1, a2 = dx
         b0, b1, b2 = dy
@@ -635,8 +681,13 @@ def _newton(model, state, rho_t, iterations, target):
         large = np.abs(step_phi) > 1e-2
         if large.any():
             cos_step[large], sin_step[large] = np.cos(step_phi[large]), np.sin(step_phi[large])
+            resync[active[large]] = True
         state[:, active] = (x - step_x, y - step_y, phi - step_phi,
                             c * cos_step + s * sin_step, s * cos_step - c * sin_step)
+    # After a large step phi may have lost digits (Newton's method can throw
+    # a bad start far away): the evaluated rotation is the truth.
+    if resync.any():
+        state[2, resync] = np.arctan2(state[4, resync], state[3, resync])
     return residual, det_a, converged
 
 
@@ -725,8 +776,13 @@ def _table(model, n, rows, state, residual):
 
     ``state`` (4, k) holds ``[x, y, phi, det A]``.
     """
-    order = np.argsort(state[2])
-    order = order[np.argsort(rows[order], kind="stable")]
+    if n < 2**22:
+        # One integer key: the row, then phi to 2 pi / 2^40.
+        phi_key = ((state[2] + np.pi) * (2.0**40 / (2 * np.pi))).astype(np.int64)
+        order = np.argsort(rows.astype(np.int64) * 2**40 + np.clip(phi_key, 0, 2**40 - 1),
+                           kind="stable")
+    else:
+        order = np.lexsort((state[2], rows))
     rows, state, residual = rows[order], state[:, order], residual[order]
     keep = _keep_distinct(state[0], state[1], state[2], rows, model.length_scale)
     if not keep.all():
@@ -768,7 +824,7 @@ def _poses_from_angles(model, joints, rows, phi, c, s, tol, iterations=_NEWTON_I
     state = np.stack([model.base[0, 0] + positions[0] - (c * p1x - s * p1y),
                       model.base[0, 1] + positions[1] - (s * p1x + c * p1y),
                       phi, c, s])
-    target = np.minimum(_POLISH_TARGET * np.maximum(rho_t.max(axis=0), 1.0), tol)
+    target = np.minimum(_POLISH_TARGET * np.maximum(_largest(rho_t), 1.0), tol)
     residual, dets, converged = _newton(model, state, rho_t, iterations, target)
     state[3] = dets  # cos and sin are no longer needed: carry det A instead
     state[2] = wrap_angle(state[2])
@@ -814,7 +870,7 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
                 "the platform can translate on a circle (a continuum of solutions)")
     with np.errstate(over="ignore", invalid="ignore"):
         monomials = _monomials(joints)
-        real = monomials @ model.real_table
+        real = np.einsum("nm,mk->nk", monomials, model.real_table)
         scale = _scale_bound(model, monomials)
     if not (np.isfinite(real).all() and np.isfinite(scale).all()):
         bad = np.nonzero(~(np.isfinite(real).all(axis=1) & np.isfinite(scale)))[0]

@@ -33,11 +33,12 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from kinematics import Geometry, det_a, inverse_kinematics, normalized_det_a, within_limits
+from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
+                        within_limits, wrap_angle)
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
-from .growth import aspect_counts_per_component, grow_labels, same_aspect_counts
+from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
 from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
@@ -53,7 +54,7 @@ MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
-_NEIGHBOURS = 48
+_NEIGHBOURS = 160
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -244,26 +245,9 @@ class Analysis:
         labels = {name: np.where(found, self.labels[name][safe], -1)
                   for name in ("component", "aspect", "basic_region")}
         certified = found & (labels["basic_region"] >= 0)
-        # A leaf may straddle a characteristic surface the refinement did not
-        # see; the pose's own FK count in its aspect and its joint component
-        # must agree with its leaf's region, or it gets a point label.
-        index = np.nonzero(certified)[0]
+        index = np.nonzero(inside)[0]
         if len(index):
-            region = labels["basic_region"][index]
-            region_aspect = self.regions["aspect"][region]
-            region_component = self.regions["basic_component"][region]
-            signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
-            n = same_aspect_counts(self.geometry, self.tree, self.labels["aspect"], signs,
-                                   poses[index], region_aspect)
-            component = self.joint_space.component_of(joints[index])
-            wrong = ((n != self.aspect_counts[region_component, region_aspect])
-                     | ((component >= 0) & (component != region_component)))
-            certified[index[wrong]] = False
-            labels["basic_region"][index[wrong]] = -1
-        pending = np.nonzero(inside & ~certified)[0]
-        if len(pending):
-            for name, value in self._point_labels(poses[pending], joints[pending]).items():
-                labels[name][pending] = np.where(labels[name][pending] >= 0, labels[name][pending], value)
+            self._check_with_siblings(poses[index], joints[index], index, labels, certified)
         region = labels["basic_region"]
         domains = np.zeros((len(poses), len(self.membership)), bool)
         has_region = region >= 0
@@ -291,45 +275,84 @@ class Analysis:
             self._kdtree = (cKDTree(points, boxsize=box), inside, scale, lower)
         return self._kdtree
 
-    def _point_labels(self, poses, joints):
-        """Labels of poses in the workspace whose leaf straddles a surface.
+    def _check_with_siblings(self, poses, joints, index, labels, certified):
+        """Check leaf labels against the pose's FK siblings; label the rest point by point.
 
-        The component and the aspect are those of the nearest inside leaf
-        that has one (of the pose's own det sign, for the aspect).  The basic
-        region is the nearest one of that aspect whose FK count in the aspect
-        equals the pose's own ``n(X)`` and, off the marked image, whose basic
-        component is the pose's: crossing a characteristic surface changes
-        ``n``, so this picks the right side of the surface.
+        All FK solutions of one joint vector lie over one basic component, so
+        the component of the siblings' regions names the pose's component,
+        even on the marked image where the joint octree cannot.  With the
+        pose's own count ``n(X)`` of same-aspect solutions, this decides
+        which side of a characteristic surface a pose in a straddling leaf
+        is on.  A leaf label that disagrees is replaced by a point label:
+        the nearest basic region of the pose's aspect, over its component,
+        whose count is ``n(X)``.  ``labels`` and ``certified`` are updated
+        in place at ``index``.
         """
+        near = self._nearest(poses)
+        sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
+        aspect_of = self.labels["aspect"][near]
+        aspect = np.where(labels["aspect"][index] >= 0, labels["aspect"][index],
+                          _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near] == sign[:, None])))
+        component_of = self.labels["component"][near]
+        labels["component"][index] = np.where(labels["component"][index] >= 0, labels["component"][index],
+                                              _first_match(component_of, component_of >= 0))
+        labels["aspect"][index] = aspect
+
+        fk = forward_kinematics(self.geometry, joints)
+        delta = fk.poses - poses[:, None, :]
+        delta[..., 2] = wrap_angle(delta[..., 2])
+        distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(delta, nan=1e9), axis=2), np.inf)
+        itself = np.argmin(distance, axis=1)
+        others = fk.valid.copy()
+        others[np.arange(len(poses)), itself] = False
+        solution_leaf = np.full(fk.valid.shape, -1)
+        solution_leaf[fk.valid] = self.tree.locate(fk.poses[fk.valid])
+        safe = np.maximum(solution_leaf, 0)
+        solution_aspect = np.full(fk.valid.shape, -1)
+        signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+        solution_aspect[fk.valid] = aspect_of_solutions(self.tree, self.labels["aspect"], signs,
+                                                        fk.poses[fk.valid], fk.det_a[fk.valid])
+        same_aspect = fk.valid & (solution_aspect == aspect[:, None])
+        same_aspect[np.arange(len(poses)), itself] = fk.valid[np.arange(len(poses)), itself]
+        n = same_aspect.sum(axis=1)
+        sibling_region = np.where(others & (solution_leaf >= 0), self.labels["basic_region"][safe], -1)
+        sibling_component = np.where(sibling_region >= 0,
+                                     self.regions["basic_component"][np.maximum(sibling_region, 0)], -1)
+        # Only a component whose count in the aspect is n(X) can hold the pose:
+        # a sibling on the wrong side of a characteristic surface says otherwise.
+        possible = (sibling_component >= 0) & (aspect[:, None] >= 0)
+        possible[possible] = (self.aspect_counts[sibling_component[possible],
+                                                 np.broadcast_to(aspect[:, None], possible.shape)[possible]]
+                              == np.broadcast_to(n[:, None], possible.shape)[possible])
+        component = _row_mode(np.where(possible, sibling_component, -1))
+        joint_component = self.joint_space.component_of(joints)
+        component = np.where(component >= 0, component, joint_component)
+
+        region = labels["basic_region"][index]
+        has = region >= 0
+        safe_region = np.maximum(region, 0)
+        region_aspect = self.regions["aspect"][safe_region]
+        region_component = self.regions["basic_component"][safe_region]
+        agree = (has & (region_aspect == aspect) & (self.aspect_counts[region_component, region_aspect] == n)
+                 & ((component < 0) | (region_component == component)))
+        certified[index] &= agree
+
+        candidate = self.labels["basic_region"][near]
+        valid = candidate >= 0
+        safe = np.maximum(candidate, 0)
+        cand_aspect = self.regions["aspect"][safe]
+        cand_component = self.regions["basic_component"][safe]
+        cand_count = self.aspect_counts[cand_component, cand_aspect]
+        fits = (valid & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
+                & ((component[:, None] < 0) | (cand_component == component[:, None])))
+        fit = np.where(aspect >= 0, _first_match(candidate, fits), -1)
+        labels["basic_region"][index] = np.where(agree, region, fit)
+
+    def _nearest(self, poses):
+        """The nearest inside leaves of each pose, shape (n, k), nearest first."""
         tree, inside, scale, lower = self._nearest_leaves()
         _, near = tree.query((poses - lower) * scale, k=min(_NEIGHBOURS, len(inside)))
-        near = inside[near.reshape(len(poses), -1)]
-        sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
-        component = _first_match(self.labels["component"][near], self.labels["component"][near] >= 0)
-        aspect_of = self.labels["aspect"][near]
-        aspect = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near] == sign[:, None]))
-        region = np.full(len(poses), -1)
-        known = aspect >= 0
-        if known.any():
-            signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
-            n = same_aspect_counts(self.geometry, self.tree, self.labels["aspect"], signs,
-                                   poses[known], aspect[known])
-            basic = self.joint_space.component_of(joints[known])
-            candidate = self.labels["basic_region"][near[known]]
-            valid = candidate >= 0
-            safe = np.maximum(candidate, 0)
-            cand_aspect = self.regions["aspect"][safe]
-            cand_component = self.regions["basic_component"][safe]
-            cand_count = self.aspect_counts[cand_component, cand_aspect]
-            ok = (valid & (cand_aspect == aspect[known][:, None]) & (cand_count == n[:, None])
-                  & ((basic[:, None] < 0) | (cand_component == basic[:, None])))
-            region[known] = _first_match(candidate, ok)
-        return {"component": component, "aspect": aspect, "basic_region": region}
-
-    def classify(self, poses):
-        """The contract's PoseInfo of each pose, as JSON-ready dicts."""
-        arrays = self.classify_arrays(poses)
-        return [pose_info(arrays, i) for i in range(len(arrays["pose"]))]
+        return inside[near.reshape(len(poses), -1)]
 
     def to_arrays(self):
         arrays = {f"ws_{k}": v for k, v in self.tree.to_arrays().items()}
@@ -353,6 +376,15 @@ class Analysis:
             regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
             glue=np.asarray(arrays["glue"]), aspect_counts=np.asarray(arrays["aspect_counts"]),
         )
+
+
+def _row_mode(values):
+    """Most frequent non-negative value of each row, -1 where there is none."""
+    valid = values >= 0
+    agree = (values[:, :, None] == values[:, None, :]) & valid[:, :, None] & valid[:, None, :]
+    votes = agree.sum(axis=2)
+    best = np.argmax(votes, axis=1)
+    return np.where(valid.any(axis=1), values[np.arange(len(values)), best], -1)
 
 
 def _first_match(values, mask):

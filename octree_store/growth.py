@@ -18,10 +18,10 @@ import numpy as np
 
 from kinematics import forward_kinematics, inverse_kinematics
 
-__all__ = ["same_aspect_counts", "grow_labels", "aspect_counts_per_component"]
+__all__ = ["aspect_of_solutions", "same_aspect_counts", "grow_labels", "aspect_counts_per_component"]
 
 
-def _aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values):
+def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values):
     """Aspect of FK solutions: the aspect of their leaf, or by det sign where unlabelled."""
     leaf = analysis_tree.locate(poses)
     aspect = np.where(leaf >= 0, aspect_labels[np.maximum(leaf, 0)], -1)
@@ -52,7 +52,7 @@ def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, poses, pose_
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    aspect[valid] = _aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
     return (aspect == pose_aspect[:, None]).sum(axis=1)
 
 
@@ -78,7 +78,7 @@ def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspe
     fk = forward_kinematics(geometry, points)
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    aspect[valid] = _aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
     per_sample = np.stack([(aspect == a).sum(axis=1) for a in range(n_aspects)], axis=1)
     sample_component = space.component[chosen]
     for a in range(n_aspects):

@@ -125,8 +125,13 @@ MAX_PATH_POINTS = 100_000
 """Largest discretised path: a path that would need more points fails (verified False)."""
 
 _CACHE_SIZE = 4
+_MAX_SUBSTEPS = 4
 _BLOCK_LEVELS = 3        # coarse blocks sit this many levels above the finest
 _CROSSING_TRIES = 3
+_SHORTCUT_REFINE = 8     # candidates tried between two rungs of the shortcut ladder
+_EVENT_POINTS = 160      # gaps of labels with up to this many points in all: FK at every point
+_EVENT_SAMPLES = 12      # else first FK samples per gap (then every point where n changed)
+_NEAR_SINGULAR = 0.25    # near the singular surface, steps of at most this share of the distance to it
 _ARRIVAL = 1e-7          # arrival tolerance of the verification, times L
 _GOAL_TOLERANCE = 1e-6   # "equals the goal", times L
 _SINGULAR = 1e-6         # largest |normalized det A| of a crossing pose
@@ -224,7 +229,10 @@ class _Graph:
         self._cache = {}
         self._build_coarse(finest)
 
-    # Labels: basic region r, band of aspect a (R + a), singular (R + n_aspects).
+    # Labels: basic region r; band of aspect a (R + a); singular leaves (R + A);
+    # limit band of det sign -1 / +1 (R + A + 1 / R + A + 2): leaves that
+    # straddle the joint limits, of constant det sign, whose centre is in
+    # the workspace.
     def _build_coarse(self, finest):
         n, tree = self.n, self.tree
         label = np.full(n, -1, np.int64)
@@ -233,6 +241,12 @@ class _Graph:
         band = ~labelled & (self.aspect >= 0)
         label[band] = self.n_regions + self.aspect[band]
         label[self.singular] = self.n_regions + self.n_aspects
+        straddle = np.nonzero((self.workspace != INSIDE) & (self.workspace != 0) & (self.sign != 0))[0]
+        centre = self.centres[straddle]
+        fits = within_limits(self.geometry, inverse_kinematics(self.geometry, centre)) & (
+            np.sign(normalized_det_a(self.geometry, centre)) == self.sign[straddle])
+        straddle = straddle[fits]
+        label[straddle] = self.n_regions + self.n_aspects + np.where(self.sign[straddle] > 0, 2, 1)
         self.label = label
         block_level = max(finest - _BLOCK_LEVELS, 1)
         levels = tree.levels.astype(np.int64)
@@ -274,15 +288,24 @@ class _Graph:
 
     # ---- allowed sets
     def labels_of(self, key):
-        """Label ids of an allowed set: ("aspect", a) or ("domain", d, a)."""
-        if key[0] == "aspect":
+        """Label ids of an allowed set.
+
+        ("aspect", a): the aspect's regions and band; ("domain", d, a): the
+        domain's regions and the aspect's band.  A kind ending in "+" adds
+        the limit band of the aspect's det sign.
+        """
+        kind = key[0].rstrip("+")
+        if kind == "aspect":
             regions = np.nonzero(self.region_aspect == key[1])[0]
-        elif key[0] == "domain":
+        elif kind == "domain":
             regions = np.nonzero(self.membership[key[1]])[0]
         else:  # pragma: no cover - internal
             raise KeyError(key)
-        aspect = key[1] if key[0] == "aspect" else key[2]
-        return np.concatenate([regions, [self.n_regions + aspect]])
+        aspect = key[1] if kind == "aspect" else key[2]
+        extra = [self.n_regions + aspect]
+        if key[0].endswith("+"):
+            extra.append(self.n_regions + self.n_aspects + (2 if self.aspect_sign[aspect] > 0 else 1))
+        return np.concatenate([regions, extra])
 
     def mask(self, key):
         """Boolean mask over leaves, cached.
@@ -293,7 +316,7 @@ class _Graph:
         cache_key = ("mask",) + key
         if cache_key not in self._cache:
             kind = key[0]
-            if kind in ("aspect", "domain"):
+            if kind.rstrip("+") in ("aspect", "domain"):
                 value = np.isin(self.label, self.labels_of(key))
             elif kind == "labelled_aspect":
                 value = (self.region >= 0) & (self.aspect == key[1])
@@ -604,8 +627,9 @@ def _shortcut(vertices, checker, step, length):
         above = cands[cands > best]
         if len(above):
             inner = np.arange(best + 1, int(above.min()))
-            if len(inner) > 48:
-                inner = np.unique(np.linspace(best + 1, int(above.min()) - 1, 48).astype(np.int64))
+            if len(inner) > _SHORTCUT_REFINE:
+                inner = np.unique(np.linspace(best + 1, int(above.min()) - 1,
+                                              _SHORTCUT_REFINE).astype(np.int64))
             if len(inner):
                 ok = checker.segments(np.repeat(vertices[i:i + 1], len(inner), axis=0), vertices[inner],
                                       _pieces(vertices[i], vertices[inner], step, length))
@@ -633,6 +657,93 @@ def _discretise(vertices, step, length):
 
 class _TooLong(Exception):
     pass
+
+
+def _pull_inside(geometry, points, length, iterations=4):
+    """Move points whose legs leave the limits back inside, by least-norm steps in the metric.
+
+    A straight pose segment between two poses of the workspace may bulge out
+    of it where it runs along the joint limits; the moves are tiny.
+    """
+    points = np.array(points, float)
+    margin = 1e-9 * float(np.max(geometry.rho_max))
+    lo, hi = geometry.rho_min + margin, geometry.rho_max - margin
+    scale = np.array([1.0, 1.0, 1.0 / length])
+    for _ in range(iterations):
+        joints = inverse_kinematics(geometry, points)
+        bad = np.nonzero(np.any((joints < geometry.rho_min) | (joints > geometry.rho_max), axis=1))[0]
+        if not len(bad):
+            break
+        a, _ = jacobian_matrices(geometry, points[bad])
+        for row, k in enumerate(bad.tolist()):
+            rho = joints[k]
+            target = np.clip(rho, lo, hi)
+            legs = np.nonzero(target != rho)[0]
+            gradient = a[row][legs] / rho[legs, None] * scale  # d rho / d (x, y, L phi)
+            move, *_ = np.linalg.lstsq(gradient, target[legs] - rho[legs], rcond=None)
+            points[k] += move * scale
+    return points
+
+
+def _fill_gaps(geometry, points, step, length):
+    """Split steps longer than ``step`` (after pulling points inside), pulling the new points inside."""
+    for _ in range(4):
+        d = points[1:] - points[:-1]
+        lengths = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (length * d[:, 2]) ** 2)
+        long = np.nonzero(lengths > step)[0]
+        if not len(long):
+            break
+        middle = _pull_inside(geometry, 0.5 * (points[long] + points[long + 1]), length)
+        points = np.insert(points, long + 1, middle, axis=0)
+    return points
+
+
+def _keep_inside(geometry, points, step, length):
+    """Points all within the joint limits, at most ``step`` apart."""
+    inside = within_limits(geometry, inverse_kinematics(geometry, points))
+    if inside.all():
+        return points
+    return _fill_gaps(geometry, _pull_inside(geometry, points, length), step, length)
+
+
+def _singular_distance(geometry, points, length):
+    """Estimated metric distance of each pose to the singular surface: |det| / |grad det|."""
+    delta = 1e-4 * length
+    offsets = np.zeros((7, 3))
+    for k in range(3):
+        h = delta / (length if k == 2 else 1.0)
+        offsets[1 + 2 * k, k], offsets[2 + 2 * k, k] = h, -h
+    values = normalized_det_a(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
+    grad = (values[:, 1::2] - values[:, 2::2]) / (2 * delta)
+    return np.abs(values[:, 0]) / np.maximum(np.linalg.norm(grad, axis=1), 1e-300)
+
+
+def _refine_near_singular(geometry, points, step, length):
+    """More points where the path runs close to the singular surface.
+
+    Near a fold of the joint map the joint-space chord between two path
+    points can leave the branch the path lies on; steps of at most a
+    fraction of the distance to the singular surface keep it on.
+    """
+    floor = MIN_STEP_FRACTION * length
+    for _ in range(2):
+        if len(points) < 2:
+            return points
+        distance = _singular_distance(geometry, points, length)
+        local = np.maximum(np.minimum(step, _NEAR_SINGULAR * np.minimum(distance[:-1], distance[1:])), floor)
+        a, b = points[:-1], points[1:]
+        d = b - a
+        lengths = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (length * d[:, 2]) ** 2)
+        pieces = np.maximum(np.ceil(lengths / local * (1 - 1e-12)).astype(np.int64), 1)
+        if np.all(pieces == 1):
+            return points
+        if int(pieces.sum()) > MAX_PATH_POINTS:
+            raise _TooLong()
+        seg = np.repeat(np.arange(len(a)), pieces)
+        first = np.cumsum(pieces) - pieces
+        t = (np.arange(int(pieces.sum())) - first[seg]) / pieces[seg]
+        points = np.vstack([a[seg] + t[:, None] * d[seg], points[-1:]])
+    return points
 
 
 def _polyline(graph, leaves, start, goal, mask):
@@ -703,43 +814,55 @@ def _characteristic_events(graph, points, protect):
             merged[-1][1] = max(merged[-1][1], j)
         else:
             merged.append([i, j])
-    sub = 4
-    samples, owner, where = [], [], []
-    for g, (i, j) in enumerate(merged):
-        t = np.arange(sub) / sub
-        for k in range(i, j):
-            samples.append(points[k] + t[:, None] * (points[k + 1] - points[k]))
-            where.append(k + t)
-        samples.append(points[j][None])
-        where.append(np.array([float(j)]))
-        owner.append(np.full(sub * (j - i) + 1, g))
-    samples, where, owner = np.concatenate(samples), np.concatenate(where), np.concatenate(owner)
-    counts = _same_aspect_counts(geometry, samples)
-    inserts, at_existing = [], []
-    for g, (i, j) in enumerate(merged):
-        idx = np.nonzero(owner == g)[0]
-        c = counts[idx]
-        changes = np.nonzero(np.diff(c) != 0)[0]
-        if not len(changes):
+    # The count n of same-aspect FK solutions at the points of each gap:
+    # first every stride-th point, then every point where n changed.
+    counts = np.full(len(points), -1, np.int64)
+    first = []
+    total = sum(j - i + 1 for i, j in merged)
+    for i, j in merged:
+        # One FK batch for every point when that is affordable, else a stride then a fill-in.
+        stride = 1 if total <= _EVENT_POINTS else max(1, -(-(j - i) // _EVENT_SAMPLES))
+        first.extend(range(i, j, stride))
+        first.append(j)
+    first = np.unique(first)
+    counts[first] = _same_aspect_counts(geometry, points[first])
+    fill = []
+    for i, j in merged:
+        known = first[(first >= i) & (first <= j)]
+        changed = np.nonzero(counts[known[1:]] != counts[known[:-1]])[0]
+        for k in changed.tolist():
+            fill.extend(range(int(known[k]) + 1, int(known[k + 1])))
+    if fill:
+        fill = np.array(fill)
+        counts[fill] = _same_aspect_counts(geometry, points[fill])
+    positions, values, at_existing = [], [], []
+    for i, j in merged:
+        c = counts[i:j + 1]
+        known = np.nonzero(c >= 0)[0] + i
+        steps = known[:-1][(np.diff(known) == 1) & (counts[known[1:]] != counts[known[:-1]])]
+        if not len(steps):
+            # A change of labels without a change of n: one crossing, at the middle.
             if j - i >= 2:
                 at_existing.append((i + j) // 2)
             else:
-                inserts.append((i + 0.5, points[i] + 0.5 * (points[j] - points[i])))
+                positions.append(j)
+                values.append(0.5 * (points[i] + points[j]))
             continue
-        for ch in changes:
-            p0, p1 = samples[idx[ch]], samples[idx[ch + 1]]
-            w = 0.5 * (where[idx[ch]] + where[idx[ch + 1]])
-            for _ in range(abs(int(c[ch + 1]) - int(c[ch]))):
-                inserts.append((w, 0.5 * (p0 + p1)))
-    entries = [(float(k), 0, points[k], k in at_existing, k) for k in range(len(points))]
-    entries += [(w, 1, p, True, -1) for w, p in inserts]
-    entries.sort(key=lambda e: (e[0], e[1]))
-    new_points = np.array([e[2] for e in entries])
-    indices = [k for k, e in enumerate(entries) if e[3]]
-    old_to_new = np.zeros(len(points), np.int64)
-    for k, e in enumerate(entries):
-        if e[4] >= 0:
-            old_to_new[e[4]] = k
+        for k in steps.tolist():
+            m = abs(int(counts[k + 1]) - int(counts[k]))
+            for f in range(1, m + 1):
+                positions.append(k + 1)
+                values.append(points[k] + f / (m + 1) * (points[k + 1] - points[k]))
+    positions = np.array(positions, np.int64)
+    order = np.argsort(positions, kind="stable")
+    positions = positions[order]
+    old_to_new = identity + np.searchsorted(positions, identity, side="right")
+    if len(positions):
+        new_points = np.insert(points, positions, np.array(values)[order], axis=0)
+        new_points = _pull_inside(geometry, new_points, graph.length)
+    else:
+        new_points = points
+    indices = sorted(set(old_to_new[at_existing].tolist()) | set((positions + np.arange(len(positions))).tolist()))
     return new_points, indices, old_to_new
 
 
@@ -756,8 +879,8 @@ def _kernel(geometry, pose, length):
 
 def _bisect_singular(geometry, lo, hi, sign_lo):
     """A pose on the segment lo -> hi where det A vanishes (det A has sign sign_lo at lo)."""
-    for _ in range(6):
-        t = np.linspace(0.0, 1.0, 17)
+    for _ in range(4):
+        t = np.linspace(0.0, 1.0, 33)
         points = lo + t[:, None] * (hi - lo)
         signs = np.sign(normalized_det_a(geometry, points))
         if np.any(signs == 0):
@@ -817,7 +940,7 @@ def _track_segments(graph, points, joints, segments):
     j0, j1 = joints[segments], joints[segments + 1]
     voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2 ** graph.depth))
     largest = float(np.abs(j1 - j0).max())
-    substeps = int(min(max(math.ceil(largest / (0.5 * voxel)), 2), 16))
+    substeps = int(min(max(math.ceil(largest / voxel), 1), _MAX_SUBSTEPS))
     fraction = np.linspace(0.0, 1.0, substeps + 1)
     paths = j0[:, None, :] + fraction[None, :, None] * (j1 - j0)[:, None, :]
     step_len = float(_metric(points[segments], points[segments + 1], length, graph.period).max())
@@ -909,12 +1032,14 @@ def _plan_within(graph, start, goal, leaves_se, key, sign, step):
         if leaves is None:
             return None
         vertices = _shortcut(_polyline(graph, leaves, start, goal, mask), checker, step, graph.length)
-    return _discretise(vertices, step, graph.length)
+    points = _discretise(vertices, step, graph.length)
+    points = _refine_near_singular(graph.geometry, points, step, graph.length)
+    return _keep_inside(graph.geometry, points, step, graph.length)
 
 
-def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step):
+def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step, kind="aspect"):
     """Case 1: (unwrapped points, crossing index, along_kernel, alignment) or None."""
-    key_a, key_b = ("aspect", aspects[0]), ("aspect", aspects[1])
+    key_a, key_b = (kind, aspects[0]), (kind, aspects[1])
     mask_a, mask_b = graph.mask(key_a), graph.mask(key_b)
     source = _entry(graph, start, leaves_se[0], mask_a)
     target = _entry(graph, goal, leaves_se[1], mask_b)
@@ -949,8 +1074,10 @@ def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step):
         vb = _unwrap(np.vstack([_near(qb, ps, graph.period), vb]), graph.period)
         va = _shortcut(va, _Checker(graph, mask_a, signs[0]), step, graph.length)
         vb = _shortcut(vb, _Checker(graph, mask_b, signs[1]), step, graph.length)
-        pa = _discretise(va, step, graph.length)
-        pb = _discretise(vb, step, graph.length)
+        pa = _refine_near_singular(graph.geometry, _discretise(va, step, graph.length), step, graph.length)
+        pb = _refine_near_singular(graph.geometry, _discretise(vb, step, graph.length), step, graph.length)
+        pa = _keep_inside(graph.geometry, pa, step, graph.length)
+        pb = _keep_inside(graph.geometry, pb, step, graph.length)
         pb = _unwrap(np.vstack([ps, pb]), graph.period)[1:]
         return np.vstack([pa, ps[None], pb]), len(pa), along, alignment
     return None
@@ -1020,13 +1147,16 @@ def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note):
     sign = int(graph.aspect_sign[aspect])
     if common:
         case = 3
-        attempts = [(("domain", d, aspect), d) for d in common[:3]]
+        # The domain's leaves, then with the limit band, then (leaving the domain) the aspect.
+        attempts = [(("domain", d, aspect), d) for d in common[:2]]
+        attempts += [(("domain+", d, aspect), d) for d in common[:2]]
+        attempts += [(("aspect+", aspect), None)]
     else:
         case = 2
         head = (f"Both poses lie in aspect {aspect} but no uniqueness domain holds both (start in "
                 f"{lab[0]['domains']}, goal in {lab[1]['domains']}): a non-singular change of assembly "
                 f"mode is needed, crossing characteristic surfaces{note}")
-        attempts = [(("aspect", aspect), None)]
+        attempts = [(("aspect", aspect), None), (("aspect+", aspect), None)]
     best = None
     for key, domain in attempts:
         points = _plan_within(graph, start, goal, leaf, key, sign, step)
@@ -1037,16 +1167,21 @@ def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note):
         joints = inverse_kinematics(graph.geometry, points)
         ok, why = _verify(graph, points, joints, sign)
         events = [{"index": k, "kind": "characteristic_surface"} for k in event_idx]
-        best = (points, joints, events, ok, why, domain)
+        if best is None or ok:
+            best = (points, joints, events, ok, why, key, domain)
         if ok:
             break
     if case == 3:
-        domain = best[5] if best is not None else common[0]
-        head = (f"Both poses lie in uniqueness domain {domain} of aspect {aspect}: the robot keeps its "
-                f"assembly mode along a path within the domain{note}")
+        if best is not None and best[6] is None:
+            head = (f"Both poses lie in uniqueness domain {common[0]} of aspect {aspect}, but no path was "
+                    f"found within the domain's leaves, so the path leaves the domain through the aspect{note}")
+        else:
+            domain = best[6] if best is not None else common[0]
+            head = (f"Both poses lie in uniqueness domain {domain} of aspect {aspect}: the robot keeps its "
+                    f"assembly mode along a path within the domain{note}")
     if best is None:
         return _result(case, f"{head}; no path was found within the allowed leaves.", infos, True, step)
-    points, joints, events, ok, why, _ = best
+    points, joints, events, ok, why, _, _ = best
     reason = f"{head}." if ok else f"{head}; the path found failed verification ({why})."
     return _result(case, reason, infos, True, step, points, joints, events, ok, period=graph.period)
 
@@ -1059,15 +1194,24 @@ def _plan_singular(graph, start, goal, leaf, aspects, infos, step, note):
     if signs[0] != -signs[1]:
         return _result(1, f"{head}; the two aspects have the same det A sign, so no single crossing "
                        "joins them.", infos, True, step)
-    found = _plan_crossing(graph, start, goal, leaf, aspects, signs, step)
-    if found is None:
+    best = None
+    for kind in ("aspect", "aspect+"):
+        found = _plan_crossing(graph, start, goal, leaf, aspects, signs, step, kind)
+        if found is None:
+            continue
+        points, c, along, alignment = found
+        points, event_idx, old_to_new = _characteristic_events(graph, points, (c - 1, c + 1))
+        c = int(old_to_new[c])
+        points = _finish(points, start, goal, graph.period)
+        joints = inverse_kinematics(geometry, points)
+        ok, why = _verify(graph, points, joints, signs[0], crossing=c)
+        if best is None or ok:
+            best = (points, joints, event_idx, c, along, alignment, ok, why)
+        if ok:
+            break
+    if best is None:
         return _result(1, f"{head}; no crossing path was found.", infos, True, step)
-    points, c, along, alignment = found
-    points, event_idx, old_to_new = _characteristic_events(graph, points, (c - 1, c + 1))
-    c = int(old_to_new[c])
-    points = _finish(points, start, goal, graph.period)
-    joints = inverse_kinematics(geometry, points)
-    ok, why = _verify(graph, points, joints, signs[0], crossing=c)
+    points, joints, event_idx, c, along, alignment, ok, why = best
     events = [{"index": k, "kind": "characteristic_surface"} for k in event_idx if k != c]
     events.append({"index": c, "kind": "singularity"})
     events.sort(key=lambda e: e["index"])

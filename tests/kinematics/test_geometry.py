@@ -4,8 +4,8 @@ import math
 import numpy as np
 import pytest
 
-from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides,
-                        wrap_angle)
+from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry, inverse_kinematics,
+                        platform_from_sides, within_limits, wrap_angle)
 
 BASE = [[0.0, 0.0], [15.91, 0.0], [0.0, 10.0]]
 SIDES = [17.04, 16.54, 20.84]
@@ -83,7 +83,6 @@ def test_characteristic_length_and_radii():
 def test_position_box_contains_every_reachable_origin():
     rng = np.random.default_rng(1)
     lower, upper = WENGER_CHABLAT.position_box()
-    from kinematics import inverse_kinematics, within_limits
     poses = np.column_stack([rng.uniform(-60, 60, (20000, 2)), rng.uniform(-np.pi, np.pi, 20000)])
     inside = within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))
     assert inside.sum() > 100

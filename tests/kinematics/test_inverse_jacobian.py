@@ -4,9 +4,9 @@ import math
 import numpy as np
 import pytest
 
-from kinematics import (WENGER_CHABLAT, as_joints, as_poses, concurrency_point, det_a,
-                        inverse_kinematics, is_singular, jacobian_matrices, normalized_det_a,
-                        platform_points, within_limits)
+from kinematics import (WENGER_CHABLAT, Geometry, as_joints, as_poses, concurrency_point,
+                        det_a, inverse_kinematics, is_singular, jacobian_matrices,
+                        normalized_det_a, platform_points, within_limits)
 
 G = WENGER_CHABLAT
 
@@ -153,7 +153,6 @@ def test_normalized_det_a_is_dimensionless_and_bounded():
     assert np.all(np.abs(value) < 10)
     # Scaling every length by 3 scales det A by 3^4 (rows [d, d, A x d]) but
     # not the normalized value.
-    from kinematics import Geometry
     big = Geometry(G.base * 3, G.platform * 3, G.rho_min * 3, G.rho_max * 3)
     scaled = poses * [3, 3, 1]
     np.testing.assert_allclose(det_a(big, scaled), 81 * det_a(G, poses), rtol=1e-9)
@@ -191,7 +190,6 @@ def test_regular_poses_are_not_singular():
 
 def test_parallel_legs_are_singular_with_no_finite_meeting_point():
     """A translation that makes all three legs parallel (platform = base shifted)."""
-    from kinematics import Geometry
     base = np.array([[0.0, 0.0], [4.0, 0.0], [0.0, 3.0]])
     geometry = Geometry(base, base - base[0], 1.0, 20.0)
     pose = np.array([[5.0, 7.0, 0.0]])

@@ -3,9 +3,11 @@ import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
-from octree_store import Analysis, analysis_key, build_analysis, check_depth
+from octree_store import DEFAULT_DEPTH, Analysis, analysis_key, build_analysis, check_depth
 
-DEPTH = 6
+# The paper's facts are checked at the default depth: at depth 6 the marked
+# singular image is still thick enough to split a 4-solution region.
+DEPTH = DEFAULT_DEPTH
 
 
 @pytest.fixture(scope="module")
@@ -52,6 +54,29 @@ def test_fk_bounds_of_the_paper(seed_analysis):
     regions = {r["solutions"]: r["count"] for r in summary["joint_space"]["regions"]}
     assert regions[6] == 1
     assert regions[2] == 1
+
+
+def test_sheets_match_the_joint_space(seed_analysis):
+    # Every basic component with k solutions has k/2 basic regions in each aspect
+    # (the solutions pair across the singular surface), so the associated sets
+    # of each aspect follow from the joint-space counts alone.
+    counts = [r["solutions"] // 2 for r in seed_analysis.summary["joint_space"]["regions"]
+              for _ in range(r["count"]) if r["solutions"] > 0]
+    for aspect in seed_analysis.summary["aspects"]:
+        assert sorted(aspect["associated_sets"]) == sorted(counts)
+
+
+def test_every_domain_passes_covering_and_injectivity(seed_analysis):
+    domains = seed_analysis.summary["uniqueness_domains"]
+    assert {d["aspect"] for d in domains} == {0, 1}
+    for domain in domains:
+        covering = domain["verification"]["covering"]
+        injectivity = domain["verification"]["injectivity"]
+        assert covering["samples"] > 1000 and injectivity["samples"] > 1000
+        assert covering["error_rate"] <= 0.01
+        assert covering["unexplained"] == 0
+        assert injectivity["violation_rate"] <= 0.01
+        assert injectivity["self_found"]
 
 
 def test_component_counts_agree_with_fk(seed_analysis):

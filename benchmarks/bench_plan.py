@@ -1,0 +1,143 @@
+"""Planning latency on the seed example, verification included.
+
+Usage::
+
+    python benchmarks/bench_plan.py            # depth 7, 1000 random pairs
+    python benchmarks/bench_plan.py --quick    # depth 6, 100 pairs (smoke run)
+
+The analysis is built once and cached under the system temp dir, keyed by
+``analysis.key``.  The figures: the one-off planning-graph build, then the
+latency of :func:`octree_store.planning.plan` per pair (p50, p99, max),
+overall and per case, with the share of verified plans.  The baseline in
+the same run is the flat search: Dijkstra over every allowed leaf
+(``scipy.sparse.csgraph``) instead of the hierarchical corridor search,
+timed on the search alone for a subset of the same-aspect pairs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from kinematics import WENGER_CHABLAT, inverse_kinematics, within_limits  # noqa: E402
+from octree_store import Analysis, analysis_key, build_analysis  # noqa: E402
+from octree_store.planning import plan, planning_graph  # noqa: E402
+
+
+def cached_analysis(depth):
+    """The seed analysis at a depth, from the temp-dir cache or built (and cached)."""
+    key = analysis_key(WENGER_CHABLAT, depth)
+    folder = Path(tempfile.gettempdir()) / "assembly-modes-bench"
+    folder.mkdir(exist_ok=True)
+    arrays_path, summary_path = folder / f"analysis-{key}.npz", folder / f"analysis-{key}.json"
+    if arrays_path.exists() and summary_path.exists() and hasattr(Analysis, "from_arrays"):
+        try:
+            with np.load(arrays_path, allow_pickle=False) as data:
+                arrays = {k: data[k] for k in data.files}
+            analysis = Analysis.from_arrays(WENGER_CHABLAT, depth, json.loads(summary_path.read_text()), arrays)
+            return analysis, "cache"
+        except (KeyError, ValueError, TypeError):
+            pass  # stale format: rebuild
+    started = time.perf_counter()
+    analysis = build_analysis(WENGER_CHABLAT, depth)
+    seconds = time.perf_counter() - started
+    if hasattr(analysis, "to_arrays"):
+        np.savez(arrays_path, **analysis.to_arrays())
+        summary_path.write_text(json.dumps(analysis.summary))
+    return analysis, f"built in {seconds:.1f} s"
+
+
+def sample_workspace(rng, count):
+    out = np.zeros((0, 3))
+    while len(out) < count:
+        poses = np.column_stack([rng.uniform(-32, 32, 4 * count), rng.uniform(-32, 32, 4 * count),
+                                 rng.uniform(-np.pi, np.pi, 4 * count)])
+        poses = poses[within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))]
+        out = np.vstack([out, poses])
+    return out[:count]
+
+
+def flat_route(graph, key, source, target):
+    """Baseline: Dijkstra over every allowed leaf (no coarse corridor)."""
+    from scipy.sparse.csgraph import dijkstra
+    mask = graph.mask(key)
+    leaves = np.nonzero(mask)[0]
+    local = graph.matrix[leaves][:, leaves]
+    s, t = np.searchsorted(leaves, [source, target])
+    dist, _ = dijkstra(local, indices=int(s), return_predecessors=True)
+    return float(dist[t])
+
+
+def percentiles(values):
+    values = np.asarray(values) * 1e3
+    return f"p50 {np.percentile(values, 50):7.1f} ms  p99 {np.percentile(values, 99):7.1f} ms  " \
+           f"max {values.max():7.1f} ms"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="depth 6, 100 pairs")
+    parser.add_argument("--depth", type=int, default=None)
+    parser.add_argument("--pairs", type=int, default=None)
+    parser.add_argument("--baseline-pairs", type=int, default=None)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    depth = args.depth or (6 if args.quick else 7)
+    pairs = args.pairs or (100 if args.quick else 1000)
+    baseline_pairs = args.baseline_pairs if args.baseline_pairs is not None else (10 if args.quick else 30)
+
+    analysis, origin = cached_analysis(depth)
+    print(f"analysis: depth {depth}, {analysis.tree.n_leaves} leaves ({origin}), key {analysis.key[:12]}")
+    started = time.perf_counter()
+    graph = planning_graph(analysis)
+    print(f"planning graph: {time.perf_counter() - started:.2f} s once per analysis "
+          f"({graph.n_coarse} coarse nodes), default max_step {graph.default_step:.3g}")
+
+    rng = np.random.default_rng(args.seed)
+    starts, goals = sample_workspace(rng, pairs), sample_workspace(rng, pairs)
+    plan(analysis, starts[0], goals[0])  # first call: imports, caches
+    times, cases, verified = [], [], []
+    for start, goal in zip(starts, goals):
+        t0 = time.perf_counter()
+        result = plan(analysis, start, goal)
+        times.append(time.perf_counter() - t0)
+        cases.append(result["case"])
+        verified.append(result["verified"])
+    times, cases, verified = np.array(times), np.array(cases), np.array(verified)
+    print(f"plan, {pairs} random pairs, verification included: {percentiles(times)}")
+    for case in sorted(set(cases.tolist())):
+        mine = cases == case
+        print(f"  case {case}: {mine.sum():4d} pairs, verified {verified[mine].mean():6.1%}, "
+              f"{percentiles(times[mine])}")
+
+    # Baseline: the flat search, on the search alone.
+    from octree_store.planning import _entry  # noqa: PLC0415 - benchmark internals
+    arrays = analysis.classify_arrays(np.vstack([starts, goals]))
+    same = np.nonzero((arrays["aspect"][:pairs] == arrays["aspect"][pairs:]) & (arrays["aspect"][:pairs] >= 0))[0]
+    same = same[:baseline_pairs]
+    hier, flat = [], []
+    for i in same.tolist():
+        key = ("aspect", int(arrays["aspect"][i]))
+        mask = graph.mask(key)
+        leaves = analysis.tree.locate(np.stack([starts[i], goals[i]]))
+        s, t = _entry(graph, starts[i], leaves[0], mask), _entry(graph, goals[i], leaves[1], mask)
+        t0 = time.perf_counter()
+        graph.route(key, s, t)
+        hier.append(time.perf_counter() - t0)
+        t0 = time.perf_counter()
+        flat_route(graph, key, s, t)
+        flat.append(time.perf_counter() - t0)
+    if hier:
+        print(f"search only, {len(hier)} same-aspect pairs: hierarchical {percentiles(hier)}")
+        print(f"  baseline flat Dijkstra over the aspect's leaves: {percentiles(flat)}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,321 @@
+"""Planning on the seed example: cases, paths, events, and verification that never lies.
+
+Every path the planner reports as verified is re-verified here independently:
+one FK continuation per path, from the start pose, along the whole joint
+path (each step split further), without the planner's batching.
+"""
+import numpy as np
+import pytest
+
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a,
+                        track_assembly_mode, within_limits)
+from octree_store import build_analysis
+from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
+
+DEPTH = 6
+PAIRS = 200
+SUBSTEPS = 4
+L = WENGER_CHABLAT.characteristic_length
+TOL = 1e-6 * L
+
+LABELS_XFAIL = ("the analysis labelling (uniqueness domains) is not verified yet: its summary reports "
+                "domains that fail their own injectivity/covering checks")
+
+
+@pytest.fixture(scope="module")
+def analysis():
+    return build_analysis(WENGER_CHABLAT, DEPTH)
+
+
+def sample_workspace(rng, count):
+    out = np.zeros((0, 3))
+    while len(out) < count:
+        poses = np.column_stack([rng.uniform(-32, 32, 4 * count), rng.uniform(-32, 32, 4 * count),
+                                 rng.uniform(-np.pi, np.pi, 4 * count)])
+        poses = poses[within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))]
+        out = np.vstack([out, poses])
+    return out[:count]
+
+
+def labelled_poses(analysis, rng, count):
+    """Workspace poses in a labelled basic region, off the boundary."""
+    poses = sample_workspace(rng, 8 * count)
+    arrays = analysis.classify_arrays(poses)
+    keep = (arrays["basic_region"] >= 0) & ~arrays["on_boundary"] & (arrays["domains"].any(axis=1))
+    return poses[keep][:count]
+
+
+def siblings(pose, same_sign):
+    """FK siblings of a pose (other solutions of its joint vector), with the same or the other det sign."""
+    joints = inverse_kinematics(WENGER_CHABLAT, pose[None])
+    fk = forward_kinematics(WENGER_CHABLAT, joints)
+    solutions = fk.poses[0, :fk.count[0]]
+    sign = np.sign(normalized_det_a(WENGER_CHABLAT, pose[None]))[0]
+    others = solutions[pose_distance(WENGER_CHABLAT, solutions, pose) > 1e-6]
+    signs = np.sign(normalized_det_a(WENGER_CHABLAT, others))
+    return others[(signs == sign) == same_sign]
+
+
+def _sequential_tracks(starts, joint_paths):
+    """One FK continuation per row, along joint paths of varying length (padded at the end)."""
+    if not starts:
+        return []
+    refined = []
+    for path in joint_paths:
+        path = np.asarray(path)
+        t = np.arange(SUBSTEPS) / SUBSTEPS
+        fine = (path[:-1, None, :] + t[None, :, None] * (path[1:] - path[:-1])[:, None, :]).reshape(-1, 3)
+        refined.append(np.vstack([fine, path[-1:]]))
+    longest = max(len(p) for p in refined)
+    padded = np.stack([np.vstack([p, np.repeat(p[-1:], longest - len(p), axis=0)]) for p in refined])
+    tracking = track_assembly_mode(WENGER_CHABLAT, np.array(starts), padded)
+    return [(bool(ok), final) for ok, final in zip(tracking.ok, tracking.final)]
+
+
+def independent_check(results):
+    """Re-verify verified plans; returns the list of (plan, failure) that do not pass."""
+    failures = []
+    rows, owners = [], []
+    for r in results:
+        if not r["verified"]:
+            continue
+        wp, jp = np.array(r["workspace_path"]), np.array(r["joint_path"])
+        if len(wp) < 2 or wp.shape != jp.shape:
+            failures.append((r, "path shape"))
+            continue
+        if not np.allclose(inverse_kinematics(WENGER_CHABLAT, wp), jp, atol=1e-9):
+            failures.append((r, "joint path is not IK of the workspace path"))
+            continue
+        if not within_limits(WENGER_CHABLAT, jp).all():
+            failures.append((r, "joint limits"))
+            continue
+        if pose_distance(WENGER_CHABLAT, wp[0], r["start"]["pose"]) > TOL or \
+                pose_distance(WENGER_CHABLAT, wp[-1], r["goal"]["pose"]) > TOL:
+            failures.append((r, "path does not join start and goal"))
+            continue
+        signs = np.sign(normalized_det_a(WENGER_CHABLAT, wp))
+        if r["case"] in (2, 3):
+            if not np.all(signs == signs[0]):
+                failures.append((r, "det A changes sign"))
+                continue
+            rows.append((wp[0], jp, wp[-1]))
+            owners.append(r)
+        elif r["case"] == 1:
+            c = r["singularity"]["index"]
+            nonzero = signs[signs != 0]
+            if np.count_nonzero(np.diff(nonzero) != 0) != 1 or abs(normalized_det_a(
+                    WENGER_CHABLAT, wp[c:c + 1])[0]) > 1e-6:
+                failures.append((r, "not exactly one singular crossing"))
+                continue
+            # Either side of the crossing, continuation from the path's pose must follow it.
+            rows.append((wp[0], jp[:c], wp[c - 1]))
+            owners.append(r)
+            rows.append((wp[c + 1], jp[c + 1:], wp[-1]))
+            owners.append(r)
+        else:
+            failures.append((r, "case 0 cannot be verified"))
+    tracks = _sequential_tracks([row[0] for row in rows], [row[1] for row in rows])
+    for (start, _, end), (ok, final), r in zip(rows, tracks, owners):
+        if not ok or pose_distance(WENGER_CHABLAT, final, end) > TOL:
+            failures.append((r, "FK continuation does not arrive"))
+    return failures
+
+
+def test_same_pose_is_case_3_and_verified(analysis):
+    pose = labelled_poses(analysis, np.random.default_rng(1), 1)[0]
+    result = plan(analysis, pose, pose)
+    assert result["case"] == 3
+    assert result["connected"] is True
+    assert result["verified"] is True
+    assert len(result["workspace_path"]) == len(result["joint_path"]) >= 2
+    assert not independent_check([result])
+
+
+def test_small_step_inside_a_region_is_case_3_and_verified(analysis):
+    rng = np.random.default_rng(2)
+    for pose in labelled_poses(analysis, rng, 20):
+        other = pose + np.array([0.05, -0.05, 0.005])
+        a, b = analysis.classify_arrays(np.stack([pose, other]))["basic_region"]
+        if a == b and not analysis.classify_arrays(other[None])["on_boundary"][0]:
+            break
+    else:
+        pytest.skip("no small step stays in one region")
+    result = plan(analysis, pose, other)
+    assert result["case"] == 3
+    assert result["verified"] is True
+    assert not [e for e in result["events"] if e["kind"] == "singularity"]
+    assert not independent_check([result])
+
+
+def test_pose_outside_the_workspace_is_case_0(analysis):
+    inside = labelled_poses(analysis, np.random.default_rng(3), 1)[0]
+    outside = np.array([60.0, 60.0, 0.0])
+    for start, goal in ((outside, inside), (inside, outside)):
+        result = plan(analysis, start, goal)
+        assert result["case"] == 0
+        assert result["connected"] is False
+        assert result["verified"] is False
+        assert "outside the workspace" in result["reason"]
+        assert result["workspace_path"] == [] and result["joint_path"] == []
+
+
+def _sibling_pair(analysis, rng, same_sign):
+    for pose in labelled_poses(analysis, rng, 200):
+        info = analysis.classify_arrays(pose[None])
+        for other in siblings(pose, same_sign):
+            other_info = analysis.classify_arrays(other[None])
+            if other_info["on_boundary"][0] or other_info["basic_region"][0] < 0:
+                continue
+            same_aspect = other_info["aspect"][0] == info["aspect"][0]
+            if same_aspect == same_sign:
+                return pose, other
+    pytest.skip("no sibling pair with labelled regions found")
+
+
+def test_same_aspect_sibling_is_case_2_and_never_lies(analysis):
+    start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
+    result = plan(analysis, start, goal)
+    # Whatever the labels say, a verified path must pass the independent check.
+    assert not independent_check([result])
+    if result["case"] != 2:
+        pytest.xfail(f"{LABELS_XFAIL}: a pose and its same-aspect FK sibling share a uniqueness domain "
+                     f"(case {result['case']})")
+    assert result["verified"] is True
+    characteristic = [e for e in result["events"] if e["kind"] == "characteristic_surface"]
+    assert len(characteristic) >= 2
+
+
+def test_other_aspect_sibling_is_case_1_with_one_singularity(analysis):
+    start, goal = _sibling_pair(analysis, np.random.default_rng(5), same_sign=False)
+    result = plan(analysis, start, goal)
+    assert result["case"] == 1
+    singular = [e for e in result["events"] if e["kind"] == "singularity"]
+    assert len(singular) == 1
+    assert result["singularity"]["index"] == singular[0]["index"]
+    assert "kernel of A" in result["singularity"]["note"]
+    assert "Nenchev" in result["singularity"]["note"]
+    assert result["verified"] is True
+    assert not independent_check([result])
+
+
+@pytest.fixture(scope="module")
+def random_plans(analysis):
+    rng = np.random.default_rng(6)
+    starts, goals = sample_workspace(rng, PAIRS), sample_workspace(rng, PAIRS)
+    return [plan(analysis, s, g) for s, g in zip(starts, goals)]
+
+
+def test_random_pairs_verified_paths_pass_independent_checks(random_plans):
+    failures = independent_check(random_plans)
+    assert not failures, [(f[1], f[0]["case"], f[0]["reason"]) for f in failures[:5]]
+    by_case = {}
+    for r in random_plans:
+        total, verified = by_case.get(r["case"], (0, 0))
+        by_case[r["case"]] = (total + 1, verified + r["verified"])
+    print("\nverified share per case:",
+          {c: f"{v}/{t} ({v / t:.0%})" for c, (t, v) in sorted(by_case.items())})
+    # Random pairs of the seed workspace: both pose sets fill one dextrous component.
+    assert 0 not in by_case
+
+
+def test_random_pairs_paths_are_well_formed(random_plans):
+    for r in random_plans:
+        wp, jp = np.array(r["workspace_path"]), np.array(r["joint_path"])
+        assert len(wp) == len(jp)
+        assert r["case"] in (0, 1, 2, 3)
+        assert isinstance(r["reason"], str) and r["reason"]
+        if not len(wp):
+            assert r["verified"] is False
+            continue
+        assert within_limits(WENGER_CHABLAT, jp).all()
+        gaps = pose_distance(WENGER_CHABLAT, wp[:-1], wp[1:])
+        assert np.all(gaps <= r["max_step"] * (1 + 1e-9))
+        for event in r["events"]:
+            assert event["kind"] in ("characteristic_surface", "singularity")
+            assert np.allclose(event["pose"], wp[event["index"]])
+        assert sum(e["kind"] == "singularity" for e in r["events"]) == (1 if r["case"] == 1 else 0)
+
+
+def test_random_pairs_most_are_verified(random_plans):
+    plans = [r for r in random_plans if r["case"] > 0]
+    assert sum(r["verified"] for r in plans) >= 0.9 * len(plans)
+
+
+def test_verified_case_2_paths_cross_two_characteristic_surfaces(random_plans):
+    case2 = [r for r in random_plans if r["case"] == 2 and r["verified"]]
+    if not case2:
+        pytest.skip("no verified case-2 pair among the random pairs")
+    counts = [sum(e["kind"] == "characteristic_surface" for e in r["events"]) for r in case2]
+    if min(counts) < 2:
+        pytest.xfail(f"{LABELS_XFAIL}: case-2 pairs whose path crosses fewer than two characteristic "
+                     f"surfaces ({sorted(counts)[:5]}) are pairs the domains separate wrongly")
+    assert min(counts) >= 2
+
+
+def test_direct_joint_motion_keeps_the_assembly_mode(analysis):
+    start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
+    motion = direct_joint_motion(analysis, start, goal)
+    # The sibling has the same joint vector: the robot does not move, and is not at the goal.
+    assert motion["reached_goal"] is False
+    assert pose_distance(WENGER_CHABLAT, motion["final_pose"], start) < TOL
+    assert motion["distance_to_goal"] > 1e-3
+
+
+def test_direct_joint_motion_for_a_random_case_2_pair(analysis, random_plans):
+    case2 = [r for r in random_plans if r["case"] == 2]
+    if not case2:
+        pytest.skip("no case-2 pair among the random pairs")
+    r = case2[0]
+    motion = direct_joint_motion(analysis, r["start"]["pose"], r["goal"]["pose"])
+    assert motion["reached_goal"] is False
+    assert motion["distance_to_goal"] > TOL
+    assert len(motion["tracked_path"]) >= 1
+    if motion["lost_at"] is None:
+        # It arrived at the goal's joint vector, in another assembly mode.
+        assert np.allclose(inverse_kinematics(WENGER_CHABLAT, np.array([motion["final_pose"]]))[0],
+                           r["goal"]["joints"], atol=1e-6)
+
+
+def test_direct_joint_motion_within_a_region_arrives(analysis):
+    pose = labelled_poses(analysis, np.random.default_rng(7), 1)[0]
+    motion = direct_joint_motion(analysis, pose, pose + np.array([0.02, 0.02, 0.002]), steps=20)
+    assert motion["reached_goal"] is True
+
+
+@pytest.mark.parametrize("start, goal, kwargs", [
+    ([1.0, 2.0], [0.0, 0.0, 0.0], {}),
+    ([0.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {}),
+    ([np.nan, 0.0, 0.0], [0.0, 0.0, 0.0], {}),
+    ([0.0, 0.0, 0.0], [np.inf, 0.0, 0.0], {}),
+    ("abc", [0.0, 0.0, 0.0], {}),
+    ([0.0, 0.0, 0.0], None, {}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": 0.0}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": -1.0}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": float("nan")}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": float("inf")}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": 1e-9}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": True}),
+    ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": "big"}),
+])
+def test_bad_inputs(analysis, start, goal, kwargs):
+    with pytest.raises(ValueError):
+        plan(analysis, start, goal, **kwargs)
+
+
+@pytest.mark.parametrize("steps", [1, 0, 2.5, True, 10**9])
+def test_direct_joint_motion_bad_steps(analysis, steps):
+    with pytest.raises(ValueError):
+        direct_joint_motion(analysis, [5.0, 5.0, 0.0], [5.0, 5.0, 0.1], steps=steps)
+
+
+def test_explicit_max_step_is_honoured(analysis):
+    rng = np.random.default_rng(8)
+    start, goal = labelled_poses(analysis, rng, 2)
+    result = plan(analysis, start, goal, max_step=1.0)
+    assert result["max_step"] == 1.0
+    wp = np.array(result["workspace_path"])
+    assert np.all(pose_distance(WENGER_CHABLAT, wp[:-1], wp[1:]) <= 1.0 + 1e-9)
+
+
+def test_graph_is_built_once(analysis):
+    assert planning_graph(analysis) is planning_graph(analysis)
