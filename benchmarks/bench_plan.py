@@ -97,8 +97,11 @@ def main(argv=None):
     print(f"analysis: depth {depth}, {analysis.tree.n_leaves} leaves ({origin}), key {analysis.key[:12]}")
     started = time.perf_counter()
     graph = planning_graph(analysis)
-    print(f"planning graph: {time.perf_counter() - started:.2f} s once per analysis "
+    graph_seconds = time.perf_counter() - started
+    print(f"planning graph: {graph_seconds:.2f} s once per analysis "
           f"({graph.n_coarse} coarse nodes), default max_step {graph.default_step:.3g}")
+    figures = {"depth": depth, "pairs": pairs, "leaves": int(analysis.tree.n_leaves),
+               "graph_seconds": graph_seconds, "cases": {}}
 
     rng = np.random.default_rng(args.seed)
     starts, goals = sample_workspace(rng, pairs), sample_workspace(rng, pairs)
@@ -112,22 +115,28 @@ def main(argv=None):
         verified.append(result["verified"])
     times, cases, verified = np.array(times), np.array(cases), np.array(verified)
     print(f"plan, {pairs} random pairs, verification included: {percentiles(times)}")
+    figures.update(p50_ms=float(np.percentile(times, 50) * 1e3), p99_ms=float(np.percentile(times, 99) * 1e3),
+                   verified=float(verified.mean()))
     for case in sorted(set(cases.tolist())):
         mine = cases == case
         print(f"  case {case}: {mine.sum():4d} pairs, verified {verified[mine].mean():6.1%}, "
               f"{percentiles(times[mine])}")
+        figures["cases"][int(case)] = {"pairs": int(mine.sum()), "verified": float(verified[mine].mean()),
+                                       "p50_ms": float(np.percentile(times[mine], 50) * 1e3),
+                                       "p99_ms": float(np.percentile(times[mine], 99) * 1e3)}
 
     # Baseline: the flat search, on the search alone.
-    from octree_store.planning import _entry  # noqa: PLC0415 - benchmark internals
     arrays = analysis.classify_arrays(np.vstack([starts, goals]))
     same = np.nonzero((arrays["aspect"][:pairs] == arrays["aspect"][pairs:]) & (arrays["aspect"][:pairs] >= 0))[0]
     same = same[:baseline_pairs]
     hier, flat = [], []
     for i in same.tolist():
         key = ("aspect", int(arrays["aspect"][i]))
-        mask = graph.mask(key)
         leaves = analysis.tree.locate(np.stack([starts[i], goals[i]]))
-        s, t = _entry(graph, starts[i], leaves[0], mask), _entry(graph, goals[i], leaves[1], mask)
+        ends = graph.entries(key, (starts[i], goals[i]), leaves)
+        if ends is None:
+            continue
+        s, t = ends
         t0 = time.perf_counter()
         graph.route(key, s, t)
         hier.append(time.perf_counter() - t0)
@@ -137,6 +146,12 @@ def main(argv=None):
     if hier:
         print(f"search only, {len(hier)} same-aspect pairs: hierarchical {percentiles(hier)}")
         print(f"  baseline flat Dijkstra over the aspect's leaves: {percentiles(flat)}")
+        figures["search"] = {"hierarchical_p50_ms": float(np.percentile(hier, 50) * 1e3),
+                             "flat_p50_ms": float(np.percentile(flat, 50) * 1e3)}
+    print("goal p50 <= 20 ms, p99 <= 100 ms: "
+          f"p50 {'met' if figures['p50_ms'] <= 20 else 'not met'}, "
+          f"p99 {'met' if figures['p99_ms'] <= 100 else 'not met'}")
+    return figures
 
 
 if __name__ == "__main__":

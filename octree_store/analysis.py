@@ -259,6 +259,12 @@ class Analysis:
             "on_boundary": inside & ~certified, "domains": domains,
         }
 
+    def classify(self, poses):
+        """The contract's PoseInfo of each pose, as JSON-ready dicts."""
+        arrays = self.classify_arrays(poses)
+        return [pose_info(arrays, i) for i in range(len(arrays["pose"]))]
+
+
     def region_at(self, poses):
         """Basic region of each pose, shape (n,): its leaf's, or a point label on boundary leaves."""
         return self.classify_arrays(poses)["basic_region"]

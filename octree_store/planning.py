@@ -15,87 +15,100 @@ Cases
    assembly mode, crossing characteristic surfaces.
 3. Some uniqueness domain holds both.
 
-A pose inside the workspace whose leaf carries no label (a boundary leaf)
-takes the labels of the nearest labelled leaf, and the reason says so.
+The labels are those of :meth:`Analysis.classify_arrays` (which gives a pose
+in a boundary leaf point labels); a label still missing is taken from the
+nearest labelled leaf.  Either way the reason says so.
 
 Search
 ------
 The search runs on the leaf face-adjacency graph (built once per analysis
-and cached), with edge costs in the metric ``sqrt(dx^2 + dy^2 + (L dphi)^2)``
-(``dphi`` wrapped, ``L = geometry.characteristic_length``) between leaf
-centres.  The allowed leaves are
+and cached, bounded), with edge costs in the metric
+``sqrt(dx^2 + dy^2 + (L dphi)^2)`` (``dphi`` wrapped,
+``L = geometry.characteristic_length``) between leaf centres.  The allowed
+leaves are
 
 - case 3: the leaves of the domain's basic regions plus the unlabelled
   leaves of the same aspect (the bands on the characteristic surfaces);
 - case 2: every leaf of the aspect;
 - case 1: the start's aspect up to one singular leaf (``sign == 0``, inside
   the workspace, with face neighbours in both aspects), then the goal's
-  aspect.  The crossing leaf minimises the sum of the two graph distances.
+  aspect.  The crossing leaf minimises the sum of the two (coarse) graph
+  distances.
+
+Where that set does not join the two poses (a domain whose regions touch
+only through leaves that straddle the joint limits), the search tries again
+with the *limit band* added: leaves of constant det sign that straddle the
+limits and whose centre is in the workspace.  Failing that, a case-3 path
+may leave the domain through its aspect, and the reason says so.
 
 Most leaves of a fine analysis sit at the deepest level, so the face graph
-is close to a fine grid, on which A* with the (admissible) metric
-heuristic expands a large share of the leaves: measured at depth 6,
-thousands of expansions and 60-600 ms per plan in pure Python.  The search
-is therefore hierarchical, in compiled code (``scipy.sparse.csgraph``):
+is close to a fine grid, on which A* with the (admissible) metric heuristic
+expands a large share of the leaves: measured at depth 6, thousands of
+expansions and 60-600 ms per search in pure Python (heapq).  The search is
+therefore hierarchical, in compiled code (``scipy.sparse.csgraph``):
 
-1. coarse nodes are the connected pieces of one label (basic region, band
-   of an aspect, or singular leaves) inside one block of the octree
-   (``depth - 3`` levels); an allowed set is a union of labels, hence of
-   coarse nodes; Dijkstra on the coarse graph gives a corridor;
-2. Dijkstra on the leaves of the corridor gives the leaf path (the
-   corridor is connected, so it always holds one).
+1. coarse nodes are the connected pieces of one label (a basic region, the
+   band of an aspect, the singular leaves, a limit band) inside one block of
+   the octree (``_BLOCK_LEVELS`` levels above the finest); an allowed set is
+   a union of labels, hence of coarse nodes; Dijkstra on the coarse graph
+   gives a corridor of coarse nodes;
+2. Dijkstra on the leaves of the corridor gives the leaf path (the corridor
+   is connected, so it always holds one).
 
-A polyline through the centres of face-adjacent leaves lies in those
-leaves (the segment between two such centres crosses their shared face
-patch), so the raw path is valid.  A start or goal in a leaf outside the
-allowed set enters it at the nearest allowed leaf.  Unlabelled leaves
-outside the allowed set (limit straddling, singular) may be crossed only by
-points that pass a point check: joint limits and the sign of ``det A``.
+A start or goal whose leaf is not allowed enters the allowed set at its
+nearest allowed leaf in the connected piece that both ends reach.  A
+polyline through the centres of face-adjacent leaves lies in those leaves
+(the segment between two such centres crosses their shared face patch).
 
 Smoothing and discretisation
 ----------------------------
 Greedy shortcuts replace sub-paths by straight segments whose samples
 (spaced at most half the finest leaf along every axis, and including the
-final discretisation points) are all valid.  The result is cut into
-pieces of at most ``max_step`` in the metric (default: half the smallest
-edge of the finest leaves, in the metric).
+final discretisation points) are all valid: in an allowed leaf, or in an
+unlabelled leaf with the joint vector within the limits and det A of the
+aspect's sign.  The result is cut into pieces of at most ``max_step`` in the
+metric (default: half the smallest edge of the finest leaves, in the
+metric).  Near the singular surface the steps shrink to a quarter of the
+estimated distance to it (``|det A| / |grad det A|``): there the joint-space
+chord between two points could otherwise leave the FK branch the path lies
+on.  A point that bulges out of the joint limits between two workspace
+points is moved back in by a least-norm step.
 
 For case 1 the crossing is built along the kernel of ``A`` at the singular
-pose (Nenchev et al.'s singularity-consistent condition): the path arrives
-at the singular pose and leaves it along ``ker A``.  Where that is not
+pose (Nenchev et al.'s singularity-consistent condition): the path reaches
+the singular pose and leaves it along ``ker A``.  Where that is not
 possible (near a cusp the kernel is tangent to the surface) the path
 crosses along its own direction, and the response says so.
 
 Events
 ------
-Characteristic-surface crossings are found where the basic region (between
-labelled regions of one aspect) or the joint-space basic component (between
-labelled components) changes along the path; within each such gap, the
-number of FK solutions in the pose's own aspect (same sign of ``det A``) is
-computed on a finer sampling and every unit change of it is one crossing,
-inserted as a path point (a gap with a label change but no count change
-gives one event at its middle).  The singular crossing is one
-``singularity`` event.
+Crossing a characteristic surface changes ``n``, the number of FK solutions
+of IK(X) in X's aspect (same det A sign), by one.  ``n`` is computed at every
+path point; each unit change between two points is one crossing, inserted
+as a path point between them.  Where the labels change (basic region within
+the aspect, or joint-space basic component) but ``n`` does not, those steps
+are sampled four times finer, to catch two crossings within one step.  The
+singular crossing is one ``singularity`` event.
 
 Verification
 ------------
 The joint path is IK of every point.  Every joint vector must be within the
 limits.  FK continuation (:func:`kinematics.track_assembly_mode`, each step
-of the joint path split into sub-steps of at most half a joint-space voxel,
-with a tight jump bound) must carry every path point to the next one, with
-``det A`` keeping its sign; chained, this is the continuation from the
-start pose, and it must end at the goal.  The steps run as one batch (one
-track per step of the path, each from the path's exact pose), which is
-the same continuation as a single track from the start: each sub-track
-ends within ``1e-7 L`` of the next point, where Newton's method converges
-to the same solution.  For case 1, both sides of the crossing are tracked
-that way; at the crossing, the joint vector alone cannot tell the two
-merging branches apart (the joint path touches the singular image and
-turns back), so the branch is the one the singularity-consistent motion
-selects: the check is that the poses either side are FK solutions of
-their joint vectors of opposite det A signs, one step apart, that the
-crossing pose is singular, and that det A changes sign exactly once along
-the path.  ``verified`` is True only when all of these hold.
+of the joint path split into sub-steps of at most one joint-space voxel,
+with a jump bound of four sub-step lengths) must carry every path point to
+the next one, with ``det A`` keeping its sign; chained, this is the
+continuation from the start pose, and it ends at the goal.  The steps run as
+one batch (one track per step of the path, each from the path's exact
+pose), which is the same continuation as a single track from the start:
+each sub-track ends within ``1e-7 L`` of the next point, where Newton's
+method converges to the same solution.  For case 1, both sides of the
+crossing are tracked that way; at the crossing, the joint vector alone
+cannot tell the two merging branches apart (the joint path touches the
+singular image and turns back), so the branch is the one the
+singularity-consistent motion selects: the check is that the crossing pose
+is singular, the poses either side are one step away with opposite det A
+signs, and det A changes sign exactly once along the path.  ``verified`` is
+True only when all of these hold.
 """
 from __future__ import annotations
 
@@ -129,8 +142,7 @@ _MAX_SUBSTEPS = 4
 _BLOCK_LEVELS = 3        # coarse blocks sit this many levels above the finest
 _CROSSING_TRIES = 3
 _SHORTCUT_REFINE = 8     # candidates tried between two rungs of the shortcut ladder
-_EVENT_POINTS = 160      # gaps of labels with up to this many points in all: FK at every point
-_EVENT_SAMPLES = 12      # else first FK samples per gap (then every point where n changed)
+_EVENT_POINTS = 200      # at most this many path steps sampled finer for events
 _NEAR_SINGULAR = 0.25    # near the singular surface, steps of at most this share of the distance to it
 _ARRIVAL = 1e-7          # arrival tolerance of the verification, times L
 _GOAL_TOLERANCE = 1e-6   # "equals the goal", times L
@@ -418,17 +430,23 @@ class _Graph:
         gap[:, 2] *= self.length
         return np.linalg.norm(gap, axis=1)
 
-    def nearest(self, point, leaf, mask, rings=48):
-        """Nearest leaf of a mask to a point, searched in rings of neighbours around its leaf."""
-        if leaf >= 0 and mask[leaf]:
-            return int(leaf)
-        candidates = np.zeros(0, np.int64)
+    def candidates(self, point, leaf, mask, rings=48, extra=2):
+        """Leaves of a mask near a point, nearest first.
+
+        Rings of face neighbours around the point's leaf are searched until
+        they meet the mask, then ``extra`` rings more; with no leaf found,
+        every leaf of the mask is a candidate.
+        """
+        collected = []
         if leaf >= 0:
+            if mask[leaf]:
+                collected.append(np.array([leaf]))
             seen = {int(leaf)}
             frontier = np.array([leaf])
-            found_ring = None
-            collected = []
+            found_ring = 0 if collected else None
             for ring in range(rings):
+                if found_ring is not None and ring > found_ring + extra:
+                    break
                 nb = np.unique(self.neighbours(frontier))
                 nb = np.array([v for v in nb.tolist() if v not in seen], np.int64)
                 if not len(nb):
@@ -440,15 +458,54 @@ class _Graph:
                     collected.append(hits)
                     if found_ring is None:
                         found_ring = ring
-                if found_ring is not None and ring >= found_ring + 2:
-                    break
-            if collected:
-                candidates = np.concatenate(collected)
+        candidates = np.concatenate(collected) if collected else np.nonzero(mask)[0]
         if not len(candidates):
-            candidates = np.nonzero(mask)[0]
-            if not len(candidates):
-                return -1
-        return int(candidates[np.argmin(self.box_distance(point, candidates))])
+            return candidates
+        order = np.argsort(self.box_distance(point, candidates), kind="stable")
+        return candidates[order]
+
+    def nearest(self, point, leaf, mask):
+        """Nearest leaf of a mask to a point (-1 if the mask is empty)."""
+        if leaf >= 0 and mask[leaf]:
+            return int(leaf)
+        found = self.candidates(point, leaf, mask, extra=2)
+        return int(found[0]) if len(found) else -1
+
+    def pieces(self, key):
+        """Connected pieces of an allowed set's coarse graph: (label per coarse node or -1, sizes)."""
+        cache_key = ("pieces",) + key
+        if cache_key not in self._cache:
+            matrix, nodes, _ = self.coarse_graph(key)
+            _, labels = connected_components(matrix, directed=False)
+            piece = np.full(self.n_coarse, -1, np.int64)
+            piece[nodes] = labels
+            self._cache[cache_key] = (piece, np.bincount(labels, minlength=1))
+        return self._cache[cache_key]
+
+    def entries(self, key, points, leaves):
+        """Allowed leaves where paths from some poses start, all in one connected piece.
+
+        Each pose's candidates (its own leaf, else the nearest allowed ones)
+        are grouped by piece; the largest piece that every pose reaches wins,
+        and in it each pose takes its nearest candidate.  Returns a list of
+        leaves, or None if no piece is shared.
+        """
+        mask = self.mask(key)
+        piece, sizes = self.pieces(key)
+        options = []
+        for point, leaf in zip(points, leaves):
+            found = self.candidates(point, int(leaf), mask)
+            if not len(found):
+                return None
+            options.append((found, piece[self.coarse[found]]))
+        shared = set(options[0][1].tolist())
+        for _, labels in options[1:]:
+            shared &= set(labels.tolist())
+        shared.discard(-1)
+        if not shared:
+            return None
+        best = max(shared, key=lambda p: sizes[p])
+        return [int(found[np.nonzero(labels == best)[0][0]]) for found, labels in options]
 
     def entry_point(self, leaf, pose):
         """Point of a leaf's box nearest to a pose, moved slightly inside (phi next to the pose's)."""
@@ -791,79 +848,66 @@ def _transitions(values, region_aspect=None):
 def _characteristic_events(graph, points, protect):
     """Characteristic crossings along a path, inserted as points.
 
+    A crossing changes ``n``, the number of FK solutions of IK(X) in X's
+    aspect, by one: ``n`` is computed at every point, and each unit change
+    between two consecutive points is one crossing, inserted between them.
+    Where the labels change (basic region within the aspect, or joint-space
+    basic component) but ``n`` does not, the steps are sampled four times
+    finer, to catch two crossings within one step.
+
     Returns the refined points, the indices of the crossing points in them,
-    and the new index of every old point.  Gaps overlapping ``protect``
-    (an index range around the singular crossing) are left out.
+    and the new index of every old point.  Steps within ``protect`` (an
+    index range around the singular crossing) are left out.
     """
     geometry = graph.geometry
     identity = np.arange(len(points))
     if len(points) < 2:
         return points, [], identity
+    counts = _same_aspect_counts(geometry, points)
+    usable = np.ones(len(points) - 1, bool)
+    if protect is not None:
+        usable[max(protect[0], 0):protect[1]] = False
+    positions, values = [], []
+
+    def crossings(k, c0, c1, p0, p1):
+        m = abs(int(c1) - int(c0))
+        for f in range(1, m + 1):
+            positions.append(k + 1)
+            values.append(p0 + f / (m + 1) * (p1 - p0))
+
+    for k in np.nonzero(usable & (counts[1:] != counts[:-1]))[0].tolist():
+        crossings(k, counts[k], counts[k + 1], points[k], points[k + 1])
+    # Label changes without a change of n: look closer.
     component = graph.joint_space.component_of(inverse_kinematics(geometry, points))
     leaf = graph.tree.locate(points)
     region = np.where(leaf >= 0, graph.region[np.maximum(leaf, 0)], -1)
-    gaps = _transitions(component) + _transitions(region, graph.region_aspect)
-    if protect is not None:
-        gaps = [(i, j) for i, j in gaps if not (i <= protect[1] and j >= protect[0])]
-    if not gaps:
+    closer = []
+    for i, j in _transitions(component) + _transitions(region, graph.region_aspect):
+        if usable[i:j].all() and np.all(counts[i:j + 1] == counts[i]):
+            closer.extend(range(i, j))
+    closer = sorted(set(closer))[:_EVENT_POINTS]
+    if closer:
+        sub = 4
+        t = np.arange(1, sub) / sub
+        k = np.repeat(closer, sub - 1)
+        fine = points[k] + np.tile(t, len(closer))[:, None] * (points[k + 1] - points[k])
+        fine_counts = _same_aspect_counts(geometry, fine).reshape(len(closer), sub - 1)
+        for row, step in enumerate(closer):
+            chain = np.concatenate([[counts[step]], fine_counts[row], [counts[step + 1]]])
+            where = np.concatenate([[0.0], t, [1.0]])
+            for q in np.nonzero(chain[1:] != chain[:-1])[0].tolist():
+                p0 = points[step] + where[q] * (points[step + 1] - points[step])
+                p1 = points[step] + where[q + 1] * (points[step + 1] - points[step])
+                crossings(step, chain[q], chain[q + 1], p0, p1)
+    if not positions:
         return points, [], identity
-    gaps.sort()
-    merged = [list(gaps[0])]
-    for i, j in gaps[1:]:
-        if i <= merged[-1][1]:
-            merged[-1][1] = max(merged[-1][1], j)
-        else:
-            merged.append([i, j])
-    # The count n of same-aspect FK solutions at the points of each gap:
-    # first every stride-th point, then every point where n changed.
-    counts = np.full(len(points), -1, np.int64)
-    first = []
-    total = sum(j - i + 1 for i, j in merged)
-    for i, j in merged:
-        # One FK batch for every point when that is affordable, else a stride then a fill-in.
-        stride = 1 if total <= _EVENT_POINTS else max(1, -(-(j - i) // _EVENT_SAMPLES))
-        first.extend(range(i, j, stride))
-        first.append(j)
-    first = np.unique(first)
-    counts[first] = _same_aspect_counts(geometry, points[first])
-    fill = []
-    for i, j in merged:
-        known = first[(first >= i) & (first <= j)]
-        changed = np.nonzero(counts[known[1:]] != counts[known[:-1]])[0]
-        for k in changed.tolist():
-            fill.extend(range(int(known[k]) + 1, int(known[k + 1])))
-    if fill:
-        fill = np.array(fill)
-        counts[fill] = _same_aspect_counts(geometry, points[fill])
-    positions, values, at_existing = [], [], []
-    for i, j in merged:
-        c = counts[i:j + 1]
-        known = np.nonzero(c >= 0)[0] + i
-        steps = known[:-1][(np.diff(known) == 1) & (counts[known[1:]] != counts[known[:-1]])]
-        if not len(steps):
-            # A change of labels without a change of n: one crossing, at the middle.
-            if j - i >= 2:
-                at_existing.append((i + j) // 2)
-            else:
-                positions.append(j)
-                values.append(0.5 * (points[i] + points[j]))
-            continue
-        for k in steps.tolist():
-            m = abs(int(counts[k + 1]) - int(counts[k]))
-            for f in range(1, m + 1):
-                positions.append(k + 1)
-                values.append(points[k] + f / (m + 1) * (points[k + 1] - points[k]))
     positions = np.array(positions, np.int64)
     order = np.argsort(positions, kind="stable")
     positions = positions[order]
     old_to_new = identity + np.searchsorted(positions, identity, side="right")
-    if len(positions):
-        new_points = np.insert(points, positions, np.array(values)[order], axis=0)
-        new_points = _pull_inside(geometry, new_points, graph.length)
-    else:
-        new_points = points
-    indices = sorted(set(old_to_new[at_existing].tolist()) | set((positions + np.arange(len(positions))).tolist()))
-    return new_points, indices, old_to_new
+    new_points = np.insert(points, positions, np.array(values)[order], axis=0)
+    new_points = _pull_inside(geometry, new_points, graph.length)
+    return new_points, (positions + np.arange(len(positions))).tolist(), old_to_new
 
 
 # --------------------------------------------------------------------------
@@ -1004,11 +1048,6 @@ def _result(case, reason, infos, connected, step, points=None, joints=None, even
     return out
 
 
-def _entry(graph, pose, leaf, mask):
-    """The allowed leaf where a path from a pose starts: its own leaf, else the nearest allowed one."""
-    return graph.nearest(pose, leaf, mask)
-
-
 def _finish(points, start, goal, period):
     points = np.array(points, float)
     points[0] = _near(start, points[0], period)
@@ -1024,11 +1063,10 @@ def _plan_within(graph, start, goal, leaves_se, key, sign, step):
     if checker.segments(a[None], b[None], _pieces(a, b, step, graph.length)[None])[0]:
         vertices = np.array([a, b])
     else:
-        source = _entry(graph, start, leaves_se[0], mask)
-        target = _entry(graph, goal, leaves_se[1], mask)
-        if source < 0 or target < 0:
+        ends = graph.entries(key, (start, goal), leaves_se)
+        if ends is None:
             return None
-        leaves = graph.route(key, source, target)
+        leaves = graph.route(key, *ends)
         if leaves is None:
             return None
         vertices = _shortcut(_polyline(graph, leaves, start, goal, mask), checker, step, graph.length)
@@ -1041,13 +1079,22 @@ def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step, kind="as
     """Case 1: (unwrapped points, crossing index, along_kernel, alignment) or None."""
     key_a, key_b = (kind, aspects[0]), (kind, aspects[1])
     mask_a, mask_b = graph.mask(key_a), graph.mask(key_b)
-    source = _entry(graph, start, leaves_se[0], mask_a)
-    target = _entry(graph, goal, leaves_se[1], mask_b)
-    if source < 0 or target < 0:
-        return None
     crossable, near_a, near_b = graph.crossable(aspects[0], aspects[1])
     if not len(crossable):
         return None
+    # Each side starts in the piece of its aspect that holds the most crossable leaves' neighbours.
+    ends = []
+    for key, pose, leaf, near in ((key_a, start, leaves_se[0], near_a), (key_b, goal, leaves_se[1], near_b)):
+        piece, sizes = graph.pieces(key)
+        found = graph.candidates(pose, int(leaf), graph.mask(key))
+        if not len(found):
+            return None
+        near_piece = piece[graph.coarse[near]]
+        reach = np.bincount(near_piece[near_piece >= 0], minlength=len(sizes))
+        labels = piece[graph.coarse[found]]
+        score = np.where(labels >= 0, reach[np.maximum(labels, 0)], -1)
+        ends.append(int(found[np.argmax(score)]) if score.max() > 0 else int(found[0]))
+    source, target = ends
     dist_a = graph.coarse_distances(key_a, source)
     dist_b = graph.coarse_distances(key_b, target)
     ca, cb = graph.coarse[near_a], graph.coarse[near_b]

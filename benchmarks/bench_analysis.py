@@ -1,0 +1,473 @@
+"""Benchmark of the workspace analysis against a dense-grid baseline.
+
+For each depth ``d`` the analysis of the seed example is built once and
+measured: wall time (and CPU time, the machine may be shared), workspace
+octree leaves, joint-space octree leaves, FK evaluations (joint vectors
+passed to ``forward_kinematics`` by the ``octree_store`` modules) and peak
+memory.
+
+In the same run a dense-grid baseline labels the same workspace box at the
+same effective resolution: ``2**d`` cells per axis.  At every cell centre
+it computes the workspace membership (IK within the leg limits), the sign
+of ``det A`` and the basic component from the analysis's own joint space,
+then labels with ``scipy.ndimage.label`` (6-connectivity) the workspace,
+the aspects (by sign) and the sheets (by sign and basic component),
+merging labels across the phi seam with a small union-find.  The cells are
+evaluated in chunks of x slabs, so memory stays bounded at depth 8
+(``2**24`` cells); the labelling itself runs on the whole grid (a few bytes
+per cell).
+
+Usage::
+
+    python benchmarks/bench_analysis.py                  # depths 6 7 8
+    python benchmarks/bench_analysis.py --depths 6 7
+    python benchmarks/bench_analysis.py --quick          # depth 5 only (smoke)
+    python benchmarks/bench_analysis.py --json           # figures as JSON too
+
+Peak memory is the peak resident set size of each phase: the kernel's
+high-water mark (``VmHWM``) reset through ``/proc/self/clear_refs`` before
+the phase, so it is the true peak RSS of that phase.  Where that reset is
+not available it falls back to the growth of ``resource.getrusage``
+``ru_maxrss`` over the RSS at the start of the phase (a lower bound); the
+figures say which.  ``--memory tracemalloc`` uses the tracemalloc peak
+instead (Python and numpy allocations; slows the build down).
+
+Timings are reported, never asserted; the goals are marked met / not met.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import re
+import sys
+import time
+import tracemalloc
+from contextlib import contextmanager
+from pathlib import Path
+
+import numpy as np
+from scipy import ndimage
+
+try:
+    import octree_store  # noqa: F401
+except ImportError:  # run from a checkout without installing
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    import octree_store  # noqa: F401
+
+import kinematics.forward
+from kinematics import WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
+from octree_store.analysis import build_analysis, workspace_box
+
+# Modules of octree_store that import forward_kinematics by name.
+FK_MODULES = ("octree_store.analysis", "octree_store.growth", "octree_store.joint_space",
+              "octree_store.domains", "octree_store.sheets", "octree_store.verify")
+# Components below this share of the labelled volume are dropped when
+# comparing counts (the analysis drops the same specks: SPECK_SHARE).
+TINY_SHARE = 1e-3
+# Cells evaluated per chunk by the dense baseline.
+CHUNK_CELLS = 1 << 18
+SIX_CONNECTED = ndimage.generate_binary_structure(3, 1)
+
+GOALS = {
+    "depth7_seconds": 10.0,
+    "depth8_seconds": 40.0,
+    "growth_per_level": 4.5,
+    "depth8_speedup": 5.0,
+    "depth8_cell_ratio": 10.0,
+}
+
+
+# --------------------------------------------------------------------------- FK counting
+
+class FKCounter:
+    """Counts the calls and joint vectors passed to ``forward_kinematics``."""
+
+    def __init__(self, function):
+        self.function = function
+        self.calls = 0
+        self.vectors = 0
+
+    def __call__(self, geometry, joints, *args, **kwargs):
+        self.calls += 1
+        self.vectors += int(np.asarray(joints, dtype=float).reshape(-1, 3).shape[0])
+        return self.function(geometry, joints, *args, **kwargs)
+
+
+@contextmanager
+def count_fk():
+    """Patch ``forward_kinematics`` in the octree_store modules; restore on exit.
+
+    Yields the counter; ``counter.patched`` lists the module names patched.
+    """
+    original = kinematics.forward.forward_kinematics
+    counter = FKCounter(original)
+    saved = {}
+    names = set(FK_MODULES) | {name for name, module in sys.modules.items()
+                               if name.startswith("octree_store.") and module is not None
+                               and getattr(module, "forward_kinematics", None) is original}
+    for name in sorted(names):
+        module = sys.modules.get(name)
+        if module is None:
+            __import__(name)
+            module = sys.modules[name]
+        if hasattr(module, "forward_kinematics"):
+            saved[name] = module.forward_kinematics
+            module.forward_kinematics = counter
+    counter.patched = sorted(saved)
+    counter.missing = sorted(set(FK_MODULES) - set(saved))
+    try:
+        yield counter
+    finally:
+        for name, function in saved.items():
+            sys.modules[name].forward_kinematics = function
+
+
+# --------------------------------------------------------------------------- memory
+
+def _status_kib(field):
+    try:
+        with open("/proc/self/status") as handle:
+            match = re.search(rf"^{field}:\s+(\d+)\s+kB", handle.read(), re.M)
+        return int(match.group(1)) if match else None
+    except OSError:
+        return None
+
+
+def _reset_peak_rss():
+    try:
+        with open("/proc/self/clear_refs", "w") as handle:
+            handle.write("5")
+        return True
+    except OSError:
+        return False
+
+
+class PeakMemory:
+    """Peak memory of one phase, in MiB; ``method`` says how it was measured."""
+
+    def __init__(self, mode="rss"):
+        self.mode = mode
+        self.method = None
+        self.peak_mib = None
+
+    def __enter__(self):
+        if self.mode == "tracemalloc":
+            self.method = "tracemalloc peak"
+            tracemalloc.start()
+            tracemalloc.reset_peak()
+        elif _reset_peak_rss() and _status_kib("VmHWM") is not None:
+            self.method = "peak RSS (VmHWM reset via /proc/self/clear_refs)"
+        else:
+            import resource
+            self.method = "ru_maxrss growth over RSS at start (lower bound)"
+            self._resource = resource
+            self._start = _status_kib("VmRSS") or resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+        return self
+
+    def __exit__(self, *exc):
+        if self.mode == "tracemalloc":
+            _, peak = tracemalloc.get_traced_memory()
+            tracemalloc.stop()
+            self.peak_mib = peak / 2**20
+        elif self.method.startswith("peak RSS"):
+            self.peak_mib = _status_kib("VmHWM") / 1024
+        else:
+            maxrss = self._resource.getrusage(self._resource.RUSAGE_SELF).ru_maxrss
+            self.peak_mib = max(maxrss - self._start, 0) / 1024
+        return False
+
+
+# --------------------------------------------------------------------------- dense baseline
+
+def _find(parent, i):
+    while parent[i] != i:
+        parent[i] = parent[parent[i]]
+        i = parent[i]
+    return i
+
+
+def merge_seam(labels, count):
+    """Merge labels across the phi seam (last and first slab along axis 2).
+
+    ``labels`` is the output of ``ndimage.label`` (0 background, 1..count).
+    Returns the merged labels renumbered 1..k and k.
+    """
+    last, first = labels[:, :, -1].ravel(), labels[:, :, 0].ravel()
+    both = (last > 0) & (first > 0) & (last != first)
+    if not both.any():
+        return labels, count
+    pairs = np.unique(np.stack([last[both], first[both]], axis=1), axis=0)
+    parent = list(range(count + 1))
+    for a, b in pairs.tolist():
+        ra, rb = _find(parent, a), _find(parent, b)
+        if ra != rb:
+            parent[max(ra, rb)] = min(ra, rb)
+    roots = np.array([_find(parent, i) for i in range(count + 1)])
+    unique, new = np.unique(roots, return_inverse=True)  # root 0 (background) maps to 0
+    return new[labels].astype(labels.dtype), len(unique) - 1
+
+
+def label_periodic(mask):
+    """6-connected labels of a boolean grid, periodic along axis 2: (labels, count)."""
+    labels, count = ndimage.label(mask, structure=SIX_CONNECTED)
+    return merge_seam(labels, count)
+
+
+def _sizes(labels, count):
+    return np.bincount(labels.ravel(), minlength=count + 1)[1:]
+
+
+def _kept(sizes, total):
+    return sizes >= TINY_SHARE * total
+
+
+def dense_baseline(geometry, depth, joint_space, chunk_cells=CHUNK_CELLS):
+    """Label the workspace box on a uniform grid of ``2**depth`` cells per axis.
+
+    Returns a dict of figures (counts raw and with tiny components dropped).
+    """
+    started, cpu = time.perf_counter(), time.process_time()
+    n = 2**depth
+    lower, upper = workspace_box(geometry)
+    size = (upper - lower) / n
+    axes = [lower[a] + (np.arange(n) + 0.5) * size[a] for a in range(3)]
+    inside = np.zeros((n, n, n), bool)
+    sign = np.zeros((n, n, n), np.int8)
+    component = np.full((n, n, n), -1, np.int16)
+    slabs = max(1, chunk_cells // (n * n))
+    for i0 in range(0, n, slabs):
+        i1 = min(n, i0 + slabs)
+        x, y, phi = np.meshgrid(axes[0][i0:i1], axes[1], axes[2], indexing="ij")
+        poses = np.column_stack([x.ravel(), y.ravel(), phi.ravel()])
+        joints = inverse_kinematics(geometry, poses)
+        ok = within_limits(geometry, joints)
+        shape = (i1 - i0, n, n)
+        inside[i0:i1] = ok.reshape(shape)
+        sign[i0:i1] = np.sign(normalized_det_a(geometry, poses)).astype(np.int8).reshape(shape)
+        comp = np.full(len(poses), -1, np.int16)
+        comp[ok] = joint_space.component_of(joints[ok])
+        component[i0:i1] = comp.reshape(shape)
+    evaluate_seconds = time.perf_counter() - started
+
+    total = int(inside.sum())
+    ws_labels, ws_count = label_periodic(inside)
+    ws_sizes = _sizes(ws_labels, ws_count)
+    del ws_labels
+
+    # Aspects: connected regions of one sign inside the workspace.
+    aspect_labels = np.zeros((n, n, n), np.int32)
+    aspect_sign, offset = [], 0
+    for s in (1, -1):
+        labels, count = label_periodic(inside & (sign == s))
+        aspect_labels[labels > 0] = labels[labels > 0] + offset
+        aspect_sign += [s] * count
+        offset += count
+    aspect_sizes = _sizes(aspect_labels, offset)
+    aspect_keep = _kept(aspect_sizes, total)
+
+    # Sheets: connected regions of one (sign, basic component); each lies in one aspect.
+    sheets_per_aspect = np.zeros(offset, np.int64)
+    sheets_raw = 0
+    for s in (1, -1):
+        for c in range(joint_space.n_components):
+            mask = inside & (sign == s) & (component == c)
+            if not mask.any():
+                continue
+            labels, count = label_periodic(mask)
+            sheets_raw += count
+            sizes = _sizes(labels, count)
+            keep = np.nonzero(_kept(sizes, total))[0] + 1
+            if not len(keep):
+                continue
+            # The aspect of each kept sheet: the aspect label of any of its cells.
+            flat = labels.ravel()
+            index = np.nonzero(np.isin(flat, keep))[0]
+            _, first = np.unique(flat[index], return_index=True)
+            owners = aspect_labels.ravel()[index[first]] - 1
+            np.add.at(sheets_per_aspect, owners, 1)
+    kept_aspects = np.nonzero(aspect_keep)[0]
+    seconds = time.perf_counter() - started
+    return {
+        "cells": n**3,
+        "seconds": seconds,
+        "cpu_seconds": time.process_time() - cpu,
+        "evaluate_seconds": evaluate_seconds,
+        "label_seconds": seconds - evaluate_seconds,
+        "inside_cells": total,
+        "workspace_components_raw": int(ws_count),
+        "workspace_components": int(_kept(ws_sizes, total).sum()),
+        "aspects_raw": int(offset),
+        "aspects": int(aspect_keep.sum()),
+        "aspect_signs": [int(aspect_sign[a]) for a in kept_aspects],
+        "sheets_raw": int(sheets_raw),
+        "sheets_per_aspect": sorted((int(sheets_per_aspect[a]) for a in kept_aspects), reverse=True),
+    }
+
+
+# --------------------------------------------------------------------------- octree
+
+def octree_run(geometry, depth, memory="rss"):
+    """Build the analysis once; returns (analysis, figures)."""
+    with count_fk() as fk, PeakMemory(memory) as peak:
+        started, cpu = time.perf_counter(), time.process_time()
+        analysis = build_analysis(geometry, depth)
+        seconds = time.perf_counter() - started
+        cpu_seconds = time.process_time() - cpu
+    summary = analysis.summary
+    figures = {
+        "seconds": seconds,
+        "cpu_seconds": cpu_seconds,
+        "build_seconds": summary["octree"]["build_seconds"],
+        "leaves": summary["octree"]["leaves"],
+        "boundary_leaves": summary["octree"]["boundary_leaves"],
+        "joint_leaves": summary["joint_space"]["leaves"],
+        "basic_components": int(analysis.joint_space.n_components),
+        "fk_calls": fk.calls,
+        "fk_vectors": fk.vectors,
+        "fk_patched": fk.patched,
+        "peak_mib": peak.peak_mib,
+        "memory_method": peak.method,
+        "workspace_components": summary["workspace"]["components"],
+        "aspects": len(summary["aspects"]),
+        "aspect_signs": [a["det_sign"] for a in summary["aspects"]],
+        "sheets_per_aspect": sorted((a["basic_regions"] for a in summary["aspects"]), reverse=True),
+        "uniqueness_domains": len(summary["uniqueness_domains"]),
+    }
+    return analysis, figures
+
+
+def run_depth(geometry, depth, memory="rss"):
+    analysis, octree = octree_run(geometry, depth, memory)
+    with PeakMemory(memory) as peak:
+        dense = dense_baseline(geometry, depth, analysis.joint_space)
+    dense["peak_mib"] = peak.peak_mib
+    dense["memory_method"] = peak.method
+    return {
+        "depth": depth,
+        "octree": octree,
+        "dense": dense,
+        "ratios": {
+            "time": octree["seconds"] / dense["seconds"],
+            "cpu_time": octree["cpu_seconds"] / dense["cpu_seconds"],
+            "cells": octree["leaves"] / dense["cells"],
+            "speedup": dense["seconds"] / octree["seconds"],
+            "fewer_cells": dense["cells"] / octree["leaves"],
+        },
+        "agreement": {
+            "workspace_components": octree["workspace_components"] == dense["workspace_components"],
+            "aspects": octree["aspects"] == dense["aspects"],
+            "sheets_per_aspect": octree["sheets_per_aspect"] == dense["sheets_per_aspect"],
+        },
+    }
+
+
+# --------------------------------------------------------------------------- report
+
+def growth(rows):
+    out = {}
+    by_depth = {r["depth"]: r for r in rows}
+    for d, row in by_depth.items():
+        if d - 1 in by_depth:
+            prev = by_depth[d - 1]["octree"]
+            out[d] = {"time": row["octree"]["seconds"] / prev["seconds"],
+                      "cpu_time": row["octree"]["cpu_seconds"] / prev["cpu_seconds"],
+                      "leaves": row["octree"]["leaves"] / prev["leaves"],
+                      "fk_vectors": row["octree"]["fk_vectors"] / max(prev["fk_vectors"], 1)}
+    return out
+
+
+def goals(rows, growth_figures):
+    by_depth = {r["depth"]: r for r in rows}
+
+    def check(value, limit, at_most=True):
+        if value is None:
+            return {"value": None, "limit": limit, "met": None}
+        return {"value": value, "limit": limit, "met": bool(value <= limit if at_most else value >= limit)}
+
+    def seconds(d):
+        return by_depth[d]["octree"]["seconds"] if d in by_depth else None
+
+    worst = max((g["time"] for g in growth_figures.values()), default=None)
+    d8 = by_depth.get(8)
+    return {
+        "depth 7 build <= 10 s": check(seconds(7), GOALS["depth7_seconds"]),
+        "depth 8 build <= 40 s": check(seconds(8), GOALS["depth8_seconds"]),
+        "time growth <= 4.5x per level (worst)": check(worst, GOALS["growth_per_level"]),
+        "depth 8 >= 5x faster than dense": check(d8["ratios"]["speedup"] if d8 else None,
+                                                 GOALS["depth8_speedup"], at_most=False),
+        "depth 8 >= 10x fewer cells than dense": check(d8["ratios"]["fewer_cells"] if d8 else None,
+                                                       GOALS["depth8_cell_ratio"], at_most=False),
+    }
+
+
+def print_report(figures):
+    rows = figures["depths"]
+    print("analysis benchmark, wenger-chablat (times wall-clock; cpu in brackets)")
+    print(f"  memory: {rows[0]['octree']['memory_method'] if rows else '-'}")
+    if rows:
+        print(f"  FK counted in: {', '.join(rows[0]['octree']['fk_patched'])}")
+    head = (f"{'d':>2} | {'octree s':>15} {'leaves':>8} {'js leaves':>9} {'FK vecs':>9} {'peak MiB':>8}"
+            f" | {'dense s':>15} {'cells':>9} {'peak MiB':>8} | {'t oct/den':>9} {'cell oct/den':>12}")
+    print(head)
+    print("-" * len(head))
+    for r in rows:
+        o, d, q = r["octree"], r["dense"], r["ratios"]
+        print(f"{r['depth']:>2} | {o['seconds']:7.2f} ({o['cpu_seconds']:6.1f}) {o['leaves']:>8} "
+              f"{o['joint_leaves']:>9} {o['fk_vectors']:>9} {o['peak_mib']:>8.0f}"
+              f" | {d['seconds']:7.2f} ({d['cpu_seconds']:6.1f}) {d['cells']:>9} {d['peak_mib']:>8.0f}"
+              f" | {q['time']:>9.3f} {q['cells']:>12.4f}")
+    print()
+    print("labels, octree vs dense (dense: tiny components < 0.1% of the workspace dropped; raw in brackets)")
+    for r in rows:
+        o, d, a = r["octree"], r["dense"], r["agreement"]
+        print(f"  d={r['depth']}: workspace components {o['workspace_components']} vs "
+              f"{d['workspace_components']} ({d['workspace_components_raw']}) "
+              f"[{'same' if a['workspace_components'] else 'DIFFERENT'}]; "
+              f"aspects {o['aspects']} vs {d['aspects']} ({d['aspects_raw']}) "
+              f"[{'same' if a['aspects'] else 'DIFFERENT'}]; "
+              f"sheets per aspect {o['sheets_per_aspect']} vs {d['sheets_per_aspect']} "
+              f"(raw sheets {d['sheets_raw']}) [{'same' if a['sheets_per_aspect'] else 'different'}]")
+    if figures["growth"]:
+        print()
+        print("cost growth per level (octree)")
+        for d, g in sorted(figures["growth"].items()):
+            print(f"  {d - 1}->{d}: time x{g['time']:.2f} (cpu x{g['cpu_time']:.2f}), "
+                  f"leaves x{g['leaves']:.2f}, FK vectors x{g['fk_vectors']:.2f}")
+    print()
+    print("goals")
+    for name, goal in figures["goals"].items():
+        if goal["met"] is None:
+            status = "not measured"
+        else:
+            status = f"{goal['value']:.2f} -> {'met' if goal['met'] else 'NOT met'}"
+        print(f"  {name:<40} {status}")
+
+
+def main(argv=None):
+    """Run the benchmark; returns its figures as a dict."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--depths", type=int, nargs="+", default=[6, 7, 8])
+    parser.add_argument("--quick", action="store_true", help="smoke run: depth 5 only")
+    parser.add_argument("--memory", choices=("rss", "tracemalloc"), default="rss",
+                        help="peak memory measure (tracemalloc slows the build)")
+    parser.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    args = parser.parse_args(argv)
+    depths = [5] if args.quick else sorted(set(args.depths))
+
+    geometry = WENGER_CHABLAT
+    rows = []
+    for depth in depths:
+        rows.append(run_depth(geometry, depth, args.memory))
+        print(f"  depth {depth} done: octree {rows[-1]['octree']['seconds']:.1f} s, "
+              f"dense {rows[-1]['dense']['seconds']:.1f} s", file=sys.stderr, flush=True)
+    growth_figures = growth(rows)
+    figures = {"geometry": "wenger-chablat", "depths": rows, "growth": growth_figures,
+               "goals": goals(rows, growth_figures)}
+    print_report(figures)
+    if args.json:
+        print(json.dumps(figures, indent=2, default=float))
+    return figures
+
+
+if __name__ == "__main__":
+    main()

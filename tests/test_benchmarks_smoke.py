@@ -1,0 +1,60 @@
+"""Smoke runs of the benchmarks: the figures are consistent; timings are never asserted."""
+import importlib.util
+from pathlib import Path
+
+import pytest
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _load(name):
+    spec = importlib.util.spec_from_file_location(f"_bench_{name}", BENCHMARKS / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def bench_analysis():
+    return _load("bench_analysis")
+
+
+def test_bench_analysis_quick(bench_analysis, capsys):
+    import kinematics.forward
+    import octree_store.analysis
+
+    original = kinematics.forward.forward_kinematics
+    figures = bench_analysis.main(["--quick"])
+    assert "goals" in capsys.readouterr().out
+
+    # The FK counter was removed again.
+    assert octree_store.analysis.forward_kinematics is original
+
+    (row,) = figures["depths"]
+    assert row["depth"] == 5
+    octree, dense = row["octree"], row["dense"]
+    assert octree["leaves"] > 0
+    assert octree["joint_leaves"] > 0
+    assert octree["fk_vectors"] > 0 and octree["fk_calls"] > 0
+    assert set(bench_analysis.FK_MODULES) <= set(octree["fk_patched"])
+    assert octree["peak_mib"] is not None and octree["peak_mib"] >= 0
+    assert dense["cells"] == 8**5
+    assert 0 < dense["inside_cells"] < dense["cells"]
+    assert octree["workspace_components"] == dense["workspace_components"]
+    assert row["agreement"]["workspace_components"] is True
+    assert row["ratios"]["cells"] == pytest.approx(octree["leaves"] / dense["cells"])
+    # Depth 5 alone: no growth, and the timing goals are not measured.
+    assert figures["growth"] == {}
+    assert all(goal["met"] is None for goal in figures["goals"].values())
+
+
+def test_merge_seam_joins_labels_across_phi(bench_analysis):
+    import numpy as np
+
+    mask = np.zeros((2, 2, 6), bool)
+    mask[0, 0, :2] = True   # touches the first slab
+    mask[0, 0, 4:] = True   # touches the last slab
+    mask[1, 1, 2:4] = True  # interior, apart
+    labels, count = bench_analysis.label_periodic(mask)
+    assert count == 2
+    assert labels[0, 0, 0] == labels[0, 0, 5] != labels[1, 1, 2]
