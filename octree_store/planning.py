@@ -137,7 +137,7 @@ MIN_STEP_FRACTION = 1e-3
 MAX_PATH_POINTS = 100_000
 """Largest discretised path: a path that would need more points fails (verified False)."""
 
-_CACHE_SIZE = 4
+_CACHE_SIZE = 2
 _MAX_SUBSTEPS = 4
 _BLOCK_LEVELS = 3        # coarse blocks sit this many levels above the finest
 _CROSSING_TRIES = 3
@@ -211,11 +211,10 @@ class _Graph:
         rows = np.concatenate([pairs[:, 0], pairs[:, 1]])
         cols = np.concatenate([pairs[:, 1], pairs[:, 0]])
         order = np.argsort(rows, kind="stable")
-        self.indices = cols[order].astype(np.int64)
-        self.weights = np.concatenate([weights, weights])[order]
-        self.indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))]).astype(np.int64)
-        self.rows = rows[order]
-        self.matrix = csr_matrix((self.weights, self.indices, self.indptr), shape=(n, n))
+        indptr = np.concatenate([[0], np.cumsum(np.bincount(rows, minlength=n))])
+        self.matrix = csr_matrix((np.concatenate([weights, weights])[order], cols[order], indptr), shape=(n, n))
+        self.indices, self.indptr = self.matrix.indices, self.matrix.indptr
+        del pairs, rows, cols, order, weights
 
         self.workspace = np.asarray(labels["workspace"])
         self.sign = np.asarray(labels["sign"]).astype(np.int64)
@@ -229,6 +228,14 @@ class _Graph:
         has = self.aspect >= 0
         self.aspect_sign[self.aspect[has]] = self.sign[has]
         self.membership = np.asarray(analysis.membership, bool)
+        counts = getattr(analysis, "aspect_counts", None)
+        self.aspect_counts = None if counts is None else np.asarray(counts, np.int64)
+        # det sign -> aspect, where one aspect has that sign (else -1: n comes from FK).
+        self._sign_aspect = np.full(3, -1, np.int64)
+        for sign in (-1, 1):
+            mine = np.nonzero(self.aspect_sign == sign)[0]
+            if len(mine) == 1:
+                self._sign_aspect[sign + 1] = mine[0]
         self.region_aspect = np.asarray(analysis.regions["aspect"]).astype(np.int64)
         self.n_regions = len(self.region_aspect)
 
@@ -268,7 +275,7 @@ class _Graph:
         side = 1 << block_level
         block = coords[:, 0] + side * (coords[:, 1] + side * coords[:, 2])
         block = np.where(fine, block, side ** 3 + np.arange(n))
-        r, c = self.rows, self.indices
+        r, c = self._rows(), self.indices
         same = (label[r] >= 0) & (label[r] == label[c]) & (block[r] == block[c])
         inner = csr_matrix((np.ones(int(same.sum())), (r[same], c[same])), shape=(n, n))
         _, piece = connected_components(inner, directed=False)
@@ -297,6 +304,14 @@ class _Graph:
         order = order[coarse[order] >= 0]
         self.coarse_leaves = order
         self.coarse_start = np.searchsorted(coarse[order], np.arange(nc + 1))
+
+    def _rows(self):
+        """Row (source leaf) of every stored edge, in CSR order."""
+        return np.repeat(np.arange(self.n), np.diff(self.indptr))
+
+    def aspect_of_sign(self, signs):
+        """Aspect of each det sign (-1 where no single aspect has it)."""
+        return self._sign_aspect[np.asarray(signs, np.int64) + 1]
 
     # ---- allowed sets
     def labels_of(self, key):
@@ -398,7 +413,7 @@ class _Graph:
         """Singular leaves with face neighbours in aspects a and b: (leaves, a-neighbour, b-neighbour)."""
         cache_key = ("crossable", a, b)
         if cache_key not in self._cache:
-            r, c = self.rows, self.indices
+            r, c = self._rows(), self.indices
             single = self.singular[r]
             out = []
             for aspect in (a, b):
@@ -763,8 +778,8 @@ def _keep_inside(geometry, points, step, length):
     return _fill_gaps(geometry, _pull_inside(geometry, points, length), step, length)
 
 
-def _singular_distance(geometry, points, length):
-    """Estimated metric distance of each pose to the singular surface: |det| / |grad det|."""
+def _det_gradient(geometry, points, length):
+    """Normalized det A and the norm of its gradient in the metric coordinates (x, y, L phi)."""
     delta = 1e-4 * length
     offsets = np.zeros((7, 3))
     for k in range(3):
@@ -772,21 +787,28 @@ def _singular_distance(geometry, points, length):
         offsets[1 + 2 * k, k], offsets[2 + 2 * k, k] = h, -h
     values = normalized_det_a(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
     grad = (values[:, 1::2] - values[:, 2::2]) / (2 * delta)
-    return np.abs(values[:, 0]) / np.maximum(np.linalg.norm(grad, axis=1), 1e-300)
+    return values[:, 0], np.linalg.norm(grad, axis=1)
 
 
-def _refine_near_singular(geometry, points, step, length):
+def _singular_distance(graph, points):
+    """Estimated metric distance of each pose to the singular surface, ``|det| / |grad det|``."""
+    value, gradient = _det_gradient(graph.geometry, points, graph.length)
+    return np.abs(value) / np.maximum(gradient, 1e-300)
+
+
+def _refine_near_singular(graph, points, step):
     """More points where the path runs close to the singular surface.
 
     Near a fold of the joint map the joint-space chord between two path
     points can leave the branch the path lies on; steps of at most a
     fraction of the distance to the singular surface keep it on.
     """
+    length = graph.length
     floor = MIN_STEP_FRACTION * length
     for _ in range(2):
         if len(points) < 2:
             return points
-        distance = _singular_distance(geometry, points, length)
+        distance = _singular_distance(graph, points)
         local = np.maximum(np.minimum(step, _NEAR_SINGULAR * np.minimum(distance[:-1], distance[1:])), floor)
         a, b = points[:-1], points[1:]
         d = b - a
@@ -803,7 +825,7 @@ def _refine_near_singular(geometry, points, step, length):
     return points
 
 
-def _polyline(graph, leaves, start, goal, mask):
+def _polyline(graph, leaves, start, goal):
     """Unwrapped polyline from start through the centres of a leaf path to goal.
 
     A pose outside the path's end leaf reaches it through the nearest point
@@ -849,11 +871,12 @@ def _characteristic_events(graph, points, protect):
     """Characteristic crossings along a path, inserted as points.
 
     A crossing changes ``n``, the number of FK solutions of IK(X) in X's
-    aspect, by one: ``n`` is computed at every point, and each unit change
-    between two consecutive points is one crossing, inserted between them.
-    Where the labels change (basic region within the aspect, or joint-space
-    basic component) but ``n`` does not, the steps are sampled four times
-    finer, to catch two crossings within one step.
+    aspect, by one.  Off the marked singular image the joint-space basic
+    component gives ``n`` (the analysis' per-component counts); on it, FK
+    does.  Each unit change of ``n`` between two points is one crossing,
+    inserted between them.  Where the basic component changes but ``n`` does
+    not, the step is sampled four times finer, to catch two crossings
+    within it.
 
     Returns the refined points, the indices of the crossing points in them,
     and the new index of every old point.  Steps within ``protect`` (an
@@ -863,10 +886,34 @@ def _characteristic_events(graph, points, protect):
     identity = np.arange(len(points))
     if len(points) < 2:
         return points, [], identity
-    counts = _same_aspect_counts(geometry, points)
     usable = np.ones(len(points) - 1, bool)
     if protect is not None:
         usable[max(protect[0], 0):protect[1]] = False
+    component = graph.joint_space.component_of(inverse_kinematics(geometry, points))
+    counts = np.full(len(points), -1, np.int64)
+    if graph.aspect_counts is not None:
+        aspect = graph.aspect_of_sign(np.sign(normalized_det_a(geometry, points)))
+        known = (component >= 0) & (aspect >= 0) & (component < graph.aspect_counts.shape[0])
+        counts[known] = graph.aspect_counts[component[known], aspect[known]]
+    unknown = np.nonzero(counts < 0)[0]
+    # Steps where the basic component or the basic region changes while n may
+    # not (equal or not yet known at both ends): sampled finer, in the same FK batch.
+    leaf = graph.tree.locate(points)
+    region = np.where(leaf >= 0, graph.region[np.maximum(leaf, 0)], -1)
+    closer = []
+    for i, j in _transitions(component) + _transitions(region, graph.region_aspect):
+        if usable[i:j].all() and (counts[i] == counts[j] or min(counts[i], counts[j]) < 0):
+            closer.extend(range(i, j))
+    closer = sorted(set(closer))[:_EVENT_POINTS]
+    sub = 4
+    t = np.arange(1, sub) / sub
+    k = np.repeat(np.array(closer, np.int64), sub - 1)
+    fine = points[k] + np.tile(t, len(closer))[:, None] * (points[k + 1] - points[k])
+    batch = np.vstack([points[unknown], fine])
+    if len(batch):
+        found = _same_aspect_counts(geometry, batch)
+        counts[unknown] = found[:len(unknown)]
+        fine_counts = found[len(unknown):].reshape(len(closer), sub - 1)
     positions, values = [], []
 
     def crossings(k, c0, c1, p0, p1):
@@ -875,30 +922,17 @@ def _characteristic_events(graph, points, protect):
             positions.append(k + 1)
             values.append(p0 + f / (m + 1) * (p1 - p0))
 
-    for k in np.nonzero(usable & (counts[1:] != counts[:-1]))[0].tolist():
+    plain = usable.copy()
+    plain[closer] = False  # those steps are counted on their finer samples below
+    for k in np.nonzero(plain & (counts[1:] != counts[:-1]))[0].tolist():
         crossings(k, counts[k], counts[k + 1], points[k], points[k + 1])
-    # Label changes without a change of n: look closer.
-    component = graph.joint_space.component_of(inverse_kinematics(geometry, points))
-    leaf = graph.tree.locate(points)
-    region = np.where(leaf >= 0, graph.region[np.maximum(leaf, 0)], -1)
-    closer = []
-    for i, j in _transitions(component) + _transitions(region, graph.region_aspect):
-        if usable[i:j].all() and np.all(counts[i:j + 1] == counts[i]):
-            closer.extend(range(i, j))
-    closer = sorted(set(closer))[:_EVENT_POINTS]
-    if closer:
-        sub = 4
-        t = np.arange(1, sub) / sub
-        k = np.repeat(closer, sub - 1)
-        fine = points[k] + np.tile(t, len(closer))[:, None] * (points[k + 1] - points[k])
-        fine_counts = _same_aspect_counts(geometry, fine).reshape(len(closer), sub - 1)
-        for row, step in enumerate(closer):
-            chain = np.concatenate([[counts[step]], fine_counts[row], [counts[step + 1]]])
-            where = np.concatenate([[0.0], t, [1.0]])
-            for q in np.nonzero(chain[1:] != chain[:-1])[0].tolist():
-                p0 = points[step] + where[q] * (points[step + 1] - points[step])
-                p1 = points[step] + where[q + 1] * (points[step + 1] - points[step])
-                crossings(step, chain[q], chain[q + 1], p0, p1)
+    where = np.concatenate([[0.0], t, [1.0]])
+    for row, step in enumerate(closer):
+        chain = np.concatenate([[counts[step]], fine_counts[row], [counts[step + 1]]])
+        for q in np.nonzero(chain[1:] != chain[:-1])[0].tolist():
+            p0 = points[step] + where[q] * (points[step + 1] - points[step])
+            p1 = points[step] + where[q + 1] * (points[step + 1] - points[step])
+            crossings(step, chain[q], chain[q + 1], p0, p1)
     if not positions:
         return points, [], identity
     positions = np.array(positions, np.int64)
@@ -1069,9 +1103,9 @@ def _plan_within(graph, start, goal, leaves_se, key, sign, step):
         leaves = graph.route(key, *ends)
         if leaves is None:
             return None
-        vertices = _shortcut(_polyline(graph, leaves, start, goal, mask), checker, step, graph.length)
+        vertices = _shortcut(_polyline(graph, leaves, start, goal), checker, step, graph.length)
     points = _discretise(vertices, step, graph.length)
-    points = _refine_near_singular(graph.geometry, points, step, graph.length)
+    points = _refine_near_singular(graph, points, step)
     return _keep_inside(graph.geometry, points, step, graph.length)
 
 
@@ -1109,8 +1143,8 @@ def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step, kind="as
         if first is None or second is None:
             continue
         cross_leaf = int(crossable[k])
-        va = _polyline(graph, first, start, centres[cross_leaf], mask_a)[:-1]
-        vb = _polyline(graph, second, centres[cross_leaf], goal, mask_b)[1:]
+        va = _polyline(graph, first, start, centres[cross_leaf])[:-1]
+        vb = _polyline(graph, second, centres[cross_leaf], goal)[1:]
         chain = _unwrap([va[-1], centres[cross_leaf], vb[0]], graph.period)
         found = _crossing(graph, chain, signs[0], step)
         if found is None:
@@ -1121,8 +1155,8 @@ def _plan_crossing(graph, start, goal, leaves_se, aspects, signs, step, kind="as
         vb = _unwrap(np.vstack([_near(qb, ps, graph.period), vb]), graph.period)
         va = _shortcut(va, _Checker(graph, mask_a, signs[0]), step, graph.length)
         vb = _shortcut(vb, _Checker(graph, mask_b, signs[1]), step, graph.length)
-        pa = _refine_near_singular(graph.geometry, _discretise(va, step, graph.length), step, graph.length)
-        pb = _refine_near_singular(graph.geometry, _discretise(vb, step, graph.length), step, graph.length)
+        pa = _refine_near_singular(graph, _discretise(va, step, graph.length), step)
+        pb = _refine_near_singular(graph, _discretise(vb, step, graph.length), step)
         pa = _keep_inside(graph.geometry, pa, step, graph.length)
         pb = _keep_inside(graph.geometry, pb, step, graph.length)
         pb = _unwrap(np.vstack([ps, pb]), graph.period)[1:]
@@ -1174,18 +1208,29 @@ def plan(analysis, start, goal, *, max_step=None) -> dict:
     if snapped:
         note = (f" ({' and '.join(snapped)} pose in an unlabelled boundary leaf: labels taken from the "
                 "nearest labelled leaf)")
+    singular = np.abs(normalized_det_a(geometry, np.stack([start, goal]))) <= _SINGULAR
+    if singular.any():
+        which = " and ".join(w for w, flag in zip(("start", "goal"), singular) if flag)
+        note += f" (the {which} pose is singular, so its assembly mode is not defined)"
     if min(lab[0]["component"], lab[1]["component"]) < 0 or lab[0]["component"] != lab[1]["component"]:
         return _result(0, f"The poses lie in different workspace components ({lab[0]['component']} and "
                        f"{lab[1]['component']}), so no path joins them{note}.", infos, False, step)
     aspects = (lab[0]["aspect"], lab[1]["aspect"])
+    if min(aspects) < 0:
+        signs = np.sign(arrays["det_a"])
+        return _result(1 if signs[0] != signs[1] else 2,
+                       f"The analysis gives no aspect to the {'start' if aspects[0] < 0 else 'goal'} pose, so no "
+                       f"path was planned{note}.", infos, True, step)
+    if aspects[0] != aspects[1]:
+        case = 1
+    else:
+        case = 3 if set(lab[0]["domains"]) & set(lab[1]["domains"]) else 2
     try:
-        if aspects[0] != aspects[1]:
+        if case == 1:
             return _plan_singular(graph, start, goal, leaf, aspects, infos, step, note)
         return _plan_regular(graph, start, goal, leaf, aspects[0], lab, infos, step, note)
     except _TooLong:
-        return _result(1 if aspects[0] != aspects[1] else (3 if set(lab[0]["domains"]) & set(lab[1]["domains"])
-                                                          else 2),
-                       f"The path would need more than {MAX_PATH_POINTS} points at max_step {step:g}{note}.",
+        return _result(case, f"The path would need more than {MAX_PATH_POINTS} points at max_step {step:g}{note}.",
                        infos, True, step)
 
 
@@ -1200,9 +1245,12 @@ def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note):
         attempts += [(("aspect+", aspect), None)]
     else:
         case = 2
+        orphans = [w for w, entry in zip(("start", "goal"), lab) if entry["region"] >= 0 and not entry["domains"]]
+        gap = (f"; the analysis puts the {' and '.join(orphans)} pose's basic region in no uniqueness domain"
+               if orphans else "")
         head = (f"Both poses lie in aspect {aspect} but no uniqueness domain holds both (start in "
                 f"{lab[0]['domains']}, goal in {lab[1]['domains']}): a non-singular change of assembly "
-                f"mode is needed, crossing characteristic surfaces{note}")
+                f"mode is needed, crossing characteristic surfaces{note}{gap}")
         attempts = [(("aspect", aspect), None), (("aspect+", aspect), None)]
     best = None
     for key, domain in attempts:
@@ -1302,7 +1350,8 @@ def direct_joint_motion(analysis, start, goal, *, steps=200) -> dict:
     -------
     dict with ``start``, ``goal`` (PoseInfo), ``joint_path``, ``tracked_path``
     (poses up to where tracking was lost), ``lost_at`` (index of the first
-    joint point not reached, or None), ``final_pose``, ``final`` (PoseInfo of
+    joint point not reached, or None) and ``lost_joints`` (that joint vector),
+    ``final_pose``, ``final`` (PoseInfo of
     the final pose), ``reached_goal``, ``distance_to_goal`` (planning metric)
     and ``reason``.
     """
@@ -1339,6 +1388,7 @@ def direct_joint_motion(analysis, start, goal, *, steps=200) -> dict:
         "start": infos[0], "goal": infos[1],
         "joint_path": joint_path.tolist(), "tracked_path": tracked.tolist(),
         "lost_at": None if lost >= steps else lost,
+        "lost_joints": None if lost >= steps else joint_path[lost].tolist(),
         "final_pose": final.tolist(), "final": analysis.classify(final[None])[0],
         "reached_goal": at_goal, "distance_to_goal": distance, "reason": reason,
     }

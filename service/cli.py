@@ -24,7 +24,7 @@ from kinematics import SEED_NAME
 
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
-from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate
+from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate, PlanRequest
 from .settings import Settings
 
 __all__ = ["build_parser", "main"]
@@ -172,15 +172,20 @@ def _cmd_fk(args, settings: Settings) -> None:
           lambda response: _fk_table(request.joints, response))
 
 
+def _manipulator_request(args, settings: Settings, name: str | None):
+    """The ManipulatorCreate of a command, and whether it takes the seed's canonical name."""
+    depth = args.depth if args.depth is not None else settings.default_depth
+    canonical = not args.geometry and name is None and depth == settings.default_depth
+    if canonical:
+        # As at the server's start-up: the seed at the default depth is wenger-chablat.
+        name = SEED_NAME
+    return _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": name}), canonical
+
+
 def _cmd_analyze(args, settings: Settings) -> None:
     from .registry import Registry
 
-    depth = args.depth if args.depth is not None else settings.default_depth
-    name, canonical = args.name, False
-    if not args.geometry and name is None and depth == settings.default_depth:
-        # As at the server's start-up: the seed at the default depth is wenger-chablat.
-        name, canonical = SEED_NAME, True
-    request = _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": name})
+    request, canonical = _manipulator_request(args, settings, args.name)
     registry = Registry(settings)
     try:
         manipulator = registry.analyze(request, progress=ProgressBar(), take_name=canonical)
@@ -189,6 +194,37 @@ def _cmd_analyze(args, settings: Settings) -> None:
     _emit(args, manipulator, _manipulator_text)
     if manipulator.status == "failed":
         raise _Failed()
+
+
+def _cmd_plan(args, settings: Settings) -> None:
+    from .registry import Registry
+
+    create, canonical = _manipulator_request(args, settings, None)
+    request = _request(PlanRequest, {"start": args.start, "goal": args.goal, "max_step": args.max_step})
+    registry = Registry(settings)
+    try:
+        manipulator = registry.analyze(create, progress=ProgressBar(), take_name=canonical)
+        if manipulator.status == "failed":
+            _emit(args, manipulator, _manipulator_text)
+            raise _Failed()
+        response = registry.plan(manipulator.id, request)
+    finally:
+        registry.close()
+    _emit(args, response, _plan_text)
+
+
+def _plan_text(response) -> str:
+    events = ", ".join(f"{e.kind} at point {e.index}" for e in response.events) or "none"
+    lines = [
+        f"case {response.case}: {response.reason}",
+        f"start: aspect {response.start.aspect}, domains {response.start.uniqueness_domains}",
+        f"goal:  aspect {response.goal.aspect}, domains {response.goal.uniqueness_domains}",
+        f"path: {len(response.workspace_path)} points at max step {response.max_step:g}; crossings: {events}",
+        f"verified by FK continuation: {'yes' if response.verified else 'no'}",
+    ]
+    if response.singularity:
+        lines.append(f"singularity: {response.singularity.get('note', '')}")
+    return "\n".join(lines)
 
 
 def _cmd_serve(args, settings: Settings) -> None:
@@ -266,6 +302,16 @@ def build_parser() -> argparse.ArgumentParser:
                          help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
     analyze.add_argument("--name", default=None, help="a name for the manipulator")
     analyze.set_defaults(handler=_cmd_analyze)
+
+    plan = commands.add_parser("plan", parents=[geometry], epilog=_EPILOG,
+                               help="plan a path between two poses (twin of POST /v1/manipulators/{ref}/plan)")
+    plan.add_argument("--start", nargs=3, type=float, required=True, metavar=("X", "Y", "PHI"))
+    plan.add_argument("--goal", nargs=3, type=float, required=True, metavar=("X", "Y", "PHI"))
+    plan.add_argument("--max-step", type=float, default=None, metavar="S",
+                      help="largest step between path points (default: half the finest leaf edge)")
+    plan.add_argument("--depth", type=int, default=None,
+                      help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    plan.set_defaults(handler=_cmd_plan)
     return parser
 
 

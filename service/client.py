@@ -27,7 +27,7 @@ Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
 ``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
-``inverse``, ``forward`` and ``classify`` (pure POSTs).
+``inverse``, ``forward``, ``classify`` and ``plan`` (pure POSTs).
 ``create_manipulator`` writes, so it is not retried behind the caller's back;
 calling it again is safe, though (the id is a content hash: nothing is built
 twice).
@@ -58,6 +58,8 @@ from .schemas import (
     InverseResponse,
     Manipulator,
     ManipulatorCreate,
+    PlanRequest,
+    PlanResponse,
     Readiness,
 )
 
@@ -229,6 +231,12 @@ class _Endpoints:
         body = _validated(ClassifyRequest, {"poses": _rows(poses)})
         return self._call(_Call("POST", f"/v1/manipulators/{quote(ref, safe='')}/classify",
                                 ClassifyResponse.model_validate, body))
+
+    def plan(self, ref: str, start, goal, *, max_step: float | None = None) -> PlanResponse:
+        """``POST /v1/manipulators/{ref}/plan``: case, verified path and crossings."""
+        body = _validated(PlanRequest, {"start": list(start), "goal": list(goal), "max_step": max_step})
+        return self._call(_Call("POST", f"/v1/manipulators/{quote(ref, safe='')}/plan",
+                                PlanResponse.model_validate, body))
 
 
 class _Waiter:

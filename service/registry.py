@@ -13,12 +13,14 @@ import numpy as np
 
 from kinematics import SEED_NAME, WENGER_CHABLAT
 from octree_store.analysis import Analysis, analysis_key, build_analysis
+from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from .errors import InvalidRequest, ManipulatorNotReady, UnknownManipulator
 from .jobs import Builder, Job, JobQueue, NameTaken
 from .operations import check_count
-from .schemas import ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate
+from .schemas import (ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate,
+                      PlanRequest, PlanResponse)
 from .settings import Settings
 
 __all__ = ["AnalysisCache", "Registry"]
@@ -201,6 +203,16 @@ class Registry:
             self.queue.requeue(job.id)
             job = self.queue.get(job.id)
         raise ManipulatorNotReady(job.id, job.status, job.progress, job.error)
+
+    def plan(self, ref: str, request: PlanRequest) -> PlanResponse:
+        """``POST /v1/manipulators/{ref}/plan``."""
+        analysis = self.ready_analysis(ref)
+        try:
+            result = plan(analysis, request.start, request.goal, max_step=request.max_step)
+        except ValueError as error:
+            field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
+            raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None
+        return PlanResponse.model_validate(result)
 
     def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:
         """``POST /v1/manipulators/{ref}/classify``."""

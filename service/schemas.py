@@ -28,7 +28,7 @@ import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
 
 __all__ = [
-    "ClassifyRequest", "ClassifyResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
+    "ClassifyRequest", "ClassifyResponse", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
     "Solution", "Status",
@@ -212,6 +212,39 @@ class PoseInfo(BaseModel):
 
 class ClassifyResponse(BaseModel):
     results: list[PoseInfo]
+
+
+class PlanRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"start": [-8.73, 12.18, -0.99], "goal": [-14.9, 1.58, 0.25]}]})
+
+    start: Pose = Field(description="Start pose [x, y, phi].")
+    goal: Pose = Field(description="Goal pose [x, y, phi].")
+    max_step: Length | None = Field(
+        default=None, description="Largest distance between consecutive path points in the metric "
+                                  "sqrt(dx² + dy² + (L·dphi)²); by default half the finest leaf edge.")
+
+
+class PlanEvent(BaseModel):
+    index: int = Field(description="Index of the path point where the crossing happens.")
+    kind: Literal["characteristic_surface", "singularity"]
+    pose: tuple[float, float, float]
+
+
+class PlanResponse(BaseModel):
+    case: int = Field(ge=0, le=3, description="The paper's case: 0 no path, 1 different aspects, "
+                                              "2 same aspect but different uniqueness domains, 3 same domain.")
+    reason: str
+    start: PoseInfo
+    goal: PoseInfo
+    connected: bool
+    workspace_path: list[tuple[float, float, float]]
+    joint_path: list[tuple[float, float, float]]
+    events: list[PlanEvent]
+    verified: bool = Field(description="FK continuation along the joint path from the start arrives at the goal.")
+    max_step: float
+    singularity: dict[str, Any] | None = Field(
+        default=None, description="Case 1: where det A changes sign, and the condition for crossing it.")
 
 
 class NotReadyBody(BaseModel):

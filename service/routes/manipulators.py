@@ -5,7 +5,8 @@ from typing import Annotated
 
 from fastapi import APIRouter, Path, Response, status
 
-from ..schemas import ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate
+from ..schemas import (ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate, PlanRequest,
+                       PlanResponse)
 from .deps import RegistryDep, error_responses
 
 router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
@@ -55,3 +56,18 @@ def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> Class
     Answered only when the analysis is ready; otherwise 409 with its status.
     """
     return registry.classify(ref, request)
+
+
+@router.post("/{ref}/plan", operation_id="plan_path",
+             summary="Plan a path between two poses", response_model=PlanResponse,
+             responses=error_responses(404, 409, 422))
+def plan(ref: Ref, request: PlanRequest, registry: RegistryDep) -> PlanResponse:
+    """Can the robot get from start to goal, and must it change assembly mode on the way?
+
+    Returns the paper's case number, both poses' PoseInfo, a discretised
+    workspace path and its joint path, the characteristic-surface and
+    singularity crossings, and whether FK continuation along the joint path
+    really arrives at the goal (``verified``).  Answered only when the
+    analysis is ready; otherwise 409 with its status.
+    """
+    return registry.plan(ref, request)

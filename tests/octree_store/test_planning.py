@@ -2,13 +2,18 @@
 
 Every path the planner reports as verified is re-verified here independently:
 one FK continuation per path, from the start pose, along the whole joint
-path (each step split further), without the planner's batching.
+path (each step split further), without the planner's batching.  A case-1
+path is tracked on each side of its singular crossing; across it, the joint
+vector cannot tell the merging branches apart (plain continuation turns
+back into the start's aspect), so the crossing itself is checked instead:
+one singular pose, one sign change of det A, and a crossing velocity in the
+kernel of A (Nenchev et al.'s condition).
 """
 import numpy as np
 import pytest
 
-from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a,
-                        track_assembly_mode, within_limits)
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
+                        normalized_det_a, track_assembly_mode, within_limits)
 from octree_store import build_analysis
 from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
 
@@ -18,8 +23,8 @@ SUBSTEPS = 4
 L = WENGER_CHABLAT.characteristic_length
 TOL = 1e-6 * L
 
-LABELS_XFAIL = ("the analysis labelling (uniqueness domains) is not verified yet: its summary reports "
-                "domains that fail their own injectivity/covering checks")
+LABELS_XFAIL = ("analysis limitation, the uniqueness domains are not complete yet: some basic regions "
+                "belong to no domain and some domains fail their own verification in the summary")
 
 
 @pytest.fixture(scope="module")
@@ -195,6 +200,15 @@ def test_other_aspect_sibling_is_case_1_with_one_singularity(analysis):
     assert "Nenchev" in result["singularity"]["note"]
     assert result["verified"] is True
     assert not independent_check([result])
+    # The crossing moves along the kernel of A: A times the crossing velocity vanishes.
+    assert result["singularity"]["along_kernel"] is True
+    wp = np.array(result["workspace_path"])
+    c = result["singularity"]["index"]
+    velocity = wp[c + 1] - wp[c - 1]
+    velocity[2] = (velocity[2] + np.pi) % (2 * np.pi) - np.pi
+    a, _ = jacobian_matrices(WENGER_CHABLAT, wp[c:c + 1])
+    scale = np.abs(a[0]).max() * np.linalg.norm(velocity * np.array([1.0, 1.0, L]))
+    assert np.abs(a[0] @ velocity).max() <= 1e-6 * scale
 
 
 @pytest.fixture(scope="module")

@@ -14,7 +14,7 @@ from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "analyze"]
+COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan"]
 
 
 @pytest.fixture
@@ -112,3 +112,16 @@ def test_analyze_builds_once_then_matches_get(capsys, environment, make_settings
 def test_analyze_rejects_a_depth_out_of_range(capsys, environment):
     code, _, err = run(capsys, "analyze", "--depth", "99")
     assert code == 2 and "body.depth" in err
+
+
+def test_plan_json_is_the_http_body(capsys, environment, make_settings):
+    start, goal = ["10", "12", "0.5"], ["10.2", "11.9", "0.52"]
+    code, out, err = run(capsys, "plan", "--start", *start, "--goal", *goal, "--json")
+    assert code == 0 and "ready" in err
+    with TestClient(create_app(make_settings(environment))) as http:
+        response = http.post(f"/v1/manipulators/{SEED_NAME}/plan",
+                             json={"start": [float(v) for v in start], "goal": [float(v) for v in goal]})
+    assert response.status_code == 200
+    assert out == response.text + "\n"
+    code, out, _ = run(capsys, "plan", "--start", *start, "--goal", "100", "0", "0")
+    assert code == 0 and out.startswith("case 0:")

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kinematics import SEED_NAME, WENGER_CHABLAT
+from kinematics import SEED_NAME, WENGER_CHABLAT, track_assembly_mode
 from octree_store.analysis import analysis_key
 from octree_store.store import AnalysisStore
 from service.app import create_app
@@ -86,7 +86,7 @@ def test_readiness_counts_jobs(api):
                                          "jobs": {"queued": 1, "running": 0, "ready": 0, "failed": 0}}
 
 
-def test_create_wait_classify_through_the_sdk(database_url, make_settings, seed_analysis):
+def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, seed_analysis):
     """The whole path with a real worker and a real build."""
     settings = make_settings(database_url)
     worker = worker_from_settings(settings)
@@ -107,6 +107,23 @@ def test_create_wait_classify_through_the_sdk(database_url, make_settings, seed_
         # The build is reproducible: the service answers what the analysis says.
         assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
         assert results[3].in_workspace is False and results[3].uniqueness_domains == []
+        # Plan between a pose and a point just beside it, and to a pose outside the workspace.
+        start = POSES[0]
+        planned = api.plan(ready.id, start, start + [0.2, -0.1, 0.02])
+        assert planned.case in (1, 2, 3) and planned.connected
+        assert len(planned.workspace_path) == len(planned.joint_path)
+        if planned.verified:
+            # Independent check: follow the joint path from the start by continuation.
+            tracked = track_assembly_mode(WENGER_CHABLAT, start[None], np.array(planned.joint_path)[None],
+                                          allow_sign_change=planned.case == 1)
+            assert tracked.ok[0]
+            assert np.allclose(tracked.final[0, :2], planned.workspace_path[-1][:2], atol=1e-6)
+        outside = api.plan(SEED_NAME, start, POSES[3])
+        assert outside.case == 0 and not outside.connected and outside.verified is False
+        assert "goal" in outside.reason
+        with pytest.raises(InvalidInput) as invalid_plan:
+            api.plan(SEED_NAME, start, [1.0, 2.0, 3.0], max_step=-1.0)
+        assert invalid_plan.value.errors[0]["loc"][:2] == ["body", "max_step"]
         with pytest.raises(NotFound):
             api.get_manipulator("missing")
         with pytest.raises(InvalidInput) as invalid:
