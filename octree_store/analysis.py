@@ -24,6 +24,7 @@ The construction follows DESIGN.md section 2:
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import time
@@ -222,6 +223,11 @@ class Analysis:
     def key(self) -> str:
         return analysis_key(self.geometry, self.depth)
 
+    @functools.cached_property
+    def aspect_signs(self):
+        """Sign of det A on each aspect, shape (a,)."""
+        return _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+
     def locate(self, poses):
         """Workspace leaf of each pose, shape (n,)."""
         return self.tree.locate(as_poses(poses))
@@ -315,7 +321,7 @@ class Analysis:
         solution_leaf[fk.valid] = self.tree.locate(fk.poses[fk.valid])
         safe = np.maximum(solution_leaf, 0)
         solution_aspect = np.full(fk.valid.shape, -1)
-        signs = _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+        signs = self.aspect_signs
         solution_aspect[fk.valid] = aspect_of_solutions(self.tree, self.labels["aspect"], signs,
                                                         fk.poses[fk.valid], fk.det_a[fk.valid])
         same_aspect = fk.valid & (solution_aspect == aspect[:, None])
