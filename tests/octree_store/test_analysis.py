@@ -3,19 +3,11 @@ import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
-from octree_store import DEFAULT_DEPTH, Analysis, analysis_key, build_analysis, check_depth
+from octree_store import DEFAULT_DEPTH, Analysis, analysis_key, check_depth
 
 # The paper's facts are checked at the default depth: at depth 6 the marked
 # singular image is still thick enough to split a 4-solution region.
 DEPTH = DEFAULT_DEPTH
-
-
-@pytest.fixture(scope="module")
-def seed_analysis():
-    stages = []
-    analysis = build_analysis(WENGER_CHABLAT, DEPTH, progress=lambda f, s: stages.append((f, s)))
-    analysis.stages = stages
-    return analysis
 
 
 def test_progress_is_reported_in_order(seed_analysis):

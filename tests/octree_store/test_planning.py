@@ -14,22 +14,18 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
                         normalized_det_a, track_assembly_mode, within_limits)
-from octree_store import build_analysis
 from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
 
-DEPTH = 6
 PAIRS = 200
 SUBSTEPS = 4
 L = WENGER_CHABLAT.characteristic_length
 TOL = 1e-6 * L
 
-LABELS_XFAIL = ("analysis limitation, the uniqueness domains are not complete yet: some basic regions "
-                "belong to no domain and some domains fail their own verification in the summary")
-
-
 @pytest.fixture(scope="module")
-def analysis():
-    return build_analysis(WENGER_CHABLAT, DEPTH)
+def analysis(seed_analysis):
+    # The default depth: at depth 6 the thick marking of the singular image
+    # splits a 4-solution region and leaves basic regions in no domain.
+    return seed_analysis
 
 
 def sample_workspace(rng, count):
@@ -249,9 +245,9 @@ def test_random_pairs_paths_are_well_formed(random_plans):
         assert sum(e["kind"] == "singularity" for e in r["events"]) == (1 if r["case"] == 1 else 0)
 
 
-def test_random_pairs_most_are_verified(random_plans):
+def test_random_pairs_are_all_verified(random_plans):
     plans = [r for r in random_plans if r["case"] > 0]
-    assert sum(r["verified"] for r in plans) >= 0.9 * len(plans)
+    assert all(r["verified"] for r in plans), [r["reason"] for r in plans if not r["verified"]][:3]
 
 
 def _characteristic(r):
@@ -271,28 +267,9 @@ def case_2_plans(analysis, random_plans):
     return out
 
 
-def _labels_hold(r, motion):
-    """Whether nothing shows the labels wrong for this pair.
-
-    Two poses that a straight joint motion joins without losing the assembly
-    mode lie in one uniqueness domain, whatever the labels say; a region in
-    no domain is a gap of the labelling.
-    """
-    return bool(r["start"]["uniqueness_domains"] and r["goal"]["uniqueness_domains"]
-                and not motion["reached_goal"])
-
-
-def test_case_2_paths_cross_two_characteristic_surfaces_where_the_labels_hold(case_2_plans):
-    held = [r for r, motion in case_2_plans if _labels_hold(r, motion)]
-    if not held:
-        pytest.skip("no case-2 pair with consistent labels")
-    assert min(_characteristic(r) for r in held) >= 2, sorted(_characteristic(r) for r in held)
-
-
-@pytest.mark.xfail(reason=LABELS_XFAIL + ": some basic regions belong to no uniqueness domain, and some "
-                   "pairs labelled case 2 are joined by a straight joint motion without a change of assembly "
-                   "mode; such pairs need not cross two characteristic surfaces", strict=False)
 def test_every_verified_case_2_path_crosses_two_characteristic_surfaces(case_2_plans):
+    # The paper: a non-singular change of assembly mode leaves the initial basic
+    # component through a characteristic surface and enters the goal's through another.
     counts = [_characteristic(r) for r, _ in case_2_plans]
     assert min(counts) >= 2, sorted(counts)
 
@@ -307,25 +284,16 @@ def test_direct_joint_motion_keeps_the_assembly_mode(analysis):
     assert motion["final"]["aspect"] == motion["start"]["aspect"]
 
 
-def test_direct_joint_motion_for_case_2_pairs_where_the_labels_hold(case_2_plans):
-    held = [(r, motion) for r, motion in case_2_plans
-            if r["start"]["uniqueness_domains"] and r["goal"]["uniqueness_domains"] and _characteristic(r) >= 2]
-    if not held:
-        pytest.skip("no case-2 pair with consistent labels")
-    for r, motion in held:
-        assert motion["reached_goal"] is False
+def test_direct_joint_motion_never_reaches_a_case_2_goal(case_2_plans):
+    # The paper's figure 10: a straight joint motion keeps the assembly mode, so it
+    # does not arrive at a goal in another uniqueness domain.
+    for r, motion in case_2_plans:
+        assert motion["reached_goal"] is False, r["reason"]
         assert motion["distance_to_goal"] > TOL
         if motion["lost_at"] is None:
             # It reached the goal's joint vector, in another assembly mode.
             assert np.allclose(inverse_kinematics(WENGER_CHABLAT, np.array([motion["final_pose"]]))[0],
                                r["goal"]["joints"], atol=1e-6)
-
-
-@pytest.mark.xfail(reason=LABELS_XFAIL + ": some pairs labelled case 2 lie in one uniqueness domain in fact "
-                   "(a straight joint motion joins them)", strict=False)
-def test_direct_joint_motion_never_reaches_a_case_2_goal(case_2_plans):
-    reached = [r["reason"] for r, motion in case_2_plans if motion["reached_goal"]]
-    assert not reached, reached[:3]
 
 
 def test_direct_joint_motion_within_a_region_arrives(analysis):
