@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import os
 import signal
 import sys
 import threading
@@ -333,6 +334,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except _Failed:
         return 1
+    except BrokenPipeError:
+        # The reader (say `| head`) closed the pipe: stop quietly, as Unix tools do,
+        # and point stdout at /dev/null so the interpreter's final flush cannot fail.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
     except ServiceError as error:
         # What the HTTP twin would answer, and an exit status by its class.
         if getattr(args, "json", False):
