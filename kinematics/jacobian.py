@@ -40,16 +40,27 @@ def jacobian_matrices(geometry: Geometry, poses):
     return a, b
 
 
+def _det_and_legs(geometry: Geometry, poses):
+    """``det[B_i - A_i, A_i x B_i]`` in closed form, and the leg vectors.
+
+    The explicit cofactor expansion over the stacked rows is several times
+    faster than ``np.linalg.det`` on a stack of 3x3 matrices, and this sits on
+    the hot path of the octree refinement.
+    """
+    points = platform_points(geometry, poses)
+    legs = points - geometry.base
+    moments = _cross(geometry.base, points)
+    (a1, a2, a3), (b1, b2, b3), (c1, c2, c3) = legs[..., 0].T, legs[..., 1].T, moments.T
+    det = a1 * (b2 * c3 - b3 * c2) - b1 * (a2 * c3 - a3 * c2) + c1 * (a2 * b3 - a3 * b2)
+    return det, legs
+
+
 def det_a(geometry: Geometry, poses):
     """``det A`` of each pose, shape (n,).
 
     Uses the reference-free form ``det[B_i - A_i, A_i x B_i]``.
     """
-    points = platform_points(geometry, poses)
-    legs = points - geometry.base
-    moments = _cross(geometry.base, points)
-    rows = np.concatenate([legs, moments[..., None]], axis=-1)
-    return np.linalg.det(rows)
+    return _det_and_legs(geometry, poses)[0]
 
 
 def normalized_det_a(geometry: Geometry, poses):
@@ -59,11 +70,10 @@ def normalized_det_a(geometry: Geometry, poses):
     characteristic length, so the value is dimensionless and at most of
     order one; it vanishes exactly at parallel singularities.
     """
-    points = platform_points(geometry, poses)
-    legs = points - geometry.base
+    det, legs = _det_and_legs(geometry, poses)
     scale = np.prod(np.hypot(legs[..., 0], legs[..., 1]), axis=1) * geometry.characteristic_length
     # A zero-length leg has no direction: the pose is singular (0).
-    return np.divide(det_a(geometry, poses), scale, out=np.zeros(len(scale)), where=scale > 0)
+    return np.divide(det, scale, out=np.zeros(len(scale)), where=scale > 0)
 
 
 def is_singular(geometry: Geometry, poses, rtol=1e-9):

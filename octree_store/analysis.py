@@ -55,7 +55,7 @@ MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
-_NEIGHBOURS = 160
+_NEIGHBOURS = 64
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -98,6 +98,30 @@ def det_sign_over_cells(geometry, centres, half_sizes):
     signs = np.sign(normalized_det_a(geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
     agree = np.all(signs == signs[:, :1], axis=1)
     return np.where(agree, signs[:, 0], 0).astype(np.int8)
+
+
+# The 3x3x3 lattice of a cell (corners, edge and face midpoints, centre) holds
+# the corners of all eight children: index of child k's corner j in it.
+_LATTICE = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=float)
+_CHILD_CORNERS = np.array([[int(np.nonzero((_LATTICE == (c + d) / 2).all(axis=1))[0][0]) for d in _CORNER_SIGNS]
+                           for c in _CORNER_SIGNS])
+
+
+def _straddling_children(geometry, centres, half):
+    """The children of cells over which ``det A`` may change sign.
+
+    Equivalent to :func:`det_sign_over_cells` on the eight children, with the
+    corners the children share evaluated once (35 evaluations, not 72).
+    """
+    half = half / 2
+    lattice = centres[:, None, :] + _LATTICE * 2 * half[:, None, :]
+    children = centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]
+    points = np.concatenate([lattice, children], axis=1).reshape(-1, 3)
+    signs = np.sign(normalized_det_a(geometry, points)).reshape(len(centres), 35)
+    corner_signs = signs[:, _CHILD_CORNERS]  # (m, 8 children, 8 corners)
+    centre_signs = signs[:, 27:, None]
+    straddle = ~np.all(corner_signs == centre_signs, axis=2)
+    return children[straddle], np.repeat(half, 8, axis=0).reshape(-1, 8, 3)[straddle]
 
 
 class _Workspace:
@@ -168,11 +192,7 @@ class _Workspace:
         centres = self.tree.centers()[leaves]
         half = self.tree.half_sizes()[leaves]
         for _ in range(extra_levels):
-            half = half / 2
-            centres = (centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]).reshape(-1, 3)
-            half = np.repeat(half, 8, axis=0)
-            straddle = det_sign_over_cells(self.geometry, centres, half) == 0
-            centres, half = centres[straddle], half[straddle]
+            centres, half = _straddling_children(self.geometry, centres, half)
         return centres, half, len(leaves)
 
     def set_joint_space(self, joint_space):
