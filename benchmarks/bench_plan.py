@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from kinematics import WENGER_CHABLAT, inverse_kinematics, within_limits  # noqa: E402
+from kinematics import WENGER_CHABLAT, sample_poses  # noqa: E402
 from octree_store import Analysis, analysis_key, build_analysis  # noqa: E402
 from octree_store.planning import plan, planning_graph  # noqa: E402
 
@@ -52,16 +52,6 @@ def cached_analysis(depth):
         np.savez(arrays_path, **analysis.to_arrays())
         summary_path.write_text(json.dumps(analysis.summary))
     return analysis, f"built in {seconds:.1f} s"
-
-
-def sample_workspace(rng, count):
-    out = np.zeros((0, 3))
-    while len(out) < count:
-        poses = np.column_stack([rng.uniform(-32, 32, 4 * count), rng.uniform(-32, 32, 4 * count),
-                                 rng.uniform(-np.pi, np.pi, 4 * count)])
-        poses = poses[within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))]
-        out = np.vstack([out, poses])
-    return out[:count]
 
 
 def flat_route(graph, key, source, target):
@@ -104,7 +94,7 @@ def main(argv=None):
                "graph_seconds": graph_seconds, "cases": {}}
 
     rng = np.random.default_rng(args.seed)
-    starts, goals = sample_workspace(rng, pairs), sample_workspace(rng, pairs)
+    starts, goals = sample_poses(WENGER_CHABLAT, pairs, rng), sample_poses(WENGER_CHABLAT, pairs, rng)
     plan(analysis, starts[0], goals[0])  # first call: imports, caches
     times, cases, verified = [], [], []
     for start, goal in zip(starts, goals):

@@ -7,7 +7,7 @@ from .continuation import Tracking, track_assembly_mode
 from .forward import (MAX_SOLUTIONS, ArchitectureSingularityError, ForwardSolutions,
                       fk_polynomial, forward_kinematics, newton_polish)
 from .geometry import SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides, wrap_angle
-from .inverse import as_joints, as_poses, inverse_kinematics, platform_points, within_limits
+from .inverse import as_joints, as_poses, inverse_kinematics, platform_points, sample_poses, within_limits
 from .jacobian import concurrency_point, det_a, is_singular, jacobian_matrices, normalized_det_a
 
 __all__ = [
@@ -15,5 +15,5 @@ __all__ = [
     "SEED_NAME", "Tracking", "WENGER_CHABLAT", "as_joints", "as_poses", "concurrency_point", "det_a",
     "fk_polynomial", "forward_kinematics", "inverse_kinematics", "is_singular",
     "jacobian_matrices", "newton_polish", "normalized_det_a", "platform_from_sides",
-    "platform_points", "track_assembly_mode", "within_limits", "wrap_angle",
+    "platform_points", "sample_poses", "track_assembly_mode", "within_limits", "wrap_angle",
 ]

@@ -21,6 +21,7 @@ __all__ = [
     "SEED_NAME",
     "wrap_angle",
     "platform_from_sides",
+    "finite_array",
 ]
 
 SEED_NAME = "wenger-chablat"
@@ -79,7 +80,7 @@ def platform_from_sides(sides):
     -------
     platform : array, shape (3, 2)
     """
-    l12, l23, l31 = _finite_array(sides, (3,), "platform_sides")
+    l12, l23, l31 = finite_array(sides, (3,), "platform_sides")
     if min(l12, l23, l31) <= 0.0:
         raise ValueError("platform_sides must be positive")
     if l12 >= l23 + l31 or l23 >= l12 + l31 or l31 >= l12 + l23:
@@ -89,7 +90,8 @@ def platform_from_sides(sides):
     return np.array([[0.0, 0.0], [l12, 0.0], [x3, y3]])
 
 
-def _finite_array(value, shape, name):
+def finite_array(value, shape, name):
+    """A float array of a given shape, all finite; ValueError naming ``name`` otherwise."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -110,7 +112,7 @@ def _limits(value, name):
         raise ValueError(f"{name} must be a number or 3 numbers") from None
     if array.ndim == 0:
         array = np.full(3, float(array))
-    return _finite_array(array, (3,), name)
+    return finite_array(array, (3,), name)
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,8 +141,8 @@ class Geometry:
     rho_max: np.ndarray
 
     def __post_init__(self):
-        base = _finite_array(self.base, (3, 2), "base")
-        platform = _finite_array(self.platform, (3, 2), "platform")
+        base = finite_array(self.base, (3, 2), "base")
+        platform = finite_array(self.platform, (3, 2), "platform")
         rho_min = _limits(self.rho_min, "rho_min")
         rho_max = _limits(self.rho_max, "rho_max")
         if _is_degenerate(base):

@@ -5,7 +5,7 @@ import numpy as np
 
 from .geometry import Geometry
 
-__all__ = ["as_poses", "as_joints", "platform_points", "inverse_kinematics", "within_limits"]
+__all__ = ["as_poses", "as_joints", "platform_points", "inverse_kinematics", "within_limits", "sample_poses"]
 
 
 def _as_rows(values, name):
@@ -89,3 +89,27 @@ def within_limits(geometry: Geometry, joints, tol=0.0):
     """
     joints = np.asarray(joints, dtype=float).reshape(-1, 3)
     return np.all((joints >= geometry.rho_min - tol) & (joints <= geometry.rho_max + tol), axis=1)
+
+
+def sample_poses(geometry: Geometry, count, rng):
+    """Uniform random poses of the workspace, by rejection from its position box.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    count : int
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    poses : array, shape (count, 3)
+        Poses whose legs are all within their limits, phi in [-pi, pi).
+    """
+    lower, upper = geometry.position_box()
+    out = np.zeros((0, 3))
+    while len(out) < count:
+        batch = 4 * count
+        poses = np.column_stack([rng.uniform(lower[0], upper[0], batch), rng.uniform(lower[1], upper[1], batch),
+                                 rng.uniform(-np.pi, np.pi, batch)])
+        out = np.vstack([out, poses[within_limits(geometry, inverse_kinematics(geometry, poses))]])
+    return out[:count]

@@ -120,6 +120,7 @@ import numpy as np
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
+from kinematics.geometry import finite_array
 from kinematics import (det_a, forward_kinematics, inverse_kinematics, jacobian_matrices,
                         normalized_det_a, track_assembly_mode, within_limits)
 
@@ -556,15 +557,7 @@ def planning_graph(analysis) -> _Graph:
 def _pose(value, name):
     if isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be a list of 3 numbers [x, y, phi]")
-    try:
-        array = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a list of 3 numbers [x, y, phi]") from None
-    if array.shape != (3,):
-        raise ValueError(f"{name} must have shape (3,) [x, y, phi], got shape {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite")
-    return array
+    return finite_array(value, (3,), name)
 
 
 def _step(value, graph):

@@ -6,7 +6,7 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, Geometry, as_joints, as_poses, concurrency_point,
                         det_a, inverse_kinematics, is_singular, jacobian_matrices,
-                        normalized_det_a, platform_points, within_limits)
+                        normalized_det_a, platform_points, sample_poses, within_limits)
 
 G = WENGER_CHABLAT
 
@@ -196,3 +196,12 @@ def test_parallel_legs_are_singular_with_no_finite_meeting_point():
     assert is_singular(geometry, pose)[0]
     point, _ = concurrency_point(geometry, pose)
     assert np.isnan(point).all()
+
+
+def test_sample_poses_lie_in_the_workspace():
+    poses = sample_poses(WENGER_CHABLAT, 500, np.random.default_rng(11))
+    assert poses.shape == (500, 3)
+    assert within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses)).all()
+    assert np.all((poses[:, 2] >= -np.pi) & (poses[:, 2] < np.pi))
+    # Uniform in phi over a dextrous workspace: every quarter turn is represented.
+    assert len(np.unique(np.floor((poses[:, 2] + np.pi) / (np.pi / 2)))) == 4

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
-                        normalized_det_a, track_assembly_mode, within_limits)
+                        normalized_det_a, sample_poses, track_assembly_mode, within_limits)
 from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
 
 PAIRS = 200
@@ -28,19 +28,9 @@ def analysis(seed_analysis):
     return seed_analysis
 
 
-def sample_workspace(rng, count):
-    out = np.zeros((0, 3))
-    while len(out) < count:
-        poses = np.column_stack([rng.uniform(-32, 32, 4 * count), rng.uniform(-32, 32, 4 * count),
-                                 rng.uniform(-np.pi, np.pi, 4 * count)])
-        poses = poses[within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))]
-        out = np.vstack([out, poses])
-    return out[:count]
-
-
 def labelled_poses(analysis, rng, count):
     """Workspace poses in a labelled basic region, off the boundary."""
-    poses = sample_workspace(rng, 8 * count)
+    poses = sample_poses(WENGER_CHABLAT, 8 * count, rng)
     arrays = analysis.classify_arrays(poses)
     keep = (arrays["basic_region"] >= 0) & ~arrays["on_boundary"] & (arrays["domains"].any(axis=1))
     return poses[keep][:count]
@@ -210,7 +200,7 @@ def test_other_aspect_sibling_is_case_1_with_one_singularity(analysis):
 @pytest.fixture(scope="module")
 def random_plans(analysis):
     rng = np.random.default_rng(6)
-    starts, goals = sample_workspace(rng, PAIRS), sample_workspace(rng, PAIRS)
+    starts, goals = sample_poses(WENGER_CHABLAT, PAIRS, rng), sample_poses(WENGER_CHABLAT, PAIRS, rng)
     return [plan(analysis, s, g) for s, g in zip(starts, goals)]
 
 
