@@ -8,12 +8,14 @@ from .forward import (MAX_SOLUTIONS, ArchitectureSingularityError, ForwardSoluti
                       fk_polynomial, forward_kinematics, newton_polish)
 from .geometry import SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides, wrap_angle
 from .inverse import as_joints, as_poses, inverse_kinematics, platform_points, sample_poses, within_limits
+from .joint_slice import DEFAULT_SLICE_RESOLUTION, MAX_SLICE_RESOLUTION, JointSlice, joint_slice
 from .jacobian import concurrency_point, det_a, is_singular, jacobian_matrices, normalized_det_a
 
 __all__ = [
-    "ArchitectureSingularityError", "ForwardSolutions", "Geometry", "MAX_SOLUTIONS",
+    "ArchitectureSingularityError", "DEFAULT_SLICE_RESOLUTION", "ForwardSolutions", "Geometry",
+    "JointSlice", "MAX_SLICE_RESOLUTION", "MAX_SOLUTIONS",
     "SEED_NAME", "Tracking", "WENGER_CHABLAT", "as_joints", "as_poses", "concurrency_point", "det_a",
     "fk_polynomial", "forward_kinematics", "inverse_kinematics", "is_singular",
-    "jacobian_matrices", "newton_polish", "normalized_det_a", "platform_from_sides",
+    "jacobian_matrices", "joint_slice", "newton_polish", "normalized_det_a", "platform_from_sides",
     "platform_points", "sample_poses", "track_assembly_mode", "within_limits", "wrap_angle",
 ]

@@ -362,12 +362,17 @@ def cramer_determinant(geometry, phi):
     return v2[0] * v3[1] - v2[1] * v3[0]
 
 
+def cramer_zeros(geometry):
+    """The angles where D(phi) = 0, by a scan and brentq."""
+    grid = np.linspace(-math.pi, math.pi, 721)
+    values = [cramer_determinant(geometry, t) for t in grid]
+    return [brentq(lambda t: cramer_determinant(geometry, t), grid[k], grid[k + 1], xtol=1e-15)
+            for k in range(720) if values[k] * values[k + 1] < 0]
+
+
 def test_solutions_where_cramer_fails():
     """At D(phi) = 0 the two lines coincide and two poses share the angle."""
-    grid = np.linspace(-math.pi, math.pi, 721)
-    values = [cramer_determinant(G, t) for t in grid]
-    zeros = [brentq(lambda t: cramer_determinant(G, t), grid[k], grid[k + 1], xtol=1e-15)
-             for k in range(720) if values[k] * values[k + 1] < 0]
+    zeros = cramer_zeros(G)
     assert len(zeros) >= 2
     rng = np.random.default_rng(12)
     for phi0 in zeros:

@@ -1,0 +1,450 @@
+"""Joint-space slices: the plane ``rho_leg = value`` of the joint space.
+
+A slice holds the image of the singular surface (curves where two forward
+kinematics solutions merge), the number of FK solutions on a grid, and the
+cusp points of the singular image (where three solutions merge).
+
+Method
+------
+*Singular curves.*  With leg ``l`` at length ``v`` its platform point lies on
+the circle of radius ``v`` around ``A_l``, so the platform origin is
+``P(phi, theta) = A_l - R(phi) p_l + v (cos theta, sin theta)``.  Each row
+``[B_i - A_i, A_i x B_i]`` of the reference-free ``det A`` is affine in
+``P`` and its cubic terms cancel (the first two columns are ``(x, x, x)``
+and ``(y, y, y)`` plus constants), so for a fixed ``phi`` the singular locus
+is a conic in ``P`` and ``F(phi, theta) = det A(P(phi, theta), phi)`` is a
+trigonometric polynomial of degree 2 in ``theta`` and at most 3 in ``phi``.
+Its coefficients are therefore exactly the 2-D discrete Fourier transform of
+``det A`` sampled on an 8 x 8 grid.  For each ``phi`` of a fine grid the real
+roots in ``theta`` are the unit-circle roots of a degree-4 polynomial
+(batched companion matrices), polished by Newton's method on ``F``.  The
+roots are chained from one ``phi`` to the next by the cyclic shift that moves
+them least (roots of one function keep their cyclic order until two merge);
+where a pair is born or dies (the conic touches the circle: the curve turns
+back in ``phi``) the two roots of the pair are joined, so each chain is a
+closed curve of the ``(phi, theta)`` torus.  IK maps the chains to the
+``(rho_a, rho_b)`` plane, and they are cut where they leave the box of leg
+limits.
+
+*Cusps.*  Along a chain the image direction reverses at a cusp of the
+singular image.  Each reversal seeds Newton's method on the triple-root
+conditions ``E = E' = E'' = 0`` of the FK polynomial ``E(phi)`` (see
+:func:`kinematics.fk_polynomial`) in the unknowns ``(phi, rho_a, rho_b)``.
+``E`` is quadratic in the squared leg lengths, so central differences in
+``rho^2`` give its derivatives exactly (to rounding).  ``E`` is
+``|N|^2 - rho_1^2 D^2`` with ``D(phi)`` the determinant of the Cramer step:
+at the angles where ``D = 0`` a double root of ``E`` can be two distinct
+poses sharing one orientation rather than a merge, so roots there are
+rejected; so are unconverged roots and roots outside the box.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components, depth_first_order
+
+from .forward import _unit_circle_roots, fk_polynomial, forward_kinematics
+from .geometry import Geometry
+from .inverse import inverse_kinematics
+from .jacobian import det_a
+
+__all__ = ["DEFAULT_SLICE_RESOLUTION", "MAX_SLICE_RESOLUTION", "JointSlice", "joint_slice"]
+
+DEFAULT_SLICE_RESOLUTION = 101
+"""Default number of grid values per axis of :attr:`JointSlice.solutions`."""
+MAX_SLICE_RESOLUTION = 401
+"""Largest resolution accepted: it bounds the grid (and a response) to 401^2 counts."""
+
+# Orientations sampled along the singular curves: 0.18 degree apart.
+_PHI_SAMPLES = 2048
+# det A has degree <= 3 in phi and 2 in theta: 8 samples per angle are exact.
+_FOURIER = 8
+# A root of F in theta is kept when Newton's method brings |F| below this
+# share of the largest coefficient of F.
+_ROOT_RESIDUAL = 1e-10
+_ROOT_ITERATIONS = 3
+# The triple-root Newton iteration: steps, convergence (share of the
+# natural scale of E), and the |D| below which a root is spurious (share of
+# |v_2| |v_3|, the lengths of the two rows of the Cramer step).
+_CUSP_ITERATIONS = 30
+_CUSP_RESIDUAL = 1e-10
+_CRAMER_DEGENERATE = 1e-6
+# Cusps closer than this share of the box size are one cusp.
+_CUSP_MERGE = 1e-7
+
+
+@dataclass(frozen=True)
+class JointSlice:
+    """The joint-space section at ``rho_leg = value``.
+
+    Attributes
+    ----------
+    leg : int
+        The fixed leg, 1-based.
+    value : float
+        Its length.
+    axes : tuple of int
+        The two other legs (1-based, increasing): the slice's ``(a, b)`` axes.
+    a, b : array, shape (n,)
+        Grid values of legs ``axes[0]`` and ``axes[1]``, from ``rho_min`` to
+        ``rho_max`` inclusive.
+    solutions : array of int, shape (n, n)
+        Number of real FK solutions at ``(a[i], b[j])`` (``ij`` indexing: plot
+        ``solutions.T`` with the origin at the lower left).
+    singular_curves : list of arrays, shape (m, 2)
+        Polylines ``(rho_a, rho_b)`` of the singular image inside the box; a
+        closed curve repeats its first point at the end.
+    cusps : array, shape (k, 2)
+        Cusp points ``(rho_a, rho_b)`` inside the box, sorted by ``rho_a``.
+    """
+
+    leg: int
+    value: float
+    axes: tuple[int, int]
+    a: np.ndarray
+    b: np.ndarray
+    solutions: np.ndarray
+    singular_curves: list
+    cusps: np.ndarray
+
+
+def _validate(geometry, leg, value, resolution):
+    if isinstance(leg, bool) or not isinstance(leg, (int, np.integer)) or leg not in (1, 2, 3):
+        raise ValueError("leg must be 1, 2 or 3")
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError("value must be a number") from None
+    if not np.isfinite(value):
+        raise ValueError("value must be finite")
+    low, high = float(geometry.rho_min[leg - 1]), float(geometry.rho_max[leg - 1])
+    if not low <= value <= high:
+        raise ValueError(f"value must be within the limits of leg {leg}: [{low:g}, {high:g}]")
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)):
+        raise ValueError("resolution must be an integer")
+    if not 2 <= resolution <= MAX_SLICE_RESOLUTION:
+        raise ValueError(f"resolution must be between 2 and {MAX_SLICE_RESOLUTION}")
+    return int(leg), value, int(resolution)
+
+
+def _joints(leg, value, axes, rho_a, rho_b):
+    """Joint vectors (k, 3) with leg ``leg`` at ``value`` and the axes at ``rho_a``, ``rho_b``."""
+    joints = np.empty((len(rho_a), 3))
+    joints[:, leg - 1] = value
+    joints[:, axes[0] - 1], joints[:, axes[1] - 1] = rho_a, rho_b
+    return joints
+
+
+# --------------------------------------------------------------------------
+# The singular curves.
+
+def _origins(geometry, leg, value, phi, theta):
+    """Platform origins ``P(phi, theta)``, shape (k, 2), leg ``leg`` at length ``value``."""
+    px, py = geometry.platform[leg - 1]
+    ax, ay = geometry.base[leg - 1]
+    c, s = np.cos(phi), np.sin(phi)
+    return np.column_stack([ax - (c * px - s * py) + value * np.cos(theta),
+                            ay - (s * px + c * py) + value * np.sin(theta)])
+
+
+def _det_harmonics(geometry, leg, value):
+    """Coefficients of ``F(phi, theta)``: shape (7, 5), ``[m + 3, n + 2]`` for ``e^{i(m phi + n theta)}``."""
+    angles = 2 * np.pi * np.arange(_FOURIER) / _FOURIER
+    phi, theta = (g.ravel() for g in np.meshgrid(angles, angles, indexing="ij"))
+    poses = np.column_stack([_origins(geometry, leg, value, phi, theta), phi])
+    spectrum = np.fft.fft2(det_a(geometry, poses).reshape(_FOURIER, _FOURIER)) / _FOURIER**2
+    return spectrum[np.arange(-3, 4)[:, None], np.arange(-2, 3)[None, :]]
+
+
+def _theta_roots(harmonics, phi):
+    """Real roots in theta of ``F(phi_k, .)``: rows k, theta, sorted by (row, theta)."""
+    q = np.exp(1j * np.outer(phi, np.arange(-3, 4))) @ harmonics  # (N, 5): harmonics -2..2 in theta
+    size = float(np.abs(q).max())
+    rows, theta, _, _ = _unit_circle_roots(np.pad(q, ((0, 0), (1, 1))), np.full(len(q), size))
+    orders = np.arange(-2, 3)
+    for _ in range(_ROOT_ITERATIONS):
+        waves = q[rows] * np.exp(1j * np.outer(theta, orders))
+        value, slope = waves.sum(axis=1).real, (1j * orders * waves).sum(axis=1).real
+        with np.errstate(divide="ignore", invalid="ignore"):
+            theta = theta - np.where(slope != 0, value / slope, 0.0)
+    theta = (theta + np.pi) % (2 * np.pi) - np.pi
+    residual = np.abs((q[rows] * np.exp(1j * np.outer(theta, orders))).sum(axis=1).real)
+    keep = residual <= _ROOT_RESIDUAL * size
+    rows, theta = rows[keep], theta[keep]
+    order = np.lexsort((theta, rows))
+    rows, theta = rows[order], theta[order]
+    # Two roots polished onto one are a double root (a tangency met exactly
+    # on the grid): the pair is dropped, which keeps the counts even.
+    same = (np.diff(rows) == 0) & (np.abs(np.diff(theta)) < 1e-9)
+    drop = np.zeros(len(rows), bool)
+    drop[:-1] |= same
+    drop[1:] |= same
+    return rows[~drop], theta[~drop]
+
+
+def _matchings(old, new):
+    """Every cyclic-order-preserving matching of ``old`` roots into ``new`` ones (old <= new).
+
+    Returns ``(matched, pairs)``: ``matched`` (c, old) gives the new index of
+    each old root, ``pairs`` (c, (new - old) / 2, 2) the unmatched new roots,
+    joined two by two (neighbours in cyclic order).
+    """
+    extra = new - old
+    matched, pairs = [], []
+    for first in range(new) if extra else [0]:
+        # The unmatched roots are a run of neighbours, joined two by two;
+        # the old roots go, in their cyclic order, to the rest.
+        free = [(first + i) % new for i in range(extra)]
+        taken = [(first + extra + i) % new for i in range(old)]
+        for rotation in range(max(old, 1)):
+            matched.append(taken[rotation:] + taken[:rotation])
+            pairs.append([free[i : i + 2] for i in range(0, extra, 2)])
+    return np.array(matched, dtype=int).reshape(len(matched), old), \
+        np.array(pairs, dtype=int).reshape(len(pairs), extra // 2, 2)
+
+
+def _chain_edges(rows, theta, n_phi):
+    """Edges between the roots of consecutive orientations (cyclic) and pair links.
+
+    ``rows``, ``theta`` as returned by :func:`_theta_roots`.  Returns an
+    array of node pairs (e, 2) indexing the roots.
+    """
+    counts = np.bincount(rows, minlength=n_phi)
+    first = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    following = np.roll(np.arange(n_phi), -1)
+    edges = []
+    for n_old in np.unique(counts):
+        for n_new in np.unique(counts):
+            steps = np.nonzero((counts == n_old) & (counts[following] == n_new))[0]
+            if not len(steps) or n_old == n_new == 0:
+                continue
+            # Match the smaller set into the larger; the unmatched roots of
+            # the larger set are born (or die) in pairs.
+            small, large = (steps, following[steps]) if n_old <= n_new else (following[steps], steps)
+            n_small, n_large = min(n_old, n_new), max(n_old, n_new)
+            matched, pairs = _matchings(n_small, n_large)
+            small_nodes = first[small, None] + np.arange(n_small)
+            large_nodes = first[large, None] + np.arange(n_large)
+            small_theta, large_theta = theta[small_nodes], theta[large_nodes]
+            cost = np.zeros((len(steps), len(matched)))
+            for c in range(len(matched)):
+                cost[:, c] = np.abs(np.angle(np.exp(1j * (small_theta - large_theta[:, matched[c]])))).sum(axis=1)
+                for p, q in pairs[c]:
+                    cost[:, c] += np.abs(np.angle(np.exp(1j * (large_theta[:, p] - large_theta[:, q]))))
+            best = np.argmin(cost, axis=1)
+            picked = matched[best]                       # (steps, n_small)
+            edges.append(np.stack([small_nodes, np.take_along_axis(large_nodes, picked, axis=1)],
+                                  axis=-1).reshape(-1, 2))
+            links = pairs[best]                          # (steps, pairs, 2)
+            edges.append(np.take_along_axis(large_nodes[:, None, :].repeat(links.shape[1], axis=1),
+                                            links, axis=2).reshape(-1, 2))
+    return np.concatenate(edges) if edges else np.zeros((0, 2), int)
+
+
+def _ordered_chains(edges, n_nodes):
+    """Node sequences of the chains, in order along each; closed ones repeat their first node."""
+    if not len(edges):
+        return []
+    # A pair born at one step and dying at the next gives the same link twice.
+    edges = np.unique(np.sort(edges, axis=1), axis=0)
+    graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes)).tocsr()
+    graph = graph + graph.T
+    count, label = connected_components(graph, directed=False)
+    degree = np.diff(graph.indptr)
+    chains = []
+    for component in range(count):
+        members = np.nonzero(label == component)[0]
+        ends = members[degree[members] == 1]
+        start = ends[0] if len(ends) else members[0]
+        # On a cycle or a path every node has at most one unvisited
+        # neighbour, so the depth-first order is the order along it.
+        order = depth_first_order(graph, start, directed=False, return_predecessors=False)
+        closed = not len(ends) and len(order) > 2
+        chains.append(np.append(order, order[0]) if closed else order)
+    return chains
+
+
+def _inside(geometry, axes, points):
+    lower = geometry.rho_min[[axes[0] - 1, axes[1] - 1]]
+    upper = geometry.rho_max[[axes[0] - 1, axes[1] - 1]]
+    return np.all((points >= lower) & (points <= upper), axis=-1)
+
+
+def _singular_chains(geometry, leg, value, axes):
+    """The singular image as chains: a list of (poses (m, 3), points (m, 2)) along each curve."""
+    phi = -np.pi + 2 * np.pi * np.arange(_PHI_SAMPLES) / _PHI_SAMPLES
+    rows, theta = _theta_roots(_det_harmonics(geometry, leg, value), phi)
+    poses = np.column_stack([_origins(geometry, leg, value, phi[rows], theta), phi[rows]])
+    joints = inverse_kinematics(geometry, poses)
+    points = joints[:, [axes[0] - 1, axes[1] - 1]]
+    return [(poses[chain], points[chain])
+            for chain in _ordered_chains(_chain_edges(rows, theta, _PHI_SAMPLES), len(rows))]
+
+
+def _clip(geometry, axes, points):
+    """The runs of a polyline inside the box, each of at least two points."""
+    inside = _inside(geometry, axes, points)
+    edges = np.diff(np.concatenate([[0], inside.astype(int), [0]]))
+    starts, stops = np.nonzero(edges == 1)[0], np.nonzero(edges == -1)[0]
+    return [points[a:b] for a, b in zip(starts, stops) if b - a >= 2]
+
+
+# --------------------------------------------------------------------------
+# The cusps.
+
+def _reversals(points, closed):
+    """Indices of the polyline vertices where the direction turns back (k,).
+
+    A closed polyline (its last point repeats the first) is read cyclically.
+    """
+    lead = 2 if closed else 0
+    if closed:
+        points = np.concatenate([points[-1 - lead : -1], points])
+    step = np.diff(points, axis=0)
+    if len(step) < 3:
+        return np.zeros(0, int)
+    turns = np.einsum("ij,ij->i", step[:-1], step[1:]) < 0
+    # A cusp inside one segment leaves that chord nearly perpendicular to its
+    # neighbours: compare across it too.
+    turns[:-1] |= np.einsum("ij,ij->i", step[:-2], step[2:]) < 0
+    return (np.nonzero(turns)[0] + 1 - lead) % (len(points) - lead)
+
+
+def _triple_root_system(geometry, leg, value, axes, unknowns):
+    """``[E, E', E'']`` at ``(phi, rho_a, rho_b)``, its Jacobian, and the scale of E.
+
+    Parameters
+    ----------
+    unknowns : array, shape (k, 3)
+        ``[phi, rho_a, rho_b]``.
+
+    Returns
+    -------
+    residual : array, shape (k, 3)
+    jacobian : array, shape (k, 3, 3)
+    scale : array, shape (k,)
+    """
+    phi, rho_a, rho_b = unknowns.T
+    k = len(unknowns)
+    # E is quadratic in the squared lengths: central differences in rho^2
+    # with any step are exact derivatives.
+    sq_a, sq_b = rho_a**2, rho_b**2
+    h_a, h_b = 0.5 * sq_a, 0.5 * sq_b
+    sq = np.concatenate([np.column_stack([sq_a, sq_b]),
+                         np.column_stack([sq_a + h_a, sq_b]), np.column_stack([sq_a - h_a, sq_b]),
+                         np.column_stack([sq_a, sq_b + h_b]), np.column_stack([sq_a, sq_b - h_b])])
+    coefficients, scale = fk_polynomial(geometry, _joints(leg, value, axes, *np.sqrt(sq).T))
+    centre, plus_a, minus_a, plus_b, minus_b = coefficients.reshape(5, k, 7)
+    orders = np.arange(-3, 4)
+    waves = np.exp(1j * np.outer(phi, orders))
+
+    def derivatives(c, upto):
+        """``E^(d)(phi)`` for d = 0..upto, shape (k, upto + 1)."""
+        return np.stack([((1j * orders) ** d * c * waves).sum(axis=1).real for d in range(upto + 1)], axis=1)
+
+    values = derivatives(centre, 3)
+    by_a = (derivatives(plus_a, 2) - derivatives(minus_a, 2)) / (2 * h_a)[:, None] * (2 * rho_a)[:, None]
+    by_b = (derivatives(plus_b, 2) - derivatives(minus_b, 2)) / (2 * h_b)[:, None] * (2 * rho_b)[:, None]
+    jacobian = np.stack([values[:, 1:], by_a, by_b], axis=2)
+    return values[:, :3], jacobian, scale[:k]
+
+
+def _cramer_conditioning(geometry, phi):
+    """``|D(phi)| / (|v_2| |v_3|)`` with ``v_i = R(phi) u_i - a_i``: 0 where the Cramer step fails, (k,)."""
+    a = geometry.base[1:] - geometry.base[0]
+    u = geometry.platform[1:] - geometry.platform[0]
+    c, s = np.cos(phi)[:, None], np.sin(phi)[:, None]
+    vx, vy = c * u[:, 0] - s * u[:, 1] - a[:, 0], s * u[:, 0] + c * u[:, 1] - a[:, 1]
+    lengths = np.hypot(vx, vy).prod(axis=1)
+    return np.abs(vx[:, 0] * vy[:, 1] - vy[:, 0] * vx[:, 1]) / np.maximum(lengths, 1e-300)
+
+
+def _refine_cusps(geometry, leg, value, axes, seeds):
+    """Newton's method on ``E = E' = E'' = 0`` from seeds ``[phi, rho_a, rho_b]`` (k, 3).
+
+    Returns the accepted cusps ``(rho_a, rho_b)``, shape (c, 2), deduplicated.
+    """
+    unknowns = seeds.astype(float).copy()
+    size = float(np.max(geometry.rho_max - geometry.rho_min))
+    converged = np.zeros(len(unknowns), bool)
+    for _ in range(_CUSP_ITERATIONS):
+        active = np.nonzero(~converged)[0]
+        if not len(active):
+            break
+        residual, jacobian, scale = _triple_root_system(geometry, leg, value, axes, unknowns[active])
+        solvable = np.abs(np.linalg.det(jacobian)) > 0
+        step = np.zeros((len(active), 3))
+        step[solvable] = np.linalg.solve(jacobian[solvable], residual[solvable, :, None])[..., 0]
+        # Bound the step so that a poor seed cannot be thrown across the slice.
+        bound = np.maximum(np.abs(step[:, 1:]).max(axis=1) / (0.1 * size), np.abs(step[:, 0]) / 0.2)
+        step /= np.maximum(bound, 1.0)[:, None]
+        unknowns[active] -= step
+        # Lengths must stay positive for E to be the FK polynomial.
+        unknowns[active, 1:] = np.abs(unknowns[active, 1:])
+        converged[active] = (np.abs(residual).max(axis=1) <= _CUSP_RESIDUAL * scale) & \
+            (np.abs(step[:, 1:]).max(axis=1) <= 1e-12 * size)
+    if not converged.any():
+        return np.zeros((0, 2))
+    unknowns = unknowns[converged]
+    residual, _, scale = _triple_root_system(geometry, leg, value, axes, unknowns)
+    good = (np.abs(residual).max(axis=1) <= _CUSP_RESIDUAL * scale) \
+        & (_cramer_conditioning(geometry, unknowns[:, 0]) > _CRAMER_DEGENERATE) \
+        & _inside(geometry, axes, unknowns[:, 1:])
+    cusps = unknowns[good, 1:]
+    if not len(cusps):
+        return np.zeros((0, 2))
+    cusps = cusps[np.argsort(cusps[:, 0])]
+    distance = np.linalg.norm(cusps[:, None] - cusps[None], axis=-1)
+    duplicate = np.any(np.tril(distance < _CUSP_MERGE * size, k=-1), axis=1)
+    return cusps[~duplicate]
+
+
+def joint_slice(geometry: Geometry, leg: int, value: float, *,
+                resolution: int = DEFAULT_SLICE_RESOLUTION) -> JointSlice:
+    """The joint-space section at ``rho_leg = value``: singular image, FK counts, cusps.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    leg : int
+        The fixed leg, 1, 2 or 3.
+    value : float
+        Its length, within its limits ``[rho_min, rho_max]``.
+    resolution : int
+        Grid values per axis of the FK count grid, 2 to
+        ``MAX_SLICE_RESOLUTION`` (401).  The singular curves and cusps do not
+        depend on it.
+
+    Returns
+    -------
+    JointSlice
+
+    Raises
+    ------
+    ValueError
+        On a leg other than 1, 2, 3, a non-finite value or one outside the
+        leg's limits, or a resolution out of range.
+    ArchitectureSingularityError
+        When a grid point has a continuum of FK solutions.
+    """
+    leg, value, resolution = _validate(geometry, leg, value, resolution)
+    axes = tuple(i for i in (1, 2, 3) if i != leg)
+    a = np.linspace(geometry.rho_min[axes[0] - 1], geometry.rho_max[axes[0] - 1], resolution)
+    b = np.linspace(geometry.rho_min[axes[1] - 1], geometry.rho_max[axes[1] - 1], resolution)
+    grid_a, grid_b = np.meshgrid(a, b, indexing="ij")
+    counts = forward_kinematics(geometry, _joints(leg, value, axes, grid_a.ravel(), grid_b.ravel())).count
+    curves, seeds = [], []
+    for poses, points in _singular_chains(geometry, leg, value, axes):
+        curves.extend(_clip(geometry, axes, points))
+        turns = _reversals(points, closed=len(points) > 2 and np.array_equal(points[0], points[-1]))
+        seeds.append(np.column_stack([poses[turns, 2], points[turns]]))
+    seeds = np.concatenate(seeds) if seeds else np.zeros((0, 3))
+    cusps = _refine_cusps(geometry, leg, value, axes, seeds) if len(seeds) else np.zeros((0, 2))
+    for array in (a, b, cusps, *curves):
+        array.setflags(write=False)
+    solutions = counts.reshape(resolution, resolution)
+    solutions.setflags(write=False)
+    return JointSlice(leg=leg, value=value, axes=axes, a=a, b=b, solutions=solutions,
+                      singular_curves=curves, cusps=cusps)
