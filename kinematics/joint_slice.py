@@ -369,12 +369,15 @@ def _refine_cusps(geometry, leg, value, axes, seeds):
     unknowns = seeds.astype(float).copy()
     size = float(np.max(geometry.rho_max - geometry.rho_min))
     converged = np.zeros(len(unknowns), bool)
+    failed = np.zeros(len(unknowns), bool)
     for _ in range(_CUSP_ITERATIONS):
         active = np.nonzero(~converged)[0]
         if not len(active):
             break
         residual, jacobian, scale = _triple_root_system(geometry, leg, value, axes, unknowns[active])
-        solvable = np.abs(np.linalg.det(jacobian)) > 0
+        # A singular Jacobian (a degenerate seed) leaves the seed where it is.
+        with np.errstate(invalid="ignore", divide="ignore"):
+            solvable = np.linalg.cond(jacobian) < 1e14  # NaN and inf compare False
         step = np.zeros((len(active), 3))
         step[solvable] = np.linalg.solve(jacobian[solvable], residual[solvable, :, None])[..., 0]
         # Bound the step so that a poor seed cannot be thrown across the slice.
@@ -385,6 +388,12 @@ def _refine_cusps(geometry, leg, value, axes, seeds):
         unknowns[active, 1:] = np.abs(unknowns[active, 1:])
         converged[active] = (np.abs(residual).max(axis=1) <= _CUSP_RESIDUAL * scale) & \
             (np.abs(step[:, 1:]).max(axis=1) <= 1e-12 * size)
+        # A seed thrown far away (an ill-conditioned step) is given up.
+        lost = active[~np.all(np.isfinite(unknowns[active]), axis=1)
+                      | (unknowns[active, 1:].max(axis=1) > 1e3 * float(geometry.rho_max.max()))]
+        unknowns[lost], converged[lost] = seeds[lost], True
+        failed[lost] = True
+    converged &= ~failed
     if not converged.any():
         return np.zeros((0, 2))
     unknowns = unknowns[converged]

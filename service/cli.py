@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections import Counter
 import logging
 import os
 import signal
@@ -25,7 +26,8 @@ from kinematics import SEED_NAME
 
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
-from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate, PlanRequest
+from .schemas import (SEED_GEOMETRY, ForwardRequest, InverseRequest, JointSliceRequest, Manipulator,
+                      ManipulatorCreate, PlanRequest)
 from .settings import Settings
 
 __all__ = ["build_parser", "main"]
@@ -173,6 +175,29 @@ def _cmd_fk(args, settings: Settings) -> None:
           lambda response: _fk_table(request.joints, response))
 
 
+def _cmd_slice(args, settings: Settings) -> None:
+    data = {"geometry": _geometry(args), "leg": args.leg, "value": args.value}
+    if args.resolution is not None:
+        data["resolution"] = args.resolution
+    _emit(args, operations.joint_slice_section(_request(JointSliceRequest, data)), _slice_text)
+
+
+def _slice_text(response) -> str:
+    a, b = (f"rho{leg}" for leg in response.axes)
+    size = len(response.regions.a)
+    lines = [f"slice rho{response.leg} = {response.value:g} in the ({a}, {b}) plane, {size} x {size} grid",
+             f"cusps (three solutions merge): {len(response.cusps)}"]
+    if response.cusps:
+        lines += [f"  {a:>10} {b:>10}"] + [f"  {_number(x)} {_number(y)}" for x, y in response.cusps]
+    points = sum(len(curve) for curve in response.singular_curves)
+    lines.append(f"singular curves (two solutions merge): {len(response.singular_curves)} polylines, "
+                 f"{points} points")
+    counts = Counter(k for row in response.regions.solutions for k in row)
+    lines.append("share of the slice by number of FK solutions:")
+    lines += [f"  {k} solutions: {counts[k] / size**2:6.1%}" for k in sorted(counts)]
+    return "\n".join(lines)
+
+
 def _manipulator_request(args, settings: Settings, name: str | None):
     """The ManipulatorCreate of a command, and whether it takes the seed's canonical name."""
     depth = args.depth if args.depth is not None else settings.default_depth
@@ -295,6 +320,16 @@ def build_parser() -> argparse.ArgumentParser:
                     "inverse kinematics (twin of POST /v1/kinematics/inverse)", _cmd_ik)
     _vector_command(commands, geometry, "fk", "joints", ("R1", "R2", "R3"), "a joint vector",
                     "forward kinematics (twin of POST /v1/kinematics/forward)", _cmd_fk)
+
+    section = commands.add_parser("slice", parents=[geometry], epilog=_EPILOG,
+                                  help="joint-space slice at rho_LEG = VALUE: singular curves, cusps and FK counts "
+                                       "(twin of POST /v1/kinematics/joint-slice)")
+    section.add_argument("--leg", type=int, required=True, metavar="L", help="the fixed leg, 1, 2 or 3")
+    section.add_argument("--value", type=float, required=True, metavar="V",
+                         help="its length, within the leg's limits")
+    section.add_argument("--resolution", type=int, default=None, metavar="N",
+                         help="grid values per axis of the FK counts, 2 to 401 (default 101)")
+    section.set_defaults(handler=_cmd_slice)
 
     analyze = commands.add_parser("analyze", parents=[geometry], epilog=_EPILOG,
                                   help="build (or load from the cache) an analysis and print its "

@@ -27,7 +27,7 @@ Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
 ``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
-``inverse``, ``forward``, ``classify`` and ``plan`` (pure POSTs).
+``inverse``, ``forward``, ``joint_slice``, ``classify`` and ``plan`` (pure POSTs).
 ``create_manipulator`` writes, so it is not retried behind the caller's back;
 calling it again is safe, though (the id is a content hash: nothing is built
 twice).
@@ -56,6 +56,8 @@ from .schemas import (
     Health,
     InverseRequest,
     InverseResponse,
+    JointSliceRequest,
+    JointSliceResponse,
     Manipulator,
     ManipulatorCreate,
     PlanRequest,
@@ -212,6 +214,17 @@ class _Endpoints:
         """``POST /v1/kinematics/forward``: joint vectors (n, 3) → every assembly mode."""
         body = _validated(ForwardRequest, {"geometry": _geometry(geometry), "joints": _rows(joints)})
         return self._call(_Call("POST", "/v1/kinematics/forward", ForwardResponse.model_validate, body))
+
+    def joint_slice(self, geometry, leg: int, value: float, *, resolution: int | None = None) -> JointSliceResponse:
+        """``POST /v1/kinematics/joint-slice``: singular curves, cusps and FK-count grid at ``rho_leg = value``.
+
+        ``resolution`` (grid values per axis, 2..401) defaults to the server's 101.
+        """
+        data = {"geometry": _geometry(geometry), "leg": leg, "value": value}
+        if resolution is not None:
+            data["resolution"] = resolution
+        body = _validated(JointSliceRequest, data)
+        return self._call(_Call("POST", "/v1/kinematics/joint-slice", JointSliceResponse.model_validate, body))
 
     def create_manipulator(self, geometry, *, depth: int | None = None, name: str | None = None) -> Manipulator:
         """``POST /v1/manipulators``: register (and queue) an analysis."""

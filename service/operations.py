@@ -12,12 +12,14 @@ from collections.abc import Sequence
 import numpy as np
 from pydantic import BaseModel
 
-from kinematics import ArchitectureSingularityError, det_a, forward_kinematics, inverse_kinematics, within_limits
+from kinematics import (ArchitectureSingularityError, det_a, forward_kinematics, inverse_kinematics, joint_slice,
+                        within_limits)
 
 from .errors import InvalidRequest, RequestTooLarge
-from .schemas import ForwardRequest, ForwardResponse, InverseRequest, InverseResponse
+from .schemas import (ForwardRequest, ForwardResponse, InverseRequest, InverseResponse, JointSliceRequest,
+                      JointSliceResponse)
 
-__all__ = ["check_count", "forward", "inverse", "render_json"]
+__all__ = ["check_count", "forward", "inverse", "joint_slice_section", "render_json"]
 
 
 def check_count(items: Sequence, loc: Sequence[str], limit: int) -> None:
@@ -57,3 +59,16 @@ def forward(request: ForwardRequest, *, max_poses: int) -> ForwardResponse:
     return ForwardResponse.model_validate({"results": [
         {"solutions": [{"pose": p, "det_a": d} for p, d in zip(poses[i][:count], dets[i][:count], strict=True)]}
         for i, count in enumerate(solutions.count.tolist())]})
+
+
+def joint_slice_section(request: JointSliceRequest) -> JointSliceResponse:
+    """``POST /v1/kinematics/joint-slice``: singular curves, cusps and FK counts at ``rho_leg = value``."""
+    try:
+        section = joint_slice(request.geometry.to_kinematics(), request.leg, request.value,
+                              resolution=request.resolution)
+    except ArchitectureSingularityError as error:
+        raise InvalidRequest(("body", "geometry"), str(error), "architecture_singularity") from None
+    return JointSliceResponse.model_validate({
+        "leg": section.leg, "value": section.value, "axes": section.axes, "cusps": section.cusps.tolist(),
+        "singular_curves": [curve.tolist() for curve in section.singular_curves],
+        "regions": {"a": section.a.tolist(), "b": section.b.tolist(), "solutions": section.solutions.tolist()}})

@@ -28,10 +28,10 @@ import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
 
 __all__ = [
-    "ClassifyRequest", "ClassifyResponse", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
+    "ClassifyRequest", "ClassifyResponse", "JointSliceRequest", "JointSliceResponse", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
-    "Solution", "Status",
+    "SliceRegions", "Solution", "Status",
     "SEED_GEOMETRY",
 ]
 
@@ -156,6 +156,46 @@ class ForwardResult(BaseModel):
 
 class ForwardResponse(BaseModel):
     results: list[ForwardResult]
+
+
+class JointSliceRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={
+        "examples": [{"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98}]})
+
+    geometry: Geometry
+    leg: Literal[1, 2, 3] = Field(description="The fixed leg.")
+    value: Length = Field(description="Its length, within that leg's [rho_min, rho_max].")
+    resolution: int = Field(
+        kinematics.DEFAULT_SLICE_RESOLUTION, ge=2, le=kinematics.MAX_SLICE_RESOLUTION,
+        description=f"Grid values per axis of regions.solutions (at most {kinematics.MAX_SLICE_RESOLUTION}, "
+                    "which bounds the answer); the curves and cusps do not depend on it.")
+
+    @model_validator(mode="after")
+    def _value_within_limits(self):
+        geometry = self.geometry.to_kinematics()
+        low, high = geometry.rho_min[self.leg - 1], geometry.rho_max[self.leg - 1]
+        if not low <= self.value <= high:
+            raise _field_error("value", f"value must be within the limits of leg {self.leg}: "
+                                        f"[{low:g}, {high:g}]", self.value, kind="value_error")
+        return self
+
+
+class SliceRegions(BaseModel):
+    a: list[float] = Field(description="Grid values of the first axis, rho_min to rho_max inclusive.")
+    b: list[float] = Field(description="Grid values of the second axis.")
+    solutions: list[list[int]] = Field(
+        description="Number of real FK solutions at (a[i], b[j]): solutions[i][j], one row per value of a.")
+
+
+class JointSliceResponse(BaseModel):
+    leg: int
+    value: float
+    axes: tuple[int, int] = Field(description="The two other legs: the (a, b) axes of every point here.")
+    cusps: list[tuple[float, float]] = Field(description="Cusp points (three FK solutions merge), sorted by a.")
+    singular_curves: list[list[tuple[float, float]]] = Field(
+        description="Polylines of the singular image inside the box (two solutions merge); a closed one "
+                    "repeats its first point.")
+    regions: SliceRegions
 
 
 class ManipulatorCreate(BaseModel):

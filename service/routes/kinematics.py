@@ -1,10 +1,11 @@
-"""Stateless kinematics: ``/v1/kinematics/inverse`` and ``/v1/kinematics/forward``."""
+"""Stateless kinematics: ``/v1/kinematics/inverse``, ``/forward`` and ``/joint-slice``."""
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from .. import operations
-from ..schemas import ForwardRequest, ForwardResponse, InverseRequest, InverseResponse
+from ..schemas import (ForwardRequest, ForwardResponse, InverseRequest, InverseResponse, JointSliceRequest,
+                       JointSliceResponse)
 from .deps import SettingsDep, error_responses
 
 router = APIRouter(prefix="/v1/kinematics", tags=["kinematics"])
@@ -29,3 +30,21 @@ def forward(request: ForwardRequest, settings: SettingsDep) -> ForwardResponse:
     An architecture-singular design with a continuum of solutions answers 422.
     """
     return operations.forward(request, max_poses=settings.max_poses)
+
+
+@router.post("/joint-slice", operation_id="joint_slice",
+             summary="Joint-space slice", response_model=JointSliceResponse,
+             responses=error_responses(422))
+def joint_slice(request: JointSliceRequest) -> JointSliceResponse:
+    """The joint space cut at ``rho_leg = value``, in the plane of the two other legs ``axes = [a, b]``.
+
+    - ``singular_curves``: polylines ``[[a, b], …]`` of the image of the singular surface, where two
+      FK solutions merge, clipped to the box of leg limits;
+    - ``cusps``: the points ``[a, b]`` where three solutions merge (triple roots of the FK polynomial);
+    - ``regions``: the number of real FK solutions on a ``resolution × resolution`` grid,
+      ``solutions[i][j]`` at ``(a[i], b[j])``, both axes from ``rho_min`` to ``rho_max`` inclusive.
+
+    ``value`` outside the leg's limits, or ``resolution`` outside 2..401, answers 422 naming the field;
+    so does an architecture-singular design (a continuum of FK solutions on the grid).
+    """
+    return operations.joint_slice_section(request)

@@ -6,6 +6,7 @@ import json
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
@@ -14,7 +15,7 @@ from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan"]
+COMMANDS = ["serve", "worker", "ik", "fk", "slice", "analyze", "plan"]
 
 
 @pytest.fixture
@@ -94,6 +95,40 @@ def test_invalid_input_exits_2_with_the_http_error_body(capsys, http, tmp_path):
     assert code == 2 and "--joints" in err
     code, _, err = run(capsys, "ik", "--geometry", str(tmp_path / "missing.json"), "--poses", "1", "2", "3")
     assert code == 2 and "cannot read" in err
+
+
+def test_slice_json_is_the_http_body(capsys, http, tmp_path):
+    code, out, _ = run(capsys, "slice", "--leg", "1", "--value", "14.98", "--resolution", "31", "--json")
+    response = http.post("/v1/kinematics/joint-slice",
+                         json={"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98, "resolution": 31})
+    assert code == 0 and out == response.text + "\n"
+    geometry = tmp_path / "geometry.json"
+    geometry.write_text(json.dumps(SEED_GEOMETRY))
+    code, out, _ = run(capsys, "slice", "--geometry", str(geometry), "--leg", "2", "--value", "20", "--json")
+    response = http.post("/v1/kinematics/joint-slice", json={"geometry": SEED_GEOMETRY, "leg": 2, "value": 20})
+    assert code == 0 and out == response.text + "\n"
+
+
+def test_slice_readable_summary(capsys, http):
+    code, out, _ = run(capsys, "slice", "--leg", "1", "--value", "14.98")
+    body = http.post("/v1/kinematics/joint-slice", json={"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98}).json()
+    lines = out.splitlines()
+    assert code == 0 and "(rho2, rho3) plane, 101 x 101 grid" in lines[0]
+    assert lines[1].endswith(": 4") and "rho2" in lines[2] and "rho3" in lines[2]
+    assert lines[3].split() == [f"{v:.4f}" for v in body["cusps"][0]]
+    assert f"{len(body['singular_curves'])} polylines" in out
+    counts = np.bincount(np.ravel(body["regions"]["solutions"]))
+    shares = {int(line.split()[0]): float(line.split()[-1].rstrip("%")) for line in lines if "solutions:" in line
+              and line.startswith("  ")}
+    assert shares == {k: pytest.approx(100 * c / 101**2, abs=0.05) for k, c in enumerate(counts) if c}
+
+
+def test_slice_invalid_input_exits_2(capsys, http):
+    code, out, _ = run(capsys, "slice", "--leg", "1", "--value", "40", "--json")
+    response = http.post("/v1/kinematics/joint-slice", json={"geometry": SEED_GEOMETRY, "leg": 1, "value": 40})
+    assert code == 2 and response.status_code == 422 and json.loads(out) == response.json()
+    code, _, err = run(capsys, "slice", "--leg", "4", "--value", "20")
+    assert code == 2 and "body.leg" in err
 
 
 def test_analyze_builds_once_then_matches_get(capsys, environment, make_settings):

@@ -7,7 +7,7 @@ import httpx
 import numpy as np
 import pytest
 
-from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics
+from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, joint_slice
 from octree_store.store import AnalysisStore
 from service import client as sdk
 from service.app import create_app
@@ -34,6 +34,9 @@ def test_async_client_over_asgi(app, seed_analysis):
             assert np.allclose([r.joints for r in inverse.results], inverse_kinematics(WENGER_CHABLAT, POSES))
             forward = await api.forward(SEED_GEOMETRY, [20, 22, 18])  # one vector alone is fine
             assert len(forward.results) == 1 and len(forward.results[0].solutions) == 2
+            section = await api.joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=11)
+            assert section.axes == (2, 3) and len(section.cusps) == 4
+            assert np.array_equal(section.regions.solutions, joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=11).solutions)
             seed = await api.wait_until_ready(SEED_NAME, timeout=5)
             assert seed.summary == seed_analysis.summary
             classified = await api.classify(SEED_NAME, np.array(POSES))
@@ -60,6 +63,24 @@ def test_invalid_input_is_refused_before_sending():
             api.inverse({**SEED_GEOMETRY, "base": [[0, 0], [1, 1], [2, 2]]}, POSES)
     assert caught.value.errors[0]["loc"] == ["body", "geometry", "base"]
     assert sent == []
+
+
+def test_joint_slice_sync_and_local_validation(app):
+    from fastapi.testclient import TestClient
+
+    with TestClient(app) as http, sdk.Client(http_client=http) as api:
+        section = api.joint_slice(SEED_GEOMETRY, 2, 20.0)
+        assert section.leg == 2 and section.axes == (1, 3) and len(section.regions.a) == 101
+        expected = joint_slice(WENGER_CHABLAT, 2, 20.0)
+        assert np.array_equal(section.cusps, expected.cusps)
+        assert len(section.singular_curves) == len(expected.singular_curves)
+        for value, loc in ((40.0, "value"), (float("nan"), "value")):
+            with pytest.raises(sdk.InvalidInput) as caught:
+                api.joint_slice(SEED_GEOMETRY, 1, value)
+            assert caught.value.errors[0]["loc"] == ["body", loc] and caught.value.status_code is None
+        with pytest.raises(sdk.InvalidInput) as caught:
+            api.joint_slice(SEED_GEOMETRY, 1, 20.0, resolution=10_000)
+        assert caught.value.errors[0]["loc"] == ["body", "resolution"]
 
 
 def test_server_side_errors_are_typed(app):

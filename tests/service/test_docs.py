@@ -14,6 +14,7 @@ from service.app import STATIC_DIR, create_app
 
 OPERATIONS = {
     "inverse_kinematics": "/v1/kinematics/inverse", "forward_kinematics": "/v1/kinematics/forward",
+    "joint_slice": "/v1/kinematics/joint-slice",
     "create_manipulator": "/v1/manipulators", "list_manipulators": "/v1/manipulators",
     "get_manipulator": "/v1/manipulators/{ref}", "classify_poses": "/v1/manipulators/{ref}/classify",
     "health": "/healthz", "readiness": "/readyz",

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics
+from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, joint_slice
 from service.app import create_app
 from service.schemas import SEED_GEOMETRY
 
@@ -125,6 +125,7 @@ def test_openapi_operation_ids_and_tags(api):
     assert operations_by_id == {
         "inverse_kinematics": ("post", "/v1/kinematics/inverse", ["kinematics"]),
         "forward_kinematics": ("post", "/v1/kinematics/forward", ["kinematics"]),
+        "joint_slice": ("post", "/v1/kinematics/joint-slice", ["kinematics"]),
         "create_manipulator": ("post", "/v1/manipulators", ["manipulators"]),
         "list_manipulators": ("get", "/v1/manipulators", ["manipulators"]),
         "get_manipulator": ("get", "/v1/manipulators/{ref}", ["manipulators"]),
@@ -135,3 +136,73 @@ def test_openapi_operation_ids_and_tags(api):
     }
     assert spec["paths"]["/v1/manipulators/{ref}/classify"]["post"]["responses"].keys() >= {
         "200", "404", "409", "413", "422"}
+
+
+def test_joint_slice_is_the_kinematics_slice(api):
+    response = api.post("/v1/kinematics/joint-slice",
+                        json={"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98, "resolution": 21})
+    assert response.status_code == 200
+    body = response.json()
+    expected = joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=21)
+    assert (body["leg"], body["value"], body["axes"]) == (1, 14.98, [2, 3])
+    assert np.array_equal(body["regions"]["solutions"], expected.solutions)
+    assert np.array_equal(body["regions"]["a"], expected.a) and np.array_equal(body["regions"]["b"], expected.b)
+    assert np.array_equal(body["cusps"], expected.cusps) and len(body["cusps"]) == 4
+    assert len(body["singular_curves"]) == len(expected.singular_curves)
+    for curve, expected_curve in zip(body["singular_curves"], expected.singular_curves):
+        assert np.array_equal(curve, expected_curve)  # JSON floats round-trip exactly
+    # Each grid count is the FK count of its joint vector.
+    joints = [[14.98, body["regions"]["a"][4], body["regions"]["b"][9]]]
+    assert body["regions"]["solutions"][4][9] == forward_kinematics(WENGER_CHABLAT, joints).count[0]
+
+
+def test_joint_slice_default_resolution(api):
+    response = api.post("/v1/kinematics/joint-slice", json={"geometry": SEED_GEOMETRY, "leg": 3, "value": 20})
+    assert response.status_code == 200
+    body = response.json()
+    assert body["axes"] == [1, 2] and len(body["regions"]["a"]) == 101
+    assert np.shape(body["regions"]["solutions"]) == (101, 101)
+
+
+@pytest.mark.parametrize("change, loc, text", [
+    ({"leg": 0}, ("body", "leg"), "1, 2 or 3"),
+    ({"leg": 4}, ("body", "leg"), "1, 2 or 3"),
+    ({"leg": "one"}, ("body", "leg"), "1, 2 or 3"),
+    ({"value": 9.5}, ("body", "value"), "within the limits of leg 1"),
+    ({"value": -1}, ("body", "value"), "greater than 0"),
+    ({"value": None}, ("body", "value"), "valid number"),
+    ({"resolution": 1}, ("body", "resolution"), "greater than or equal to 2"),
+    ({"resolution": 402}, ("body", "resolution"), "less than or equal to 401"),
+    ({"resolution": 5.5}, ("body", "resolution"), "integer"),
+    ({"colour": "red"}, ("body", "colour"), "not permitted"),
+])
+def test_joint_slice_invalid_input_names_the_field(api, change, loc, text):
+    body = {"geometry": SEED_GEOMETRY, "leg": 1, "value": 20.0, **change}
+    response = api.post("/v1/kinematics/joint-slice", json=body)
+    assert response.status_code == 422
+    assert loc in _error_locs(response)
+    assert any(text in error["msg"] for error in response.json()["detail"])
+
+
+def test_joint_slice_limits_are_per_leg(api):
+    geometry = {**SEED_GEOMETRY, "rho_min": [10, 12, 10], "rho_max": [32, 20, 32]}
+    ok = api.post("/v1/kinematics/joint-slice", json={"geometry": geometry, "leg": 1, "value": 25, "resolution": 3})
+    assert ok.status_code == 200 and ok.json()["regions"]["a"] == [12, 16, 20]
+    response = api.post("/v1/kinematics/joint-slice", json={"geometry": geometry, "leg": 2, "value": 25})
+    assert response.status_code == 422 and _error_locs(response) == [("body", "value")]
+
+
+def test_joint_slice_non_finite_value_is_422(api):
+    body = '{"geometry": %s, "leg": 1, "value": NaN}' % str(SEED_POINTS).replace("'", '"')
+    response = api.post("/v1/kinematics/joint-slice", content=body, headers={"content-type": "application/json"})
+    assert response.status_code == 422 and ("body", "value") in _error_locs(response)
+
+
+def test_joint_slice_architecture_singularity_is_422(api):
+    # Congruent base and platform: at rho = (12, 12, 12) the platform translates on a circle.
+    congruent = {**SEED_POINTS, "platform": SEED_POINTS["base"], "rho_min": 10, "rho_max": 14}
+    response = api.post("/v1/kinematics/joint-slice",
+                        json={"geometry": congruent, "leg": 1, "value": 12, "resolution": 3})
+    assert response.status_code == 422
+    (error,) = response.json()["detail"]
+    assert error["loc"] == ["body", "geometry"] and error["type"] == "architecture_singularity"
