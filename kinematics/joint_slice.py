@@ -46,7 +46,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components, depth_first_order
 
 from .forward import _unit_circle_roots, fk_polynomial, forward_kinematics
-from .geometry import Geometry
+from .geometry import Geometry, wrap_angle
 from .inverse import inverse_kinematics
 from .jacobian import det_a
 
@@ -59,10 +59,14 @@ MAX_SLICE_RESOLUTION = 401
 
 # Orientations sampled along the singular curves: 0.18 degree apart.
 _PHI_SAMPLES = 2048
+# Where two neighbours along a curve are farther apart than this share of
+# the box, a point is inserted between them, up to _DENSIFY_PASSES times.
+_MAX_STEP = 0.005
+_DENSIFY_PASSES = 6
 # det A has degree <= 3 in phi and 2 in theta: 8 samples per angle are exact.
 _FOURIER = 8
 # A root of F in theta is kept when Newton's method brings |F| below this
-# share of the largest coefficient of F.
+# share of the sum of the magnitudes of F's coefficients (a bound of |F|).
 _ROOT_RESIDUAL = 1e-10
 _ROOT_ITERATIONS = 3
 # The triple-root Newton iteration: steps, convergence (share of the
@@ -161,7 +165,7 @@ def _det_harmonics(geometry, leg, value):
 def _theta_roots(harmonics, phi):
     """Real roots in theta of ``F(phi_k, .)``: rows k, theta, sorted by (row, theta)."""
     q = np.exp(1j * np.outer(phi, np.arange(-3, 4))) @ harmonics  # (N, 5): harmonics -2..2 in theta
-    size = float(np.abs(q).max())
+    size = float(np.abs(harmonics).sum())  # bounds |F|
     rows, theta, _, _ = _unit_circle_roots(np.pad(q, ((0, 0), (1, 1))), np.full(len(q), size))
     orders = np.arange(-2, 3)
     for _ in range(_ROOT_ITERATIONS):
@@ -272,15 +276,67 @@ def _inside(geometry, axes, points):
     return np.all((points >= lower) & (points <= upper), axis=-1)
 
 
+def _det_and_gradient(harmonics, phi, theta):
+    """``F``, ``dF/dphi`` and ``dF/dtheta`` at the angles, each shape (k,)."""
+    orders_phi, orders_theta = np.arange(-3, 4), np.arange(-2, 3)
+    terms = (np.exp(1j * np.outer(phi, orders_phi))[:, :, None] * harmonics
+             * np.exp(1j * np.outer(theta, orders_theta))[:, None, :])
+    return (terms.sum(axis=(1, 2)).real, (terms * (1j * orders_phi)[:, None]).sum(axis=(1, 2)).real,
+            (terms * (1j * orders_theta)).sum(axis=(1, 2)).real)
+
+
+def _densify(image, harmonics, phi, theta, chain, step):
+    """Insert curve points wherever two neighbours of a chain are more than ``step`` apart in the image.
+
+    ``phi``, ``theta`` and ``chain`` (k,) are the vertices of the chains one
+    after the other and the chain of each; ``image(phi, theta)`` gives their
+    joint-space points (k, 2).  The midpoint in the ``(phi, theta)`` torus is
+    projected back onto ``F = 0`` by Newton's method along the gradient (so
+    it also finds the tip of a fold, between the two roots of a pair).
+    """
+    size = float(np.abs(harmonics).sum())
+    for _ in range(_DENSIFY_PASSES):
+        points = image(phi, theta)
+        long = (np.linalg.norm(np.diff(points, axis=0), axis=1) > step) & (chain[1:] == chain[:-1])
+        gaps = np.nonzero(long)[0]
+        if not len(gaps):
+            break
+        mid_phi = phi[gaps] + 0.5 * np.angle(np.exp(1j * (phi[gaps + 1] - phi[gaps])))
+        mid_theta = theta[gaps] + 0.5 * np.angle(np.exp(1j * (theta[gaps + 1] - theta[gaps])))
+        for _ in range(_ROOT_ITERATIONS + 1):
+            value, along_phi, along_theta = _det_and_gradient(harmonics, mid_phi, mid_theta)
+            norm2 = np.maximum(along_phi**2 + along_theta**2, 1e-300)
+            mid_phi, mid_theta = mid_phi - value * along_phi / norm2, mid_theta - value * along_theta / norm2
+        value = _det_and_gradient(harmonics, mid_phi, mid_theta)[0]
+        good = np.abs(value) <= _ROOT_RESIDUAL * size
+        gaps = gaps[good]
+        phi = np.insert(phi, gaps + 1, wrap_angle(mid_phi[good]))
+        theta = np.insert(theta, gaps + 1, mid_theta[good])
+        chain = np.insert(chain, gaps + 1, chain[gaps])
+    return phi, theta, chain
+
+
 def _singular_chains(geometry, leg, value, axes):
     """The singular image as chains: a list of (poses (m, 3), points (m, 2)) along each curve."""
+    harmonics = _det_harmonics(geometry, leg, value)
     phi = -np.pi + 2 * np.pi * np.arange(_PHI_SAMPLES) / _PHI_SAMPLES
-    rows, theta = _theta_roots(_det_harmonics(geometry, leg, value), phi)
-    poses = np.column_stack([_origins(geometry, leg, value, phi[rows], theta), phi[rows]])
-    joints = inverse_kinematics(geometry, poses)
-    points = joints[:, [axes[0] - 1, axes[1] - 1]]
-    return [(poses[chain], points[chain])
-            for chain in _ordered_chains(_chain_edges(rows, theta, _PHI_SAMPLES), len(rows))]
+    rows, theta = _theta_roots(harmonics, phi)
+    chains = _ordered_chains(_chain_edges(rows, theta, _PHI_SAMPLES), len(rows))
+    if not chains:
+        return []
+    nodes = np.concatenate(chains)
+    chain = np.repeat(np.arange(len(chains)), [len(c) for c in chains])
+
+    def poses(phi, theta):
+        return np.column_stack([_origins(geometry, leg, value, phi, theta), phi])
+
+    def image(phi, theta):
+        return inverse_kinematics(geometry, poses(phi, theta))[:, [axes[0] - 1, axes[1] - 1]]
+
+    step = _MAX_STEP * float(np.max(geometry.rho_max - geometry.rho_min))
+    phi, theta, chain = _densify(image, harmonics, phi[rows[nodes]], theta[nodes], chain, step)
+    cuts = np.nonzero(np.diff(chain))[0] + 1
+    return [(poses(f, t), image(f, t)) for f, t in zip(np.split(phi, cuts), np.split(theta, cuts))]
 
 
 def _clip(geometry, axes, points):

@@ -8,7 +8,8 @@ from test_forward import cramer_zeros, oracle, pose_distance
 from kinematics import (MAX_SLICE_RESOLUTION, WENGER_CHABLAT, JointSlice, det_a, fk_polynomial,
                         forward_kinematics, inverse_kinematics, joint_slice, normalized_det_a,
                         track_assembly_mode)
-from kinematics.joint_slice import _cramer_conditioning, _det_harmonics, _origins
+from kinematics.joint_slice import (_PHI_SAMPLES, _chain_edges, _cramer_conditioning, _det_harmonics,
+                                    _ordered_chains, _origins, _theta_roots)
 
 G = WENGER_CHABLAT
 RHO1 = 14.98
@@ -129,6 +130,24 @@ def test_det_a_on_the_leg_circle_is_a_low_degree_trigonometric_polynomial():
         # The platform point of the leg is on its circle.
         poses = np.column_stack([_origins(G, leg, value, phi, theta), phi])
         np.testing.assert_allclose(inverse_kinematics(G, poses)[:, leg - 1], value)
+
+
+@pytest.mark.parametrize("leg, value", [(1, RHO1), (2, 20.0), (3, 12.0)])
+def test_chains_visit_every_root_once_in_steps_of_one_orientation(leg, value):
+    harmonics = _det_harmonics(G, leg, value)
+    phi = -np.pi + 2 * np.pi * np.arange(_PHI_SAMPLES) / _PHI_SAMPLES
+    rows, theta = _theta_roots(harmonics, phi)
+    # Every root is a root: det A vanishes there (checked directly, not by the series).
+    poses = np.column_stack([_origins(G, leg, value, phi[rows], theta), phi[rows]])
+    assert np.abs(normalized_det_a(G, poses)).max() < 1e-9
+    chains = _ordered_chains(_chain_edges(rows, theta, _PHI_SAMPLES), len(rows))
+    # The singular curves of the torus are closed: each chain comes back to its start.
+    assert all(len(c) > 2 and c[0] == c[-1] for c in chains)
+    visited = np.concatenate([c[:-1] for c in chains])
+    assert np.array_equal(np.sort(visited), np.arange(len(rows)))
+    for c in chains:
+        steps = np.abs((rows[c[1:]] - rows[c[:-1]] + _PHI_SAMPLES // 2) % _PHI_SAMPLES - _PHI_SAMPLES // 2)
+        assert steps.max() <= 1
 
 
 def test_every_count_change_on_the_grid_is_near_a_curve(seed_slice):
