@@ -255,11 +255,11 @@ def _ordered_chains(edges, n_nodes):
     edges = np.unique(np.sort(edges, axis=1), axis=0)
     graph = coo_matrix((np.ones(len(edges)), (edges[:, 0], edges[:, 1])), shape=(n_nodes, n_nodes)).tocsr()
     graph = graph + graph.T
-    count, label = connected_components(graph, directed=False)
+    _, label = connected_components(graph, directed=False)
     degree = np.diff(graph.indptr)
     chains = []
-    for component in range(count):
-        members = np.nonzero(label == component)[0]
+    by_component = np.split(np.argsort(label, kind="stable"), np.cumsum(np.bincount(label))[:-1])
+    for members in by_component:
         ends = members[degree[members] == 1]
         start = ends[0] if len(ends) else members[0]
         # On a cycle or a path every node has at most one unvisited
