@@ -49,7 +49,7 @@ from .verify import verify_domains
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "1"
+ALGORITHM_VERSION = "2"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
@@ -365,7 +365,11 @@ class Analysis:
         safe_region = np.maximum(region, 0)
         region_aspect = self.regions["aspect"][safe_region]
         region_component = self.regions["basic_component"][safe_region]
-        agree = (has & (region_aspect == aspect) & (self.aspect_counts[region_component, region_aspect] == n)
+        # A fragment left unjoined covers only part of its component and is
+        # in no domain: its poses take the point label of the nearest sheet.
+        sheet = self.regions.get("sheet", np.ones(len(self.regions["volume"]), bool))
+        agree = (has & sheet[safe_region] & (region_aspect == aspect)
+                 & (self.aspect_counts[region_component, region_aspect] == n)
                  & ((component < 0) | (region_component == component)))
         certified[index] &= agree
 
@@ -375,7 +379,7 @@ class Analysis:
         cand_aspect = self.regions["aspect"][safe]
         cand_component = self.regions["basic_component"][safe]
         cand_count = self.aspect_counts[cand_component, cand_aspect]
-        fits = (valid & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
+        fits = (valid & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
                 & ((component[:, None] < 0) | (cand_component == component[:, None])))
         fit = np.where(aspect >= 0, _first_match(candidate, fits), -1)
         labels["basic_region"][index] = np.where(agree, region, fit)
@@ -454,7 +458,8 @@ def _renumber(labels, weights, groups=None):
     order = np.lexsort((-total, group))
     new = np.empty(count, dtype=np.int64)
     new[order] = np.arange(count)
-    out = np.where(valid, new[np.maximum(labels, 0)], -1)
+    out = np.full(labels.shape, -1, dtype=np.int64)
+    out[valid] = new[labels[valid]]
     return out, total[order]
 
 
@@ -528,6 +533,9 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     basic_component = _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect,
                                              aspect_sign, counts, regular, in_aspect)
     labelled = basic_component >= 0
+    if not labelled.any():
+        raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
+                         f"basic region; use depth {depth + 1} or more")
     region = label_components(tree.n_leaves, pairs, mask=labelled,
                               values=np.stack([aspect, basic_component], axis=1))
     region_aspect = _first_of(region, aspect)
@@ -555,7 +563,9 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     if len(same):
         glue = _merge_regions(analysis, same, glue)
     analysis.glue = glue
-    domains = uniqueness_domains(analysis.regions["aspect"], analysis.regions["basic_component"], glue)
+    analysis.regions["sheet"], partial = _sheets(analysis.regions, counts)
+    domains = uniqueness_domains(analysis.regions["aspect"], analysis.regions["basic_component"], glue,
+                                 sheet=analysis.regions["sheet"], partial=partial)
     analysis.membership = domains.membership
     report(0.8, "verification")
     verification = verify_domains(analysis, rng=rng)
@@ -575,14 +585,55 @@ def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, as
     same_aspect = np.full(tree.n_leaves, -1)
     same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
                                                  tree.centers()[candidates], aspect[candidates])
+    # Where the FK counts of the joint voxel say which component the cell's
+    # centre lies over, growth must not bring another one (two components
+    # with equal counts meet the band from both sides).
+    over = np.full(tree.n_leaves, -1)
+    over[candidates] = joint_space.voxel_component_of(
+        inverse_kinematics(geometry, tree.centers()[candidates]))
 
     def accepts(nodes, labels):
         label_aspect, label_component = labels // n_components, labels % n_components
         return ((aspect[nodes] == label_aspect) & in_aspect[nodes]
-                & (same_aspect[nodes] == counts[label_component, label_aspect]))
+                & (same_aspect[nodes] == counts[label_component, label_aspect])
+                & ((over[nodes] < 0) | (over[nodes] == label_component)))
 
     grown = grow_labels(pairs, seeds, accepts)
     return np.where(grown >= 0, grown % n_components, -1)
+
+
+def _sheets(regions, counts):
+    """Whether each basic region is one of the sheets of its component in its aspect.
+
+    Over a component with ``k`` FK solutions in an aspect the ``k`` largest
+    regions are its sheets; any further region is a fragment left unjoined.
+    With fewer than ``k`` regions, some region holds several sheets: the
+    octree did not resolve them.
+
+    Parameters
+    ----------
+    regions : dict of arrays, shape (r,)
+        ``aspect``, ``basic_component`` and ``volume`` of each region.
+    counts : array of int, shape (c, a)
+        FK solutions of each basic component in each aspect.
+
+    Returns
+    -------
+    sheet : array of bool, shape (r,)
+    partial : array of bool, shape (r,)
+        The regions over a component with fewer than ``k`` regions in their aspect.
+    """
+    aspect, component, volume = regions["aspect"], regions["basic_component"], regions["volume"]
+    order = np.lexsort((-volume, component, aspect))
+    group = aspect[order] * (len(counts) + 1) + component[order]
+    rank = np.arange(len(order)) - np.searchsorted(group, group)
+    expected = counts[component[order], aspect[order]]
+    sheet = np.zeros(len(volume), bool)
+    sheet[order] = rank < expected
+    _, inverse, size = np.unique(group, return_inverse=True, return_counts=True)
+    partial = np.zeros(len(volume), bool)
+    partial[order] = size[inverse] < expected
+    return sheet, partial
 
 
 def _merge_regions(analysis, same, glue):
@@ -626,11 +677,13 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
     aspects = []
     for a, (vol, sign) in enumerate(zip(aspect_volume.tolist(), aspect_sign.tolist())):
         mine = region_aspect == a
-        sizes = np.bincount(region_component[mine], minlength=js.n_components)
+        sheets = mine & analysis.regions["sheet"]
+        sizes = np.bincount(region_component[sheets], minlength=js.n_components)
         aspects.append({
             "id": a, "det_sign": int(sign), "volume": vol,
             "basic_regions": int(mine.sum()),
             "associated_sets": sorted((int(s) for s in sizes if s > 0), reverse=True),
+            "fragments": int((mine & ~sheets).sum()),
             "max_solutions": int(sizes.max()) if mine.any() else 0,
             "uniqueness_domains": [int(d) for d in np.nonzero(domains.aspect == a)[0]],
         })

@@ -134,7 +134,7 @@ def _connected(chosen, adjacency):
     return seen == chosen
 
 
-def uniqueness_domains(region_aspect, region_component, glue):
+def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partial=None):
     """Connected transversals of the gluing graph (DESIGN.md section 2, step 3).
 
     A uniqueness domain takes one basic region over every basic component
@@ -145,18 +145,31 @@ def uniqueness_domains(region_aspect, region_component, glue):
     ----------
     region_aspect, region_component : array of int, shape (r,)
     glue : array of int, shape (e, 2)
+    sheet : array of bool, shape (r,), optional
+        The regions that may stand for their component; by default all.  A
+        fragment of a sheet that the labelling could not join to it covers
+        only part of its component, so it must not.
+    partial : array of bool, shape (r,), optional
+        Regions over a component whose sheets the labelling did not tell
+        apart in their aspect (fewer regions than FK solutions there).  The
+        component is not required in a domain; each such region joins the
+        domains it is glued to.
 
     Returns
     -------
     Domains
     """
+    extra = np.zeros(len(region_aspect), bool) if partial is None else np.asarray(partial, bool)
+    keep = np.ones(len(region_aspect), bool) if sheet is None else np.asarray(sheet, bool)
+    extra_aspect = np.where(keep & extra, region_aspect, -1)
+    region_aspect = np.where(keep & ~extra, region_aspect, -1)
     adjacency: dict[int, set[int]] = {}
     for i, j in glue.tolist():
         adjacency.setdefault(i, set()).add(j)
         adjacency.setdefault(j, set()).add(i)
     rows, aspects = [], []
     report = {"transversals": 0, "domains": 0, "capped": False}
-    for aspect in np.unique(region_aspect).tolist():
+    for aspect in np.unique(region_aspect[region_aspect >= 0]).tolist():
         mine = np.nonzero(region_aspect == aspect)[0]
         groups = [mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
         if float(np.prod([len(g) for g in groups])) > _MAX_TRANSVERSALS:
@@ -167,6 +180,9 @@ def uniqueness_domains(region_aspect, region_component, glue):
             if _connected(choice, adjacency):
                 row = np.zeros(len(region_aspect), bool)
                 row[list(choice)] = True
+                attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist()
+                            if adjacency.get(r, set()) & set(choice)]
+                row[attached] = True
                 rows.append(row)
                 aspects.append(int(aspect))
     report["domains"] = len(rows)

@@ -18,6 +18,8 @@ import numpy as np
 
 from kinematics import forward_kinematics, inverse_kinematics
 
+from .sampling import points_in_leaves, sample_per_group
+
 __all__ = ["aspect_of_solutions", "same_aspect_counts", "grow_labels", "aspect_counts_per_component"]
 
 
@@ -68,13 +70,8 @@ def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspe
     leaves = np.nonzero(space.component >= 0)[0]
     if not len(leaves) or not n_aspects:
         return table
-    volumes = space.tree.volumes()[leaves]
-    comp = space.component[leaves]
-    key = np.log(rng.random(len(leaves))) / volumes
-    order = np.lexsort((-key, comp))
-    rank = np.arange(len(order)) - np.searchsorted(comp[order], comp[order])
-    chosen = leaves[order[rank < samples]]
-    points = space.tree.centers()[chosen] + (rng.random((len(chosen), 3)) * 2 - 1) * space.tree.half_sizes()[chosen]
+    chosen = leaves[sample_per_group(space.component[leaves], space.tree.volumes()[leaves], samples, rng)]
+    points = points_in_leaves(space.tree, chosen, rng)
     fk = forward_kinematics(geometry, points)
     valid = fk.valid
     aspect = np.full(valid.shape, -1)

@@ -12,28 +12,36 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import forward_kinematics
+from kinematics import forward_kinematics, inverse_kinematics
+
+from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["fragment_merges"]
 
 _SAMPLES_PER_COMPONENT = 400
+_SAMPLES_PER_REGION = 64
 
 
-def _sample_components(space, rng, per_component):
-    leaves = np.nonzero(space.component >= 0)[0]
-    volumes = space.tree.volumes()[leaves]
-    comp = space.component[leaves]
-    pick = []
-    for c in range(space.n_components):
-        mine = leaves[comp == c]
-        if len(mine):
-            weights = volumes[comp == c]
-            pick.append(rng.choice(mine, per_component, p=weights / weights.sum()))
-    if not pick:
-        return np.zeros((0, 3)), np.zeros(0, np.int64)
-    pick = np.concatenate(pick)
-    points = space.tree.centers()[pick] + (rng.random((len(pick), 3)) * 2 - 1) * space.tree.half_sizes()[pick]
-    return points, space.component[pick]
+def _probe_joints(analysis, rng):
+    """Joint vectors that meet every sheet and fragment.
+
+    Uniform points of each basic component, and the joint values of points
+    drawn in each basic region: a small fragment may lie over a sliver of
+    its component that the first kind misses.
+
+    Returns
+    -------
+    joints : array, shape (m, 3)
+    """
+    space, labels = analysis.joint_space, analysis.labels["basic_region"]
+    in_component = np.nonzero(space.component >= 0)[0]
+    in_component = in_component[sample_per_group(space.component[in_component], space.tree.volumes()[in_component],
+                                                 _SAMPLES_PER_COMPONENT, rng)]
+    in_region = np.nonzero(labels >= 0)[0]
+    in_region = in_region[sample_per_group(labels[in_region], analysis.tree.volumes()[in_region],
+                                           _SAMPLES_PER_REGION, rng)]
+    return np.concatenate([points_in_leaves(space.tree, in_component, rng),
+                           inverse_kinematics(analysis.geometry, points_in_leaves(analysis.tree, in_region, rng))])
 
 
 def fragment_merges(analysis, counts, rng):
@@ -54,12 +62,17 @@ def fragment_merges(analysis, counts, rng):
         How many fragments were joined and how many stayed ambiguous.
     """
     regions = analysis.regions
-    points, component = _sample_components(analysis.joint_space, rng, _SAMPLES_PER_COMPONENT)
-    fk = forward_kinematics(analysis.geometry, points)
+    joints = _probe_joints(analysis, rng)
+    joint_component = analysis.joint_space.component_of(joints)
+    fk = forward_kinematics(analysis.geometry, joints)
     sample, slot = np.nonzero(fk.valid)
     leaf = analysis.tree.locate(fk.poses[sample, slot])
     region = np.where(leaf >= 0, analysis.labels["basic_region"][np.maximum(leaf, 0)], -1)
-    keep = region >= 0
+    # Only a joint vector inside a component tells its sheets apart: on the
+    # marked image it may have the solutions of a neighbouring component,
+    # whose sheets continue into this one's across the fold.
+    keep = (region >= 0) & (joint_component[sample] >= 0)
+    keep[keep] &= regions["basic_component"][region[keep]] == joint_component[sample[keep]]
     sample, region = sample[keep], region[keep]
     # Regions met by one joint vector: every pair of them is a pair of distinct sheets.
     order = np.argsort(sample, kind="stable")

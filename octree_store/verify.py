@@ -19,30 +19,13 @@ import numpy as np
 
 from kinematics import forward_kinematics, inverse_kinematics, wrap_angle
 
-__all__ = ["verify_domains", "sample_leaves"]
+from .sampling import sample_leaves
+
+__all__ = ["verify_domains"]
 
 _INJECTIVITY_SAMPLES = 1500
 _COVERING_SAMPLES = 6000
 _TOLERATED_RATE = 0.01
-
-
-def sample_leaves(tree, leaves, count, rng):
-    """Uniform random points in the union of some leaves.
-
-    Parameters
-    ----------
-    tree : LinearOctree
-    leaves : array of int, shape (k,)
-    count : int
-    rng : numpy.random.Generator
-
-    Returns
-    -------
-    points : array, shape (count, 3)
-    """
-    volumes = tree.volumes()[leaves]
-    pick = rng.choice(leaves, size=count, p=volumes / volumes.sum())
-    return tree.centers()[pick] + (rng.random((count, 3)) * 2 - 1) * tree.half_sizes()[pick]
 
 
 def verify_domains(analysis, *, rng):

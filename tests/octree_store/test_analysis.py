@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
-from octree_store import DEFAULT_DEPTH, Analysis, analysis_key, check_depth
+from octree_store import DEFAULT_DEPTH, MIN_DEPTH, Analysis, analysis_key, build_analysis, check_depth
 
 # The paper's facts are checked at the default depth: at depth 6 the marked
 # singular image is still thick enough to split a 4-solution region.
@@ -45,17 +45,35 @@ def test_fk_bounds_of_the_paper(seed_analysis):
     assert all(a["max_solutions"] <= 3 for a in summary["aspects"])
     regions = {r["solutions"]: r["count"] for r in summary["joint_space"]["regions"]}
     assert regions[6] == 1
+    assert regions[4] == 4
     assert regions[2] == 1
 
 
 def test_sheets_match_the_joint_space(seed_analysis):
-    # Every basic component with k solutions has k/2 basic regions in each aspect
-    # (the solutions pair across the singular surface), so the associated sets
-    # of each aspect follow from the joint-space counts alone.
-    counts = [r["solutions"] // 2 for r in seed_analysis.summary["joint_space"]["regions"]
-              for _ in range(r["count"]) if r["solutions"] > 0]
+    # Every basic component with k solutions has k/2 sheets in each aspect
+    # (the solutions pair across the singular surface).  A component below 1 %
+    # of the joint space is too thin for the workspace octree at this depth:
+    # its sheets are mostly boundary leaves, so it is left out here.
+    space, regions = seed_analysis.joint_space, seed_analysis.regions
+    labelled = space.component >= 0
+    volume = np.bincount(space.component[labelled], weights=space.tree.volumes()[labelled],
+                         minlength=space.n_components)
+    resolved = np.nonzero((volume >= 0.01 * volume.sum()) & (space.solutions > 0))[0]
+    assert len(resolved) >= 5
+    for component in resolved:
+        for aspect in (0, 1):
+            sheets = regions["sheet"] & (regions["aspect"] == aspect) & (regions["basic_component"] == component)
+            assert sheets.sum() == space.solutions[component] // 2
+
+
+def test_associated_sets_are_the_sheets(seed_analysis):
+    regions = seed_analysis.regions
     for aspect in seed_analysis.summary["aspects"]:
-        assert sorted(aspect["associated_sets"]) == sorted(counts)
+        mine = regions["aspect"] == aspect["id"]
+        sizes = np.bincount(regions["basic_component"][mine & regions["sheet"]])
+        assert sorted(aspect["associated_sets"]) == sorted(sizes[sizes > 0].tolist())
+        assert aspect["fragments"] == int((mine & ~regions["sheet"]).sum())
+        assert aspect["basic_regions"] == int(mine.sum())
 
 
 def test_every_domain_passes_covering_and_injectivity(seed_analysis):
@@ -68,7 +86,9 @@ def test_every_domain_passes_covering_and_injectivity(seed_analysis):
         assert covering["error_rate"] <= 0.01
         assert covering["unexplained"] == 0
         assert injectivity["violation_rate"] <= 0.01
+        assert injectivity["unexplained"] == 0
         assert injectivity["self_found"]
+        assert domain["verification"]["passed"]
 
 
 def test_component_counts_agree_with_fk(seed_analysis):
@@ -144,3 +164,11 @@ def test_round_trip_through_arrays_is_bit_exact(seed_analysis):
 def test_bad_depth(depth):
     with pytest.raises(ValueError, match="depth"):
         check_depth(depth)
+
+
+def test_too_coarse_a_depth_is_a_clear_error():
+    # At the minimum depth no workspace cell of the seed example is certified
+    # inside one basic region: the build says so instead of failing on
+    # empty arrays.
+    with pytest.raises(ValueError, match="too coarse"):
+        build_analysis(WENGER_CHABLAT, MIN_DEPTH)

@@ -1,0 +1,70 @@
+"""Random points in octree leaves, uniform over a union of leaves or over each group of leaves."""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["points_in_leaves", "sample_leaves", "sample_per_group"]
+
+
+def points_in_leaves(tree, leaves, rng):
+    """One uniform random point in each given leaf.
+
+    Parameters
+    ----------
+    tree : LinearOctree
+    leaves : array of int, shape (k,)
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    points : array, shape (k, 3)
+    """
+    leaves = np.asarray(leaves, dtype=np.int64)
+    return tree.centers()[leaves] + (rng.random((len(leaves), 3)) * 2 - 1) * tree.half_sizes()[leaves]
+
+
+def sample_leaves(tree, leaves, count, rng):
+    """Uniform random points in the union of some leaves (leaves drawn with replacement).
+
+    Parameters
+    ----------
+    tree : LinearOctree
+    leaves : array of int, shape (k,)
+    count : int
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    points : array, shape (count, 3)
+    """
+    volumes = tree.volumes()[leaves]
+    return points_in_leaves(tree, rng.choice(leaves, size=count, p=volumes / volumes.sum()), rng)
+
+
+def sample_per_group(group, weights, per_group, rng):
+    """Up to ``per_group`` items of each group, drawn by weight without replacement.
+
+    Efraimidis-Spirakis keys ``log(u) / w``: the largest keys of a group are
+    a weighted sample of it without replacement, so one sort serves every
+    group.
+
+    Parameters
+    ----------
+    group : array of int, shape (n,)
+        Group of each item.
+    weights : array, shape (n,)
+        Positive weights.
+    per_group : int
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    chosen : array of int, shape (m,)
+        Item indices, sorted by group.
+    """
+    group = np.asarray(group)
+    key = np.log(rng.random(len(group))) / np.asarray(weights, dtype=float)
+    order = np.lexsort((-key, group))
+    sorted_group = group[order]
+    rank = np.arange(len(order)) - np.searchsorted(sorted_group, sorted_group)
+    return order[rank < per_group]

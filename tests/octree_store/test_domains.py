@@ -1,0 +1,64 @@
+"""Uniqueness domains as connected transversals, against a brute-force oracle."""
+import itertools
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from octree_store.domains import uniqueness_domains
+
+
+def _connected(nodes, glue):
+    nodes = sorted(nodes)
+    index = {n: i for i, n in enumerate(nodes)}
+    edges = [(index[a], index[b]) for a, b in glue if a in index and b in index]
+    if not edges:
+        return len(nodes) == 1
+    rows, cols = zip(*edges)
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(nodes),) * 2)
+    return connected_components(graph, directed=False)[0] == 1
+
+
+def _oracle(aspect, component, glue, sheet, partial):
+    """Every subset of the eligible regions of an aspect, kept if it is a connected transversal."""
+    found = set()
+    for a in np.unique(aspect):
+        required = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and not partial[r]]
+        optional = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and partial[r]]
+        needed = {component[r] for r in required}
+        for size in range(1, len(required) + 1):
+            for choice in itertools.combinations(required, size):
+                if sorted(component[r] for r in choice) != sorted(needed) or not _connected(choice, glue):
+                    continue
+                attached = {r for r in optional if any({r, c} == set(e) for e in glue for c in choice)}
+                found.add(frozenset(choice) | attached)
+    return found
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_domains_match_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(4, 10))
+    aspect = rng.integers(0, 2, n)
+    component = rng.integers(0, 3, n)
+    sheet = rng.random(n) < 0.85
+    partial = rng.random(n) < 0.2
+    pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < 0.4], np.int64)
+    glue = pairs.reshape(-1, 2)
+    domains = uniqueness_domains(aspect, component, glue, sheet=sheet, partial=partial)
+    got = {frozenset(np.nonzero(row)[0].tolist()) for row in domains.membership}
+    assert got == _oracle(aspect, component, [tuple(e) for e in glue.tolist()], sheet, partial)
+    assert len(got) == len(domains.membership)
+    for row, a in zip(domains.membership, domains.aspect):
+        assert set(aspect[row]) == {a}
+
+
+def test_a_fragment_never_stands_for_its_component():
+    # Regions 0 and 1 are sheets over components 0 and 1; region 2, a
+    # fragment over component 1 glued to 0, must not replace region 1.
+    aspect = np.zeros(3, np.int64)
+    component = np.array([0, 1, 1])
+    glue = np.array([[0, 1], [0, 2]])
+    domains = uniqueness_domains(aspect, component, glue, sheet=np.array([True, True, False]))
+    assert [np.nonzero(r)[0].tolist() for r in domains.membership] == [[0, 1]]
