@@ -167,11 +167,29 @@ def write_transaction(engine: Engine) -> Iterator[Connection]:
 
 
 def create_tables(engine: Engine, table_metadata: sa.MetaData) -> None:
-    """Create missing tables, safely when several processes start at once."""
+    """Create missing tables and missing nullable columns, safely when several
+    processes start at once.
+
+    Adding a nullable column is the one schema change made in place: a
+    database written by an older release keeps working (its rows read the
+    new column as NULL) instead of failing every query that names it.
+    """
     with write_transaction(engine) as connection:
         if engine.dialect.name == "postgresql":
             connection.execute(sa.text("SELECT pg_advisory_xact_lock(:id)"), {"id": _DDL_LOCK_ID})
         table_metadata.create_all(connection, checkfirst=True)
+        inspector = sa.inspect(connection)
+        quote = engine.dialect.identifier_preparer.quote
+        for table in table_metadata.sorted_tables:
+            present = {column["name"] for column in inspector.get_columns(table.name)}
+            for column in table.columns:
+                if column.name in present:
+                    continue
+                if not column.nullable:
+                    raise RuntimeError(f"table {table.name} lacks the non-nullable column {column.name}: "
+                                       "migrate the database by hand")
+                connection.exec_driver_sql(f"ALTER TABLE {quote(table.name)} ADD COLUMN {quote(column.name)} "
+                                           f"{column.type.compile(dialect=engine.dialect)}")
 
 
 def _encode(arrays: dict[str, np.ndarray]) -> bytes:

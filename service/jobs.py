@@ -75,6 +75,8 @@ jobs = sa.Table(
     sa.Column("lease_owner", sa.String(200), nullable=True),
     # Seconds since the epoch: compared in SQL, identically on every backend.
     sa.Column("lease_expires", sa.Float, nullable=True),
+    # The worker (or CLI process) that stored the analysis; NULL when unknown.
+    sa.Column("built_by", sa.String(200), nullable=True),
     sa.Column("created_at", sa.DateTime(timezone=True), nullable=False),
     sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
     sa.Column("started_at", sa.DateTime(timezone=True), nullable=True),
@@ -106,6 +108,7 @@ class Job:
     attempts: int
     lease_owner: str | None
     lease_expires: float | None
+    built_by: str | None
     created_at: datetime
     updated_at: datetime
     started_at: datetime | None
@@ -298,20 +301,26 @@ class JobQueue:
         held = self._select(sa.and_(jobs.c.lease_owner == owner, jobs.c.status == "running"))
         return sum(self.release(job.id, owner) for job in held)
 
-    def mark_ready(self, job_id: str) -> None:
-        """Record that the analysis of ``job_id`` is stored."""
+    def mark_ready(self, job_id: str, built_by: str | None = None) -> None:
+        """Record that the analysis of ``job_id`` is stored.
+
+        ``built_by`` names the process that built it (a worker's owner
+        identity); ``None`` leaves the record as it is, for a caller that
+        found the analysis already stored.
+        """
         stamp = _now()
+        builder = {} if built_by is None else {"built_by": built_by}
         with write_transaction(self.engine) as connection:
             connection.execute(jobs.update().where(jobs.c.id == job_id).values(
                 status="ready", progress=1.0, stage="ready", error=None, lease_owner=None,
-                lease_expires=None, updated_at=stamp, finished_at=stamp))
+                lease_expires=None, updated_at=stamp, finished_at=stamp, **builder))
 
     def requeue(self, job_id: str) -> None:
         """Queue a job again from scratch (its stored analysis was lost or corrupt)."""
         with write_transaction(self.engine) as connection:
             connection.execute(jobs.update().where(jobs.c.id == job_id).values(
                 status="queued", progress=0.0, stage=None, error=None, attempts=0, lease_owner=None,
-                lease_expires=None, updated_at=_now(), finished_at=None))
+                lease_expires=None, built_by=None, updated_at=_now(), finished_at=None))
 
 
 class LeaseLost(Exception):
@@ -417,7 +426,7 @@ class Worker:
                 if analysis.key != job.id:
                     raise RuntimeError(f"the builder returned analysis {analysis.key}, not {job.id}")
                 self.store.save(analysis, name=job.name)
-                self.queue.mark_ready(job.id)
+                self.queue.mark_ready(job.id, built_by=self.owner)
                 log.info("worker %s: job %s ready", self.owner, job.id)
             except LeaseLost:
                 log.warning("worker %s: abandoned job %s (lease lost)", self.owner, job.id)

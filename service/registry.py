@@ -17,7 +17,7 @@ from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from .errors import InvalidRequest, ManipulatorNotReady, UnknownManipulator
-from .jobs import Builder, Job, JobQueue, NameTaken
+from .jobs import Builder, Job, JobQueue, NameTaken, default_owner
 from .operations import check_count
 from .schemas import (ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate,
                       PlanRequest, PlanResponse)
@@ -165,7 +165,7 @@ class Registry:
             stored = self.store.load(key) is not None
         except CorruptAnalysisError:
             stored = False
-        failure = None
+        failure, built_by = None, None
         if not stored:
             try:
                 analysis = self.builder(request.geometry.to_kinematics(), depth,
@@ -174,10 +174,11 @@ class Registry:
                 failure = f"{type(error).__name__}: {error}"
             else:
                 self.store.save(analysis, name=request.name)
+                built_by = f"{default_owner()}:in-process"
         self.register(request, take_name=take_name)
         if failure is None:
             # A worker may hold this job; ready now, it gives up at its next heartbeat.
-            self.queue.mark_ready(key)
+            self.queue.mark_ready(key, built_by=built_by)
         else:
             self.queue.mark_failed(key, failure)
         return self.get(key)

@@ -106,6 +106,7 @@ def test_worker_builds_saves_and_reports_progress(backend, seed_analysis):
         time.sleep(0.05)
     runner.join()
     assert seen[0].status == "ready" and seen[0].progress == 1.0
+    assert seen[0].built_by == worker.owner and seen[0].lease_owner is None
     assert store.info(seed_analysis.key).name == "seed"
     # The heartbeat wrote progress and pushed the lease forward while building.
     assert max(p for p, _ in progress) > 0.3
@@ -189,6 +190,7 @@ def test_stored_analysis_is_not_rebuilt(backend, seed_analysis):
     calls = []
     job = _worker(queue, store, _sleeper(seed_analysis, calls=calls)).run_once()
     assert job.status == "ready" and calls == []
+    assert job.built_by is None  # this worker built nothing
 
 
 def test_requeue_and_release_owner(backend, seed_analysis):
@@ -197,10 +199,33 @@ def test_requeue_and_release_owner(backend, seed_analysis):
     queue.claim("terminated")
     assert queue.release_owner("terminated") == 1
     assert queue.get(seed_analysis.key).status == "queued"
-    queue.mark_ready(seed_analysis.key)
+    queue.mark_ready(seed_analysis.key, built_by="someone")
+    queue.mark_ready(seed_analysis.key)  # found stored again: the builder stays on record
+    assert queue.get(seed_analysis.key).built_by == "someone"
     queue.requeue(seed_analysis.key)
     job = queue.get(seed_analysis.key)
-    assert (job.status, job.progress, job.attempts) == ("queued", 0.0, 0)
+    assert (job.status, job.progress, job.attempts, job.built_by) == ("queued", 0.0, 0, None)
+
+
+def test_a_jobs_table_without_built_by_gains_the_column(database_url):
+    engine = make_engine(database_url)
+    # The table as an older release created it: every column but built_by.
+    old = sa.MetaData()
+    sa.Table("jobs", old, *(sa.Column(column.name, column.type, primary_key=column.primary_key,
+                                      nullable=column.nullable)
+                            for column in jobs.columns if column.name != "built_by"))
+    old.create_all(engine)
+    with engine.begin() as connection:
+        connection.execute(old.tables["jobs"].insert().values(
+            id="c" * 64, geometry=WENGER_CHABLAT.to_dict(), depth=5, status="queued", progress=0.0,
+            attempts=0, created_at=sa.func.now(), updated_at=sa.func.now()))
+    queue = JobQueue(engine)
+    assert "built_by" in {column["name"] for column in sa.inspect(engine).get_columns("jobs")}
+    assert queue.get("c" * 64).built_by is None
+    queue.mark_ready("c" * 64, built_by="w")
+    assert queue.get("c" * 64).built_by == "w"
+    JobQueue(engine)  # a second start finds nothing to add
+    engine.dispose()
 
 
 def test_claim_uses_skip_locked_on_postgresql(postgres_url):
