@@ -19,7 +19,7 @@ from octree_store.analysis import ALGORITHM_VERSION
 from .errors import ServiceError, validation_errors
 from .jobs import EmbeddedWorker
 from .registry import Registry
-from .routes import health, kinematics, manipulators
+from .routes import designs, health, kinematics, manipulators
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -34,6 +34,8 @@ _TAGS = [
     {"name": "kinematics", "description": "Stateless inverse and forward kinematics of any geometry."},
     {"name": "manipulators", "description": "Analyses (workspace, aspects, uniqueness domains), built "
                                             "by workers and cached by content hash, and queries on them."},
+    {"name": "designs", "description": "Comparing designs: a list of geometries or a parameter sweep, "
+                                       "one analysis per design, and a table of their figures of merit."},
     {"name": "health", "description": "Probes for orchestrators."},
 ]
 
@@ -96,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(kinematics.router)
     app.include_router(manipulators.router)
+    app.include_router(designs.router)
     app.include_router(health.router)
     _add_docs(app)
     return app

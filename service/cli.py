@@ -21,11 +21,13 @@ from typing import Any
 
 from pydantic import BaseModel, ValidationError
 
-from kinematics import SEED_NAME
+from kinematics import SEED_NAME, WENGER_CHABLAT
+from octree_store.analysis import analysis_key
 
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
-from .schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest, Manipulator, ManipulatorCreate, PlanRequest
+from .schemas import (SEED_GEOMETRY, CompareRequest, Comparison, ForwardRequest, InverseRequest, Manipulator,
+                      ManipulatorCreate, PlanRequest)
 from .settings import Settings
 
 __all__ = ["build_parser", "main"]
@@ -228,6 +230,83 @@ def _plan_text(response) -> str:
     return "\n".join(lines)
 
 
+def _sweep_axis(text: str) -> dict[str, Any]:
+    """``PARAM=START:STOP:NUM`` or ``PARAM=V1,V2,...`` as a sweep axis of the API."""
+    parameter, equals, values = text.partition("=")
+    try:
+        if not equals:
+            raise ValueError("no '='")
+        if ":" in values:
+            start, stop, num = values.split(":")
+            return {"parameter": parameter, "start": float(start), "stop": float(stop), "num": int(num)}
+        return {"parameter": parameter, "values": [float(value) for value in values.split(",")]}
+    except ValueError as error:
+        raise UsageError(f"--sweep {text}: expected PARAM=START:STOP:NUM or PARAM=V1,V2,... ({error})") from None
+
+
+def _compare_body(args) -> dict[str, Any]:
+    if args.geometry and args.sweep:
+        raise UsageError("give --geometry files or --sweep, not both")
+    if args.base and not args.sweep:
+        raise UsageError("--base goes with --sweep")
+    body: dict[str, Any] = {"depth": args.depth, "names": args.name}
+    if args.sweep:
+        base = _read_json(args.base, "the base geometry") if args.base else SEED_GEOMETRY
+        return body | {"base": base, "sweep": [_sweep_axis(text) for text in args.sweep]}
+    designs = [_read_json(path, "a geometry") for path in args.geometry] if args.geometry else [SEED_GEOMETRY]
+    return body | {"designs": designs}
+
+
+def _comparison_text(comparison: Comparison) -> str:
+    labels = [", ".join(f"{name}={value:g}" for name, value in row.parameters.items()) or row.name or row.id[:12]
+              for row in comparison.designs]
+    width = max(len("design"), *map(len, labels))
+    head = (f"{'#':>3} {'design':<{width}} {'status':<8} {'volume':>10} {'aspects':>7} {'domains':>7} "
+            f"{'largest':>10} {'share':>7} verified")
+    lines = [f"{len(comparison.designs)} designs at depth {comparison.depth}: {comparison.status}", head,
+             "-" * len(head)]
+    failures = []
+    for row, label in zip(comparison.designs, labels, strict=True):
+        line = f"{row.index:>3} {label:<{width}} {row.status:<8}"
+        metrics = row.metrics
+        if metrics is not None:
+            share = "-" if metrics.largest_domain_share is None else f"{metrics.largest_domain_share:7.1%}"
+            line += (f" {metrics.workspace_volume:10.4g} {metrics.aspects:>7} {metrics.uniqueness_domains:>7} "
+                     f"{metrics.largest_domain_volume:10.4g} {share:>7} {'yes' if metrics.verified else 'no'}")
+        lines.append(line)
+        if row.error:
+            failures.append(f"design {row.index}: {row.error}")
+    return "\n".join(lines + failures)
+
+
+def _cmd_compare(args, settings: Settings) -> None:
+    from .designs import plot_comparison
+    from .registry import Registry
+
+    request = _request(CompareRequest, _compare_body(args))
+    registry = Registry(settings)
+    try:
+        _, creates, keys = registry.compare_requests(request)
+        seed = analysis_key(WENGER_CHABLAT, settings.default_depth)
+        bar = ProgressBar()
+        for index, (create, key) in enumerate(zip(creates, keys, strict=True)):
+            # As at the server's start-up: the seed at the default depth is wenger-chablat.
+            canonical = key == seed and create.name is None
+            if canonical:
+                create = create.model_copy(update={"name": SEED_NAME})
+
+            def overall(fraction: float, stage: str, index=index) -> None:
+                bar((index + fraction) / len(creates), f"design {index + 1}/{len(creates)}: {stage}")
+
+            registry.analyze(create, progress=overall, take_name=canonical)
+        comparison = registry.compare(request)
+    finally:
+        registry.close()
+    if args.plot:
+        plot_comparison(comparison, args.plot)
+    _emit(args, comparison, _comparison_text)
+
+
 def _cmd_serve(args, settings: Settings) -> None:
     import uvicorn
 
@@ -313,6 +392,23 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--depth", type=int, default=None,
                       help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
     plan.set_defaults(handler=_cmd_plan)
+
+    compare = commands.add_parser(
+        "compare", epilog=_EPILOG, help="compare designs: a list of geometries or a sweep, one analysis each, "
+                                        "built here (twin of POST /v1/designs/compare)")
+    compare.add_argument("--geometry", action="append", metavar="FILE.json",
+                         help="a design (a Geometry as JSON); repeat for more (default: the seed example)")
+    compare.add_argument("--sweep", action="append", metavar="PARAM=START:STOP:NUM",
+                         help="sweep a parameter (e.g. rho_max=28:36:5, or rho_max=28,32,36); "
+                              "twice for a grid")
+    compare.add_argument("--base", metavar="FILE.json", help="the geometry a sweep starts from (default: the seed)")
+    compare.add_argument("--depth", type=int, default=None,
+                         help="octree depth of every design (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    compare.add_argument("--name", action="append", metavar="NAME",
+                         help="a manipulator name per design, in order; repeat")
+    compare.add_argument("--json", action="store_true", help="print exactly the JSON body of the HTTP twin")
+    compare.add_argument("--plot", metavar="FILE.png", help="also draw the comparison as a PNG")
+    compare.set_defaults(handler=_cmd_compare)
     return parser
 
 

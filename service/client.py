@@ -4,7 +4,7 @@ Both speak the models of :mod:`service.schemas`; requests are validated
 locally with the same models before they are sent, so an invalid request
 raises :class:`InvalidInput` without a round trip::
 
-    from service.client import Client
+    from service.client import Client, plot_comparison
     from service.schemas import SEED_GEOMETRY
 
     with Client("http://127.0.0.1:8000") as api:
@@ -12,6 +12,9 @@ raises :class:`InvalidInput` without a round trip::
         seed = api.wait_until_ready("wenger-chablat", timeout=600,
                                     on_progress=lambda m: print(m.status, m.progress))
         info = api.classify(seed.id, [[10, 12, 0.5]]).results[0]
+        table = api.compare(base=SEED_GEOMETRY, depth=5, timeout=600,
+                            sweep=[{"parameter": "rho_max", "values": [28, 32, 36]}])
+        plot_comparison(table, "comparison.png")
 
 Errors
 ------
@@ -27,7 +30,9 @@ Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
 ``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
-``inverse``, ``forward``, ``classify`` and ``plan`` (pure POSTs).
+``inverse``, ``forward``, ``classify`` and ``plan`` (pure POSTs), and
+``compare``, whose polling repeats its POST anyway (it registers nothing it
+has registered before, and takes no name from another manipulator).
 ``create_manipulator`` writes, so it is not retried behind the caller's back;
 calling it again is safe, though (the id is a content hash: nothing is built
 twice).
@@ -47,10 +52,13 @@ from pydantic import BaseModel, TypeAdapter, ValidationError
 
 import kinematics
 
+from .designs import plot_comparison
 from .errors import validation_errors
 from .schemas import (
     ClassifyRequest,
     ClassifyResponse,
+    CompareRequest,
+    Comparison,
     ForwardRequest,
     ForwardResponse,
     Health,
@@ -65,7 +73,7 @@ from .schemas import (
 
 __all__ = [
     "APIError", "AsyncClient", "BuildFailed", "Client", "ConnectionError", "InvalidInput", "NotFound",
-    "NotReady", "RequestTooLarge", "ServerError", "ServiceConnectionError",
+    "NotReady", "RequestTooLarge", "ServerError", "ServiceConnectionError", "plot_comparison",
 ]
 
 DEFAULT_URL = "http://127.0.0.1:8000"
@@ -239,25 +247,47 @@ class _Endpoints:
                                 PlanResponse.model_validate, body))
 
 
-class _Waiter:
-    """The decision logic of ``wait_until_ready``, shared by both clients."""
+def _compare_call(designs, base, sweep, depth, names) -> _Call:
+    body = _validated(CompareRequest, {
+        "designs": None if designs is None else [_geometry(geometry) for geometry in designs],
+        "base": None if base is None else _geometry(base), "sweep": sweep, "depth": depth, "names": names})
+    return _Call("POST", "/v1/designs/compare", Comparison.model_validate, body)
 
-    def __init__(self, ref: str, timeout: float, on_progress: Callable[[Manipulator], None] | None):
-        self.ref = ref
+
+def _manipulator_finished(manipulator: Manipulator) -> bool:
+    if manipulator.status == "failed":
+        raise BuildFailed(manipulator)
+    return manipulator.status == "ready"
+
+
+def _comparison_finished(comparison: Comparison) -> bool:
+    # Failed designs are rows of the table, not an error of the comparison.
+    return comparison.status == "complete"
+
+
+class _Waiter:
+    """The decision logic of the polling calls (``wait_until_ready``,
+    ``compare``), shared by both clients.
+
+    ``finished(item)`` says whether to stop (or raises); ``item`` has a
+    ``status`` and a ``progress``.
+    """
+
+    def __init__(self, what: str, timeout: float, on_progress: Callable[[Any], None] | None,
+                 finished: Callable[[Any], bool]):
+        self.what = what
         self.deadline = time.monotonic() + timeout
         self.on_progress = on_progress
         self.timeout = timeout
+        self.finished = finished
 
-    def done(self, manipulator: Manipulator) -> bool:
+    def done(self, item) -> bool:
         if self.on_progress is not None:
-            self.on_progress(manipulator)
-        if manipulator.status == "ready":
+            self.on_progress(item)
+        if self.finished(item):
             return True
-        if manipulator.status == "failed":
-            raise BuildFailed(manipulator)
         if time.monotonic() >= self.deadline:
-            raise TimeoutError(f"{self.ref} is still {manipulator.status} ({manipulator.progress:.0%}) "
-                               f"after {self.timeout} s")
+            raise TimeoutError(f"{self.what} is still {item.status} ({item.progress:.0%}) after {self.timeout} s")
         return False
 
 
@@ -329,11 +359,33 @@ class Client(_Endpoints):
         :class:`BuildFailed` if the build failed, ``TimeoutError`` after
         ``timeout`` seconds.
         """
-        waiter = _Waiter(ref, timeout, on_progress)
+        return self._poll(lambda: self.get_manipulator(ref),
+                          _Waiter(ref, timeout, on_progress, _manipulator_finished), poll_interval)
+
+    def compare(self, designs=None, *, base=None, sweep=None, depth: int | None = None,
+                names: list[str | None] | None = None, wait: bool = True, timeout: float = 600.0,
+                poll_interval: float = 0.5, on_progress: Callable[[Comparison], None] | None = None) -> Comparison:
+        """``POST /v1/designs/compare``, repeated until every design is ready or failed.
+
+        Give ``designs`` (geometries: dicts, :class:`service.schemas.Geometry`
+        or :class:`kinematics.Geometry`), or ``base`` and ``sweep`` (one or two
+        ``{"parameter", "values"}`` / ``{"parameter", "start", "stop", "num"}``).
+        With ``wait=False`` the first answer is returned as it is.
+        ``on_progress(comparison)`` is called after each poll; ``TimeoutError``
+        after ``timeout`` seconds.  Failed designs do not raise: they are rows
+        with status ``failed``.  :func:`plot_comparison` draws the result.
+        """
+        call = _compare_call(designs, base, sweep, depth, names)
+        if not wait:
+            return self._call(call)
+        return self._poll(lambda: self._call(call),
+                          _Waiter("the comparison", timeout, on_progress, _comparison_finished), poll_interval)
+
+    def _poll(self, fetch: Callable[[], Any], waiter: _Waiter, poll_interval: float):
         while True:
-            manipulator = self.get_manipulator(ref)
-            if waiter.done(manipulator):
-                return manipulator
+            item = fetch()
+            if waiter.done(item):
+                return item
             time.sleep(poll_interval)
 
     def close(self) -> None:
@@ -379,11 +431,26 @@ class AsyncClient(_Endpoints):
     async def wait_until_ready(self, ref: str, timeout: float = 600.0, *, poll_interval: float = 0.5,
                                on_progress: Callable[[Manipulator], None] | None = None) -> Manipulator:
         """As :meth:`Client.wait_until_ready`, awaited."""
-        waiter = _Waiter(ref, timeout, on_progress)
+        return await self._poll(lambda: self.get_manipulator(ref),
+                                _Waiter(ref, timeout, on_progress, _manipulator_finished), poll_interval)
+
+    async def compare(self, designs=None, *, base=None, sweep=None, depth: int | None = None,
+                      names: list[str | None] | None = None, wait: bool = True, timeout: float = 600.0,
+                      poll_interval: float = 0.5,
+                      on_progress: Callable[[Comparison], None] | None = None) -> Comparison:
+        """As :meth:`Client.compare`, awaited."""
+        call = _compare_call(designs, base, sweep, depth, names)
+        if not wait:
+            return await self._call(call)
+        return await self._poll(lambda: self._call(call),
+                                _Waiter("the comparison", timeout, on_progress, _comparison_finished),
+                                poll_interval)
+
+    async def _poll(self, fetch: Callable[[], Any], waiter: _Waiter, poll_interval: float):
         while True:
-            manipulator = await self.get_manipulator(ref)
-            if waiter.done(manipulator):
-                return manipulator
+            item = await fetch()
+            if waiter.done(item):
+                return item
             await asyncio.sleep(poll_interval)
 
     async def aclose(self) -> None:

@@ -59,8 +59,8 @@ class RequestTooLarge(InvalidRequest):
 
     status_code = 413
 
-    def __init__(self, loc: Sequence[str | int], count: int, limit: int):
-        super().__init__(loc, f"{loc[-1]} has {count} items, more than the limit of {limit}", "too_long")
+    def __init__(self, loc: Sequence[str | int], count: int, limit: int, items: str = "items"):
+        super().__init__(loc, f"{loc[-1]} has {count} {items}, more than the limit of {limit}", "too_long")
 
 
 class UnknownManipulator(ServiceError):

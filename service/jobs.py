@@ -155,6 +155,10 @@ class JobQueue:
         found = self._select(jobs.c.id == job_id)
         return found[0] if found else None
 
+    def get_many(self, job_ids: list[str]) -> list[Job]:
+        """The known jobs among ``job_ids``, oldest first, in one query."""
+        return self._select(jobs.c.id.in_(job_ids))
+
     def find(self, ref: str) -> Job | None:
         """The job whose id, else whose name, is ``ref``."""
         found = self._select(sa.or_(jobs.c.id == ref, jobs.c.name == ref))

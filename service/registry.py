@@ -17,10 +17,11 @@ from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from .errors import InvalidRequest, ManipulatorNotReady, UnknownManipulator
-from .jobs import Builder, Job, JobQueue, NameTaken, default_owner
+from .designs import Design, design_metrics, expand_designs
+from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner
 from .operations import check_count
-from .schemas import (ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate,
-                      PlanRequest, PlanResponse)
+from .schemas import (ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow, Geometry,
+                      Manipulator, ManipulatorCreate, PlanRequest, PlanResponse)
 from .settings import Settings
 
 __all__ = ["AnalysisCache", "Registry"]
@@ -111,16 +112,21 @@ class Registry:
         return self._manipulators(self.queue.list())
 
     # -- registration ----------------------------------------------------
-    def _resolve(self, request: ManipulatorCreate) -> tuple[str, int]:
-        depth = request.depth if request.depth is not None else self.settings.default_depth
+    def _depth(self, depth: int | None) -> int:
+        depth = depth if depth is not None else self.settings.default_depth
         if depth > self.settings.max_depth:
             raise InvalidRequest(("body", "depth"), f"depth must be at most {self.settings.max_depth}",
                                  "less_than_equal")
+        return depth
+
+    def _resolve(self, request: ManipulatorCreate,
+                 geometry_loc: tuple[str | int, ...] = ("body", "geometry")) -> tuple[str, int]:
+        depth = self._depth(request.depth)
         geometry = request.geometry.to_kinematics()
         try:
             geometry.position_box()
         except ValueError as error:
-            raise InvalidRequest(("body", "geometry", "rho_max"), str(error), "geometry") from None
+            raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
         return analysis_key(geometry, depth), depth
 
     def register(self, request: ManipulatorCreate, *, take_name: bool = False) -> tuple[Manipulator, bool]:
@@ -182,6 +188,64 @@ class Registry:
         else:
             self.queue.mark_failed(key, failure)
         return self.get(key)
+
+    # -- design comparison -----------------------------------------------
+    def compare_requests(self, request: CompareRequest) -> tuple[list[Design], list[ManipulatorCreate], list[str]]:
+        """The designs of a comparison, their registrations and their ids, validated.
+
+        Raises
+        ------
+        InvalidRequest, RequestTooLarge
+            Errors name ``body.designs.<index>.<field>`` for a design, as in
+            :func:`service.designs.expand_designs`.
+        """
+        depth = self._depth(request.depth)
+        designs = expand_designs(request, self.settings.max_designs)
+        names = request.names or [None] * len(designs)
+        creates = [ManipulatorCreate(geometry=design.geometry, depth=depth, name=name)
+                   for design, name in zip(designs, names, strict=True)]
+        errors, keys = [], []
+        for index, create in enumerate(creates):
+            try:
+                keys.append(self._resolve(create, geometry_loc=("body", "designs", index))[0])
+            except InvalidRequest as error:
+                errors += error.errors
+        if errors:
+            raise InvalidRequest.from_errors(errors)
+        return designs, creates, keys
+
+    def compare(self, request: CompareRequest) -> Comparison:
+        """``POST /v1/designs/compare``: register every design, then the table.
+
+        Registration is idempotent (content-hashed ids), so calling this
+        again, to poll, queues nothing new: only designs not yet known (or
+        still unnamed when a name is asked for) are registered.
+        """
+        designs, creates, keys = self.compare_requests(request)
+        known = {job.id: job for job in self.queue.get_many(keys)}
+        for index, (key, create) in enumerate(zip(keys, creates, strict=True)):
+            if key not in known or (create.name is not None and known[key].name is None):
+                try:
+                    self.register(create)
+                except InvalidRequest as error:  # the name is taken
+                    raise InvalidRequest(("body", "names", index), str(error), error.errors[0]["type"]) from None
+        manipulators = {manipulator.id: manipulator
+                        for manipulator in self._manipulators(self.queue.get_many(list(set(keys))))}
+        rows = []
+        for index, (design, key) in enumerate(zip(designs, keys, strict=True)):
+            manipulator = manipulators[key]
+            rows.append(DesignRow(
+                index=index, parameters=design.parameters, id=manipulator.id, name=manipulator.name,
+                geometry=design.geometry, status=manipulator.status, progress=manipulator.progress,
+                error=manipulator.error,
+                metrics=design_metrics(manipulator.summary) if manipulator.status == "ready" else None))
+        counts = {status: sum(row.status == status for row in rows) for status in STATUSES}
+        finished = [row.status in ("ready", "failed") for row in rows]
+        return Comparison(
+            status="complete" if all(finished) else "pending",
+            progress=float(np.mean([1.0 if done else row.progress for row, done in zip(rows, finished)])),
+            depth=creates[0].depth, parameters=[axis.parameter for axis in request.sweep or []],
+            counts=counts, designs=rows)
 
     # -- queries ---------------------------------------------------------
     def ready_analysis(self, ref: str) -> Analysis:

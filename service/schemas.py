@@ -13,6 +13,7 @@ import re
 from typing import Annotated, Any, Literal
 
 from pydantic import (
+    AfterValidator,
     BaseModel,
     BeforeValidator,
     ConfigDict,
@@ -24,11 +25,14 @@ from pydantic import (
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
+import numpy as np
+
 import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
 
 __all__ = [
-    "ClassifyRequest", "ClassifyResponse", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
+    "ClassifyRequest", "ClassifyResponse", "CompareRequest", "Comparison", "DesignMetrics", "DesignRow",
+    "SWEEP_PARAMETERS", "SweepAxis", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
     "Solution", "Status",
@@ -158,6 +162,15 @@ class ForwardResponse(BaseModel):
     results: list[ForwardResult]
 
 
+def _not_an_id(name: str) -> str:
+    if _ID.match(name):
+        raise PydanticCustomError("name", "a name must not look like an id (64 hex digits)")
+    return name
+
+
+ManipulatorName = Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$"), AfterValidator(_not_an_id)]
+
+
 class ManipulatorCreate(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"geometry": SEED_GEOMETRY, "depth": 7, "name": "my-design"}]})
@@ -165,15 +178,7 @@ class ManipulatorCreate(BaseModel):
     geometry: Geometry
     depth: int | None = Field(None, ge=MIN_DEPTH, le=MAX_DEPTH,
                               description="Octree depth; the server's default when omitted.")
-    name: str | None = Field(None, pattern=r"^[A-Za-z0-9][A-Za-z0-9._-]{0,63}$",
-                             description="A unique name, usable wherever an id is.")
-
-    @model_validator(mode="after")
-    def _name_is_not_an_id(self):
-        if self.name is not None and _ID.match(self.name):
-            raise _field_error("name", "a name must not look like an id (64 hex digits)", self.name,
-                               kind="name")
-        return self
+    name: ManipulatorName | None = Field(None, description="A unique name, usable wherever an id is.")
 
 
 class Manipulator(BaseModel):
@@ -281,3 +286,126 @@ class Readiness(BaseModel):
     status: Literal["ready", "unavailable"]
     database: str = Field(description="'ok', or why the database cannot be reached.")
     jobs: dict[str, int] = Field(description="Number of jobs by status.")
+
+
+SWEEP_PARAMETERS = (
+    "rho_min", "rho_max", *(f"rho_{bound}[{i}]" for bound in ("min", "max") for i in range(3)),
+    *(f"base[{i}][{j}]" for i in range(3) for j in range(2)),
+    *(f"platform[{i}][{j}]" for i in range(3) for j in range(2)),
+    *(f"platform_sides[{i}]" for i in range(3)),
+    "platform_scale",
+)
+"""What a sweep may vary.  Indices are positions in the Geometry's arrays,
+from 0: ``rho_max[2]`` is leg 3's upper limit, ``base[1][0]`` is the x of A2.
+``rho_min``/``rho_max`` set every leg; ``platform_scale`` multiplies the
+platform (points or sides) of the base geometry."""
+
+SweepParameter = Literal[SWEEP_PARAMETERS]  # type: ignore[valid-type]
+MAX_SWEEP_VALUES = 1000
+"""Most values one sweep axis may list or generate (the design count is bounded separately)."""
+
+
+class SweepAxis(BaseModel):
+    """One swept parameter: explicit ``values``, or ``num`` values evenly spaced from ``start`` to ``stop``."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"parameter": "rho_max", "values": [28, 32, 36]},
+        {"parameter": "platform_scale", "start": 0.8, "stop": 1.2, "num": 3}]})
+
+    parameter: SweepParameter = Field(description="The geometry parameter to vary (see the endpoint's description).")
+    values: list[Coordinate] | None = Field(None, min_length=1, max_length=MAX_SWEEP_VALUES)
+    start: Coordinate | None = None
+    stop: Coordinate | None = None
+    num: int | None = Field(None, ge=1, le=MAX_SWEEP_VALUES, description="Values from start to stop, both included.")
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        ranged = [self.start, self.stop, self.num]
+        if self.values is None and None in ranged:
+            missing = ["start", "stop", "num"][ranged.index(None)]
+            raise _field_error(missing, "give values, or start, stop and num", None, kind="sweep")
+        if self.values is not None and any(v is not None for v in ranged):
+            raise _field_error("values", "give values, or start, stop and num, not both", self.values,
+                               kind="sweep")
+        return self
+
+    @property
+    def count(self) -> int:
+        return len(self.values) if self.values is not None else self.num
+
+    def points(self) -> list[float]:
+        """The swept values, in order."""
+        if self.values is not None:
+            return [float(v) for v in self.values]
+        return np.linspace(self.start, self.stop, self.num).tolist()
+
+
+class CompareRequest(BaseModel):
+    """A list of designs, or a base design and a sweep over one or two of its parameters."""
+
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [
+        {"designs": [SEED_GEOMETRY, {**SEED_GEOMETRY, "rho_max": 36}], "depth": 5},
+        {"base": SEED_GEOMETRY, "sweep": [{"parameter": "rho_max", "start": 28, "stop": 36, "num": 3}],
+         "depth": 5}]})
+
+    designs: list[Geometry] | None = Field(
+        None, min_length=1, max_length=MAX_SWEEP_VALUES,
+        description="Geometries to compare (at most the server's max_designs: 413 beyond).")
+    base: Geometry | None = Field(None, description="The design a sweep starts from.")
+    sweep: list[SweepAxis] | None = Field(
+        None, min_length=1, max_length=2, description="One or two axes; two give their grid product, "
+                                                      "the first axis varying slowest.")
+    depth: int | None = Field(None, ge=MIN_DEPTH, le=MAX_DEPTH,
+                              description="Octree depth of every design; the server's default when omitted.")
+    names: list[ManipulatorName | None] | None = Field(
+        None, description="A manipulator name per design (null for none), taken as POST /v1/manipulators "
+                          "takes a name.")
+
+    @model_validator(mode="after")
+    def _one_form(self):
+        if (self.designs is None) == (self.sweep is None):
+            raise _field_error("designs", "give designs, or base and sweep", self.designs, kind="compare")
+        if self.sweep is None and self.base is not None:
+            raise _field_error("base", "base goes with sweep", None, kind="compare")
+        if self.sweep is not None and self.base is None:
+            raise _field_error("base", "a sweep needs a base geometry", None, kind="compare")
+        if self.sweep is not None and len(self.sweep) == 2 and self.sweep[0].parameter == self.sweep[1].parameter:
+            raise ValidationError.from_exception_data("CompareRequest", [InitErrorDetails(
+                type=PydanticCustomError("sweep", "the two axes sweep the same parameter"),
+                loc=("sweep", 1, "parameter"), input=self.sweep[1].parameter)])
+        return self
+
+
+class DesignMetrics(BaseModel):
+    """The comparison row of a ready design, read from its analysis summary."""
+
+    workspace_volume: float = Field(description="Volume of the workspace in (x, y, phi): length² · rad.")
+    aspects: int = Field(description="Number of aspects.")
+    uniqueness_domains: int = Field(description="Number of uniqueness domains, all aspects together.")
+    largest_domain_volume: float = Field(description="Volume of the largest uniqueness domain (0 if none).")
+    largest_domain_share: float | None = Field(
+        description="largest_domain_volume / workspace_volume (null for an empty workspace).")
+    verified: bool = Field(description="Every uniqueness domain passed the analysis' own sampling verification "
+                                       "(low depths usually do not).")
+
+
+class DesignRow(BaseModel):
+    index: int = Field(description="Position in the expanded list of designs (the grid, row-major, for a sweep).")
+    parameters: dict[str, float] = Field(description="The swept values of this design ({} for a list of designs).")
+    id: str = Field(description="The manipulator's id: query or plan on it once ready.")
+    name: str | None
+    geometry: Geometry
+    status: Status
+    progress: float = Field(ge=0, le=1)
+    error: str | None = Field(description="Why the build failed, if it did.")
+    metrics: DesignMetrics | None = Field(description="Once ready, else null.")
+
+
+class Comparison(BaseModel):
+    status: Literal["pending", "complete"] = Field(
+        description="complete once every design is ready or failed (answered 200), pending before (202).")
+    progress: float = Field(ge=0, le=1, description="Mean progress of the designs.")
+    depth: int
+    parameters: list[str] = Field(description="The swept parameters, in axis order ([] for a list of designs).")
+    counts: dict[str, int] = Field(description="Number of designs by status.")
+    designs: list[DesignRow]

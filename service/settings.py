@@ -27,6 +27,7 @@ class Settings(BaseSettings):
     max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
                            description="Deepest analysis a request may ask for.")
     max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
+    max_designs: int = Field(64, ge=1, description="Most designs in one comparison (a list or a sweep's grid).")
     lease_seconds: float = Field(30.0, gt=0, description="A running job is reclaimed this long after its "
                                                          "worker's last heartbeat.")
     heartbeat_seconds: float = Field(5.0, gt=0, description="How often a worker renews its lease.")

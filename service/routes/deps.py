@@ -24,7 +24,7 @@ SettingsDep = Annotated[Settings, Depends(_settings)]
 _ERRORS: dict[int, dict[str, Any]] = {
     404: {"model": Message, "description": "No manipulator has this id or name."},
     409: {"model": NotReadyBody, "description": "The analysis is not ready: its status is in the body."},
-    413: {"model": InvalidBody, "description": "More poses or joint vectors than the server accepts."},
+    413: {"model": InvalidBody, "description": "More items (poses, joint vectors, designs) than the server accepts."},
     422: {"model": InvalidBody, "description": "Invalid input: each error names its field in `loc`."},
 }
 
