@@ -14,7 +14,7 @@ from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan"]
+COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan", "compare"]
 
 
 @pytest.fixture
@@ -125,3 +125,60 @@ def test_plan_json_is_the_http_body(capsys, environment, make_settings):
     assert out == response.text + "\n"
     code, out, _ = run(capsys, "plan", "--start", *start, "--goal", "100", "0", "0")
     assert code == 0 and out.startswith("case 0:")
+
+
+def test_compare_prints_the_table_and_json_is_the_http_body(capsys, environment, make_settings, tmp_path):
+    from matplotlib.image import imread
+
+    bigger = tmp_path / "bigger.json"
+    bigger.write_text(json.dumps({**SEED_GEOMETRY, "rho_max": 36}))
+    seed = tmp_path / "seed.json"
+    seed.write_text(json.dumps(SEED_GEOMETRY))
+    plot = tmp_path / "compare.png"
+    code, out, err = run(capsys, "compare", "--geometry", str(seed), "--geometry", str(bigger), "--plot", str(plot))
+    assert code == 0 and "design 2/2" in err and "100%" in err  # one progress bar over both builds
+    lines = out.splitlines()
+    assert lines[0] == "2 designs at depth 5: complete" and "share" in lines[1]
+    # The seed at the default depth takes its canonical name, as at the server's start-up.
+    assert lines[3].split()[:3] == ["0", SEED_NAME, "ready"] and lines[4].split()[2] == "ready"
+    pixels = imread(plot)
+    assert plot.read_bytes().startswith(b"\x89PNG") and pixels[..., :3].std() > 0.05
+    code, out, err = run(capsys, "compare", "--geometry", str(seed), "--geometry", str(bigger), "--json")
+    assert code == 0 and err == ""  # both loaded from the cache
+    with TestClient(create_app(make_settings(environment))) as http:
+        response = http.post("/v1/designs/compare", json={"designs": [SEED_GEOMETRY, {**SEED_GEOMETRY, "rho_max": 36}]})
+    assert response.status_code == 200
+    assert out == response.text + "\n"
+    body = json.loads(out)
+    volumes = [row["metrics"]["workspace_volume"] for row in body["designs"]]
+    assert lines[3].split()[3] == f"{volumes[0]:.4g}" and volumes[1] > volumes[0]
+
+
+def test_compare_sweep_json_is_the_http_body(capsys, environment, make_settings, seed_analysis):
+    from octree_store.store import AnalysisStore
+
+    store = AnalysisStore(environment)
+    store.save(seed_analysis)  # one design of the sweep is the seed: loaded, not built
+    store.engine.dispose()
+    code, out, err = run(capsys, "compare", "--sweep", "rho_max=30:32:2", "--json")
+    assert code == 0 and "design 1/2" in err and "design 2/2" not in err
+    with TestClient(create_app(make_settings(environment))) as http:
+        response = http.post("/v1/designs/compare", json={
+            "base": SEED_GEOMETRY, "sweep": [{"parameter": "rho_max", "start": 30, "stop": 32, "num": 2}]})
+    assert response.status_code == 200 and out == response.text + "\n"
+    assert [row["parameters"] for row in json.loads(out)["designs"]] == [{"rho_max": 30.0}, {"rho_max": 32.0}]
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--sweep", "rho_max"], "PARAM=START:STOP:NUM"),
+    (["--sweep", "rho_max=1:2"], "PARAM=START:STOP:NUM"),
+    (["--sweep", "rho_max=a,b"], "PARAM=START:STOP:NUM"),
+    (["--sweep", "rho_max=28:36:3", "--geometry", "x.json"], "not both"),
+    (["--base", "x.json"], "--base goes with --sweep"),
+    (["--sweep", "rho_max=5,30"], "body.designs.0.rho_min: rho_max=5: rho_min must be smaller"),
+    (["--sweep", "rho_max=30", "--sweep", "rho_max=31"], "body.sweep.1.parameter"),
+    (["--sweep", "leg_length=30"], "body.sweep.0.parameter"),
+])
+def test_compare_refuses_bad_input(capsys, environment, argv, message):
+    code, _, err = run(capsys, "compare", *argv)
+    assert code == 2 and message in err, err

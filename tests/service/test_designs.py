@@ -15,7 +15,7 @@ from kinematics import Geometry as KinematicGeometry
 from kinematics import inverse_kinematics, platform_from_sides, within_limits
 from octree_store.store import AnalysisStore
 from service.app import create_app
-from service.client import AsyncClient, Client, plot_comparison
+from service.client import AsyncClient, Client, InvalidInput, plot_comparison
 from service.designs import design_metrics, expand_designs
 from service.jobs import worker_from_settings
 from service.schemas import SEED_GEOMETRY, CompareRequest, Comparison
@@ -253,3 +253,14 @@ def test_the_chart_of_a_sweep_and_of_a_grid(tmp_path, seed_analysis, sqlite_url,
         png = plot_comparison(comparison, tmp_path / name)
         assert (tmp_path / name).read_bytes() == png
         _assert_png(png)
+
+
+def test_sdk_validates_locally_and_times_out_while_pending(api):
+    sent = []
+    transport = httpx.MockTransport(lambda request: sent.append(request) or httpx.Response(200, json={}))
+    with Client("http://x", transport=transport) as offline:
+        with pytest.raises(InvalidInput) as caught:
+            offline.compare(base=SEED_GEOMETRY, sweep=[{"parameter": "leg", "values": [1]}])
+    assert caught.value.errors[0]["loc"] == ["body", "sweep", 0, "parameter"] and sent == []
+    with Client(http_client=api) as client, pytest.raises(TimeoutError, match="the comparison is still pending"):
+        client.compare([SEED_GEOMETRY], depth=5, timeout=0.2, poll_interval=0.05)  # no worker runs here

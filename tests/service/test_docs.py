@@ -16,7 +16,7 @@ OPERATIONS = {
     "inverse_kinematics": "/v1/kinematics/inverse", "forward_kinematics": "/v1/kinematics/forward",
     "create_manipulator": "/v1/manipulators", "list_manipulators": "/v1/manipulators",
     "get_manipulator": "/v1/manipulators/{ref}", "classify_poses": "/v1/manipulators/{ref}/classify",
-    "health": "/healthz", "readiness": "/readyz",
+    "compare_designs": "/v1/designs/compare", "health": "/healthz", "readiness": "/readyz",
 }
 
 

@@ -93,6 +93,42 @@ def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, 
     engine.dispose()
 
 
+def _owner(worker: subprocess.Popen) -> str:
+    """The owner identity a worker announces when it starts (its first log line naming it)."""
+    while line := worker.stderr.readline():
+        if found := re.search(r"worker (\S+) on ", line):
+            return found.group(1)
+    raise AssertionError(f"worker {worker.pid} exited without announcing itself")
+
+
+def test_a_sweep_spreads_across_two_workers(postgres_url, make_settings):
+    from fastapi.testclient import TestClient
+
+    from service.app import create_app
+    from service.client import Client
+    from service.schemas import SEED_GEOMETRY
+
+    settings = make_settings(postgres_url)
+    workers = [_start_worker(settings) for _ in range(2)]
+    try:
+        # Both workers poll the queue before the sweep arrives, so either may claim any job.
+        owners = [_owner(worker) for worker in workers]
+        with TestClient(create_app(settings)) as http, Client(http_client=http) as api:
+            table = api.compare(base=SEED_GEOMETRY, depth=5, timeout=300, poll_interval=0.2,
+                                sweep=[{"parameter": "rho_max", "values": [29, 30, 31, 33, 34, 35]}])
+            jobs = [http.app.state.registry.queue.get(row.id) for row in table.designs]
+    finally:
+        for worker in workers:
+            worker.send_signal(signal.SIGTERM)
+        logs = [worker.communicate(timeout=30)[1] for worker in workers]
+    assert [worker.returncode for worker in workers] == [0, 0], logs
+    assert table.status == "complete" and [row.status for row in table.designs] == ["ready"] * 6
+    # Both workers took part, and each job was built once (one claim each).
+    built_by = [job.built_by for job in jobs]
+    assert set(built_by) == set(owners), built_by
+    assert all(job.attempts == 1 for job in jobs)
+
+
 def _children(pid: int) -> set[int]:
     found = set()
     for task in Path(f"/proc/{pid}/task").iterdir():
