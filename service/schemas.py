@@ -12,6 +12,7 @@ from __future__ import annotations
 import re
 from typing import Annotated, Any, Literal
 
+import numpy as np
 from pydantic import (
     AfterValidator,
     BaseModel,
@@ -24,8 +25,6 @@ from pydantic import (
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
-
-import numpy as np
 
 import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
@@ -78,11 +77,12 @@ _GEOMETRY_FIELDS = re.compile(r"\b(platform_sides|platform|base|rho_min|rho_max)
 _ID = re.compile(r"^[0-9a-f]{64}$")
 
 
-def _field_error(field: str, message: str, value: Any, kind: str = "geometry") -> ValidationError:
+def _field_error(field: str | tuple[str | int, ...], message: str, value: Any,
+                 kind: str = "geometry") -> ValidationError:
     # Raised inside a validator, a ValidationError keeps its own locations,
     # nested under the model's: the client sees e.g. body.geometry.base.
     return ValidationError.from_exception_data("Geometry", [InitErrorDetails(
-        type=PydanticCustomError(kind, message), loc=(field,), input=value)])
+        type=PydanticCustomError(kind, message), loc=(field,) if isinstance(field, str) else field, input=value)])
 
 
 class Geometry(BaseModel):
@@ -370,9 +370,8 @@ class CompareRequest(BaseModel):
         if self.sweep is not None and self.base is None:
             raise _field_error("base", "a sweep needs a base geometry", None, kind="compare")
         if self.sweep is not None and len(self.sweep) == 2 and self.sweep[0].parameter == self.sweep[1].parameter:
-            raise ValidationError.from_exception_data("CompareRequest", [InitErrorDetails(
-                type=PydanticCustomError("sweep", "the two axes sweep the same parameter"),
-                loc=("sweep", 1, "parameter"), input=self.sweep[1].parameter)])
+            raise _field_error(("sweep", 1, "parameter"), "the two axes sweep the same parameter",
+                               self.sweep[1].parameter, kind="sweep")
         return self
 
 

@@ -130,8 +130,10 @@ def test_openapi_operation_ids_and_tags(api):
         "get_manipulator": ("get", "/v1/manipulators/{ref}", ["manipulators"]),
         "plan_path": ("post", "/v1/manipulators/{ref}/plan", ["manipulators"]),
         "classify_poses": ("post", "/v1/manipulators/{ref}/classify", ["manipulators"]),
+        "compare_designs": ("post", "/v1/designs/compare", ["designs"]),
         "health": ("get", "/healthz", ["health"]),
         "readiness": ("get", "/readyz", ["health"]),
     }
     assert spec["paths"]["/v1/manipulators/{ref}/classify"]["post"]["responses"].keys() >= {
         "200", "404", "409", "413", "422"}
+    assert spec["paths"]["/v1/designs/compare"]["post"]["responses"].keys() >= {"200", "202", "413", "422"}
