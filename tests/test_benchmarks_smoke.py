@@ -58,3 +58,12 @@ def test_merge_seam_joins_labels_across_phi(bench_analysis):
     labels, count = bench_analysis.label_periodic(mask)
     assert count == 2
     assert labels[0, 0, 0] == labels[0, 0, 5] != labels[1, 1, 2]
+
+
+def test_bench_compare_quick(capsys):
+    figures = _load("bench_compare").main(["--quick"])
+    assert "with two" in capsys.readouterr().out
+    for run, workers in zip(figures["sweeps"], (1, 2), strict=True):
+        assert run["workers"] == workers and run["status"] == "complete" and run["ready"] == run["designs"] == 2
+        assert sum(run["jobs_per_worker"]) == 2  # every job built exactly once
+    assert figures["poll"]["designs"] == 64 and figures["poll"]["poll_ms_median"] > 0
