@@ -17,7 +17,7 @@ OPERATIONS = {
     "joint_slice": "/v1/kinematics/joint-slice",
     "create_manipulator": "/v1/manipulators", "list_manipulators": "/v1/manipulators",
     "get_manipulator": "/v1/manipulators/{ref}", "classify_poses": "/v1/manipulators/{ref}/classify",
-    "health": "/healthz", "readiness": "/readyz",
+    "compare_designs": "/v1/designs/compare", "health": "/healthz", "readiness": "/readyz",
 }
 
 
