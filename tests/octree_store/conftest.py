@@ -1,13 +1,7 @@
-"""One seed analysis at the default depth, built once for the whole octree_store suite."""
+"""The octree_store suite runs on the seed analysis at the default depth (tests/conftest.py)."""
 import pytest
-
-from kinematics import WENGER_CHABLAT
-from octree_store import DEFAULT_DEPTH, build_analysis
 
 
 @pytest.fixture(scope="session")
-def seed_analysis():
-    stages = []
-    analysis = build_analysis(WENGER_CHABLAT, DEFAULT_DEPTH, progress=lambda f, s: stages.append((f, s)))
-    analysis.stages = stages
-    return analysis
+def seed_analysis(seed_analysis_default_depth):
+    return seed_analysis_default_depth
