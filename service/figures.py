@@ -1,0 +1,831 @@
+"""PNG figures of an analysis: workspace, singular surface, aspects, regions, domains, paths.
+
+Every figure is drawn from a loaded :class:`~octree_store.analysis.Analysis`
+with matplotlib's object-oriented API (a fresh ``Figure`` per call, Agg
+canvas, no pyplot state), so the server can render from worker threads.
+
+3-D views resample the octree labels on a regular grid (one vectorised
+:meth:`LinearOctree.locate` call) and draw each labelled solid as a shaded
+isosurface of its smoothed indicator (marching tetrahedra, below).  Given
+``phi``, the space figures draw the ``(x, y)`` section at that orientation
+instead, at a finer resolution.
+
+:data:`FIGURES` maps each figure name to its :class:`FigureSpec`; adding a
+figure is one more entry there.  :func:`render` validates the parameters
+(:class:`FigureParameterError`, a ``ValueError`` naming the parameter) and
+returns the PNG bytes.
+"""
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+from PIL import Image
+from scipy import ndimage
+
+from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a, within_limits, wrap_angle
+from octree_store.analysis import Analysis
+from octree_store.planning import direct_joint_motion, plan
+
+__all__ = ["FIGURES", "FigureParameterError", "FigureSpec", "default_path_poses", "figure_files",
+           "isosurface", "parse_params", "render", "to_png"]
+
+DPI = 100
+GRID_3D = 48
+"""Grid nodes per axis of the 3-D views (the workspace, and the joint space)."""
+GRID_SLICE = 360
+"""Grid nodes per axis of an (x, y) section."""
+_SHADES = 12             # distinct shading levels of a surface
+_SMOOTHING = 0.7          # Gaussian sigma, in grid cells, applied to an indicator before its isosurface
+_LIGHT = np.array([0.35, -0.55, 0.75]) / np.linalg.norm([0.35, -0.55, 0.75])
+_OUTSIDE_COLOUR = (0.94, 0.94, 0.94, 1.0)   # sections: the box outside the workspace
+_BAND_COLOUR = (0.55, 0.55, 0.55, 1.0)      # sections: boundary leaves (on a surface, no region label)
+_OTHER_COLOUR = (0.82, 0.82, 0.82, 1.0)     # sections: the workspace outside the aspect shown
+WORKSPACE_COLOUR = (0.16, 0.42, 0.75, 1.0)
+ASPECT_COLOURS = ("#2a6fbf", "#e07b28", "#3a9a4a", "#b0413e")
+_COMPONENT_COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2",
+                      "#17becf", "#bcbd22", "#7f7f7f")
+_LENGTH = "length units"
+
+
+class FigureParameterError(ValueError):
+    """A figure parameter is missing, malformed or does not apply; ``param`` names it."""
+
+    def __init__(self, param: str, message: str):
+        super().__init__(f"{param}: {message}")
+        self.param = param
+
+
+# --------------------------------------------------------------------------
+# Isosurfaces.
+
+# The Kuhn triangulation of a cube: six tetrahedra around the diagonal from
+# corner 0 to corner 7.  Neighbouring cubes split their shared face the same
+# way, so the extracted surface has no cracks.
+_CUBE = np.array([[(corner >> axis) & 1 for axis in range(3)] for corner in range(8)])
+_TETRAHEDRA = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
+
+
+def isosurface(values, axes, level=0.5):
+    """Triangles of the surface ``values == level`` (marching tetrahedra).
+
+    Parameters
+    ----------
+    values : array, shape (nx, ny, nz)
+        A scalar field at the nodes of a rectilinear grid.
+    axes : sequence of 3 arrays, shapes (nx,), (ny,), (nz,)
+        Node coordinates along each axis, increasing.
+    level : float
+
+    Returns
+    -------
+    triangles : array, shape (t, 3, 3)
+        Vertices of each triangle, linearly interpolated along the grid edges.
+    """
+    field = np.asarray(values, dtype=float) - level
+    nx, ny, nz = field.shape
+    corners = np.stack([field[i:nx - 1 + i, j:ny - 1 + j, k:nz - 1 + k] for i, j, k in _CUBE], axis=-1)
+    above = corners > 0
+    # Only cubes the surface passes through are split into tetrahedra.
+    mixed = above.any(axis=-1) & ~above.all(axis=-1)
+    cube_origin = np.argwhere(mixed)
+    tet_values = corners[mixed][:, _TETRAHEDRA].reshape(-1, 4)
+    tet_nodes = (cube_origin[:, None, None, :] + _CUBE[_TETRAHEDRA][None]).reshape(-1, 4, 3)
+    tet_points = np.stack([np.asarray(axes[a], float)[tet_nodes[..., a]] for a in range(3)], axis=-1)
+    tet_above = tet_values > 0
+    n_above = tet_above.sum(axis=1)
+
+    def crossing(rows, a, b):
+        va, vb = tet_values[rows, a], tet_values[rows, b]
+        t = va / (va - vb)
+        pa, pb = tet_points[rows, a], tet_points[rows, b]
+        return pa + t[:, None] * (pb - pa)
+
+    triangles = []
+    # One vertex on its own side: one triangle across its three edges.
+    for count, lone_side in ((1, True), (3, False)):
+        rows = np.nonzero(n_above == count)[0]
+        order = np.argsort(tet_above[rows] != lone_side, axis=1, kind="stable")
+        lone = order[:, 0]
+        triangles.append(np.stack([crossing(rows, lone, order[:, m]) for m in (1, 2, 3)], axis=1))
+    # Two and two: a quadrilateral a-c, a-d, b-d, b-c, as two triangles.
+    rows = np.nonzero(n_above == 2)[0]
+    a, b, c, d = np.argsort(~tet_above[rows], axis=1, kind="stable").T
+    quad = [crossing(rows, a, c), crossing(rows, a, d), crossing(rows, b, d), crossing(rows, b, c)]
+    triangles.append(np.stack(quad[:3], axis=1))
+    triangles.append(np.stack([quad[0], quad[2], quad[3]], axis=1))
+    return np.concatenate(triangles)
+
+
+def _shade(triangles, colour, scale):
+    """Lambert shading of each triangle (two-sided), RGBA array of shape (t, 4)."""
+    edges = (triangles[:, 1:] - triangles[:, :1]) / scale
+    normal = np.cross(edges[:, 0], edges[:, 1])
+    norm = np.linalg.norm(normal, axis=1)
+    cosine = np.abs(normal @ _LIGHT) / np.where(norm > 0, norm, 1.0)
+    rgba = np.tile(to_rgba(colour), (len(triangles), 1))
+    # A few discrete shades read as well as a continuum and keep the PNG small.
+    shade = 0.35 + 0.65 * np.round(cosine * _SHADES) / _SHADES
+    rgba[:, :3] *= shade[:, None]
+    return rgba
+
+
+# --------------------------------------------------------------------------
+# Resampling.
+
+@dataclass(frozen=True)
+class _Grid:
+    """Labels at the nodes of a regular grid over part of a space.
+
+    ``axes`` are the node coordinates, ``points`` the nodes, shape
+    (n, 3) in C order of ``shape``; ``leaf`` the octree leaf of each node.
+    """
+
+    axes: tuple[np.ndarray, ...]
+    shape: tuple[int, ...]
+    points: np.ndarray
+    leaf: np.ndarray
+
+    def volume(self, labels, valid=None):
+        """Per-node label, -1 outside the tree or where ``valid`` is False; shape ``shape``."""
+        out = np.where(self.leaf >= 0, labels[np.maximum(self.leaf, 0)], -1)
+        if valid is not None:
+            out = np.where(valid, out, -1)
+        return out.reshape(self.shape)
+
+
+def _centred_axis(lower, upper, n):
+    """n cell-centre nodes over [lower, upper]: a zero layer padded outside puts the 0.5 level on the bounds."""
+    step = (upper - lower) / n
+    return lower + step * (np.arange(n) + 0.5)
+
+
+def _grid(tree, axes):
+    mesh = np.meshgrid(*axes, indexing="ij")
+    points = np.stack([m.ravel() for m in mesh], axis=1)
+    return _Grid(tuple(axes), tuple(len(a) for a in axes), points, tree.locate(points))
+
+
+def _workspace_extent(analysis):
+    """(x, y) bounds of the leaves that may hold workspace poses, with a small margin; (2,), (2,)."""
+    tree = analysis.tree
+    maybe = analysis.labels["workspace"] != 0
+    centres, half = tree.centers()[maybe], tree.half_sizes()[maybe]
+    lower, upper = (centres - half).min(axis=0)[:2], (centres + half).max(axis=0)[:2]
+    margin = 0.03 * (upper - lower)
+    return np.maximum(lower - margin, tree.lower[:2]), np.minimum(upper + margin, tree.upper[:2])
+
+
+def _workspace_grid(analysis, n_xy, phis):
+    lower, upper = _workspace_extent(analysis)
+    axes = [_centred_axis(lower[0], upper[0], n_xy), _centred_axis(lower[1], upper[1], n_xy), np.asarray(phis)]
+    grid = _grid(analysis.tree, axes)
+    # Membership is the exact leg-limit test at the node: the octree's
+    # straddling leaves only say the boundary passes through them.
+    inside = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, grid.points))
+    return grid, inside & (grid.leaf >= 0)
+
+
+def _space_grid(analysis, n=GRID_3D):
+    return _workspace_grid(analysis, n, _centred_axis(-np.pi, np.pi, n))
+
+
+def _slice_grid(analysis, phi):
+    return _workspace_grid(analysis, GRID_SLICE, [phi])
+
+
+def _solid(indicator, axes, periodic_axis=None):
+    """Isosurface of a boolean volume, smoothed, closed by a zero layer beyond every side."""
+    modes = ["nearest"] * 3
+    if periodic_axis is not None:
+        modes[periodic_axis] = "wrap"
+    smooth = ndimage.gaussian_filter(indicator.astype(float), _SMOOTHING, mode=modes)
+    padded_axes = [np.concatenate([[a[0] - (a[1] - a[0])], a, [a[-1] + (a[-1] - a[-2])]]) for a in axes]
+    return isosurface(np.pad(smooth, 1), padded_axes)
+
+
+# --------------------------------------------------------------------------
+# Drawing.
+
+def _new_figure(size):
+    return Figure(figsize=(size[0] / DPI, size[1] / DPI), dpi=DPI)
+
+
+def to_png(figure):
+    """PNG bytes of a figure, in a 256-colour palette (a third of the size, no visible loss)."""
+    canvas = FigureCanvasAgg(figure)
+    canvas.draw()
+    image = Image.fromarray(np.asarray(canvas.buffer_rgba())[:, :, :3])
+    buffer = io.BytesIO()
+    image.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
+        buffer, format="png", optimize=True)
+    return buffer.getvalue()
+
+
+def _titles(figure, name, analysis, what):
+    geometry = analysis.geometry
+    limits = (f"{geometry.rho_min.min():g} ≤ ρ ≤ {geometry.rho_max.max():g}"
+              if np.ptp(geometry.rho_min) == 0 and np.ptp(geometry.rho_max) == 0
+              else f"ρ_min {geometry.rho_min.tolist()}, ρ_max {geometry.rho_max.tolist()}")
+    base = ", ".join(f"A{i + 1}({x:g}, {y:g})" for i, (x, y) in enumerate(geometry.base.tolist()))
+    figure.suptitle(f"{name}: {what}", fontsize=13, fontweight="bold")
+    figure.text(0.5, 0.925, f"3-RPR, base {base}, {limits}; octree depth {analysis.depth}",
+                ha="center", fontsize=8.5, color="0.3")
+
+
+def _axes_3d(figure, position, extent, title):
+    ax = figure.add_subplot(*position, projection="3d", computed_zorder=False)
+    ax.set_xlim(*extent[0])
+    ax.set_ylim(*extent[1])
+    ax.set_zlim(*extent[2])
+    ax.set_box_aspect((1, 1, 0.85))
+    ax.view_init(elev=24, azim=-58)
+    ax.set_title(title, fontsize=10)
+    return ax
+
+
+def _workspace_axes_3d(figure, position, grid, title, small=False):
+    return _pose_axes_3d(figure, position, [(a[0], a[-1]) for a in grid.axes[:2]], title, small)
+
+
+def _pose_axes_3d(figure, position, xy_extent, title, small=False):
+    """3-D axes over (x, y, φ), φ ticks in fractions of π."""
+    ax = _axes_3d(figure, position, [*xy_extent, (-np.pi, np.pi)], title)
+    unit = "" if small else f" ({_LENGTH})"
+    ax.set_xlabel(f"x{unit}", fontsize=8, labelpad=-4 if small else 4)
+    ax.set_ylabel(f"y{unit}", fontsize=8, labelpad=-4 if small else 4)
+    ax.set_zlabel("φ (rad)", fontsize=8, labelpad=-4 if small else 4)
+    ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
+    ax.tick_params(labelsize=7)
+    return ax
+
+
+def _joint_axes_3d(figure, position, geometry, title):
+    """3-D axes over the joint space (ρ1, ρ2, ρ3) within the limits."""
+    ax = _axes_3d(figure, position, [(geometry.rho_min[i], geometry.rho_max[i]) for i in range(3)], title)
+    for i, label in enumerate("xyz"):
+        getattr(ax, f"set_{label}label")(f"ρ{i + 1} ({_LENGTH})", fontsize=8)
+    ax.tick_params(labelsize=7)
+    return ax
+
+
+def _draw_solids(ax, solids, extent_scale, alpha=1.0):
+    """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them."""
+    solids = [(t, c) for t, c in solids if len(t)]
+    if not solids:
+        return
+    triangles = np.concatenate([t for t, _ in solids])
+    colours = np.concatenate([_shade(t, c, extent_scale) for t, c in solids])
+    colours[:, 3] = alpha
+    ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolors="none", linewidths=0,
+                                           antialiased=False))
+
+
+def _scale(grid):
+    return np.array([a[-1] - a[0] for a in grid.axes])
+
+
+def _legend(target, handles, **kwargs):
+    target.legend(handles=handles, fontsize=8, framealpha=0.9, **kwargs)
+
+
+def _section_legend(figure, handles):
+    """A legend below a section, where it hides none of it."""
+    columns = 2 if max(len(h.get_label()) for h in handles) <= 60 else 1
+    rows = math.ceil(len(handles) / columns)
+    figure.legend(handles=handles, fontsize=8, loc="lower center", ncols=columns, framealpha=0.9)
+    figure.subplots_adjust(bottom=0.1 + 0.03 * rows, top=0.86)
+
+
+def _swatch(colour, label):
+    return Patch(facecolor=colour, edgecolor="0.3", linewidth=0.5, label=label)
+
+
+def _section_axes(figure, position, phi, title):
+    ax = figure.add_subplot(*position)
+    ax.set_xlabel(f"x ({_LENGTH})")
+    ax.set_ylabel(f"y ({_LENGTH})")
+    ax.set_aspect("equal")
+    ax.set_title(f"{title}, section at φ = {phi:.3f} rad", fontsize=10)
+    return ax
+
+
+def _draw_section(ax, grid, colours, image_labels, analysis):
+    """An (x, y) label image: ``colours[k]`` for label k, the outside colour for -1."""
+    table = np.vstack([np.array([to_rgba(c) for c in colours]).reshape(-1, 4), [_OUTSIDE_COLOUR]])
+    x, y = grid.axes[0], grid.axes[1]
+    image_labels = np.asarray(image_labels).reshape(len(x), len(y))
+    rgba = table[np.where(image_labels >= 0, image_labels, len(table) - 1)]
+    dx, dy = x[1] - x[0], y[1] - y[0]
+    ax.imshow(np.transpose(rgba, (1, 0, 2)), origin="lower", interpolation="nearest",
+              extent=(x[0] - dx / 2, x[-1] + dx / 2, y[0] - dy / 2, y[-1] + dy / 2))
+    base = analysis.geometry.base
+    ax.plot(base[:, 0], base[:, 1], "k^", markersize=6)
+    for i, (bx, by) in enumerate(base):
+        ax.annotate(f"A{i + 1}", (bx, by), textcoords="offset points", xytext=(5, 4), fontsize=8)
+
+
+def _section_labels(grid, inside, labels):
+    """Per-node image label for a section: the label where >= 0, else -2 (band) if in the workspace."""
+    values = grid.volume(labels, inside)
+    return np.where(values >= 0, values, np.where(inside.reshape(grid.shape), -2, -1))
+
+
+def _band_table(colours, n_labels):
+    """Colour table indexed by label, with label -2 (boundary band) at the end-1 slot."""
+    return list(colours[:n_labels]) + [_BAND_COLOUR]
+
+
+def _with_band(values, n_labels):
+    return np.where(values == -2, n_labels, values)
+
+
+def _cycle(colours, n):
+    return [to_rgba(colours[i % len(colours)]) for i in range(n)]
+
+
+# --------------------------------------------------------------------------
+# The figures.  Each takes the analysis, the manipulator's display name and
+# its validated parameters, and returns a matplotlib Figure.
+
+def _workspace(analysis, name, *, phi=None):
+    figure = _new_figure(FIGURES["workspace"].size)
+    summary = analysis.summary.get("workspace", {})
+    what = (f"workspace (volume {summary.get('volume', float('nan')):.4g}, "
+            f"{'dextrous: every orientation' if summary.get('dextrous') else 'not dextrous'})")
+    _titles(figure, name, analysis, what)
+    if phi is None:
+        grid, inside = _space_grid(analysis)
+        ax = _workspace_axes_3d(figure, (1, 1, 1), grid, "the workspace solid, cut open at φ = ±π")
+        _draw_solids(ax, [(_solid(inside.reshape(grid.shape), grid.axes, 2), WORKSPACE_COLOUR)], _scale(grid))
+        _legend(ax, [_swatch(WORKSPACE_COLOUR, "workspace (all leg lengths within limits)")], loc="upper left")
+        return figure
+    grid, inside = _slice_grid(analysis, phi)
+    ax = _section_axes(figure, (1, 1, 1), phi, "workspace")
+    _draw_section(ax, grid, [WORKSPACE_COLOUR], np.where(inside, 0, -1).reshape(grid.shape), analysis)
+    share = inside.mean()
+    _section_legend(figure, [_swatch(WORKSPACE_COLOUR, f"workspace ({share:.1%} of the frame)"),
+                             _swatch(_OUTSIDE_COLOUR, "outside")])
+    return figure
+
+
+def _singular_surface(analysis, name, *, phi=None):
+    figure = _new_figure(FIGURES["singular-surface"].size)
+    _titles(figure, name, analysis, "the singular surface det A = 0 (leg lines concurrent)")
+    geometry = analysis.geometry
+    if phi is None:
+        grid, inside = _space_grid(analysis)
+        ax = _workspace_axes_3d(figure, (1, 1, 1), grid, "singular surface inside the workspace")
+        det = normalized_det_a(geometry, grid.points).reshape(grid.shape)
+        surface = isosurface(det, grid.axes, 0.0)
+        # Keep the part of the surface inside the workspace (triangle centroids).
+        centroids = surface.mean(axis=1)
+        keep = within_limits(geometry, inverse_kinematics(geometry, centroids))
+        workspace = _solid(inside.reshape(grid.shape), grid.axes, 2)
+        _draw_solids(ax, [(surface[keep], "#c0392b")], _scale(grid))
+        _draw_solids(ax, [(workspace, (0.6, 0.6, 0.6))], _scale(grid), alpha=0.07)
+        _legend(ax, [_swatch("#c0392b", "det A = 0 in the workspace"),
+                     _swatch((0.6, 0.6, 0.6, 0.3), "workspace (translucent)")], loc="upper left")
+        return figure
+    grid, inside = _slice_grid(analysis, phi)
+    ax = _section_axes(figure, (1, 1, 1), phi, "singular curve over the aspects")
+    n_aspects = len(analysis.aspect_signs)
+    colours = [_lighten(c, 0.55) for c in _cycle(ASPECT_COLOURS, n_aspects)]
+    values = _section_labels(grid, inside, analysis.labels["aspect"])
+    _draw_section(ax, grid, _band_table(colours, n_aspects), _with_band(values, n_aspects), analysis)
+    det = normalized_det_a(geometry, grid.points).reshape(grid.shape)[:, :, 0]
+    det = np.ma.masked_where(~inside.reshape(grid.shape)[:, :, 0], det)
+    ax.contour(grid.axes[0], grid.axes[1], det.T, levels=[0.0], colors="k", linewidths=1.4)
+    handles = [Line2D([], [], color="k", linewidth=1.4, label="det A = 0 (computed from the kinematics)")]
+    handles += [_swatch(colours[a], f"aspect {a} (det A {'+' if s > 0 else '−'}), from the octree")
+                for a, s in enumerate(analysis.aspect_signs.tolist())]
+    handles.append(_swatch(_BAND_COLOUR, "boundary leaves"))
+    _section_legend(figure, handles)
+    return figure
+
+
+def _lighten(colour, amount):
+    rgba = np.array(to_rgba(colour))
+    rgba[:3] = rgba[:3] + (1 - rgba[:3]) * amount
+    return tuple(rgba)
+
+
+def _aspects(analysis, name, *, phi=None):
+    figure = _new_figure(FIGURES["aspects"].size)
+    signs = analysis.aspect_signs.tolist()
+    aspect_info = analysis.summary.get("aspects", [])
+    _titles(figure, name, analysis, f"{len(signs)} aspects (singularity-free regions)")
+    colours = _cycle(ASPECT_COLOURS, len(signs))
+
+    def label(a):
+        volume = aspect_info[a]["volume"] if a < len(aspect_info) else float("nan")
+        return f"aspect {a}: det A {'> 0' if signs[a] > 0 else '< 0'}, volume {volume:.4g}"
+
+    if phi is None:
+        grid, inside = _space_grid(analysis)
+        aspect = grid.volume(analysis.labels["aspect"], inside)
+        for a in range(len(signs)):
+            ax = _workspace_axes_3d(figure, (1, len(signs), a + 1), grid, label(a))
+            _draw_solids(ax, [(_solid(aspect == a, grid.axes, 2), colours[a])], _scale(grid))
+        return figure
+    grid, inside = _slice_grid(analysis, phi)
+    ax = _section_axes(figure, (1, 1, 1), phi, "aspects")
+    values = _section_labels(grid, inside, analysis.labels["aspect"])
+    _draw_section(ax, grid, _band_table(colours, len(signs)), _with_band(values, len(signs)), analysis)
+    _section_legend(figure, [_swatch(colours[a], label(a)) for a in range(len(signs))]
+                    + [_swatch(_BAND_COLOUR, "boundary leaves (on a surface: no region label)")])
+    return figure
+
+
+def _component_label(analysis, component, aspect):
+    n = int(analysis.aspect_counts[component, aspect])
+    total = int(analysis.joint_space.solutions[component])
+    return f"component {component}: {total} FK solutions, {n} in this aspect"
+
+
+def _region_solids(analysis, grid, inside, regions):
+    """(triangles, colour) of each basic region, coloured by its basic component."""
+    region = grid.volume(analysis.labels["basic_region"], inside)
+    component = analysis.regions["basic_component"]
+    colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)
+    return [(_solid(region == r, grid.axes, 2), colours[component[r]]) for r in regions]
+
+
+def _basic_regions(analysis, name, *, aspect=0, phi=None):
+    figure = _new_figure(FIGURES["basic-regions"].size)
+    mine = np.nonzero(analysis.regions["aspect"] == aspect)[0]
+    components = np.unique(analysis.regions["basic_component"][mine])
+    _titles(figure, name, analysis, f"the {len(mine)} basic regions of aspect {aspect}, coloured by association")
+    colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)
+    region_component = analysis.regions["basic_component"]
+    handles = [_swatch(colours[c], f"{_component_label(analysis, c, aspect)}: "
+                                   f"{int((region_component[mine] == c).sum())} region(s)")
+               for c in components]
+    if phi is None:
+        grid, inside = _space_grid(analysis)
+        ax = _workspace_axes_3d(figure, (1, 1, 1), grid,
+                                "regions over one basic component share a colour")
+        _draw_solids(ax, _region_solids(analysis, grid, inside, mine), _scale(grid))
+        _legend(figure, handles, loc="lower center", ncols=1)
+        return figure
+    grid, inside = _slice_grid(analysis, phi)
+    ax = _section_axes(figure, (1, 1, 1), phi, f"basic regions of aspect {aspect}")
+    _draw_section(ax, grid, *_region_section(analysis, grid, inside, aspect, mine), analysis)
+    handles += [_swatch(_OTHER_COLOUR, "other aspects"), _swatch(_BAND_COLOUR, "boundary leaves")]
+    _section_legend(figure, handles)
+    return figure
+
+
+def _region_section(analysis, grid, inside, aspect, regions):
+    """Colour table and image labels of an aspect's regions in a section (others grey)."""
+    colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)
+    component = analysis.regions["basic_component"]
+    n_regions = len(analysis.regions["volume"])
+    region_colour = [_OTHER_COLOUR] * n_regions
+    for r in regions:
+        region_colour[r] = colours[component[r]]
+    values = _section_labels(grid, inside, analysis.labels["basic_region"])
+    other_aspect = grid.volume(analysis.labels["aspect"], inside)
+    # Boundary leaves of other aspects read as "other aspect", not as a band of this one.
+    values = np.where((values == -2) & (other_aspect >= 0) & (other_aspect != aspect), n_regions + 1, values)
+    table = region_colour + [_BAND_COLOUR, _OTHER_COLOUR]
+    return table, _with_band(values, n_regions)
+
+
+def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
+    figure = _new_figure(FIGURES["uniqueness-domains"].size)
+    domains = [d for d in range(len(analysis.membership))
+               if analysis.summary["uniqueness_domains"][d]["aspect"] == aspect]
+    verification = [analysis.summary["uniqueness_domains"][d].get("verification", {}).get("passed")
+                    for d in domains]
+    _titles(figure, name, analysis, f"the {len(domains)} uniqueness domains of aspect {aspect} "
+                                    f"({sum(v is True for v in verification)} pass their verification)")
+    mine = np.nonzero(analysis.regions["aspect"] == aspect)[0]
+    panels = [(f"domain {d}{'' if passed else ' (fails verification)'}\n"
+               f"regions {', '.join(map(str, np.nonzero(analysis.membership[d])[0].tolist()))}",
+               np.nonzero(analysis.membership[d])[0]) for d, passed in zip(domains, verification)]
+    if not panels:
+        # Still a picture of the aspect: what it holds instead of a domain.
+        panels = [(f"aspect {aspect} holds no uniqueness domain: its {len(mine)} basic region(s)", mine)]
+    columns = max(1, math.ceil(math.sqrt(len(panels) * 1.6)))
+    rows = max(1, math.ceil(len(panels) / columns))
+    small = len(panels) > 4
+    if phi is None:
+        # Many small panels: a coarser grid keeps the rendering time down.
+        grid, inside = _space_grid(analysis, GRID_3D if not small else 28)
+        solids = dict(zip(mine.tolist(), _region_solids(analysis, grid, inside, mine)))
+        if any(len(members) == 0 for _, members in panels):
+            aspect_solid = (_solid(grid.volume(analysis.labels["aspect"], inside) == aspect, grid.axes, 2),
+                            _BAND_COLOUR)
+    else:
+        grid, inside = _slice_grid(analysis, phi)
+    for k, (title, members) in enumerate(panels):
+        if phi is None:
+            ax = _workspace_axes_3d(figure, (rows, columns, k + 1), grid, title, small)
+            if small:
+                ax.tick_params(labelsize=5, pad=-2)
+            # An aspect without labelled regions is drawn whole, in grey.
+            _draw_solids(ax, [solids[r] for r in members.tolist()] or [aspect_solid], _scale(grid))
+        else:
+            ax = _section_axes(figure, (rows, columns, k + 1), phi, title)
+            ax.set_title(title)
+            if small:
+                ax.set_xlabel("")
+                ax.set_ylabel("")
+                ax.tick_params(labelsize=6)
+            _draw_section(ax, grid, *_region_section(analysis, grid, inside, aspect, members), analysis)
+        ax.title.set_fontsize(8)
+    colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)
+    components = np.unique(analysis.regions["basic_component"][analysis.regions["aspect"] == aspect])
+    handles = [_swatch(colours[c], _component_label(analysis, c, aspect)) for c in components]
+    if phi is not None:
+        handles.append(_swatch(_OTHER_COLOUR, f"not in the domain (section at φ = {phi:.3f} rad)"))
+    if handles:
+        _legend(figure, handles, loc="lower center", ncols=min(3, len(handles)))
+    figure.subplots_adjust(left=0.02, right=0.98, bottom=0.1, top=0.88, wspace=0.08, hspace=0.25)
+    return figure
+
+
+def _joint_space(analysis, name):
+    figure = _new_figure(FIGURES["joint-space"].size)
+    js = analysis.joint_space
+    counts = sorted(set(js.solutions.tolist()), reverse=True)
+    _titles(figure, name, analysis, "the joint space by number of FK solutions (basic components)")
+    geometry = analysis.geometry
+    axes = [_centred_axis(geometry.rho_min[i], geometry.rho_max[i], GRID_3D) for i in range(3)]
+    grid = _grid(js.tree, axes)
+    component = grid.volume(js.component)
+    colours = _cycle(_COMPONENT_COLOURS, js.n_components)
+    for k, count in enumerate(counts):
+        members = np.nonzero(js.solutions == count)[0]
+        ax = _joint_axes_3d(figure, (1, len(counts), k + 1), geometry,
+                            f"{count} solutions: {len(members)} region(s)")
+        _draw_solids(ax, [(_solid(component == c, axes), colours[c]) for c in members], _scale(grid))
+        _legend(ax, [_swatch(colours[c], f"component {c}") for c in members], loc="upper left")
+    return figure
+
+
+def _path(analysis, name, *, start=None, goal=None):
+    figure = _new_figure(FIGURES["path"].size)
+    if start is None:
+        start, goal = default_path_poses(analysis)
+    planned = plan(analysis, start, goal)
+    direct = direct_joint_motion(analysis, start, goal)
+    verdict = "verified by FK continuation" if planned["verified"] else "NOT verified"
+    _titles(figure, name, analysis, f"planned path (case {planned['case']}, {verdict}) "
+                                    "and the direct joint motion")
+    start, goal = np.array(planned["start"]["pose"]), np.array(planned["goal"]["pose"])
+    path = np.array(planned["workspace_path"]).reshape(-1, 3)
+    joints = np.array(planned["joint_path"]).reshape(-1, 3)
+    tracked = np.array(direct["tracked_path"]).reshape(-1, 3)
+    straight = np.array(direct["joint_path"]).reshape(-1, 3)
+    final = np.array(direct["final_pose"])
+    lower, upper = _workspace_extent(analysis)
+    ws = _pose_axes_3d(figure, (1, 2, 1), [(lower[0], upper[0]), (lower[1], upper[1])], "workspace (x, y, φ)")
+    geometry = analysis.geometry
+    js = _joint_axes_3d(figure, (1, 2, 2), geometry, "joint space (ρ1, ρ2, ρ3)")
+    ws.plot(*_seam_broken(path).T, color="#1f77b4", linewidth=2.0, label="planned path (solid)")
+    ws.plot(*_seam_broken(tracked).T, color="#d62728", linewidth=1.6, linestyle=":",
+            label="direct joint motion (dotted)")
+    js.plot(*joints.T, color="#1f77b4", linewidth=2.0)
+    js.plot(*straight.T, color="#d62728", linewidth=1.6, linestyle=":")
+    start_j, goal_j = inverse_kinematics(geometry, np.stack([start, goal]))
+    final_j = inverse_kinematics(geometry, final[None])[0]
+    for point, joint, marker, colour, label in (
+            (start, start_j, "o", "#2ca02c", "start"), (goal, goal_j, "*", "k", "goal"),
+            (final, final_j, "X", "#d62728", "where the direct motion ends")):
+        ws.scatter(*point, marker=marker, s=90, color=colour, depthshade=False, label=label, zorder=5)
+        js.scatter(*joint, marker=marker, s=90, color=colour, depthshade=False, zorder=5)
+    for kind, marker, colour, label in (("characteristic_surface", "D", "#ff7f0e", "characteristic surface crossed"),
+                                        ("singularity", "P", "#9467bd", "singular surface crossed")):
+        index = [e["index"] for e in planned["events"] if e["kind"] == kind]
+        if index:
+            ws.scatter(*path[index].T, marker=marker, s=40, color=colour, depthshade=False, label=label, zorder=6)
+            js.scatter(*joints[index].T, marker=marker, s=40, color=colour, depthshade=False, zorder=6)
+    ws.legend(fontsize=8, loc="upper left")
+    outcome = ("reaches the goal" if direct["reached_goal"]
+               else f"ends {direct['distance_to_goal']:.3g} from the goal")
+    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()} (aspect {planned['start']['aspect']}, domains "
+                f"{planned['start']['uniqueness_domains']}) → goal {np.round(goal, 3).tolist()} (aspect "
+                f"{planned['goal']['aspect']}, domains {planned['goal']['uniqueness_domains']}); "
+                f"the direct joint motion {outcome}.", ha="center", fontsize=8.5, wrap=True)
+    return figure
+
+
+def _seam_broken(poses):
+    """Poses with a NaN row wherever φ wraps, so a line is not drawn across the seam; shape (k, 3)."""
+    if len(poses) < 2:
+        return poses
+    jump = np.abs(np.diff(poses[:, 2])) > np.pi
+    out = np.insert(poses, np.nonzero(jump)[0] + 1, np.nan, axis=0)
+    return out
+
+
+def default_path_poses(analysis: Analysis):
+    """A deterministic default start and goal for the path figure.
+
+    A pose deep inside the largest basic region whose component has several
+    FK solutions in its aspect, and its nearest same-aspect FK sibling in
+    another uniqueness domain (a case-2 pair).  Failing that, a sibling in
+    another aspect (case 1).
+
+    Returns
+    -------
+    start, goal : array, shape (3,)
+
+    Raises
+    ------
+    FigureParameterError
+        When no such pair exists: start and goal must then be given.
+    """
+    geometry = analysis.geometry
+    regions = analysis.regions
+    counts = analysis.aspect_counts[regions["basic_component"], regions["aspect"]]
+    by_volume = np.argsort(-regions["volume"], kind="stable")
+    region_label = analysis.labels["basic_region"]
+    levels = analysis.tree.levels
+    for same_aspect in (True, False):
+        # A same-aspect sibling needs a component with several solutions in the aspect.
+        candidates = [r for r in by_volume if counts[r] >= 2] if same_aspect else list(by_volume)
+        for r in candidates[:4]:
+            # The coarsest leaves of the region lie farthest from its surfaces.
+            leaves = np.nonzero(region_label == r)[0]
+            leaves = leaves[np.argsort(levels[leaves], kind="stable")[:8]]
+            for pose in analysis.tree.centers()[leaves]:
+                pair = _sibling(analysis, geometry, pose, same_aspect)
+                if pair is not None:
+                    return pose, pair
+    raise FigureParameterError("start", "this manipulator has no pose with a labelled FK sibling: "
+                                        "give start and goal")
+
+
+def _sibling(analysis, geometry, pose, same_aspect):
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, pose[None]))
+    solutions = fk.poses[0, :fk.count[0]]
+    info = analysis.classify_arrays(np.vstack([pose[None], solutions]))
+    me = 0
+    if info["basic_region"][me] < 0 or info["on_boundary"][me]:
+        return None
+    offset = solutions - pose
+    offset[:, 2] = wrap_angle(offset[:, 2])
+    distance = np.linalg.norm(offset * [1.0, 1.0, geometry.characteristic_length], axis=1)
+    same = info["aspect"][1:] == info["aspect"][me]
+    shared = (info["domains"][1:] & info["domains"][me]).any(axis=1)
+    ok = ((distance > 1e-6 * geometry.characteristic_length) & (info["basic_region"][1:] >= 0)
+          & ~info["on_boundary"][1:] & (same == same_aspect) & ~shared)
+    if not ok.any():
+        return None
+    return solutions[np.argmin(np.where(ok, distance, np.inf))]
+
+
+# --------------------------------------------------------------------------
+# The registry of figures and their parameters.
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One figure: its name, what it shows, its parameters, its size and its drawing function."""
+
+    name: str
+    description: str
+    parameters: Mapping[str, str]
+    size: tuple[int, int]
+    draw: Callable[..., Figure]
+
+
+_PHI = "Orientation (rad) of an (x, y) section; omitted: the 3-D view."
+_ASPECT = "Aspect id (default 0)."
+_POSE = "Pose 'x,y,phi'; start and goal go together (default: a pose and its same-aspect FK sibling)."
+
+FIGURES: dict[str, FigureSpec] = {spec.name: spec for spec in (
+    FigureSpec("workspace", "The workspace (x, y, φ): every pose with all leg lengths within limits.",
+               {"phi": _PHI}, (800, 700), _workspace),
+    FigureSpec("singular-surface", "The singular surface det A = 0 inside the workspace.",
+               {"phi": _PHI}, (800, 700), _singular_surface),
+    FigureSpec("aspects", "Each aspect: the singularity-free connected regions of the workspace.",
+               {"phi": _PHI}, (1200, 620), _aspects),
+    FigureSpec("basic-regions", "The basic regions of one aspect, coloured by association (basic component).",
+               {"aspect": _ASPECT, "phi": _PHI}, (900, 820), _basic_regions),
+    FigureSpec("uniqueness-domains", "The uniqueness domains of one aspect, one panel each, regions coloured "
+               "by basic component.", {"aspect": _ASPECT, "phi": _PHI}, (1400, 1000), _uniqueness_domains),
+    FigureSpec("joint-space", "The joint space (ρ1, ρ2, ρ3): its basic components, by number of FK solutions.",
+               {}, (1400, 520), _joint_space),
+    FigureSpec("path", "A planned path (solid) beside the direct joint motion (dotted), with the surfaces "
+               "it crosses.", {"start": _POSE, "goal": _POSE}, (1300, 640), _path),
+)}
+"""Every figure, by name.  One more figure is one more ``FigureSpec`` here."""
+
+
+def _number(param, value):
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise FigureParameterError(param, "must be a number") from None
+    if not math.isfinite(number):
+        raise FigureParameterError(param, "must be finite")
+    return number
+
+
+def _pose_value(param, value):
+    parts = value.split(",") if isinstance(value, str) else value
+    try:
+        parts = list(parts)
+    except TypeError:
+        raise FigureParameterError(param, "must be a pose x,y,phi") from None
+    if len(parts) != 3:
+        raise FigureParameterError(param, "must be a pose x,y,phi (three numbers)")
+    pose = np.array([_number(param, v) for v in parts])
+    if np.abs(pose).max() > 1e6:
+        raise FigureParameterError(param, "coordinates must be at most 1e6 in magnitude")
+    pose[2] = wrap_angle(pose[2])
+    return tuple(pose.tolist())
+
+
+def parse_params(name: str, analysis: Analysis, params: Mapping[str, object]) -> dict:
+    """Validate the parameters of a figure; the canonical values, by name.
+
+    Raises
+    ------
+    KeyError
+        Unknown figure name.
+    FigureParameterError
+        A parameter the figure does not take, or a bad value.
+    """
+    spec = FIGURES[name]
+    given = {k: v for k, v in params.items() if v is not None}
+    for param in given:
+        if param not in spec.parameters:
+            raise FigureParameterError(param, f"figure {name} takes no {param} "
+                                              f"(it takes: {', '.join(spec.parameters) or 'nothing'})")
+    out = {}
+    if "phi" in given:
+        # Rounded, so that phi and phi + 2 pi name the same (cached) figure.
+        out["phi"] = round(float(wrap_angle(_number("phi", given["phi"]))), 12)
+    if "aspect" in spec.parameters:
+        value = given.get("aspect", 0)
+        if isinstance(value, bool) or not float(_number("aspect", value)).is_integer():
+            raise FigureParameterError("aspect", "must be an integer")
+        aspect = int(float(value))
+        n_aspects = len(analysis.aspect_signs)
+        if not 0 <= aspect < n_aspects:
+            raise FigureParameterError("aspect", f"no aspect {aspect} (this analysis has {n_aspects})")
+        out["aspect"] = aspect
+    for param in ("start", "goal"):
+        if param in given:
+            out[param] = _pose_value(param, given[param])
+    if ("start" in given) != ("goal" in given):
+        missing = "goal" if "start" in given else "start"
+        raise FigureParameterError(missing, "start and goal go together")
+    return out
+
+
+def render(analysis: Analysis, name: str, title: str, **params) -> bytes:
+    """The PNG of one figure.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    name : str
+        A key of :data:`FIGURES`.
+    title : str
+        The manipulator's name, shown in the title.
+    **params
+        The figure's parameters (see :data:`FIGURES`), validated here.
+
+    Returns
+    -------
+    bytes
+        A PNG image of the spec's size.
+    """
+    canonical = parse_params(name, analysis, params)
+    if "start" in canonical:
+        canonical["start"] = np.array(canonical["start"])
+        canonical["goal"] = np.array(canonical["goal"])
+    return to_png(FIGURES[name].draw(analysis, title, **canonical))
+
+
+def figure_files(analysis: Analysis, phi: float = 0.0) -> list[tuple[str, str, dict]]:
+    """Every figure of an analysis as ``(file name, figure name, parameters)``.
+
+    One file per aspect for the figures that take ``aspect``, and beside
+    each space figure its (x, y) section at ``phi``.
+    """
+    files = []
+    suffix = f"-phi{phi:+.2f}".replace(".", "_")
+    for name, spec in FIGURES.items():
+        variants = [("", {})]
+        if "aspect" in spec.parameters:
+            variants = [(f"-aspect{a}", {"aspect": a}) for a in range(len(analysis.aspect_signs))]
+        for label, params in variants:
+            files.append((f"{name}{label}.png", name, params))
+            if "phi" in spec.parameters:
+                files.append((f"{name}{label}{suffix}.png", name, {**params, "phi": phi}))
+    return files
