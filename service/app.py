@@ -19,7 +19,7 @@ from octree_store.analysis import ALGORITHM_VERSION
 from .errors import ServiceError, validation_errors
 from .jobs import EmbeddedWorker
 from .registry import Registry
-from .routes import health, kinematics, manipulators
+from .routes import figures, health, kinematics, manipulators
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -34,6 +34,8 @@ _TAGS = [
     {"name": "kinematics", "description": "Stateless inverse and forward kinematics of any geometry."},
     {"name": "manipulators", "description": "Analyses (workspace, aspects, uniqueness domains), built "
                                             "by workers and cached by content hash, and queries on them."},
+    {"name": "figures", "description": "PNG figures of an analysis: workspace, singular surface, aspects, "
+                                       "basic regions, uniqueness domains, joint space, paths."},
     {"name": "health", "description": "Probes for orchestrators."},
 ]
 
@@ -96,6 +98,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(kinematics.router)
     app.include_router(manipulators.router)
+    app.include_router(figures.router)
     app.include_router(health.router)
     _add_docs(app)
     return app

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["InvalidRequest", "ManipulatorNotReady", "RequestTooLarge", "ServiceError",
+__all__ = ["InvalidRequest", "ManipulatorNotReady", "RequestTooLarge", "ServiceError", "UnknownFigure",
            "UnknownManipulator", "validation_errors"]
 
 
@@ -70,6 +70,15 @@ class UnknownManipulator(ServiceError):
 
     def __init__(self, ref: str):
         super().__init__(f"no manipulator with id or name {ref!r}")
+
+
+class UnknownFigure(ServiceError):
+    """404: no figure has this name."""
+
+    status_code = 404
+
+    def __init__(self, name: str, known):
+        super().__init__(f"no figure named {name!r} (figures: {', '.join(known)})")
 
 
 class ManipulatorNotReady(ServiceError):

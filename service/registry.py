@@ -7,7 +7,8 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Hashable, Mapping
+from typing import Any
 
 import numpy as np
 
@@ -16,14 +17,45 @@ from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
-from .errors import InvalidRequest, ManipulatorNotReady, UnknownManipulator
+from . import figures
+from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator
 from .jobs import Builder, Job, JobQueue, NameTaken
 from .operations import check_count
-from .schemas import (ClassifyRequest, ClassifyResponse, Geometry, Manipulator, ManipulatorCreate,
+from .schemas import (ClassifyRequest, ClassifyResponse, FigureList, Geometry, Manipulator, ManipulatorCreate,
                       PlanRequest, PlanResponse)
 from .settings import Settings
 
-__all__ = ["AnalysisCache", "Registry"]
+__all__ = ["AnalysisCache", "LRU", "Registry"]
+
+
+class LRU:
+    """A small thread-safe least-recently-used map of at most ``size`` items."""
+
+    def __init__(self, size: int):
+        self._size = size
+        self._items: OrderedDict[Hashable, Any] = OrderedDict()
+        self._lock = threading.Lock()
+
+    def get(self, key: Hashable) -> Any | None:
+        with self._lock:
+            if key in self._items:
+                self._items.move_to_end(key)
+                return self._items[key]
+        return None
+
+    def put(self, key: Hashable, value: Any) -> None:
+        with self._lock:
+            self._items[key] = value
+            self._items.move_to_end(key)
+            while len(self._items) > self._size:
+                self._items.popitem(last=False)
+
+    def discard(self, key: Hashable) -> None:
+        with self._lock:
+            self._items.pop(key, None)
+
+    def __len__(self) -> int:
+        return len(self._items)
 
 
 class AnalysisCache:
@@ -35,28 +67,20 @@ class AnalysisCache:
 
     def __init__(self, load: Callable[[str], Analysis | None], size: int):
         self._load = load
-        self._size = size
-        self._items: OrderedDict[str, Analysis] = OrderedDict()
-        self._lock = threading.Lock()
+        self._items = LRU(size)
 
     def get(self, key: str) -> Analysis | None:
-        with self._lock:
-            if key in self._items:
-                self._items.move_to_end(key)
-                return self._items[key]
+        analysis = self._items.get(key)
+        if analysis is not None:
+            return analysis
         # Load outside the lock: a slow load must not stall other keys.
         analysis = self._load(key)
         if analysis is not None:
-            with self._lock:
-                self._items[key] = analysis
-                self._items.move_to_end(key)
-                while len(self._items) > self._size:
-                    self._items.popitem(last=False)
+            self._items.put(key, analysis)
         return analysis
 
     def discard(self, key: str) -> None:
-        with self._lock:
-            self._items.pop(key, None)
+        self._items.discard(key)
 
 
 class Registry:
@@ -76,6 +100,7 @@ class Registry:
         self.queue = JobQueue(self.engine, lease_seconds=settings.lease_seconds,
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
+        self.figures = LRU(settings.figure_cache_size)
         self.builder = builder
 
     def close(self) -> None:
@@ -221,3 +246,35 @@ class Registry:
         return ClassifyResponse.model_validate(
             {"results": analysis.classify(np.asarray(request.poses, dtype=float))})
 
+
+    def figure_list(self, ref: str) -> FigureList:
+        """``GET /v1/manipulators/{ref}/figures``: the figures and their parameters."""
+        job = self._find(ref)
+        return FigureList.model_validate({"figures": [
+            {"name": spec.name, "description": spec.description, "width": spec.size[0], "height": spec.size[1],
+             "path": f"/v1/manipulators/{job.id}/figures/{spec.name}.png",
+             "parameters": [{"name": k, "description": v} for k, v in spec.parameters.items()]}
+            for spec in figures.FIGURES.values()]})
+
+    def figure(self, ref: str, name: str, params: Mapping[str, Any]) -> bytes:
+        """``GET /v1/manipulators/{ref}/figures/{name}.png``: PNG bytes, cached per analysis and parameters.
+
+        Raises
+        ------
+        UnknownManipulator, UnknownFigure, ManipulatorNotReady, InvalidRequest
+        """
+        job = self._find(ref)
+        if name not in figures.FIGURES:
+            raise UnknownFigure(name, figures.FIGURES)
+        analysis = self.ready_analysis(job.id)
+        title = job.name or job.id[:12]
+        try:
+            canonical = figures.parse_params(name, analysis, params)
+            key = (analysis.key, title, name, tuple(sorted(canonical.items())))
+            png = self.figures.get(key)
+            if png is None:
+                png = figures.render(analysis, name, title, **canonical)
+                self.figures.put(key, png)
+        except figures.FigureParameterError as error:
+            raise InvalidRequest(("query", error.param), str(error)) from None
+        return png

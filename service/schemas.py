@@ -28,7 +28,7 @@ import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
 
 __all__ = [
-    "ClassifyRequest", "ClassifyResponse", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
+    "ClassifyRequest", "ClassifyResponse", "FigureInfo", "FigureList", "FigureParameter", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
     "Solution", "Status",
@@ -245,6 +245,24 @@ class PlanResponse(BaseModel):
     max_step: float
     singularity: dict[str, Any] | None = Field(
         default=None, description="Case 1: where det A changes sign, and the condition for crossing it.")
+
+
+class FigureParameter(BaseModel):
+    name: str
+    description: str
+
+
+class FigureInfo(BaseModel):
+    name: str
+    description: str
+    path: str = Field(description="Where to GET the PNG (query parameters optional).")
+    width: int = Field(description="Width of the PNG, in pixels.")
+    height: int = Field(description="Height of the PNG, in pixels.")
+    parameters: list[FigureParameter] = Field(description="Query parameters the figure takes.")
+
+
+class FigureList(BaseModel):
+    figures: list[FigureInfo]
 
 
 class NotReadyBody(BaseModel):

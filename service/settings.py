@@ -33,6 +33,7 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1, description="Workers lost on one job before it is marked failed.")
     poll_seconds: float = Field(1.0, gt=0, description="How often an idle worker looks for a job.")
     cache_size: int = Field(8, ge=1, description="Loaded analyses kept in memory by the API.")
+    figure_cache_size: int = Field(64, ge=1, description="Rendered figures (PNG bytes) kept in memory.")
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="Origins allowed by CORS, comma-separated; empty turns CORS off.")
     embedded_worker: bool = Field(False, description="Run a worker process beside the API.")

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from typing import Annotated, Any
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Request
 
 from ..registry import Registry
 from ..schemas import InvalidBody, Message, NotReadyBody
@@ -19,6 +19,8 @@ def _settings(request: Request) -> Settings:
 
 
 RegistryDep = Annotated[Registry, Depends(_registry)]
+Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_length=200,
+                          examples=["wenger-chablat"])]
 SettingsDep = Annotated[Settings, Depends(_settings)]
 
 _ERRORS: dict[int, dict[str, Any]] = {

@@ -1,18 +1,13 @@
 """Analyses: ``/v1/manipulators`` and the queries on one of them."""
 from __future__ import annotations
 
-from typing import Annotated
-
-from fastapi import APIRouter, Path, Response, status
+from fastapi import APIRouter, Response, status
 
 from ..schemas import (ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate, PlanRequest,
                        PlanResponse)
-from .deps import RegistryDep, error_responses
+from .deps import Ref, RegistryDep, error_responses
 
 router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
-
-Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_length=200,
-                          examples=["wenger-chablat"])]
 
 
 @router.post("", operation_id="create_manipulator",
