@@ -26,7 +26,7 @@ shadows the builtin only when imported by that name), ``BuildFailed`` (from
 Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
-``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
+``health``, ``readiness``, ``get_manipulator``, ``list_manipulators``, ``figures``, ``figure`` (GET),
 ``inverse``, ``forward``, ``classify`` and ``plan`` (pure POSTs).
 ``create_manipulator`` writes, so it is not retried behind the caller's back;
 calling it again is safe, though (the id is a content hash: nothing is built
@@ -51,6 +51,7 @@ from .errors import validation_errors
 from .schemas import (
     ClassifyRequest,
     ClassifyResponse,
+    FigureList,
     ForwardRequest,
     ForwardResponse,
     Health,
@@ -182,6 +183,8 @@ class _Call:
     parse: Callable[[Any], Any]
     json: Any = None
     idempotent: bool = True
+    params: dict[str, Any] | None = None
+    binary: bool = False  # parse the raw body (bytes), not JSON
 
 
 class _Endpoints:
@@ -238,6 +241,24 @@ class _Endpoints:
         return self._call(_Call("POST", f"/v1/manipulators/{quote(ref, safe='')}/plan",
                                 PlanResponse.model_validate, body))
 
+    def figures(self, ref: str) -> FigureList:
+        """``GET /v1/manipulators/{ref}/figures``: the figure names and their parameters."""
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/figures",
+                                FigureList.model_validate))
+
+    def figure(self, ref: str, name: str, **params) -> bytes:
+        """``GET /v1/manipulators/{ref}/figures/{name}.png``: the PNG bytes.
+
+        ``params`` are the figure's query parameters: ``phi`` (float),
+        ``aspect`` (int), ``start`` and ``goal`` (poses, as 3 numbers or
+        ``"x,y,phi"``).  Raises NotReady until the analysis is ready.
+        """
+        query = {key: (",".join(repr(float(v)) for v in value) if key in ("start", "goal")
+                       and not isinstance(value, str) else value)
+                 for key, value in params.items() if value is not None}
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/figures/"
+                                       f"{quote(name, safe='')}.png", bytes, params=query, binary=True))
+
 
 class _Waiter:
     """The decision logic of ``wait_until_ready``, shared by both clients."""
@@ -278,7 +299,7 @@ class _Retrying:
         if response.status_code == 503:
             return True, _error_for(response)
         if response.is_success:
-            return False, call.parse(response.json())
+            return False, call.parse(response.content if call.binary else response.json())
         return False, _error_for(response)
 
 
@@ -310,7 +331,7 @@ class Client(_Endpoints):
         for delay in [*self._retry.delays(call), None]:
             response, error = None, None
             try:
-                response = self._http.request(call.method, call.path, json=call.json)
+                response = self._http.request(call.method, call.path, json=call.json, params=call.params)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)
@@ -365,7 +386,8 @@ class AsyncClient(_Endpoints):
         for delay in [*self._retry.delays(call), None]:
             response, error = None, None
             try:
-                response = await self._http.request(call.method, call.path, json=call.json)
+                response = await self._http.request(call.method, call.path, json=call.json,
+                                                    params=call.params)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)
