@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import logging
+import math
 import os
 import signal
 import sys
@@ -228,6 +229,31 @@ def _plan_text(response) -> str:
     return "\n".join(lines)
 
 
+def _cmd_figures(args, settings: Settings) -> None:
+    from .figures import figure_files
+    from .registry import Registry
+
+    create, canonical = _manipulator_request(args, settings, None)
+    registry = Registry(settings)
+    try:
+        manipulator = registry.analyze(create, progress=ProgressBar(), take_name=canonical)
+        if manipulator.status == "failed":
+            print(_manipulator_text(manipulator))
+            raise _Failed()
+        out = Path(args.out)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+        except OSError as error:
+            raise UsageError(f"cannot create {out}: {error}") from None
+        analysis = registry.ready_analysis(manipulator.id)
+        for file_name, name, params in figure_files(analysis, phi=args.phi):
+            path = out / file_name
+            path.write_bytes(registry.figure(manipulator.id, name, params))
+            print(path)
+    finally:
+        registry.close()
+
+
 def _cmd_serve(args, settings: Settings) -> None:
     import uvicorn
 
@@ -313,7 +339,26 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--depth", type=int, default=None,
                       help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
     plan.set_defaults(handler=_cmd_plan)
+
+    figures = commands.add_parser("figures", epilog=_EPILOG,
+                                  help="write every figure of an analysis as PNG files (as served by GET "
+                                       "/v1/manipulators/{ref}/figures/{name}.png)")
+    figures.add_argument("--out", required=True, metavar="DIR", help="directory to write the PNG files into")
+    figures.add_argument("--geometry", metavar="FILE.json",
+                         help="a Geometry as JSON (default: the seed example wenger-chablat)")
+    figures.add_argument("--depth", type=int, default=None,
+                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    figures.add_argument("--phi", type=_finite, default=0.0,
+                         help="orientation (rad) of the (x, y) sections written beside the 3-D views (default 0)")
+    figures.set_defaults(handler=_cmd_figures)
     return parser
+
+
+def _finite(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError("must be finite")
+    return value
 
 
 def main(argv: Sequence[str] | None = None) -> int:

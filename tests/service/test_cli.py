@@ -14,7 +14,7 @@ from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan"]
+COMMANDS = ["serve", "worker", "ik", "fk", "analyze", "plan", "figures"]
 
 
 @pytest.fixture

@@ -1,0 +1,301 @@
+"""Figures: every one renders from the seed analysis, the sections show the right thing,
+and the route, the SDK and the CLI serve them."""
+from __future__ import annotations
+
+import asyncio
+import io
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+from matplotlib.colors import to_rgba
+from matplotlib.figure import Figure
+from matplotlib.image import imread
+
+from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
+from octree_store.store import AnalysisStore
+from service import figures
+from service.app import create_app
+from service.cli import main
+from service.client import AsyncClient, Client, InvalidInput, NotFound, NotReady
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+SECTION_PHI = 0.7
+
+
+def decode(png: bytes) -> np.ndarray:
+    """RGB pixels in [0, 1], shape (height, width, 3)."""
+    assert png.startswith(PNG_SIGNATURE)
+    return imread(io.BytesIO(png))[..., :3]
+
+
+def assert_picture(png: bytes, name: str) -> None:
+    """The PNG has its spec's size and is not blank, over the whole and in its middle."""
+    image = decode(png)
+    width, height = figures.FIGURES[name].size
+    assert image.shape[:2] == (height, width)
+    grey = image.mean(axis=2)
+    assert grey.var() > 0.003
+    middle = grey[height // 4: 3 * height // 4, width // 4: 3 * width // 4]
+    assert middle.var() > 0.003
+
+
+def test_a_blank_picture_is_rejected():
+    figure = Figure(figsize=(8, 7), dpi=figures.DPI)
+    with pytest.raises(AssertionError):
+        assert_picture(figures.to_png(figure), "workspace")
+
+
+@pytest.mark.parametrize("name", list(figures.FIGURES))
+def test_every_figure_renders_from_the_seed_analysis(seed_analysis_default_depth, name):
+    analysis = seed_analysis_default_depth
+    variants = [params for _, figure, params in figures.figure_files(analysis, phi=SECTION_PHI) if figure == name]
+    assert variants
+    for params in variants:
+        assert_picture(figures.render(analysis, name, SEED_NAME, **params), name)
+
+
+# -- what the pictures show, checked against the kinematics -----------------
+
+def _drawn_section(analysis, name, **params):
+    """The section's pixels, and its axes (positioned as drawn)."""
+    figure = figures.FIGURES[name].draw(analysis, SEED_NAME, phi=SECTION_PHI, **params)
+    image = decode(figures.to_png(figure))
+    return image, figure.axes[0]
+
+
+def _pixels_at(image, ax, xy):
+    """Pixel colours at (x, y) points of the axes, shape (n, 3)."""
+    display = ax.transData.transform(xy)
+    cols = np.floor(display[:, 0]).astype(int)
+    rows = image.shape[0] - 1 - np.floor(display[:, 1]).astype(int)
+    return image[rows, cols]
+
+
+def _section_points(ax, rng, count):
+    """Random poses at SECTION_PHI inside the axes, away from its edges and the base markers."""
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    xy = rng.uniform([x0, y0], [x1, y1], size=(count, 2))
+    span = min(x1 - x0, y1 - y0)
+    away = np.min(np.linalg.norm(xy[:, None] - WENGER_CHABLAT.base[None], axis=2), axis=1) > 0.06 * span
+    inner = np.all((xy > [x0 + 0.01 * span, y0 + 0.01 * span]) & (xy < [x1 - 0.01 * span, y1 - 0.01 * span]), 1)
+    xy = xy[away & inner]
+    return xy, np.column_stack([xy, np.full(len(xy), SECTION_PHI)])
+
+
+def _limit_margin(poses):
+    joints = inverse_kinematics(WENGER_CHABLAT, poses)
+    return np.min(np.minimum(joints - WENGER_CHABLAT.rho_min, WENGER_CHABLAT.rho_max - joints), axis=1)
+
+
+def _close(pixels, colour, tol=0.06):
+    return np.linalg.norm(pixels - np.asarray(colour)[:3], axis=1) < tol
+
+
+def test_workspace_section_is_the_leg_limit_set(seed_analysis_default_depth):
+    image, ax = _drawn_section(seed_analysis_default_depth, "workspace")
+    xy, poses = _section_points(ax, np.random.default_rng(7), 3000)
+    margin = _limit_margin(poses)
+    clear = np.abs(margin) > 0.4  # a few pixels away from the workspace boundary
+    pixels = _pixels_at(image, ax, xy[clear])
+    inside = margin[clear] > 0
+    is_workspace = _close(pixels, figures.WORKSPACE_COLOUR)
+    assert inside.sum() > 300 and (~inside).sum() > 300
+    assert np.array_equal(is_workspace, inside)
+
+    # The coloured share of the section equals the share of a grid over the same frame that IK puts
+    # within the limits.
+    box = ax.get_window_extent()
+    height = image.shape[0]
+    crop = image[int(height - box.y1) + 2:int(height - box.y0) - 2, int(box.x0) + 2:int(box.x1) - 2]
+    coloured = _close(crop.reshape(-1, 3), figures.WORKSPACE_COLOUR).mean()
+    (x0, x1), (y0, y1) = ax.get_xlim(), ax.get_ylim()
+    gx, gy = np.meshgrid(np.linspace(x0, x1, 400), np.linspace(y0, y1, 400))
+    grid = np.column_stack([gx.ravel(), gy.ravel(), np.full(gx.size, SECTION_PHI)])
+    share = within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, grid)).mean()
+    assert coloured == pytest.approx(share, abs=0.01)
+
+
+def test_aspects_section_follows_the_sign_of_det_a(seed_analysis_default_depth):
+    analysis = seed_analysis_default_depth
+    image, ax = _drawn_section(analysis, "aspects")
+    xy, poses = _section_points(ax, np.random.default_rng(8), 3000)
+    keep = _limit_margin(poses) > 0.4
+    xy, poses = xy[keep], poses[keep]
+    det = normalized_det_a(WENGER_CHABLAT, poses)
+    pixels = _pixels_at(image, ax, xy)
+    colours = [figures.ASPECT_COLOURS[a] for a in range(len(analysis.aspect_signs))]
+    expected = np.array([to_rgba(colours[int(np.nonzero(analysis.aspect_signs == np.sign(d))[0][0])]) for d in det])
+    opposite = np.array([to_rgba(colours[int(np.nonzero(analysis.aspect_signs == -np.sign(d))[0][0])]) for d in det])
+    right = np.linalg.norm(pixels - expected[:, :3], axis=1) < 0.06
+    wrong = np.linalg.norm(pixels - opposite[:, :3], axis=1) < 0.06
+    assert len(xy) > 500
+    # No point shows the other aspect; the few that show neither are on the boundary band.
+    assert not wrong.any()
+    assert right.mean() > 0.9
+
+
+def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
+    axis = np.linspace(-1.5, 1.5, 41)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    radius = np.sqrt(x**2 + y**2 + z**2)
+    triangles = figures.isosurface(radius, [axis] * 3, level=1.0)
+    assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
+    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
+                                axis=1).sum()
+    assert area == pytest.approx(4 * np.pi, rel=0.02)
+    # Watertight: every edge is shared by exactly two triangles.
+    _, vertex = np.unique(np.round(triangles.reshape(-1, 3), 9), axis=0, return_inverse=True)
+    vertex = vertex.reshape(-1, 3)
+    edges = np.sort(np.concatenate([vertex[:, [0, 1]], vertex[:, [1, 2]], vertex[:, [2, 0]]]), axis=1)
+    _, counts = np.unique(edges, axis=0, return_counts=True)
+    assert np.all(counts == 2)
+    assert len(figures.isosurface(radius + 10.0, [axis] * 3, level=1.0)) == 0
+
+
+def test_default_path_poses_are_a_same_aspect_sibling_pair(seed_analysis_default_depth):
+    analysis = seed_analysis_default_depth
+    start, goal = figures.default_path_poses(analysis)
+    again = figures.default_path_poses(analysis)
+    assert np.array_equal(start, again[0]) and np.array_equal(goal, again[1])
+    np.testing.assert_allclose(inverse_kinematics(WENGER_CHABLAT, start[None]),
+                               inverse_kinematics(WENGER_CHABLAT, goal[None]), atol=1e-8)
+    info = analysis.classify_arrays(np.stack([start, goal]))
+    assert info["aspect"][0] == info["aspect"][1] >= 0
+    assert not (info["domains"][0] & info["domains"][1]).any()
+
+
+@pytest.mark.parametrize("params, param", [
+    ({"phi": "nan"}, "phi"), ({"phi": "abc"}, "phi"), ({"phi": float("inf")}, "phi"),
+    ({"aspect": 9}, "aspect"), ({"aspect": 0.5}, "aspect"),
+    ({"start": "1,2", "goal": "1,2,3"}, "start"), ({"start": "1,2,3"}, "goal"), ({"goal": "1,2,x"}, "goal"),
+    ({"start": "1,2,3", "goal": "1,2,inf"}, "goal"), ({"nope": 1}, "nope"),
+])
+def test_bad_parameters_name_themselves(seed_analysis, params, param):
+    name = "path" if {"start", "goal"} & set(params) else "basic-regions"
+    with pytest.raises(figures.FigureParameterError) as error:
+        figures.parse_params(name, seed_analysis, params)
+    assert error.value.param == param and isinstance(error.value, ValueError)
+
+
+def test_parameters_are_canonical(seed_analysis):
+    assert figures.parse_params("workspace", seed_analysis, {"phi": "4"}) == {"phi": pytest.approx(4 - 2 * np.pi)}
+    assert figures.parse_params("basic-regions", seed_analysis, {}) == {"aspect": 0}
+    assert figures.parse_params("path", seed_analysis, {"start": "1,2,7", "goal": [1, 2, 3]}) == {
+        "start": (1.0, 2.0, pytest.approx(7 - 2 * np.pi)), "goal": (1.0, 2.0, 3.0)}
+    with pytest.raises(figures.FigureParameterError, match="takes no phi"):
+        figures.parse_params("joint-space", seed_analysis, {"phi": 0.0})
+
+
+# -- the route, the SDK and the CLI ------------------------------------------
+
+@pytest.fixture
+def ready_app(sqlite_url, make_settings, seed_analysis):
+    store = AnalysisStore(sqlite_url)
+    store.save(seed_analysis)
+    store.engine.dispose()
+    return create_app(make_settings(sqlite_url, figure_cache_size=2))
+
+
+@pytest.fixture
+def api(ready_app):
+    with TestClient(ready_app) as client:
+        yield client
+
+
+URL = f"/v1/manipulators/{SEED_NAME}/figures"
+
+
+def test_route_serves_a_cached_png(api, ready_app):
+    response = api.get(f"{URL}/workspace.png", params={"phi": SECTION_PHI})
+    assert response.status_code == 200 and response.headers["content-type"] == "image/png"
+    assert_picture(response.content, "workspace")
+    cache = ready_app.state.registry.figures
+    assert len(cache) == 1
+    assert api.get(f"{URL}/workspace.png", params={"phi": SECTION_PHI}).content == response.content
+    assert len(cache) == 1
+    # The same section given another way (phi + 2 pi) is the same cached figure.
+    assert api.get(f"{URL}/workspace.png", params={"phi": SECTION_PHI + 2 * np.pi}).content == response.content
+    assert len(cache) == 1
+    for phi in (0.1, 0.2):
+        assert api.get(f"{URL}/aspects.png", params={"phi": phi}).status_code == 200
+    assert len(cache) == 2  # bounded
+
+
+def test_route_lists_the_figures(api, seed_analysis):
+    body = api.get(URL).json()
+    assert [f["name"] for f in body["figures"]] == list(figures.FIGURES)
+    path = next(f for f in body["figures"] if f["name"] == "path")
+    assert {p["name"] for p in path["parameters"]} == {"start", "goal"}
+    assert path["path"] == f"/v1/manipulators/{seed_analysis.key}/figures/path.png"
+    assert api.get("/v1/manipulators/nobody/figures").status_code == 404
+
+
+@pytest.mark.parametrize("path, status, loc", [
+    ("nope.png", 404, None),
+    ("workspace.png?phi=nan", 422, ["query", "phi"]),
+    ("workspace.png?phi=abc", 422, ["query", "phi"]),
+    ("path.png?start=1,2&goal=1,2,3", 422, ["query", "start"]),
+    ("path.png?start=1,2,3", 422, ["query", "goal"]),
+    ("basic-regions.png?aspect=7", 422, ["query", "aspect"]),
+    ("joint-space.png?phi=0", 422, ["query", "phi"]),
+])
+def test_route_errors(api, path, status, loc):
+    response = api.get(f"{URL}/{path}")
+    assert response.status_code == status
+    if loc is not None:
+        assert response.json()["detail"][0]["loc"] == loc
+    assert api.get("/v1/manipulators/nobody/figures/workspace.png").status_code == 404
+
+
+def test_route_answers_409_while_queued(sqlite_url, make_settings):
+    with TestClient(create_app(make_settings(sqlite_url))) as client:
+        response = client.get(f"{URL}/workspace.png")
+    assert response.status_code == 409 and response.json()["status"] == "queued"
+
+
+def test_sdk_figure_is_the_route_body(api, ready_app):
+    start, goal = [-8.73, 12.18, -0.99], [-14.9, 1.58, 0.25]
+    body = api.get(f"{URL}/path.png", params={"start": ",".join(map(str, start)),
+                                              "goal": ",".join(map(str, goal))}).content
+    sdk = Client(http_client=api)
+    assert sdk.figure(SEED_NAME, "path", start=start, goal=goal) == body
+    assert [f.name for f in sdk.figures(SEED_NAME).figures] == list(figures.FIGURES)
+    with pytest.raises(InvalidInput) as error:
+        sdk.figure(SEED_NAME, "workspace", phi=float("nan"))
+    assert error.value.errors[0]["loc"] == ["query", "phi"]
+    with pytest.raises(NotFound):
+        sdk.figure(SEED_NAME, "nope")
+
+    async def scenario():
+        transport = httpx.ASGITransport(app=ready_app)
+        async with AsyncClient("http://testserver", transport=transport) as client:
+            return await client.figure(SEED_NAME, "path", start=start, goal=goal)
+
+    assert asyncio.run(scenario()) == body
+
+
+def test_sdk_raises_not_ready_while_queued(sqlite_url, make_settings):
+    with TestClient(create_app(make_settings(sqlite_url))) as client:
+        with pytest.raises(NotReady):
+            Client(http_client=client).figure(SEED_NAME, "workspace")
+
+
+def test_cli_writes_every_figure(capsys, monkeypatch, sqlite_url, tmp_path):
+    monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", sqlite_url)
+    out = tmp_path / "figures"
+    code = main(["figures", "--out", str(out), "--depth", "5", "--phi", "-1.2"])
+    printed, err = capsys.readouterr()
+    assert code == 0 and "100% ready" in err
+    paths = [Path(line) for line in printed.splitlines()]
+    assert sorted(paths) == sorted(out.glob("*.png"))
+    names = {figure for figure in figures.FIGURES}
+    written = {p.name for p in paths}
+    assert {"workspace.png", "workspace-phi-1_20.png", "basic-regions-aspect0.png", "path.png"} <= written
+    for path in paths:
+        name = next(n for n in sorted(names, key=len, reverse=True) if path.name.startswith(n))
+        assert_picture(path.read_bytes(), name)
+    with pytest.raises(SystemExit):
+        main(["figures", "--out", str(out), "--phi", "nan"])
