@@ -602,9 +602,9 @@ def _path(analysis, name, *, start=None, goal=None):
     final_j = inverse_kinematics(geometry, final[None])[0]
     for point, joint, marker, colour, label in (
             (start, start_j, "o", "#2ca02c", "start"), (goal, goal_j, "*", "k", "goal"),
-            (final, final_j, "X", "#d62728", "where the direct motion ends")):
-        ws.scatter(*point, marker=marker, s=90, color=colour, depthshade=False, label=label, zorder=5)
-        js.scatter(*joint, marker=marker, s=90, color=colour, depthshade=False, zorder=5)
+            (final, final_j, "x", "#d62728", "where the direct motion ends")):
+        ws.scatter(*point, marker=marker, s=110, color=colour, depthshade=False, label=label, zorder=5)
+        js.scatter(*joint, marker=marker, s=110, color=colour, depthshade=False, zorder=5)
     for kind, marker, colour, label in (("characteristic_surface", "D", "#ff7f0e", "characteristic surface crossed"),
                                         ("singularity", "P", "#9467bd", "singular surface crossed")):
         index = [e["index"] for e in planned["events"] if e["kind"] == kind]
@@ -614,10 +614,10 @@ def _path(analysis, name, *, start=None, goal=None):
     ws.legend(fontsize=8, loc="upper left")
     outcome = ("reaches the goal" if direct["reached_goal"]
                else f"ends {direct['distance_to_goal']:.3g} from the goal")
-    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()} (aspect {planned['start']['aspect']}, domains "
-                f"{planned['start']['uniqueness_domains']}) → goal {np.round(goal, 3).tolist()} (aspect "
-                f"{planned['goal']['aspect']}, domains {planned['goal']['uniqueness_domains']}); "
-                f"the direct joint motion {outcome}.", ha="center", fontsize=8.5, wrap=True)
+    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()}: aspect {planned['start']['aspect']}, domains "
+                f"{planned['start']['uniqueness_domains']}\ngoal {np.round(goal, 3).tolist()}: aspect "
+                f"{planned['goal']['aspect']}, domains {planned['goal']['uniqueness_domains']}\n"
+                f"the direct joint motion {outcome}", ha="center", fontsize=8.5)
     return figure
 
 
@@ -819,7 +819,7 @@ def figure_files(analysis: Analysis, phi: float = 0.0) -> list[tuple[str, str, d
     each space figure its (x, y) section at ``phi``.
     """
     files = []
-    suffix = f"-phi{phi:+.2f}".replace(".", "_")
+    suffix = f"-phi{phi:.2f}".replace(".", "_")
     for name, spec in FIGURES.items():
         variants = [("", {})]
         if "aspect" in spec.parameters:
