@@ -130,6 +130,8 @@ def test_openapi_operation_ids_and_tags(api):
         "get_manipulator": ("get", "/v1/manipulators/{ref}", ["manipulators"]),
         "plan_path": ("post", "/v1/manipulators/{ref}/plan", ["manipulators"]),
         "classify_poses": ("post", "/v1/manipulators/{ref}/classify", ["manipulators"]),
+        "list_figures": ("get", "/v1/manipulators/{ref}/figures", ["figures"]),
+        "get_figure": ("get", "/v1/manipulators/{ref}/figures/{name}.png", ["figures"]),
         "health": ("get", "/healthz", ["health"]),
         "readiness": ("get", "/readyz", ["health"]),
     }
