@@ -58,3 +58,16 @@ def test_merge_seam_joins_labels_across_phi(bench_analysis):
     labels, count = bench_analysis.label_periodic(mask)
     assert count == 2
     assert labels[0, 0, 0] == labels[0, 0, 5] != labels[1, 1, 2]
+
+
+def test_bench_figures_quick(capsys):
+    from service.figures import FIGURES
+
+    figures = _load("bench_figures").main(["--quick"])
+    out = capsys.readouterr().out
+    assert "baseline: aspects as" in out and "goal:" in out
+    assert figures["depth"] == 5 and figures["goal_met"] is None  # the goal is for depth 7 only
+    rendered = {name for name in FIGURES if any(f.startswith(name) for f in figures["figures"])}
+    assert rendered == set(FIGURES)
+    assert all(r["bytes"] > 0 and r["seconds"] > 0 for r in figures["figures"].values())
+    assert figures["baseline"]["voxel_bytes"] > 0
