@@ -29,7 +29,7 @@ shadows the builtin only when imported by that name), ``BuildFailed`` (from
 Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
-``health``, ``readiness``, ``get_manipulator``, ``list_manipulators`` (GET),
+``health``, ``readiness``, ``get_manipulator``, ``list_manipulators``, ``figures``, ``figure`` (GET),
 ``inverse``, ``forward``, ``joint_slice``, ``classify`` and ``plan`` (pure POSTs), and
 ``compare``, whose polling repeats its POST anyway (it registers nothing it
 has registered before, and takes no name from another manipulator).
@@ -59,6 +59,7 @@ from .schemas import (
     ClassifyResponse,
     CompareRequest,
     Comparison,
+    FigureList,
     ForwardRequest,
     ForwardResponse,
     Health,
@@ -192,6 +193,8 @@ class _Call:
     parse: Callable[[Any], Any]
     json: Any = None
     idempotent: bool = True
+    params: dict[str, Any] | None = None
+    binary: bool = False  # parse the raw body (bytes), not JSON
 
 
 class _Endpoints:
@@ -259,6 +262,24 @@ class _Endpoints:
         return self._call(_Call("POST", f"/v1/manipulators/{quote(ref, safe='')}/plan",
                                 PlanResponse.model_validate, body))
 
+    def figures(self, ref: str) -> FigureList:
+        """``GET /v1/manipulators/{ref}/figures``: the figure names and their parameters."""
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/figures",
+                                FigureList.model_validate))
+
+    def figure(self, ref: str, name: str, **params) -> bytes:
+        """``GET /v1/manipulators/{ref}/figures/{name}.png``: the PNG bytes.
+
+        ``params`` are the figure's query parameters: ``phi`` (float),
+        ``aspect`` (int), ``start`` and ``goal`` (poses, as 3 numbers or
+        ``"x,y,phi"``).  Raises NotReady until the analysis is ready.
+        """
+        query = {key: (",".join(repr(float(v)) for v in value) if key in ("start", "goal")
+                       and not isinstance(value, str) else value)
+                 for key, value in params.items() if value is not None}
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/figures/"
+                                       f"{quote(name, safe='')}.png", bytes, params=query, binary=True))
+
 
 def _compare_call(designs, base, sweep, depth, names) -> _Call:
     body = _validated(CompareRequest, {
@@ -321,7 +342,7 @@ class _Retrying:
         if response.status_code == 503:
             return True, _error_for(response)
         if response.is_success:
-            return False, call.parse(response.json())
+            return False, call.parse(response.content if call.binary else response.json())
         return False, _error_for(response)
 
 
@@ -353,7 +374,7 @@ class Client(_Endpoints):
         for delay in [*self._retry.delays(call), None]:
             response, error = None, None
             try:
-                response = self._http.request(call.method, call.path, json=call.json)
+                response = self._http.request(call.method, call.path, json=call.json, params=call.params)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)
@@ -430,7 +451,8 @@ class AsyncClient(_Endpoints):
         for delay in [*self._retry.delays(call), None]:
             response, error = None, None
             try:
-                response = await self._http.request(call.method, call.path, json=call.json)
+                response = await self._http.request(call.method, call.path, json=call.json,
+                                                    params=call.params)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)

@@ -67,3 +67,16 @@ def test_bench_compare_quick(capsys):
         assert run["workers"] == workers and run["status"] == "complete" and run["ready"] == run["designs"] == 2
         assert sum(run["jobs_per_worker"]) == 2  # every job built exactly once
     assert figures["poll"]["designs"] == 64 and figures["poll"]["poll_ms_median"] > 0
+
+
+def test_bench_figures_quick(capsys):
+    from service.figures import FIGURES
+
+    figures = _load("bench_figures").main(["--quick"])
+    out = capsys.readouterr().out
+    assert "baseline: aspects as" in out and "goal:" in out
+    assert figures["depth"] == 5 and figures["goal_met"] is None  # the goal is for depth 7 only
+    rendered = {name for name in FIGURES if any(f.startswith(name) for f in figures["figures"])}
+    assert rendered == set(FIGURES)
+    assert all(r["bytes"] > 0 and r["seconds"] > 0 for r in figures["figures"].values())
+    assert figures["baseline"]["voxel_bytes"] > 0

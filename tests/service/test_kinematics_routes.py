@@ -132,6 +132,8 @@ def test_openapi_operation_ids_and_tags(api):
         "plan_path": ("post", "/v1/manipulators/{ref}/plan", ["manipulators"]),
         "classify_poses": ("post", "/v1/manipulators/{ref}/classify", ["manipulators"]),
         "compare_designs": ("post", "/v1/designs/compare", ["designs"]),
+        "list_figures": ("get", "/v1/manipulators/{ref}/figures", ["figures"]),
+        "get_figure": ("get", "/v1/manipulators/{ref}/figures/{name}.png", ["figures"]),
         "health": ("get", "/healthz", ["health"]),
         "readiness": ("get", "/readyz", ["health"]),
     }
