@@ -48,7 +48,7 @@ from kinematics import Geometry
 from .analysis import ALGORITHM_VERSION, Analysis, analysis_key
 
 __all__ = [
-    "DEFAULT_DATABASE_URL", "AnalysisInfo", "AnalysisStore", "CorruptAnalysisError",
+    "DEFAULT_DATABASE_URL", "DEFAULT_LOCK_TIMEOUT_SECONDS", "AnalysisInfo", "AnalysisStore", "CorruptAnalysisError",
     "create_tables", "make_engine", "write_transaction",
 ]
 
@@ -56,9 +56,10 @@ log = logging.getLogger(__name__)
 
 DEFAULT_DATABASE_URL = "sqlite:///./assembly_modes.db"
 
-# How long a SQLite connection waits for another process's write lock.  A
-# write here is short (a row update, or one blob insert), so this is ample.
-SQLITE_BUSY_TIMEOUT_MS = 30_000
+# How long a statement waits for another process's lock before it fails
+# (SQLite's busy timeout, PostgreSQL's lock_timeout).  A write here is short
+# (a row update, or one blob insert), so this is ample.
+DEFAULT_LOCK_TIMEOUT_SECONDS = 30.0
 # Execution option that makes the next SQLite transaction BEGIN IMMEDIATE.
 _IMMEDIATE = "assembly_modes_begin_immediate"
 # Serialises CREATE TABLE across PostgreSQL processes starting together
@@ -116,17 +117,34 @@ def _is_sqlite(engine: Engine) -> bool:
     return engine.dialect.name == "sqlite"
 
 
-def make_engine(url: str = DEFAULT_DATABASE_URL, **kwargs) -> Engine:
+def make_engine(url: str = DEFAULT_DATABASE_URL, *, lock_timeout: float = DEFAULT_LOCK_TIMEOUT_SECONDS,
+                **kwargs) -> Engine:
     """An engine for ``url`` that is safe to share between processes.
 
     SQLite gets WAL, a busy timeout, foreign keys and explicit transaction
     control (pysqlite's own implicit BEGIN is turned off so that
-    :func:`write_transaction` can issue ``BEGIN IMMEDIATE``).
+    :func:`write_transaction` can issue ``BEGIN IMMEDIATE``).  On every
+    backend a statement waits at most ``lock_timeout`` seconds for a lock
+    held by another connection, then raises ``OperationalError``: the
+    service answers 503 instead of hanging on a stuck lock holder.
     """
+    if not lock_timeout > 0:
+        raise ValueError("lock_timeout must be positive")
+    timeout_ms = max(1, round(lock_timeout * 1000))
     sa_url = sa.make_url(url)
     if sa_url.get_backend_name() != "sqlite":
         kwargs.setdefault("pool_pre_ping", True)
-        return sa.create_engine(sa_url, **kwargs)
+        engine = sa.create_engine(sa_url, **kwargs)
+        if sa_url.get_backend_name() == "postgresql":
+            @event.listens_for(engine, "connect")
+            def _lock_timeout(dbapi_connection, _record):
+                # Outside a transaction, so that SQLAlchemy's own BEGIN follows.
+                autocommit = dbapi_connection.autocommit
+                dbapi_connection.autocommit = True
+                with dbapi_connection.cursor() as cursor:
+                    cursor.execute(f"SET lock_timeout = {timeout_ms}")
+                dbapi_connection.autocommit = autocommit
+        return engine
     if sa_url.database in (None, "", ":memory:"):
         # One shared connection, or every pooled connection would see its
         # own empty in-memory database.
@@ -138,7 +156,7 @@ def make_engine(url: str = DEFAULT_DATABASE_URL, **kwargs) -> Engine:
     def _configure(dbapi_connection, _record):
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
-        cursor.execute(f"PRAGMA busy_timeout = {SQLITE_BUSY_TIMEOUT_MS}")
+        cursor.execute(f"PRAGMA busy_timeout = {timeout_ms}")
         cursor.execute("PRAGMA journal_mode = WAL")
         cursor.execute("PRAGMA synchronous = NORMAL")  # durable enough with WAL
         cursor.execute("PRAGMA foreign_keys = ON")

@@ -12,11 +12,14 @@ from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.docs import get_redoc_html, get_swagger_ui_html
 from fastapi.responses import HTMLResponse, JSONResponse
 from fastapi.staticfiles import StaticFiles
+from sqlalchemy.exc import OperationalError
+from sqlalchemy.exc import TimeoutError as PoolTimeout
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from octree_store.analysis import ALGORITHM_VERSION
 
-from .errors import ServiceError, validation_errors
+from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
 from .jobs import EmbeddedWorker
 from .registry import Registry
 from .routes import health, kinematics, manipulators
@@ -75,7 +78,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, error: ServiceError):
-        return JSONResponse(error.body(), status_code=error.status_code)
+        return JSONResponse(error.body(), status_code=error.status_code, headers=error.headers())
+
+    @app.exception_handler(OperationalError)
+    @app.exception_handler(PoolTimeout)
+    async def _database_unavailable(request: Request, error: Exception):
+        # A lock held elsewhere past the lock timeout, or the database gone:
+        # the client should come back, not see a 500.
+        log.warning("%s %s: database unavailable: %s", request.method, request.url.path, error)
+        return await _service_error(request, DatabaseUnavailable(error))
 
     @app.exception_handler(RequestValidationError)
     async def _invalid(_request: Request, error: RequestValidationError):
@@ -88,8 +99,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         if error.status_code == 400:
             return JSONResponse({"detail": [{"loc": ["body"], "msg": str(error.detail), "type": "body_decode"}]},
                                 status_code=422)
+        if error.status_code == 413:
+            return await _service_error(request, BodyTooLarge(settings.max_body_bytes))
         return await http_exception_handler(request, error)
 
+    app.add_middleware(BodySizeLimit, max_bytes=settings.max_body_bytes)
     if settings.cors_origins:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["GET", "POST"], allow_headers=["*"])
@@ -99,6 +113,43 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     _add_docs(app)
     return app
+
+
+class BodySizeLimit:
+    """ASGI middleware: refuse a request body over ``max_bytes`` with 413.
+
+    A declared ``Content-Length`` over the limit is answered before anything
+    is read; a chunked body is counted as it arrives and refused once it is
+    over.  Either way an over-large body is never held in memory or parsed.
+    """
+
+    def __init__(self, app: ASGIApp, max_bytes: int):
+        self.app = app
+        self.max_bytes = max_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        declared = dict(scope["headers"]).get(b"content-length", b"")
+        if declared.isdigit() and int(declared) > self.max_bytes:
+            error = BodyTooLarge(self.max_bytes)
+            await JSONResponse(error.body(), status_code=error.status_code)(scope, receive, send)
+            return
+        received = 0
+
+        async def counted() -> Message:
+            nonlocal received
+            message = await receive()
+            if message["type"] == "http.request":
+                received += len(message.get("body", b""))
+                if received > self.max_bytes:
+                    # FastAPI passes an HTTPException raised while it reads
+                    # the body on to the app's handler (below: a JSON 413).
+                    raise StarletteHTTPException(413)
+            return message
+
+        await self.app(scope, counted, send)
 
 
 def _add_docs(app: FastAPI) -> None:

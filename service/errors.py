@@ -10,8 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["InvalidRequest", "ManipulatorNotReady", "RequestTooLarge", "ServiceError",
-           "UnknownManipulator", "validation_errors"]
+__all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "RequestTooLarge",
+           "ServiceError", "UnknownManipulator", "validation_errors"]
 
 
 def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
@@ -32,6 +32,9 @@ class ServiceError(Exception):
 
     def body(self) -> dict[str, Any]:
         return {"detail": str(self)}
+
+    def headers(self) -> dict[str, str]:
+        return {}
 
 
 class InvalidRequest(ServiceError):
@@ -61,6 +64,32 @@ class RequestTooLarge(InvalidRequest):
 
     def __init__(self, loc: Sequence[str | int], count: int, limit: int):
         super().__init__(loc, f"{loc[-1]} has {count} items, more than the limit of {limit}", "too_long")
+
+
+class BodyTooLarge(InvalidRequest):
+    """413: a request body larger than the server reads."""
+
+    status_code = 413
+
+    def __init__(self, limit: int):
+        super().__init__(("body",), f"the request body is larger than the limit of {limit} bytes", "too_large")
+
+
+class DatabaseUnavailable(ServiceError):
+    """503: the database is locked by another process beyond the lock timeout, or unreachable.
+
+    Sending the request again after ``Retry-After`` is safe: every write of
+    the API is idempotent (a manipulator's id is its content hash).
+    """
+
+    status_code = 503
+    retry_after_seconds = 1
+
+    def __init__(self, cause: Exception):
+        super().__init__(f"the database is busy or unreachable ({type(cause).__name__}); retry later")
+
+    def headers(self) -> dict[str, str]:
+        return {"Retry-After": str(self.retry_after_seconds)}
 
 
 class UnknownManipulator(ServiceError):

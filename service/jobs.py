@@ -29,6 +29,7 @@ share a queue must keep their clocks synchronised to well under a lease.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -424,6 +425,13 @@ class Worker:
             except WorkerStopping:
                 self.queue.release(job.id, self.owner)
                 log.info("worker %s: stopping, job %s back in the queue", self.owner, job.id)
+            except SQLAlchemyError:
+                # The database failed (locked past the timeout, unreachable),
+                # not the build: the job is not failed but given back, or,
+                # if even that fails, reclaimed once its lease expires.
+                log.exception("worker %s: could not store job %s; back in the queue", self.owner, job.id)
+                with contextlib.suppress(SQLAlchemyError):
+                    self.queue.release(job.id, self.owner)
             except Exception as error:  # noqa: BLE001 - any build error fails the job, not the worker
                 log.exception("worker %s: job %s failed", self.owner, job.id)
                 self.queue.fail(job.id, self.owner, f"{type(error).__name__}: {error}")
@@ -464,7 +472,7 @@ class Worker:
 def worker_from_settings(settings: Settings, *, stop: _StopFlag | None = None, owner: str | None = None,
                          builder: Builder = build_analysis) -> Worker:
     """A worker on the database and leases that ``settings`` describe."""
-    engine = make_engine(settings.database_url)
+    engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
     return Worker(JobQueue(engine, lease_seconds=settings.lease_seconds, max_attempts=settings.max_attempts),
                   AnalysisStore(engine=engine), builder=builder, owner=owner,
                   heartbeat_seconds=settings.heartbeat_seconds, poll_seconds=settings.poll_seconds, stop=stop)
@@ -506,7 +514,8 @@ class EmbeddedWorker:
         if self._process.is_alive():
             self._process.terminate()
             self._process.join(5)
-        engine = make_engine(self.settings.database_url)
+        engine = make_engine(self.settings.database_url,
+                             lock_timeout=self.settings.database_lock_timeout)
         try:
             JobQueue(engine, lease_seconds=self.settings.lease_seconds).release_owner(self.owner)
         finally:

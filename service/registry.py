@@ -71,7 +71,7 @@ class Registry:
 
     def __init__(self, settings: Settings, *, builder: Builder = build_analysis):
         self.settings = settings
-        self.engine = make_engine(settings.database_url)
+        self.engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
         self.store = AnalysisStore(engine=self.engine)
         self.queue = JobQueue(self.engine, lease_seconds=settings.lease_seconds,
                               max_attempts=settings.max_attempts)

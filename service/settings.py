@@ -8,7 +8,7 @@ from pydantic import Field, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from octree_store import analysis
-from octree_store.store import DEFAULT_DATABASE_URL
+from octree_store.store import DEFAULT_DATABASE_URL, DEFAULT_LOCK_TIMEOUT_SECONDS
 
 __all__ = ["Settings", "get_settings"]
 
@@ -22,11 +22,17 @@ class Settings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="ASSEMBLY_MODES_", extra="ignore", frozen=True)
 
     database_url: str = Field(DEFAULT_DATABASE_URL, description="SQLAlchemy URL shared by the API and workers.")
+    database_lock_timeout: float = Field(
+        DEFAULT_LOCK_TIMEOUT_SECONDS, gt=0, le=3600,
+        description="Seconds a request waits for a database lock held by another process before "
+                    "it answers 503 with Retry-After.")
     default_depth: int = Field(analysis.DEFAULT_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
                                description="Octree depth used when a request gives none.")
     max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
                            description="Deepest analysis a request may ask for.")
     max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
+    max_body_bytes: int = Field(4 * 1024 * 1024, ge=1024, description="Largest request body accepted (413 "
+                                                                      "beyond), checked before it is read.")
     lease_seconds: float = Field(30.0, gt=0, description="A running job is reclaimed this long after its "
                                                          "worker's last heartbeat.")
     heartbeat_seconds: float = Field(5.0, gt=0, description="How often a worker renews its lease.")

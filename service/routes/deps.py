@@ -26,6 +26,10 @@ _ERRORS: dict[int, dict[str, Any]] = {
     409: {"model": NotReadyBody, "description": "The analysis is not ready: its status is in the body."},
     413: {"model": InvalidBody, "description": "More poses or joint vectors than the server accepts."},
     422: {"model": InvalidBody, "description": "Invalid input: each error names its field in `loc`."},
+    503: {"model": Message, "description": "The database is locked by another process past the lock "
+                                           "timeout, or unreachable: retry after `Retry-After` seconds.",
+          "headers": {"Retry-After": {"description": "Seconds to wait before retrying.",
+                                      "schema": {"type": "integer"}}}},
 }
 
 

@@ -19,7 +19,7 @@ Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_leng
              summary="Register a manipulator", response_model=Manipulator,
              status_code=status.HTTP_202_ACCEPTED,
              responses={200: {"model": Manipulator, "description": "Already known: nothing new is built."},
-                        202: {"description": "Newly queued for analysis."}, **error_responses(422)})
+                        202: {"description": "Newly queued for analysis."}, **error_responses(422, 503)})
 def create(request: ManipulatorCreate, registry: RegistryDep, response: Response) -> Manipulator:
     """Register a manipulator and queue its analysis.
 
@@ -33,7 +33,8 @@ def create(request: ManipulatorCreate, registry: RegistryDep, response: Response
 
 
 @router.get("", operation_id="list_manipulators",
-            summary="List manipulators", response_model=list[Manipulator])
+            summary="List manipulators", response_model=list[Manipulator],
+            responses=error_responses(503))
 def list_all(registry: RegistryDep) -> list[Manipulator]:
     """Every registered manipulator, oldest first."""
     return registry.list()
@@ -41,7 +42,7 @@ def list_all(registry: RegistryDep) -> list[Manipulator]:
 
 @router.get("/{ref}", operation_id="get_manipulator",
             summary="Get a manipulator", response_model=Manipulator,
-            responses=error_responses(404, 422))
+            responses=error_responses(404, 422, 503))
 def get(ref: Ref, registry: RegistryDep) -> Manipulator:
     """One manipulator, by id or name: its status, progress and, once ready, its summary."""
     return registry.get(ref)
@@ -49,7 +50,7 @@ def get(ref: Ref, registry: RegistryDep) -> Manipulator:
 
 @router.post("/{ref}/classify", operation_id="classify_poses",
              summary="Classify poses", response_model=ClassifyResponse,
-             responses=error_responses(404, 409, 413, 422))
+             responses=error_responses(404, 409, 413, 422, 503))
 def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> ClassifyResponse:
     """Where each pose lies: workspace component, aspect, basic region, uniqueness domains.
 
@@ -60,7 +61,7 @@ def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> Class
 
 @router.post("/{ref}/plan", operation_id="plan_path",
              summary="Plan a path between two poses", response_model=PlanResponse,
-             responses=error_responses(404, 409, 422))
+             responses=error_responses(404, 409, 413, 422, 503))
 def plan(ref: Ref, request: PlanRequest, registry: RegistryDep) -> PlanResponse:
     """Can the robot get from start to goal, and must it change assembly mode on the way?
 

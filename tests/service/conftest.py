@@ -1,7 +1,10 @@
 """Fixtures of the service tests: databases, settings, apps and a real server."""
 from __future__ import annotations
 
+import os
 import socket
+import subprocess
+import sys
 import threading
 import time
 import uuid
@@ -77,6 +80,40 @@ def _make_settings(url: str, **overrides) -> Settings:
 def make_settings():
     """``make_settings(url, **overrides)``: settings with the small depth and short leases."""
     return _make_settings
+
+
+def settings_environment(settings: Settings) -> dict[str, str]:
+    """This process's environment plus ``settings`` as ``ASSEMBLY_MODES_*`` variables."""
+    env = dict(os.environ)
+    env.update({f"ASSEMBLY_MODES_{name.upper()}": str(value)
+                for name, value in settings.model_dump().items() if not isinstance(value, list)})
+    return env
+
+
+def wait_for(predicate, timeout: float, what: str):
+    """Poll ``predicate`` until it returns something true, and return that."""
+    deadline = time.monotonic() + timeout
+    while not (result := predicate()):
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+    return result
+
+
+def start_cli(settings: Settings, *args: str, **popen) -> subprocess.Popen:
+    """``assembly-modes ARGS`` in a subprocess configured by ``settings``; its stderr piped."""
+    return subprocess.Popen([sys.executable, "-m", "service.cli", *args], env=settings_environment(settings),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, **popen)
+
+
+@pytest.fixture
+def helpers():
+    """The subprocess helpers: ``settings_environment``, ``wait_for``, ``start_cli``, ``free_port``."""
+    class Helpers:
+        pass
+
+    for function in (settings_environment, wait_for, start_cli, free_port):
+        setattr(Helpers, function.__name__, staticmethod(function))
+    return Helpers
 
 
 def free_port() -> int:

@@ -1,7 +1,6 @@
 """Real worker processes (``assembly-modes worker``) sharing one queue."""
 from __future__ import annotations
 
-import os
 import re
 import signal
 import subprocess
@@ -17,27 +16,7 @@ from octree_store.store import AnalysisStore, make_engine
 from service.jobs import JobQueue
 
 
-def _environment(settings) -> dict[str, str]:
-    env = dict(os.environ)
-    env.update({f"ASSEMBLY_MODES_{name.upper()}": str(value)
-                for name, value in settings.model_dump().items() if not isinstance(value, list)})
-    return env
-
-
-def _start_worker(settings, *extra) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "service.cli", "worker", *extra], env=_environment(settings),
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-
-
-def _wait_for(predicate, timeout, what):
-    deadline = time.monotonic() + timeout
-    while not (result := predicate()):
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.05)
-    return result
-
-
-def test_two_workers_race_and_build_each_job_once(database_url, make_settings):
+def test_two_workers_race_and_build_each_job_once(database_url, make_settings, helpers):
     settings = make_settings(database_url)
     engine = make_engine(database_url)
     queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
@@ -47,7 +26,7 @@ def test_two_workers_race_and_build_each_job_once(database_url, make_settings):
     for geometry in geometries:
         job, _ = queue.submit(analysis_key(geometry, MIN_DEPTH), geometry.to_dict(), MIN_DEPTH)
         ids.append(job.id)
-    workers = [_start_worker(settings, "--exit-when-idle") for _ in range(2)]
+    workers = [helpers.start_cli(settings, "worker", "--exit-when-idle") for _ in range(2)]
     logs = [worker.communicate(timeout=120)[1] for worker in workers]
     assert [worker.returncode for worker in workers] == [0, 0], logs
     claimed = [re.findall(r"job ([0-9a-f]{64}) \(depth", log) for log in logs]
@@ -61,7 +40,7 @@ def test_two_workers_race_and_build_each_job_once(database_url, make_settings):
     engine.dispose()
 
 
-def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, seed_analysis):
+def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, seed_analysis, helpers):
     settings = make_settings(database_url, lease_seconds=2.0, heartbeat_seconds=0.2)
     engine = make_engine(database_url)
     queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
@@ -69,16 +48,16 @@ def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, 
     key = analysis_key(WENGER_CHABLAT, 5)
     queue.submit(key, WENGER_CHABLAT.to_dict(), 5)
 
-    first = _start_worker(settings)
+    first = helpers.start_cli(settings, "worker")
     # Mid-build: claimed, and the heartbeat has written a stage of the build.
-    _wait_for(lambda: (job := queue.get(key)).status == "running" and job.stage != "claimed", 60, "the build")
+    helpers.wait_for(lambda: (job := queue.get(key)).status == "running" and job.stage != "claimed", 60, "the build")
     first.send_signal(signal.SIGKILL)
     first.wait(10)
     assert queue.get(key).status == "running"  # nobody knows yet
 
-    second = _start_worker(settings)
+    second = helpers.start_cli(settings, "worker")
     try:
-        job = _wait_for(lambda: (job := queue.get(key)).status == "ready" and job, 120, "the second worker")
+        job = helpers.wait_for(lambda: (job := queue.get(key)).status == "ready" and job, 120, "the second worker")
     finally:
         second.send_signal(signal.SIGTERM)
         second.communicate(timeout=30)
@@ -100,10 +79,11 @@ def _children(pid: int) -> set[int]:
     return found
 
 
-def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_settings, free_port_number):
+def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_settings, free_port_number,
+                                                             helpers):
     from service.client import Client
 
-    environment = _environment(make_settings(sqlite_url))
+    environment = helpers.settings_environment(make_settings(sqlite_url))
     del environment["ASSEMBLY_MODES_EMBEDDED_WORKER"]  # serve's own default: a worker
     server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(free_port_number),
                                "--log-level", "warning"], env=environment,
@@ -131,4 +111,4 @@ def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_se
     # uvicorn shuts down gracefully, then re-raises SIGTERM on itself.
     assert server.returncode in (0, -signal.SIGTERM), log
     # The worker (and multiprocessing's helper) exit with the server.
-    _wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in worker_pids), 10, "the worker to exit")
+    helpers.wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in worker_pids), 10, "the worker to exit")
