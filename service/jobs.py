@@ -18,6 +18,9 @@ Life of a job
   claims whose workers were lost, the job is failed instead.
 * A build that raises fails the job at once with its error (a deterministic
   build would raise again); the worker goes on with the next job.
+* A database fault while storing the result (a lock held elsewhere past the
+  lock timeout, a lost connection) is not the build's: the job goes back to
+  the queue, or, if even that write fails, is reclaimed when its lease expires.
 * Every update a worker makes is guarded by its ownership, so a worker that
   lost its lease (it was too slow, not dead) cannot overwrite the new
   owner's progress; it notices at its next progress report and gives up.

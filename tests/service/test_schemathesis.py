@@ -23,7 +23,7 @@ from schemathesis.checks import (
 from service.app import create_app
 from service.settings import Settings
 
-EXAMPLES_PER_OPERATION = 70  # 8 operations: at least 500 cases in all
+EXAMPLES_PER_OPERATION = 70  # per phase and operation: over 1000 cases in all
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
 CASES: dict[str, int] = {}
 
@@ -59,4 +59,4 @@ def test_zz_enough_cases_ran():
     if len(CASES) < 8:
         pytest.skip("the schema tests did not all run in this session")
     print(f"\nschemathesis cases: {sum(CASES.values())} {CASES}")
-    assert sum(CASES.values()) >= 500
+    assert sum(CASES.values()) >= 1000

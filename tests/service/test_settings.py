@@ -47,6 +47,11 @@ def test_cors_is_off_unless_configured(sqlite_url, make_settings):
     preflight = {"Origin": "http://a.example", "Access-Control-Request-Method": "POST"}
     with TestClient(create_app(make_settings(sqlite_url))) as api:
         assert "access-control-allow-origin" not in api.options("/v1/kinematics/inverse", headers=preflight).headers
+        # A simple cross-origin request is answered, but no browser may read it.
+        simple = api.get("/healthz", headers={"Origin": "http://a.example"})
+        assert simple.status_code == 200 and "access-control-allow-origin" not in simple.headers
     with TestClient(create_app(make_settings(sqlite_url, cors_origins=["http://a.example"]))) as api:
         answer = api.options("/v1/kinematics/inverse", headers=preflight)
         assert answer.headers["access-control-allow-origin"] == "http://a.example"
+        other = api.get("/healthz", headers={"Origin": "http://b.example"})
+        assert "access-control-allow-origin" not in other.headers
