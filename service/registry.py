@@ -6,8 +6,10 @@
 from __future__ import annotations
 
 import threading
+import time
 from collections import OrderedDict
 from collections.abc import Callable
+from concurrent.futures import Future
 
 import numpy as np
 
@@ -23,7 +25,13 @@ from .schemas import (ClassifyRequest, ClassifyResponse, Geometry, Manipulator, 
                       PlanRequest, PlanResponse)
 from .settings import Settings
 
-__all__ = ["AnalysisCache", "Registry"]
+__all__ = ["AnalysisCache", "ClassifyBatcher", "Registry"]
+
+
+READY_REF_SECONDS = 1.0
+"""How long a query may trust that a manipulator it found ready still is, without asking the database."""
+BATCHED_BELOW = 64
+"""Classify requests with fewer poses than this share a batch with concurrent ones."""
 
 
 class AnalysisCache:
@@ -54,9 +62,98 @@ class AnalysisCache:
                     self._items.popitem(last=False)
         return analysis
 
+    def peek(self, key: str) -> Analysis | None:
+        """The analysis if it is loaded, without loading it."""
+        with self._lock:
+            return self._items.get(key)
+
     def discard(self, key: str) -> None:
         with self._lock:
             self._items.pop(key, None)
+
+
+class ClassifyBatcher:
+    """Classifies the poses of concurrent small requests together.
+
+    ``Analysis.classify`` costs a few milliseconds for one pose, nearly all of
+    it fixed overhead (an FK solve, octree lookups, a KD-tree query: a few
+    hundred numpy calls), and barely more for a hundred.  Under concurrent
+    load, answering each single-pose request apart spends the CPU on that
+    overhead.  Here each request hands its poses to one thread and waits;
+    the thread classifies all the poses pending for an analysis in one call
+    and gives each request its rows.  Nothing waits for a batch to fill:
+    while one batch is computed the next one gathers, so a lone request is
+    answered as soon as it would be alone.  Poses are classified
+    independently of each other, so a request's answer is the same in any
+    batch (checked in tests/service/test_query_hot_path.py).
+
+    Parameters
+    ----------
+    max_poses : int
+        Most poses classified in one call.
+    """
+
+    def __init__(self, max_poses: int = 512):
+        self.max_poses = max_poses
+        self.batches = 0
+        self.requests = 0
+        self._pending: list[tuple[Analysis, np.ndarray, Future]] = []
+        self._wake = threading.Condition()
+        self._thread: threading.Thread | None = None
+        self._stopped = False
+
+    def classify(self, analysis: Analysis, poses: np.ndarray) -> list[dict]:
+        """PoseInfo dicts of ``poses`` (shape (n, 3)), computed in a shared batch."""
+        future: Future = Future()
+        with self._wake:
+            if self._stopped:
+                raise RuntimeError("the classify batcher is stopped")
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="classify-batcher", daemon=True)
+                self._thread.start()
+            self._pending.append((analysis, poses, future))
+            self._wake.notify()
+        return future.result()
+
+    def stop(self) -> None:
+        with self._wake:
+            self._stopped = True
+            self._wake.notify()
+        if self._thread is not None:
+            self._thread.join(10)
+
+    def _take(self) -> list[tuple[Analysis, np.ndarray, Future]]:
+        """The oldest pending requests on one analysis, up to ``max_poses`` poses (at least one request)."""
+        with self._wake:
+            while not self._pending and not self._stopped:
+                self._wake.wait()
+            if not self._pending:
+                return []
+            analysis = self._pending[0][0]
+            taken, kept, count = [], [], 0
+            for item in self._pending:
+                if item[0] is analysis and (not taken or count + len(item[1]) <= self.max_poses):
+                    taken.append(item)
+                    count += len(item[1])
+                else:
+                    kept.append(item)
+            self._pending = kept
+            return taken
+
+    def _run(self) -> None:
+        while batch := self._take():
+            self.batches += 1
+            self.requests += len(batch)
+            try:
+                results = batch[0][0].classify(np.concatenate([poses for _, poses, _ in batch]))
+            except Exception as error:  # noqa: BLE001 - handed to every waiting request
+                for _, _, future in batch:
+                    future.set_exception(error)
+                continue
+            start = 0
+            for _, poses, future in batch:
+                future.set_result(results[start:start + len(poses)])
+                start += len(poses)
 
 
 class Registry:
@@ -76,9 +173,13 @@ class Registry:
         self.queue = JobQueue(self.engine, lease_seconds=settings.lease_seconds,
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
+        self.batcher = ClassifyBatcher()
+        # ref -> (id, until when): refs recently seen ready (see ready_analysis).
+        self._ready_ids: dict[str, tuple[str, float]] = {}
         self.builder = builder
 
     def close(self) -> None:
+        self.batcher.stop()
         self.engine.dispose()
 
     # -- responses -------------------------------------------------------
@@ -190,6 +291,12 @@ class Registry:
         ------
         UnknownManipulator, ManipulatorNotReady
         """
+        known = self._ready_ids.get(ref)
+        if known is not None and known[1] > time.monotonic() and (analysis := self.cache.peek(known[0])):
+            # Ready a moment ago: an analysis never changes once built (its
+            # id is its content hash), so skip the query on the job table.
+            return analysis
+        self._ready_ids.pop(ref, None)
         job = self._find(ref)
         if job.status == "ready":
             try:
@@ -197,6 +304,7 @@ class Registry:
             except CorruptAnalysisError:
                 analysis = None
             if analysis is not None:
+                self._ready_ids[ref] = (job.id, time.monotonic() + READY_REF_SECONDS)
                 return analysis
             # Ready in the queue, yet gone from the store: rebuild it.
             self.cache.discard(job.id)
@@ -218,6 +326,9 @@ class Registry:
         """``POST /v1/manipulators/{ref}/classify``."""
         check_count(request.poses, ("body", "poses"), self.settings.max_poses)
         analysis = self.ready_analysis(ref)
-        return ClassifyResponse.model_validate(
-            {"results": analysis.classify(np.asarray(request.poses, dtype=float))})
+        poses = np.asarray(request.poses, dtype=float)
+        # A large request is its own batch: it would only delay the small ones.
+        results = (analysis.classify(poses) if len(poses) >= BATCHED_BELOW
+                   else self.batcher.classify(analysis, poses))
+        return ClassifyResponse.model_validate({"results": results})
 

@@ -1,0 +1,96 @@
+"""The classify hot path: concurrent small requests share one vectorised call, with the same
+answers; a manipulator seen ready is trusted for a moment without a database query."""
+from __future__ import annotations
+
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+
+from kinematics import sample_poses
+from service.registry import ClassifyBatcher
+
+
+class _Recording:
+    """An analysis whose classify records its batch sizes; the first call is held at a gate,
+    so that the requests sent meanwhile are sure to pile up."""
+
+    def __init__(self, analysis):
+        self.analysis = analysis
+        self.sizes = []
+        self.gate = threading.Event()
+
+    def classify(self, poses):
+        if not self.sizes:
+            self.gate.wait(10)
+        self.sizes.append(len(poses))
+        return self.analysis.classify(poses)
+
+
+def test_concurrent_requests_are_batched_with_the_answers_they_get_alone(seed_analysis):
+    rng = np.random.default_rng(11)
+    poses = sample_poses(seed_analysis.geometry, 120, rng)
+    # Requests of 1 to 4 poses, some of them outside the workspace.
+    poses[::7] += [40.0, 0.0, 0.0]
+    requests = np.split(poses, np.cumsum(rng.integers(1, 5, 60))[:-1].clip(max=len(poses)))
+    requests = [request for request in requests if len(request)]
+    recording = _Recording(seed_analysis)
+    batcher = ClassifyBatcher(max_poses=32)
+    with ThreadPoolExecutor(16) as pool:
+        futures = [pool.submit(batcher.classify, recording, request) for request in requests]
+        recording.gate.set()
+        answers = [future.result(timeout=60) for future in futures]
+    batcher.stop()
+    assert answers == [seed_analysis.classify(request) for request in requests]
+    assert sum(recording.sizes) == sum(len(request) for request in requests)
+    assert batcher.requests == len(requests) and batcher.batches == len(recording.sizes)
+    # Requests really were put together, never beyond the limit (a single
+    # request over it would go alone).
+    assert max(recording.sizes) > 4 and max(recording.sizes) <= 32
+
+
+def test_an_error_reaches_every_request_of_its_batch(seed_analysis):
+    class Broken:
+        def classify(self, poses):
+            raise ValueError("no such leaf")
+
+    batcher = ClassifyBatcher()
+    with pytest.raises(ValueError, match="no such leaf"):
+        batcher.classify(Broken(), np.zeros((1, 3)))
+    # The thread survived: the next request is answered.
+    assert batcher.classify(seed_analysis, np.array([[10.0, 12.0, 0.5]])) == seed_analysis.classify(
+        np.array([[10.0, 12.0, 0.5]]))
+    batcher.stop()
+    with pytest.raises(RuntimeError, match="stopped"):
+        batcher.classify(seed_analysis, np.zeros((1, 3)))
+
+def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_settings, seed_analysis, monkeypatch):
+    from kinematics import SEED_NAME
+    from octree_store.store import AnalysisStore
+    from service import registry as registry_module
+    from service.registry import Registry
+    from service.schemas import ClassifyRequest
+
+    AnalysisStore(sqlite_url).save(seed_analysis)
+    registry = Registry(make_settings(sqlite_url))
+    registry.register_seed()
+    request = ClassifyRequest(poses=[[10.0, 12.0, 0.5]])
+    expected = registry.classify(SEED_NAME, request)
+    lookups = []
+    find = registry.queue.find
+    monkeypatch.setattr(registry.queue, "find", lambda ref: lookups.append(ref) or find(ref))
+    clock = [time.monotonic() + 1e6]  # every earlier sighting has expired
+    monkeypatch.setattr(registry_module.time, "monotonic", lambda: clock[0])
+    registry.classify(SEED_NAME, request)  # seen ready now: trusted for READY_REF_SECONDS
+    assert lookups == [SEED_NAME]
+    clock[0] += registry_module.READY_REF_SECONDS / 2
+    assert registry.classify(SEED_NAME, request) == expected and lookups == [SEED_NAME]
+    clock[0] += registry_module.READY_REF_SECONDS
+    assert registry.classify(SEED_NAME, request) == expected and lookups == [SEED_NAME] * 2
+    # An analysis dropped from memory is never served from the shortcut.
+    registry.cache.discard(seed_analysis.key)
+    registry.classify(SEED_NAME, request)
+    assert lookups == [SEED_NAME] * 3
+    registry.close()
