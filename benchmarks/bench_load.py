@@ -19,8 +19,12 @@ Needs ``wrk`` (Debian: ``apt-get install wrk``).  The run:
    seed (``kinematics.sample_poses``), so every request is valid and different;
 4. reports throughput, latency p50/p99/max, errors (socket errors and
    non-2xx answers), and the server's resident memory (API process, and its
-   worker) before the load and after each scenario; then whether each goal
-   of issue 7 is met.
+   worker) before the load and after each scenario, sampled twice a second
+   during it; then whether each goal of issue 7 is met.
+
+The baseline, in the same run, is the library called in this process, one
+request after another on the same bodies (``Analysis.classify``,
+``planning.plan``): each scenario reports its ratio to it.
 
 wrk is closed-loop: each connection sends its next request when the answer
 to the previous one arrives, so the latency is the service time under that
@@ -50,6 +54,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from benchmarks.bench_plan import cached_analysis  # noqa: E402
 from kinematics import SEED_NAME, WENGER_CHABLAT, sample_poses  # noqa: E402
+from octree_store.planning import plan  # noqa: E402
 from octree_store.store import AnalysisStore  # noqa: E402
 
 SEED = 7
@@ -196,6 +201,27 @@ def wait_ready(base_url: str, server: subprocess.Popen, timeout: float = 300.0) 
     raise RuntimeError(f"{SEED_NAME} not ready after {timeout:.0f} s")
 
 
+def in_process_baseline(analysis, files: dict[str, Path], names, seconds: float) -> dict[str, dict]:
+    """The library called directly, one request after another, on the same bodies: requests/s.
+
+    The baseline of each scenario: what one thread gets without HTTP, JSON
+    and validation, and without batching (measured before the server starts).
+    """
+    out = {}
+    for name in names:
+        route, _, _ = SCENARIOS[name]
+        bodies = [json.loads(line) for line in files[name].open()]
+        call = ((lambda body: analysis.classify(np.asarray(body["poses"]))) if route == "classify"
+                else (lambda body: plan(analysis, body["start"], body["goal"])))
+        call(bodies[0])  # the first plan builds the planning graph
+        done, started = 0, time.perf_counter()
+        while time.perf_counter() - started < seconds:
+            call(bodies[done % len(bodies)])
+            done += 1
+        out[name] = {"requests": done, "rps": done / (time.perf_counter() - started)}
+    return out
+
+
 def warm_up(base_url: str, files: dict[str, Path]) -> None:
     """One request per scenario, outside the measurement: loads the analysis, builds the planning graph."""
     with httpx.Client(base_url=base_url, timeout=120) as http:
@@ -204,6 +230,19 @@ def warm_up(base_url: str, files: dict[str, Path]) -> None:
             answer = http.post(f"/v1/manipulators/{SEED_NAME}/{route}", content=body,
                                headers={"content-type": "application/json"})
             answer.raise_for_status()
+
+
+def wait_idle(base_url: str, timeout: float = 120.0) -> None:
+    """Until the server has drained the previous scenario: wrk stops sending, but requests
+    already queued in the server's thread pool still run (a batch of 1000 poses takes ~0.1 s each)."""
+    deadline = time.monotonic() + timeout
+    quick = 0
+    with httpx.Client(base_url=base_url, timeout=30) as http:
+        while quick < 3 and time.monotonic() < deadline:
+            started = time.perf_counter()
+            http.get("/healthz").raise_for_status()
+            quick = quick + 1 if time.perf_counter() - started < 0.05 else 0
+            time.sleep(0.1)
 
 
 def run_wrk(url: str, bodies: Path, script: Path, *, connections: int, threads: int, duration: float) -> dict:
@@ -226,11 +265,14 @@ def goals(figures: dict) -> dict:
     steady = [run["rss_steady_growth"] for run in runs.values() if run["rss_steady_growth"] is not None]
 
     def check(value, limit, at_most=True):
+        value = None if value is None else float(value)
         return {"value": value, "limit": limit,
                 "met": None if value is None else bool(value <= limit if at_most else value >= limit)}
 
     return {"no_errors": check(sum(run["errors"] for run in runs.values()), GOALS["errors"]),
-            "plan_p99_ms": check(runs["plan"]["p99_ms"] if "plan" in runs else None, GOALS["plan_p99_ms"]),
+            # No answer at all within the run is no latency to boast of.
+            "plan_p99_ms": check((runs["plan"]["p99_ms"] if runs["plan"]["requests"] else float("inf"))
+                                 if "plan" in runs else None, GOALS["plan_p99_ms"]),
             "classify_one_rps": check(runs["classify_one"]["rps"] if "classify_one" in runs else None,
                                       GOALS["classify_one_rps"], at_most=False),
             # Judged within each scenario once it has settled: a leak keeps growing
@@ -244,12 +286,13 @@ def print_report(figures: dict) -> None:
           f"{figures['duration']:g} s per scenario, depth {figures['depth']}, {figures['cpus']} CPUs, "
           f"load average at start {figures['load_average']}")
     print(f"{'scenario':<15} {'requests':>9} {'req/s':>9} {'poses/s':>10} {'p50 ms':>8} {'p99 ms':>8} "
-          f"{'max ms':>8} {'errors':>7} {'API MiB after':>14} {'settled growth':>15}")
+          f"{'max ms':>8} {'errors':>7} {'API MiB after':>14} {'settled growth':>15} {'vs in-process':>14}")
     for name, run in figures["scenarios"].items():
         growth = run["rss_steady_growth"]
         print(f"{name:<15} {run['requests']:>9} {run['rps']:>9.1f} {run['poses_per_second']:>10.0f} "
               f"{run['p50_ms']:>8.1f} {run['p99_ms']:>8.1f} {run['max_ms']:>8.1f} {run['errors']:>7} "
-              f"{run['memory_after']['api_mib']:>14.1f} {'-' if growth is None else f'{growth:+.1%}':>15}")
+              f"{run['memory_after']['api_mib']:>14.1f} {'-' if growth is None else f'{growth:+.1%}':>15} "
+              f"{run['ratio_to_baseline']:>13.2f}x")
     before, after = figures["memory"]["before"], figures["memory"]["after"]
     print(f"memory: API {before['api_mib']:.1f} -> {after['api_mib']:.1f} MiB "
           f"({(after['api_mib'] - before['api_mib']) / before['api_mib']:+.1%} start to end), "
@@ -287,6 +330,7 @@ def main(argv=None):
         files = write_bodies(folder, np.random.default_rng(SEED))
         script = folder / "bodies.lua"
         script.write_text(LUA)
+        baseline = in_process_baseline(analysis, files, args.scenarios, seconds=min(5.0, duration / 4))
         figures = {"depth": args.depth, "analysis": origin, "duration": duration, "connections": args.connections,
                    "threads": args.threads, "cpus": os.cpu_count(),
                    "load_average": " ".join(f"{v:.2f}" for v in os.getloadavg()), "scenarios": {}}
@@ -296,12 +340,15 @@ def main(argv=None):
             figures["memory"] = {"before": memory(server.pid)}
             for name in args.scenarios:
                 route, poses, _ = SCENARIOS[name]
+                wait_idle(base_url)
                 with RssSampler(server.pid) as sampler:
                     run = run_wrk(f"{base_url}/v1/manipulators/{SEED_NAME}/{route}", files[name], script,
                                   connections=args.connections, threads=args.threads, duration=duration)
                 run["rss_steady_growth"] = sampler.steady_growth()
                 run["rss_peak_mib"] = max(sampler.samples, default=None)
                 run["poses_per_second"] = run["rps"] * (poses if route == "classify" else 1)
+                run["baseline_rps"] = baseline[name]["rps"]
+                run["ratio_to_baseline"] = run["rps"] / baseline[name]["rps"]
                 run["memory_after"] = memory(server.pid)
                 figures["scenarios"][name] = run
             figures["memory"]["after"] = memory(server.pid)
