@@ -1,5 +1,9 @@
 """Smoke runs of the benchmarks: the figures are consistent; timings are never asserted."""
+import importlib
 import importlib.util
+import re
+import shutil
+import sys
 from pathlib import Path
 
 import pytest
@@ -58,3 +62,50 @@ def test_merge_seam_joins_labels_across_phi(bench_analysis):
     labels, count = bench_analysis.label_periodic(mask)
     assert count == 2
     assert labels[0, 0, 0] == labels[0, 0, 5] != labels[1, 1, 2]
+
+
+TINY = {"fk": ["--n", "200", "--baseline-n", "20", "--repeats", "1"], "analysis": ["--quick"],
+        "plan": ["--depth", "5", "--pairs", "5", "--baseline-pairs", "2"],
+        "load": ["--depth", "5", "--duration", "1", "--connections", "4", "--threads", "1"]}
+MARKED = re.compile(r"<!-- generated:(\w+) -->\n.*?<!-- /generated:\1 -->", re.S)
+
+
+@pytest.fixture(scope="module")
+def runner():
+    sys.path.insert(0, str(BENCHMARKS.parent))
+    return importlib.import_module("benchmarks.__main__")
+
+
+def test_runner_writes_every_section_and_keeps_the_prose(runner, tmp_path):
+    if shutil.which("wrk") is None:
+        pytest.skip("wrk is not installed (apt-get install wrk; .ci/run does)")
+    page = tmp_path / "performance.md"
+    shutil.copy(BENCHMARKS.parent / "docs" / "performance.md", page)
+    before = page.read_text()
+    figures = runner.run(TINY)
+    assert runner.write(page, figures) == ["context", *TINY]
+    after = page.read_text()
+    # The hand-written text around the sections is untouched.
+    assert MARKED.sub("", after) == MARKED.sub("", before)
+    sections = dict(re.findall(r"<!-- generated:(\w+) -->\n(.*?)<!-- /generated:", after, re.S))
+    assert set(sections) == {"context", *TINY}
+    assert "| `kinematics.forward_kinematics` (batched) | 200 |" in sections["fk"]
+    assert sections["analysis"].count("\n| 5 |") == 1
+    # Each figure beside its baseline, from the same run.
+    fk, load = figures["fk"], figures["load"]
+    assert fk["speedup"] == pytest.approx(fk["baseline_us_per_vector"] / fk["fast_us_per_vector"])
+    assert set(load["scenarios"]) == {"classify_one", "classify_1000", "plan"}
+    for scenario in load["scenarios"].values():
+        assert scenario["requests"] > 0 and scenario["errors"] == 0
+        assert scenario["ratio_to_baseline"] == pytest.approx(scenario["rps"] / scenario["baseline_rps"])
+    assert load["goals"]["no_errors"]["met"] is True
+    # Rewriting with the same figures changes nothing: the sections are replaced, not appended.
+    runner.write(page, figures)
+    assert page.read_text() == after
+
+
+def test_runner_refuses_a_page_without_the_markers(runner, tmp_path):
+    page = tmp_path / "performance.md"
+    page.write_text("# no markers\n")
+    with pytest.raises(SystemExit, match="generated:context"):
+        runner.write(page, {"context": {}})

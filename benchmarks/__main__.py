@@ -1,0 +1,171 @@
+"""Run every benchmark and write the measured tables into docs/performance.md.
+
+Usage::
+
+    python -m benchmarks                      # the full run (about 25 minutes on 2 cores)
+    python -m benchmarks --quick              # smoke run (a few minutes)
+    python -m benchmarks --only fk plan       # some of them
+    python -m benchmarks --out /tmp/perf.md   # another file (it must hold the markers)
+
+Each benchmark runs with its own baseline in the same run (FK against
+numpy.roots, the analysis against a dense grid, the plan search against a
+flat Dijkstra, the HTTP load against the library called in-process).  The
+tables go between the ``<!-- generated:NAME -->`` and ``<!-- /generated:NAME -->``
+markers of the file; everything outside the markers is kept as written.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import io
+import os
+import platform
+import re
+import sys
+import time
+from datetime import UTC, datetime
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from benchmarks import bench_analysis, bench_fk, bench_load, bench_plan  # noqa: E402
+
+DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
+BENCHMARKS = {"fk": bench_fk, "analysis": bench_analysis, "plan": bench_plan, "load": bench_load}
+FULL = {"fk": [], "analysis": ["--depths", "6", "7", "8"], "plan": [], "load": []}
+QUICK = {name: ["--quick"] for name in BENCHMARKS}
+
+
+def run(argv_by_name: dict[str, list[str]]) -> dict[str, dict]:
+    """Run the named benchmarks with these arguments; their figures, plus the run's context."""
+    figures = {"context": {
+        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), "cpus": os.cpu_count(),
+        "load_average": " ".join(f"{value:.2f}" for value in os.getloadavg()),
+        "python": platform.python_version(), "machine": platform.machine(),
+        "arguments": {name: " ".join(argv) for name, argv in argv_by_name.items()}}}
+    for name, argv in argv_by_name.items():
+        started = time.perf_counter()
+        print(f"benchmarks: {name} {' '.join(argv)}", file=sys.stderr, flush=True)
+        # Each benchmark prints its own report; keep it off the runner's output.
+        with contextlib.redirect_stdout(io.StringIO()):
+            figures[name] = BENCHMARKS[name].main(argv)
+        figures[name]["wall_seconds"] = time.perf_counter() - started
+    return figures
+
+
+def _goal_rows(goals: dict) -> list[str]:
+    rows = ["| goal | measured | limit | met |", "| --- | --- | --- | --- |"]
+    for name, goal in goals.items():
+        value = "-" if goal["value"] is None else f"{goal['value']:.3g}"
+        met = "not measured" if goal["met"] is None else "yes" if goal["met"] else "**no**"
+        rows.append(f"| {name} | {value} | {goal['limit']:g} | {met} |")
+    return rows
+
+
+def render_context(context: dict) -> list[str]:
+    return [f"Measured {context['date']} on {context['cpus']} CPUs ({context['machine']}, Python "
+            f"{context['python']}), load average {context['load_average']} at the start; arguments: "
+            + ", ".join(f"{name} `{argv or '(defaults)'}`" for name, argv in context["arguments"].items()) + "."]
+
+
+def render_fk(fk: dict) -> list[str]:
+    return [
+        "| path | vectors | µs per joint vector | ratio |", "| --- | --- | --- | --- |",
+        f"| `kinematics.forward_kinematics` (batched) | {fk['n']} | {fk['fast_us_per_vector']:.2f} | 1 |",
+        f"| baseline: `numpy.roots` one vector at a time | {fk['baseline_n']} | {fk['baseline_us_per_vector']:.2f} "
+        f"| {fk['speedup']:.1f}× slower |",
+        "",
+        f"Agreement on the baseline's sample: solution counts {fk['count_agreement']:.2%}, baseline solutions "
+        f"found by the fast path {fk['baseline_solutions_found']:.2%}, fast solutions confirmed "
+        f"{fk['fast_solutions_confirmed']:.2%}; largest leg residual {fk['max_residual']:.1e}."]
+
+
+def render_analysis(analysis: dict) -> list[str]:
+    rows = ["| depth | octree build s (CPU s) | leaves | joint leaves | FK vectors | peak MiB "
+            "| dense grid s (CPU s) | dense cells | time octree / dense | cells octree / dense | same labels |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for row in analysis["depths"]:
+        octree, dense, ratios = row["octree"], row["dense"], row["ratios"]
+        same = ", ".join(name for name, agree in row["agreement"].items() if agree) or "none"
+        rows.append(f"| {row['depth']} | {octree['seconds']:.1f} ({octree['cpu_seconds']:.1f}) | {octree['leaves']} "
+                    f"| {octree['joint_leaves']} | {octree['fk_vectors']} | {octree['peak_mib']:.0f} "
+                    f"| {dense['seconds']:.1f} ({dense['cpu_seconds']:.1f}) | {dense['cells']} "
+                    f"| {ratios['time']:.2f} | {ratios['cells']:.3f} | {same} |")
+    if analysis["growth"]:
+        rows += ["", "| levels | time × | CPU time × | leaves × | FK vectors × |", "| --- | --- | --- | --- | --- |"]
+        for depth, growth in sorted(analysis["growth"].items()):
+            rows.append(f"| {int(depth) - 1} → {depth} | {growth['time']:.2f} | {growth['cpu_time']:.2f} "
+                        f"| {growth['leaves']:.2f} | {growth['fk_vectors']:.2f} |")
+    return rows + [""] + _goal_rows(analysis["goals"])
+
+
+def render_plan(plan: dict) -> list[str]:
+    rows = [f"Depth {plan['depth']}, {plan['pairs']} random pairs of workspace poses, verification included; "
+            f"planning graph built once in {plan['graph_seconds']:.2f} s.", "",
+            "| pairs | count | verified | p50 ms | p99 ms |", "| --- | --- | --- | --- | --- |",
+            f"| all | {plan['pairs']} | {plan['verified']:.1%} | {plan['p50_ms']:.1f} | {plan['p99_ms']:.1f} |"]
+    for case, figures in sorted(plan["cases"].items()):
+        rows.append(f"| case {case} | {figures['pairs']} | {figures['verified']:.1%} | {figures['p50_ms']:.1f} "
+                    f"| {figures['p99_ms']:.1f} |")
+    search = plan.get("search")
+    if search:
+        rows += ["", f"Search alone, same-aspect pairs: hierarchical corridor p50 {search['hierarchical_p50_ms']:.2f} ms "
+                     f"against a flat Dijkstra over the aspect's leaves (the baseline) p50 {search['flat_p50_ms']:.2f} ms: "
+                     f"{search['flat_p50_ms'] / search['hierarchical_p50_ms']:.1f}× faster."]
+    return rows
+
+
+def render_load(load: dict) -> list[str]:
+    rows = [f"{load['connections']} connections ({load['threads']} wrk threads), {load['duration']:g} s per scenario, "
+            f"depth {load['depth']}, load average {load['load_average']} at the start.", "",
+            "| scenario | requests | req/s | poses/s | p50 ms | p99 ms | max ms | errors | in-process req/s (baseline) "
+            "| ratio | API RSS after, MiB | settled RSS growth |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for name, run_figures in load["scenarios"].items():
+        growth = run_figures["rss_steady_growth"]
+        rows.append(f"| {name} | {run_figures['requests']} | {run_figures['rps']:.1f} "
+                    f"| {run_figures['poses_per_second']:.0f} | {run_figures['p50_ms']:.1f} | {run_figures['p99_ms']:.1f} "
+                    f"| {run_figures['max_ms']:.1f} | {run_figures['errors']} | {run_figures['baseline_rps']:.1f} "
+                    f"| {run_figures['ratio_to_baseline']:.2f} | {run_figures['memory_after']['api_mib']:.0f} "
+                    f"| {'-' if growth is None else f'{growth:+.1%}'} |")
+    before, after = load["memory"]["before"], load["memory"]["after"]
+    rows += ["", f"API process RSS {before['api_mib']:.0f} MiB after the warm-up, {after['api_mib']:.0f} MiB at the end "
+                 f"({(after['api_mib'] - before['api_mib']) / before['api_mib']:+.1%}); embedded worker "
+                 f"{before['children_mib']:.0f} → {after['children_mib']:.0f} MiB.", ""]
+    return rows + _goal_rows(load["goals"])
+
+
+RENDER = {"context": render_context, "fk": render_fk, "analysis": render_analysis, "plan": render_plan,
+          "load": render_load}
+
+
+def write(path: Path, figures: dict) -> list[str]:
+    """Replace the generated sections of ``path`` with tables of ``figures``; the sections written."""
+    text = path.read_text()
+    written = []
+    for name, figure in figures.items():
+        pattern = re.compile(rf"(<!-- generated:{name} -->\n).*?(<!-- /generated:{name} -->)", re.S)
+        if not pattern.search(text):
+            raise SystemExit(f"benchmarks: {path} has no <!-- generated:{name} --> section")
+        block = "\n".join(RENDER[name](figure)) + "\n"
+        text = pattern.sub(lambda match: match.group(1) + block + match.group(2), text)
+        written.append(name)
+    path.write_text(text)
+    return written
+
+
+def main(argv=None) -> dict:
+    parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="each benchmark's smoke run")
+    parser.add_argument("--only", nargs="+", choices=sorted(BENCHMARKS), help="run only these")
+    parser.add_argument("--out", type=Path, default=DEFAULT_OUT, help="the file to update")
+    args = parser.parse_args(argv)
+    presets = QUICK if args.quick else FULL
+    figures = run({name: presets[name] for name in BENCHMARKS if not args.only or name in args.only})
+    written = write(args.out, figures)
+    print(f"benchmarks: wrote {', '.join(written)} into {args.out}")
+    return figures
+
+
+if __name__ == "__main__":
+    main()
