@@ -107,7 +107,8 @@ class ClassifyBatcher:
         future: Future = Future()
         with self._wake:
             if self._stopped:
-                raise RuntimeError("the classify batcher is stopped")
+                # Stopping (the app shuts down): answer alone rather than wait for a thread that ends.
+                return analysis.classify(poses)
             if self._thread is None:
                 self._thread = threading.Thread(target=self._run, name="classify-batcher", daemon=True)
                 self._thread.start()
@@ -116,11 +117,16 @@ class ClassifyBatcher:
         return future.result()
 
     def stop(self) -> None:
+        """End the thread once the pending requests are answered; a later request starts a new one."""
         with self._wake:
             self._stopped = True
             self._wake.notify()
-        if self._thread is not None:
-            self._thread.join(10)
+            thread = self._thread
+        if thread is not None:
+            thread.join(10)
+        with self._wake:
+            self._thread = None
+            self._stopped = False
 
     def _take(self) -> list[tuple[Analysis, np.ndarray, Future]]:
         """The oldest pending requests on one analysis, up to ``max_poses`` poses (at least one request)."""

@@ -63,8 +63,11 @@ def test_an_error_reaches_every_request_of_its_batch(seed_analysis):
     assert batcher.classify(seed_analysis, np.array([[10.0, 12.0, 0.5]])) == seed_analysis.classify(
         np.array([[10.0, 12.0, 0.5]]))
     batcher.stop()
-    with pytest.raises(RuntimeError, match="stopped"):
-        batcher.classify(seed_analysis, np.zeros((1, 3)))
+    # Stopped with the app, as the app may be started again: a new thread answers.
+    assert batcher.classify(seed_analysis, np.array([[5.0, 15.0, -2.0]])) == seed_analysis.classify(
+        np.array([[5.0, 15.0, -2.0]]))
+    assert batcher.batches == 3
+    batcher.stop()
 
 def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_settings, seed_analysis, monkeypatch):
     from kinematics import SEED_NAME
