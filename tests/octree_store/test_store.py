@@ -157,3 +157,27 @@ def test_object_arrays_are_not_saved(store, seed_analysis):
 
     with pytest.raises(TypeError, match="numeric"):
         store.save(Bad())
+
+
+@pytest.mark.parametrize("backend", ["sqlite", "postgresql"])
+def test_lock_timeout_is_set_on_every_connection(backend, tmp_path):
+    from octree_store.store import make_engine
+
+    with contextlib.ExitStack() as stack:
+        url = (f"sqlite:///{tmp_path / 'lock.db'}" if backend == "sqlite"
+               else stack.enter_context(_postgres_schema()))
+        engine = make_engine(url, lock_timeout=1.25)
+        query = "PRAGMA busy_timeout" if backend == "sqlite" else "SHOW lock_timeout"
+        with engine.connect() as connection:
+            value = connection.exec_driver_sql(query).scalar()
+        engine.dispose()
+    # SQLite reports milliseconds; PostgreSQL its own rendering of 1250 ms.
+    assert str(value) in ("1250", "1250ms")
+
+
+@pytest.mark.parametrize("seconds", [0, -1.0, float("nan")])
+def test_lock_timeout_must_be_positive(seconds):
+    from octree_store.store import make_engine
+
+    with pytest.raises(ValueError, match="lock_timeout"):
+        make_engine("sqlite://", lock_timeout=seconds)
