@@ -37,19 +37,21 @@ QUICK = {name: ["--quick"] for name in BENCHMARKS}
 
 
 def run(argv_by_name: dict[str, list[str]]) -> dict[str, dict]:
-    """Run the named benchmarks with these arguments; their figures, plus the run's context."""
-    figures = {"context": {
-        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), "cpus": os.cpu_count(),
-        "load_average": " ".join(f"{value:.2f}" for value in os.getloadavg()),
-        "python": platform.python_version(), "machine": platform.machine(),
-        "arguments": {name: " ".join(argv) for name, argv in argv_by_name.items()}}}
+    """Run the named benchmarks with these arguments; their figures, each with the context of its run."""
+    figures = {}
     for name, argv in argv_by_name.items():
-        started = time.perf_counter()
         print(f"benchmarks: {name} {' '.join(argv)}", file=sys.stderr, flush=True)
+        context = {"date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"), "cpus": os.cpu_count(),
+                   "load_average": " ".join(f"{value:.2f}" for value in os.getloadavg()),
+                   "python": platform.python_version(), "machine": platform.machine(),
+                   "command": " ".join(["python", f"benchmarks/{BENCHMARKS[name].__name__.rsplit('.', 1)[-1]}.py",
+                                        *argv])}
+        started = time.perf_counter()
         # Each benchmark prints its own report; keep it off the runner's output.
         with contextlib.redirect_stdout(io.StringIO()):
             figures[name] = BENCHMARKS[name].main(argv)
-        figures[name]["wall_seconds"] = time.perf_counter() - started
+        context["wall_seconds"] = time.perf_counter() - started
+        figures[name]["context"] = context
     return figures
 
 
@@ -63,9 +65,9 @@ def _goal_rows(goals: dict) -> list[str]:
 
 
 def render_context(context: dict) -> list[str]:
-    return [f"Measured {context['date']} on {context['cpus']} CPUs ({context['machine']}, Python "
-            f"{context['python']}), load average {context['load_average']} at the start; arguments: "
-            + ", ".join(f"{name} `{argv or '(defaults)'}`" for name, argv in context["arguments"].items()) + "."]
+    return [f"`{context['command']}`: {context['date']}, {context['cpus']} CPUs ({context['machine']}, Python "
+            f"{context['python']}), load average {context['load_average']} at the start, "
+            f"{context['wall_seconds']:.0f} s in all.", ""]
 
 
 def render_fk(fk: dict) -> list[str]:
@@ -117,7 +119,7 @@ def render_plan(plan: dict) -> list[str]:
 
 def render_load(load: dict) -> list[str]:
     rows = [f"{load['connections']} connections ({load['threads']} wrk threads), {load['duration']:g} s per scenario, "
-            f"depth {load['depth']}, load average {load['load_average']} at the start.", "",
+            f"depth {load['depth']}.", "",
             "| scenario | requests | req/s | poses/s | p50 ms | p99 ms | max ms | errors | in-process req/s (baseline) "
             "| ratio | API RSS after, MiB | settled RSS growth |",
             "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
@@ -135,7 +137,7 @@ def render_load(load: dict) -> list[str]:
     return rows + _goal_rows(load["goals"])
 
 
-RENDER = {"context": render_context, "fk": render_fk, "analysis": render_analysis, "plan": render_plan,
+RENDER = {"fk": render_fk, "analysis": render_analysis, "plan": render_plan,
           "load": render_load}
 
 
@@ -147,7 +149,7 @@ def write(path: Path, figures: dict) -> list[str]:
         pattern = re.compile(rf"(<!-- generated:{name} -->\n).*?(<!-- /generated:{name} -->)", re.S)
         if not pattern.search(text):
             raise SystemExit(f"benchmarks: {path} has no <!-- generated:{name} --> section")
-        block = "\n".join(RENDER[name](figure)) + "\n"
+        block = "\n".join(render_context(figure["context"]) + RENDER[name](figure)) + "\n"
         text = pattern.sub(lambda match: match.group(1) + block + match.group(2), text)
         written.append(name)
     path.write_text(text)

@@ -180,6 +180,9 @@ class Registry:
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
         self.batcher = ClassifyBatcher()
+        # Large requests gain nothing from running many at once (the GIL and
+        # the cores bound them) but each holds its arrays: bound them.
+        self._large = threading.BoundedSemaphore(settings.large_classify_concurrency)
         # ref -> (id, until when): refs recently seen ready (see ready_analysis).
         self._ready_ids: dict[str, tuple[str, float]] = {}
         self.builder = builder
@@ -334,7 +337,10 @@ class Registry:
         analysis = self.ready_analysis(ref)
         poses = np.asarray(request.poses, dtype=float)
         # A large request is its own batch: it would only delay the small ones.
-        results = (analysis.classify(poses) if len(poses) >= BATCHED_BELOW
-                   else self.batcher.classify(analysis, poses))
+        if len(poses) >= BATCHED_BELOW:
+            with self._large:
+                results = analysis.classify(poses)
+        else:
+            results = self.batcher.classify(analysis, poses)
         return ClassifyResponse.model_validate({"results": results})
 

@@ -31,6 +31,9 @@ class Settings(BaseSettings):
     max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
                            description="Deepest analysis a request may ask for.")
     max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
+    large_classify_concurrency: int = Field(
+        2, ge=1, description="Classify requests of 64 poses or more computed at once (others wait): "
+                             "more than the cores only adds memory.")
     max_body_bytes: int = Field(4 * 1024 * 1024, ge=1024, description="Largest request body accepted (413 "
                                                                       "beyond), checked before it is read.")
     lease_seconds: float = Field(30.0, gt=0, description="A running job is reclaimed this long after its "

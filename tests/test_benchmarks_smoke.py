@@ -83,12 +83,14 @@ def test_runner_writes_every_section_and_keeps_the_prose(runner, tmp_path):
     shutil.copy(BENCHMARKS.parent / "docs" / "performance.md", page)
     before = page.read_text()
     figures = runner.run(TINY)
-    assert runner.write(page, figures) == ["context", *TINY]
+    assert runner.write(page, figures) == list(TINY)
     after = page.read_text()
     # The hand-written text around the sections is untouched.
     assert MARKED.sub("", after) == MARKED.sub("", before)
     sections = dict(re.findall(r"<!-- generated:(\w+) -->\n(.*?)<!-- /generated:", after, re.S))
-    assert set(sections) == {"context", *TINY}
+    assert set(sections) == set(TINY)
+    assert all(section.startswith(f"`python benchmarks/bench_{name}.py {' '.join(TINY[name])}`: ")
+               for name, section in sections.items())
     assert "| `kinematics.forward_kinematics` (batched) | 200 |" in sections["fk"]
     assert sections["analysis"].count("\n| 5 |") == 1
     # Each figure beside its baseline, from the same run.
@@ -107,5 +109,5 @@ def test_runner_writes_every_section_and_keeps_the_prose(runner, tmp_path):
 def test_runner_refuses_a_page_without_the_markers(runner, tmp_path):
     page = tmp_path / "performance.md"
     page.write_text("# no markers\n")
-    with pytest.raises(SystemExit, match="generated:context"):
-        runner.write(page, {"context": {}})
+    with pytest.raises(SystemExit, match="generated:fk"):
+        runner.write(page, {"fk": {}})

@@ -97,3 +97,41 @@ def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_sett
     registry.classify(SEED_NAME, request)
     assert lookups == [SEED_NAME] * 3
     registry.close()
+
+
+def test_large_requests_are_computed_at_most_n_at_a_time(sqlite_url, make_settings, seed_analysis):
+    from kinematics import SEED_NAME
+    from octree_store.store import AnalysisStore
+    from service.registry import Registry
+    from service.schemas import ClassifyRequest
+
+    AnalysisStore(sqlite_url).save(seed_analysis)
+    registry = Registry(make_settings(sqlite_url, large_classify_concurrency=2))
+    registry.register_seed()
+    analysis = registry.ready_analysis(SEED_NAME)
+    running, most = [0], [0]
+    lock = threading.Lock()
+    classify = analysis.classify
+
+    def counting(poses):
+        with lock:
+            running[0] += 1
+            most[0] = max(most[0], running[0])
+        try:
+            time.sleep(0.05)  # long enough for the other threads to pile up
+            return classify(poses)
+        finally:
+            with lock:
+                running[0] -= 1
+
+    analysis.classify = counting
+    rng = np.random.default_rng(5)
+    requests = [sample_poses(seed_analysis.geometry, 64, rng) for _ in range(8)]
+    with ThreadPoolExecutor(8) as pool:
+        answers = list(pool.map(lambda poses: registry.classify(SEED_NAME, ClassifyRequest(poses=poses.tolist())),
+                                requests))
+    del analysis.classify
+    assert most[0] == 2
+    assert [answer.model_dump(mode="json")["results"] for answer in answers] == [
+        seed_analysis.classify(poses) for poses in requests]
+    registry.close()
