@@ -18,6 +18,9 @@ Life of a job
   claims whose workers were lost, the job is failed instead.
 * A build that raises fails the job at once with its error (a deterministic
   build would raise again); the worker goes on with the next job.
+* A database fault while storing the result (a lock held elsewhere past the
+  lock timeout, a lost connection) is not the build's: the job goes back to
+  the queue, or, if even that write fails, is reclaimed when its lease expires.
 * Every update a worker makes is guarded by its ownership, so a worker that
   lost its lease (it was too slow, not dead) cannot overwrite the new
   owner's progress; it notices at its next progress report and gives up.
@@ -29,6 +32,7 @@ share a queue must keep their clocks synchronised to well under a lease.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import multiprocessing
 import os
@@ -437,6 +441,13 @@ class Worker:
             except WorkerStopping:
                 self.queue.release(job.id, self.owner)
                 log.info("worker %s: stopping, job %s back in the queue", self.owner, job.id)
+            except SQLAlchemyError:
+                # The database failed (locked past the timeout, unreachable),
+                # not the build: the job is not failed but given back, or,
+                # if even that fails, reclaimed once its lease expires.
+                log.exception("worker %s: could not store job %s; back in the queue", self.owner, job.id)
+                with contextlib.suppress(SQLAlchemyError):
+                    self.queue.release(job.id, self.owner)
             except Exception as error:  # noqa: BLE001 - any build error fails the job, not the worker
                 log.exception("worker %s: job %s failed", self.owner, job.id)
                 self.queue.fail(job.id, self.owner, f"{type(error).__name__}: {error}")
@@ -477,7 +488,7 @@ class Worker:
 def worker_from_settings(settings: Settings, *, stop: _StopFlag | None = None, owner: str | None = None,
                          builder: Builder = build_analysis) -> Worker:
     """A worker on the database and leases that ``settings`` describe."""
-    engine = make_engine(settings.database_url)
+    engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
     return Worker(JobQueue(engine, lease_seconds=settings.lease_seconds, max_attempts=settings.max_attempts),
                   AnalysisStore(engine=engine), builder=builder, owner=owner,
                   heartbeat_seconds=settings.heartbeat_seconds, poll_seconds=settings.poll_seconds, stop=stop)
@@ -519,7 +530,8 @@ class EmbeddedWorker:
         if self._process.is_alive():
             self._process.terminate()
             self._process.join(5)
-        engine = make_engine(self.settings.database_url)
+        engine = make_engine(self.settings.database_url,
+                             lock_timeout=self.settings.database_lock_timeout)
         try:
             JobQueue(engine, lease_seconds=self.settings.lease_seconds).release_owner(self.owner)
         finally:
