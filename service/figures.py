@@ -32,7 +32,8 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 from scipy import ndimage
 
-from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a, within_limits, wrap_angle
+from kinematics import (forward_kinematics, inverse_kinematics, joint_slice, normalized_det_a, within_limits,
+                        wrap_angle)
 from octree_store.analysis import Analysis
 from octree_store.planning import direct_joint_motion, plan
 
@@ -574,6 +575,57 @@ def _joint_space(analysis, name):
     return figure
 
 
+_SLICE_RESOLUTION = 201
+_COUNT_COLOURS = {0: "#f2f2f2", 2: "#c6dbef", 4: "#6baed6", 6: "#08519c"}
+
+
+def _joint_slice(analysis, name, *, leg=1, value=None):
+    geometry = analysis.geometry
+    if value is None:
+        value = float(geometry.rho_min[leg - 1] + geometry.rho_max[leg - 1]) / 2
+    section = joint_slice(geometry, leg, value, resolution=_SLICE_RESOLUTION)
+    figure = _new_figure(FIGURES["joint-slice"].size)
+    _titles(figure, name, analysis, f"the joint-space section at ρ{leg} = {value:g}")
+    a_name, b_name = (f"ρ{axis} ({_LENGTH})" for axis in section.axes)
+    extent = (section.a[0], section.a[-1], section.b[0], section.b[-1])
+    counts = sorted(set(np.unique(section.solutions).tolist()) | {0, 2, 4, 6})
+    colour_of = np.array([to_rgba(_COUNT_COLOURS.get(c, "#fdae6b")) for c in range(max(counts) + 1)])
+    fk = figure.add_subplot(1, 2, 1)
+    fk.imshow(colour_of[section.solutions.T], origin="lower", extent=extent, interpolation="nearest", aspect="equal")
+    for curve in section.singular_curves:
+        fk.plot(curve[:, 0], curve[:, 1], color="k", linewidth=1.0)
+    if len(section.cusps):
+        fk.scatter(section.cusps[:, 0], section.cusps[:, 1], marker="*", s=140, color="#d62728", zorder=5,
+                   edgecolor="k", linewidth=0.5)
+    fk.set(xlabel=a_name, ylabel=b_name, xlim=extent[:2], ylim=extent[2:])
+    fk.set_title(f"FK solutions, singular image and {len(section.cusps)} cusp(s) (direct computation)", fontsize=10)
+    handles = [_swatch(_COUNT_COLOURS.get(c, "#fdae6b"), f"{c} solutions") for c in counts
+               if (section.solutions == c).any()]
+    handles += [Line2D([], [], color="k", linewidth=1.0, label="singular image (two solutions merge)"),
+                Line2D([], [], marker="*", color="#d62728", linestyle="", markersize=11,
+                       label="cusp (three solutions merge)")]
+    _section_legend(figure, handles)
+    # The analysis's own joint octree on the same section, for comparison.
+    a, b = np.meshgrid(section.a, section.b, indexing="ij")
+    points = np.empty(a.shape + (3,))
+    points[..., leg - 1] = value
+    points[..., section.axes[0] - 1], points[..., section.axes[1] - 1] = a, b
+    js = analysis.joint_space
+    component = js.component_of(points.reshape(-1, 3)).reshape(a.shape)
+    colours = np.array([to_rgba(c) for c in _cycle(_COMPONENT_COLOURS, js.n_components)] + [_BAND_COLOUR])
+    octree = figure.add_subplot(1, 2, 2)
+    octree.imshow(colours[np.where(component >= 0, component, -1)].transpose(1, 0, 2), origin="lower",
+                  extent=extent, interpolation="nearest", aspect="equal")
+    for curve in section.singular_curves:
+        octree.plot(curve[:, 0], curve[:, 1], color="k", linewidth=0.6, alpha=0.6)
+    octree.set(xlabel=a_name, ylabel=b_name, xlim=extent[:2], ylim=extent[2:])
+    octree.set_title("the analysis's basic components (grey: marked singular image)", fontsize=10)
+    present = sorted(set(component[component >= 0].tolist()))
+    _legend(octree, [_swatch(colours[c], f"component {c}: {js.solutions[c]} solutions") for c in present],
+            loc="upper right")
+    return figure
+
+
 def _path(analysis, name, *, start=None, goal=None):
     figure = _new_figure(FIGURES["path"].size)
     if start is None:
@@ -704,6 +756,8 @@ class FigureSpec:
 _PHI = "Orientation (rad) of an (x, y) section; omitted: the 3-D view."
 _ASPECT = "Aspect id (default 0)."
 _POSE = "Pose 'x,y,phi'; start and goal go together (default: a pose and its same-aspect FK sibling)."
+_LEG = "The fixed leg, 1, 2 or 3 (default 1)."
+_VALUE = "Its length, within that leg's limits (default: the middle of them)."
 
 FIGURES: dict[str, FigureSpec] = {spec.name: spec for spec in (
     FigureSpec("workspace", "The workspace (x, y, φ): every pose with all leg lengths within limits.",
@@ -718,6 +772,9 @@ FIGURES: dict[str, FigureSpec] = {spec.name: spec for spec in (
                "by basic component.", {"aspect": _ASPECT, "phi": _PHI}, (1400, 1000), _uniqueness_domains),
     FigureSpec("joint-space", "The joint space (ρ1, ρ2, ρ3): its basic components, by number of FK solutions.",
                {}, (1400, 520), _joint_space),
+    FigureSpec("joint-slice", "A section of the joint space at one leg length: FK-solution counts, the singular "
+               "image and its cusps, beside the analysis's basic components.", {"leg": _LEG, "value": _VALUE},
+               (1300, 700), _joint_slice),
     FigureSpec("path", "A planned path (solid) beside the direct joint motion (dotted), with the surfaces "
                "it crosses.", {"start": _POSE, "goal": _POSE}, (1300, 640), _path),
 )}
@@ -778,6 +835,18 @@ def parse_params(name: str, analysis: Analysis, params: Mapping[str, object]) ->
         if not 0 <= aspect < n_aspects:
             raise FigureParameterError("aspect", f"no aspect {aspect} (this analysis has {n_aspects})")
         out["aspect"] = aspect
+    if "leg" in spec.parameters:
+        leg = given.get("leg", 1)
+        if isinstance(leg, bool) or str(leg) not in ("1", "2", "3"):
+            raise FigureParameterError("leg", "must be 1, 2 or 3")
+        out["leg"] = int(leg)
+        if "value" in given:
+            value = _number("value", given["value"])
+            low, high = analysis.geometry.rho_min[out["leg"] - 1], analysis.geometry.rho_max[out["leg"] - 1]
+            if not low <= value <= high:
+                raise FigureParameterError("value", f"must be within the limits of leg {out['leg']}: "
+                                                    f"[{low:g}, {high:g}]")
+            out["value"] = value
     for param in ("start", "goal"):
         if param in given:
             out[param] = _pose_value(param, given[param])

@@ -29,6 +29,9 @@ RAW_SQL_ALLOWED = {
         "transaction control: SQLAlchemy has no BEGIN IMMEDIATE for pysqlite",
     ("octree_store/store.py", '"SELECT pg_advisory_xact_lock(:id)"'):
         "an advisory lock has no ORM form; the id is a bound parameter",
+    ("octree_store/store.py", 'f"ALTER TABLE {quote(table.name)} ADD COLUMN {quote(column.name)} "\n'
+                              '                                           f"{column.type.compile(dialect=engine.dialect)}"'):
+        "adding a nullable column to an existing table; names are the ORM's own, quoted by the dialect",
 }
 
 
@@ -79,7 +82,12 @@ def _raw_sql(path: str) -> list[str]:
     source = SOURCES[path]
     found = []
     for name, call in _calls(ast.parse(source)):
-        if name in ("text", "exec_driver_sql") or name == "execute" and call.args and isinstance(
+        # text() is SQLAlchemy's only when called bare or on sa/sqlalchemy:
+        # matplotlib's figure.text() and ax.text() draw labels.
+        receiver = getattr(call.func, "value", None)
+        sql_text = name == "text" and (isinstance(call.func, ast.Name) or (
+            isinstance(receiver, ast.Name) and receiver.id in ("sa", "sqlalchemy")))
+        if sql_text or name == "exec_driver_sql" or name == "execute" and call.args and isinstance(
                 call.args[0], (ast.Constant, ast.JoinedStr, ast.IfExp, ast.BinOp)):
             found.append(ast.get_source_segment(source, call.args[0]))
     return found

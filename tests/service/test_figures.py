@@ -14,7 +14,8 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.image import imread
 
-from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
+from kinematics import (SEED_NAME, WENGER_CHABLAT, forward_kinematics, inverse_kinematics, joint_slice,
+                        normalized_det_a, within_limits)
 from octree_store.store import AnalysisStore
 from service import figures
 from service.app import create_app
@@ -178,6 +179,38 @@ def test_bad_parameters_name_themselves(seed_analysis, params, param):
     with pytest.raises(figures.FigureParameterError) as error:
         figures.parse_params(name, seed_analysis, params)
     assert error.value.param == param and isinstance(error.value, ValueError)
+
+
+@pytest.mark.parametrize("params, param", [
+    ({"leg": 4}, "leg"), ({"leg": True}, "leg"), ({"leg": "x"}, "leg"),
+    ({"value": 9}, "value"), ({"value": "nan"}, "value"), ({"leg": 2, "value": 33}, "value"), ({"phi": 1}, "phi"),
+])
+def test_bad_joint_slice_parameters_name_themselves(seed_analysis, params, param):
+    with pytest.raises(figures.FigureParameterError) as error:
+        figures.parse_params("joint-slice", seed_analysis, params)
+    assert error.value.param == param
+
+
+def test_joint_slice_pixels_are_the_fk_counts(seed_analysis_default_depth):
+    # The left panel's colour at a joint vector is the colour of its FK
+    # solution count, computed here directly, away from the curves.
+    analysis = seed_analysis_default_depth
+    figure = figures.FIGURES["joint-slice"].draw(analysis, SEED_NAME, leg=1, value=14.98)
+    image = decode(figures.to_png(figure))
+    ax = figure.axes[0]
+    section = joint_slice(WENGER_CHABLAT, 1, 14.98)
+    rng = np.random.default_rng(2)
+    ab = rng.uniform(10.3, 31.7, size=(600, 2))
+    curve_points = np.concatenate(section.singular_curves)
+    clear = np.min(np.linalg.norm(ab[:, None] - curve_points[None], axis=2), axis=1) > 0.5
+    if len(section.cusps):
+        clear &= np.min(np.linalg.norm(ab[:, None] - section.cusps[None], axis=2), axis=1) > 1.0
+    ab = ab[clear]
+    counts = forward_kinematics(WENGER_CHABLAT, np.column_stack([np.full(len(ab), 14.98), ab])).count
+    pixels = _pixels_at(image, ax, ab)
+    expected = np.array([to_rgba(figures._COUNT_COLOURS[c])[:3] for c in counts])
+    assert len(ab) > 300
+    assert np.mean(np.linalg.norm(pixels - expected, axis=1) < 0.06) > 0.98
 
 
 def test_parameters_are_canonical(seed_analysis):
