@@ -208,6 +208,9 @@ class Registry:
         # Large requests gain nothing from running many at once (the GIL and
         # the cores bound them) but each holds its arrays: bound them.
         self._large = threading.BoundedSemaphore(settings.large_classify_concurrency)
+        # Likewise for plans: each is pure CPU, and 50 at once under the GIL
+        # ran at a third of the rate of one after another.
+        self._planning = threading.BoundedSemaphore(settings.plan_concurrency)
         # ref -> (id, until when): refs recently seen ready (see ready_analysis).
         self._ready_ids: dict[str, tuple[str, float]] = {}
         self.builder = builder
@@ -414,7 +417,8 @@ class Registry:
         """``POST /v1/manipulators/{ref}/plan``."""
         analysis = self.ready_analysis(ref)
         try:
-            result = plan(analysis, request.start, request.goal, max_step=request.max_step)
+            with self._planning:
+                result = plan(analysis, request.start, request.goal, max_step=request.max_step)
         except ValueError as error:
             field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
             raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None

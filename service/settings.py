@@ -35,6 +35,9 @@ class Settings(BaseSettings):
     large_classify_concurrency: int = Field(
         2, ge=1, description="Classify requests of 64 poses or more computed at once (others wait): "
                              "more than the cores only adds memory.")
+    plan_concurrency: int = Field(
+        2, ge=1, description="Plans computed at once (others wait): under the GIL more than the cores "
+                             "only adds contention.")
     max_body_bytes: int = Field(4 * 1024 * 1024, ge=1024, description="Largest request body accepted (413 "
                                                                       "beyond), checked before it is read.")
     lease_seconds: float = Field(30.0, gt=0, description="A running job is reclaimed this long after its "

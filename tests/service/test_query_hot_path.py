@@ -99,39 +99,66 @@ def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_sett
     registry.close()
 
 
-def test_large_requests_are_computed_at_most_n_at_a_time(sqlite_url, make_settings, seed_analysis):
-    from kinematics import SEED_NAME
-    from octree_store.store import AnalysisStore
-    from service.registry import Registry
-    from service.schemas import ClassifyRequest
+def _counting(function):
+    """``function`` wrapped to record the most calls running at once, in ``wrapper.most``."""
+    running, lock = [0], threading.Lock()
 
-    AnalysisStore(sqlite_url).save(seed_analysis)
-    registry = Registry(make_settings(sqlite_url, large_classify_concurrency=2))
-    registry.register_seed()
-    analysis = registry.ready_analysis(SEED_NAME)
-    running, most = [0], [0]
-    lock = threading.Lock()
-    classify = analysis.classify
-
-    def counting(poses):
+    def wrapper(*args, **kwargs):
         with lock:
             running[0] += 1
-            most[0] = max(most[0], running[0])
+            wrapper.most = max(wrapper.most, running[0])
         try:
             time.sleep(0.05)  # long enough for the other threads to pile up
-            return classify(poses)
+            return function(*args, **kwargs)
         finally:
             with lock:
                 running[0] -= 1
 
-    analysis.classify = counting
+    wrapper.most = 0
+    return wrapper
+
+
+@pytest.fixture
+def seed_registry(sqlite_url, make_settings, seed_analysis):
+    from octree_store.store import AnalysisStore
+    from service.registry import Registry
+
+    AnalysisStore(sqlite_url).save(seed_analysis)
+    registry = Registry(make_settings(sqlite_url, large_classify_concurrency=2, plan_concurrency=2))
+    registry.register_seed()
+    yield registry
+    registry.close()
+
+
+def test_large_requests_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis):
+    from kinematics import SEED_NAME
+    from service.schemas import ClassifyRequest
+
+    analysis = seed_registry.ready_analysis(SEED_NAME)
+    analysis.classify = counting = _counting(analysis.classify)
     rng = np.random.default_rng(5)
     requests = [sample_poses(seed_analysis.geometry, 64, rng) for _ in range(8)]
     with ThreadPoolExecutor(8) as pool:
-        answers = list(pool.map(lambda poses: registry.classify(SEED_NAME, ClassifyRequest(poses=poses.tolist())),
-                                requests))
+        answers = list(pool.map(
+            lambda poses: seed_registry.classify(SEED_NAME, ClassifyRequest(poses=poses.tolist())), requests))
     del analysis.classify
-    assert most[0] == 2
+    assert counting.most == 2
     assert [answer.model_dump(mode="json")["results"] for answer in answers] == [
         seed_analysis.classify(poses) for poses in requests]
-    registry.close()
+
+
+def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis, monkeypatch):
+    from kinematics import SEED_NAME
+    from octree_store.planning import plan
+    from service import registry as registry_module
+    from service.schemas import PlanRequest
+
+    counting = _counting(plan)
+    monkeypatch.setattr(registry_module, "plan", counting)
+    rng = np.random.default_rng(6)
+    pairs = sample_poses(seed_analysis.geometry, 12, rng).reshape(6, 2, 3)
+    with ThreadPoolExecutor(6) as pool:
+        answers = list(pool.map(lambda pair: seed_registry.plan(
+            SEED_NAME, PlanRequest(start=pair[0].tolist(), goal=pair[1].tolist())), pairs))
+    assert counting.most == 2
+    assert [answer.case for answer in answers] == [plan(seed_analysis, *pair)["case"] for pair in pairs]
