@@ -202,13 +202,8 @@ def _tree_from_marked(geometry, marked, depth):
                         np.concatenate(coords), max_depth=depth)
     # The tree sorts its leaves by key; recover the boundary flag by location.
     flag = np.zeros(tree.n_leaves, bool)
-    flag[tree.locate(_centres(geometry, depth, index))] = True
+    flag[tree.locate(_VoxelGrid.of_joint_space(geometry, depth).centres(index))] = True
     return tree, flag
-
-
-def _centres(geometry, depth, voxels):
-    size = (geometry.rho_max - geometry.rho_min) / 2**depth
-    return geometry.rho_min + (voxels + 0.5) * size
 
 
 def marked_joint_space(geometry: Geometry, depth, singular_centres, singular_half_sizes, *,
@@ -454,6 +449,12 @@ class _VoxelGrid:
     spacing: np.ndarray
     shape: tuple
 
+    @classmethod
+    def of_joint_space(cls, geometry, depth):
+        """The finest grid of the joint octree: ``2**depth`` voxels per leg over the limits."""
+        n = 2**depth
+        return cls(geometry.rho_min, (geometry.rho_max - geometry.rho_min) / n, (n,) * 3)
+
     def centres(self, index):
         """Joint vector at the centre of each voxel, index shape (k, 3)."""
         return self.lower + (np.asarray(index) + 0.5) * self.spacing
@@ -552,7 +553,7 @@ def band_merges(space: JointSpace, marked):
         their ``paths`` found on that grid or on a finer one.
     """
     geometry, depth = space.geometry, space.depth
-    grid = _VoxelGrid(geometry.rho_min, (geometry.rho_max - geometry.rho_min) / 2**depth, marked.shape)
+    grid = _VoxelGrid.of_joint_space(geometry, depth)
     voxel_component = _voxel_components(space.tree, space.component, depth)
     counts = np.where(voxel_component >= 0, space.solutions[np.maximum(voxel_component, 0)], -1)
     counts[marked] = _fk_counts(geometry, grid.centres(np.argwhere(marked)))
