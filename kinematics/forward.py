@@ -639,8 +639,10 @@ def _newton(model, state, rho_t, iterations, target):
         # Near a singularity a small residual still leaves a large error in
         # the pose (it is the residual over the smallest singular value):
         # there the target shrinks with the normalized det A.
-        conditioning = np.minimum(np.abs(det) / (np.sqrt(norm2[0] * norm2[1] * norm2[2])
-                                                 * model.length_scale * _WELL_CONDITIONED), 1.0)
+        # A leg of zero length (a platform point on its base point) zeroes
+        # its row of A: the pose is singular, conditioning 0, not 0 / 0.
+        scale = np.sqrt(norm2[0] * norm2[1] * norm2[2]) * (model.length_scale * _WELL_CONDITIONED)
+        conditioning = np.minimum(np.divide(np.abs(det), scale, out=np.zeros_like(det), where=scale > 0), 1.0)
         if active is None:
             stepping = res > target * conditioning
             residual[:], det_a[:], converged[:] = res, det, ~stepping

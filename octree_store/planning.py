@@ -794,27 +794,27 @@ def _refine_near_singular(graph, points, step):
 
     Near a fold of the joint map the joint-space chord between two path
     points can leave the branch the path lies on; steps of at most a
-    fraction of the distance to the singular surface keep it on.
+    fraction of the distance to the singular surface keep it on.  A step
+    too long for the distances at its ends is halved, and the distances are
+    measured again, until every step fits: the points grade towards the
+    surface.  (Dividing a long step evenly by the distance at its nearer end
+    filled its whole length at the finest spacing, so that a larger
+    ``max_step`` gave more points.)
     """
     length = graph.length
     floor = MIN_STEP_FRACTION * length
-    for _ in range(2):
-        if len(points) < 2:
-            return points
+    while len(points) >= 2:
         distance = _singular_distance(graph, points)
         local = np.maximum(np.minimum(step, _NEAR_SINGULAR * np.minimum(distance[:-1], distance[1:])), floor)
-        a, b = points[:-1], points[1:]
-        d = b - a
+        d = points[1:] - points[:-1]
         lengths = np.sqrt(d[:, 0] ** 2 + d[:, 1] ** 2 + (length * d[:, 2]) ** 2)
-        pieces = np.maximum(np.ceil(lengths / local * (1 - 1e-12)).astype(np.int64), 1)
-        if np.all(pieces == 1):
-            return points
-        if int(pieces.sum()) > MAX_PATH_POINTS:
+        # Halving stops at the floor: a step shorter than twice the floor is left whole.
+        split = np.nonzero((lengths > local * (1 + 1e-12)) & (lengths >= 2 * floor))[0]
+        if not len(split):
+            break
+        if len(points) + len(split) > MAX_PATH_POINTS:
             raise _TooLong()
-        seg = np.repeat(np.arange(len(a)), pieces)
-        first = np.cumsum(pieces) - pieces
-        t = (np.arange(int(pieces.sum())) - first[seg]) / pieces[seg]
-        points = np.vstack([a[seg] + t[:, None] * d[seg], points[-1:]])
+        points = np.insert(points, split + 1, points[split] + 0.5 * d[split], axis=0)
     return points
 
 

@@ -1,0 +1,44 @@
+"""``max_step`` bounds the steps of a plan: a larger one never gives more points (issue 13, item 9).
+
+Before the fix a step next to the singular crossing was divided evenly at the
+finest spacing over its whole length, so that ``max_step=1e6`` returned ten
+times the points of the default.  Depth 5 keeps the builds quick; the seed and
+a geometry nobody tuned for.
+"""
+import numpy as np
+import pytest
+
+from kinematics import WENGER_CHABLAT, Geometry, sample_poses
+from octree_store import build_analysis
+from octree_store.planning import plan, planning_graph, pose_distance
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
+
+
+@pytest.fixture(scope="module", params=[WENGER_CHABLAT, SECOND], ids=["seed", "second"])
+def analysis(request):
+    return build_analysis(request.param, depth=5)
+
+
+def test_a_larger_max_step_gives_no_more_points(analysis):
+    geometry = analysis.geometry
+    default = planning_graph(analysis).default_step
+    poses = sample_poses(geometry, 24, np.random.default_rng(1))
+    planned = 0
+    for start, goal in zip(poses[::2], poses[1::2]):
+        counts = {}
+        for step in (default, 1e6):
+            result = plan(analysis, start, goal, max_step=step)
+            path = np.array(result["workspace_path"])
+            counts[step] = len(path)
+            if len(path) > 1:
+                assert result["max_step"] == step
+                assert pose_distance(geometry, path[:-1], path[1:]).max() <= step * (1 + 1e-9)
+        if counts[default]:
+            planned += 1
+            # Near the singular surface the points are graded by halving, which
+            # places them a little differently from one start to another: a few
+            # per cent either way, where the bug gave 2 to 10 times more.
+            assert counts[1e6] <= 1.1 * counts[default] + 2, (start, goal, counts)
+    assert planned >= 4
