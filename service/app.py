@@ -20,7 +20,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from octree_store.analysis import ALGORITHM_VERSION
 
 from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
-from .jobs import EmbeddedWorker
+from .jobs import EmbeddedWorker, LeaseJanitor
 from .registry import Registry
 from .routes import designs, figures, health, kinematics, manipulators
 from .settings import Settings
@@ -59,12 +59,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        janitor = LeaseJanitor(registry.queue, settings.heartbeat_seconds).start()
         worker = EmbeddedWorker(settings).start() if settings.embedded_worker else None
+        app.state.embedded_worker = worker
         try:
             yield
         finally:
             if worker is not None:
                 worker.stop()
+            janitor.stop()
             registry.close()
 
     app = FastAPI(
@@ -79,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.registry = registry
+    app.state.embedded_worker = None
 
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, error: ServiceError):

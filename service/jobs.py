@@ -55,8 +55,8 @@ from octree_store.store import AnalysisStore, CorruptAnalysisError, create_table
 
 from .settings import Settings
 
-__all__ = ["Builder", "Job", "JobQueue", "LeaseLost", "NameTaken", "Worker", "WorkerStopping",
-           "EmbeddedWorker", "default_owner", "jobs", "worker_from_settings"]
+__all__ = ["Builder", "Job", "JobQueue", "LeaseJanitor", "LeaseLost", "NameTaken", "Worker", "WorkerStopping",
+           "EmbeddedWorker", "default_owner", "jobs", "worker_from_settings", "workers"]
 
 log = logging.getLogger(__name__)
 
@@ -85,6 +85,18 @@ jobs = sa.Table(
     sa.Column("updated_at", sa.DateTime(timezone=True), nullable=False),
     sa.Column("started_at", sa.DateTime(timezone=True), nullable=True),
     sa.Column("finished_at", sa.DateTime(timezone=True), nullable=True),
+)
+
+
+# One row per worker process, renewed every heartbeat while it runs (idle or
+# building): how the API tells whether any worker is alive.
+workers = sa.Table(
+    "workers",
+    metadata,
+    sa.Column("owner", sa.String(200), primary_key=True),
+    sa.Column("started_at", sa.Float, nullable=False),
+    # Seconds since the epoch, like lease_expires.
+    sa.Column("last_seen", sa.Float, nullable=False),
 )
 
 
@@ -256,16 +268,88 @@ class JobQueue:
                 if row.status == "running" and row.attempts >= self.max_attempts:
                     log.warning("job %s: %d workers lost, giving up", row.id, row.attempts)
                     connection.execute(jobs.update().where(jobs.c.id == row.id).values(
-                        status="failed", lease_owner=None, lease_expires=None, updated_at=stamp,
-                        finished_at=stamp, stage="failed",
-                        error=f"abandoned after {row.attempts} attempts: each worker stopped "
-                              "renewing its lease (crashed or killed)"))
+                        updated_at=stamp, **self._abandoned(row.attempts)))
                     continue
                 connection.execute(jobs.update().where(jobs.c.id == row.id).values(
                     status="running", attempts=row.attempts + 1, lease_owner=owner,
                     lease_expires=now + self.lease_seconds, progress=0.0, stage="claimed",
                     error=None, started_at=stamp, updated_at=stamp))
             return self.get(row.id)
+
+    def _abandoned(self, attempts: int) -> dict[str, Any]:
+        return self._failed(f"abandoned after {attempts} attempts: each worker stopped renewing its lease "
+                            "(crashed or killed)")
+
+    def reclaim_expired(self) -> int:
+        """Put every running job whose lease expired back in the queue; returns how many.
+
+        Its worker is presumed dead.  A job whose workers were lost
+        ``max_attempts`` times is failed instead.  Any process may call this
+        (the API does, periodically), so that a dead worker's job shows as
+        queued, and is claimed by the next live worker, whoever runs.
+        """
+        now = time.time()
+        expired = sa.and_(jobs.c.status == "running", jobs.c.lease_expires < now)
+        with write_transaction(self.engine) as connection:
+            rows = connection.execute(sa.select(jobs.c.id, jobs.c.attempts, jobs.c.lease_owner)
+                                      .where(expired).with_for_update(skip_locked=True)).all()
+            stamp = _now()
+            for row in rows:
+                if row.attempts >= self.max_attempts:
+                    log.warning("job %s: %d workers lost, giving up", row.id, row.attempts)
+                    values = self._abandoned(row.attempts)
+                else:
+                    log.warning("job %s: the lease of %s expired; back in the queue", row.id, row.lease_owner)
+                    values = {"status": "queued", "lease_owner": None, "lease_expires": None, "progress": 0.0,
+                              "stage": None}
+                connection.execute(jobs.update().where(jobs.c.id == row.id, expired).values(
+                    updated_at=stamp, **values))
+        return len(rows)
+
+    def expire_owner(self, owner: str) -> int:
+        """End the leases of a worker known to be dead, then reclaim its jobs at once.
+
+        Unlike :meth:`release` the attempt counts: a build that kills its
+        worker every time is failed after ``max_attempts``.
+        """
+        with write_transaction(self.engine) as connection:
+            connection.execute(jobs.update().where(jobs.c.lease_owner == owner, jobs.c.status == "running")
+                               .values(lease_expires=0.0))
+        self.forget_worker(owner)
+        return self.reclaim_expired()
+
+    def count_queued(self) -> int:
+        """Jobs waiting for a worker."""
+        with self.engine.connect() as connection:
+            return int(connection.execute(sa.select(sa.func.count()).where(jobs.c.status == "queued")).scalar())
+
+    # -- worker presence -------------------------------------------------
+    def beat(self, owner: str, started_at: float) -> None:
+        """Record that worker ``owner`` is alive now."""
+        now = time.time()
+        with write_transaction(self.engine) as connection:
+            updated = connection.execute(workers.update().where(workers.c.owner == owner).values(last_seen=now))
+            if updated.rowcount == 0:
+                connection.execute(workers.insert().values(owner=owner, started_at=started_at, last_seen=now))
+
+    def forget_worker(self, owner: str) -> None:
+        """Remove a worker's presence (it stopped, or is known dead)."""
+        with write_transaction(self.engine) as connection:
+            connection.execute(workers.delete().where(workers.c.owner == owner))
+
+    def live_workers(self) -> list[dict[str, Any]]:
+        """Workers seen within a lease, oldest first: ``{owner, started_at, last_seen}``."""
+        since = time.time() - self.lease_seconds
+        query = (sa.select(workers).where(workers.c.last_seen >= since)
+                 .order_by(workers.c.started_at, workers.c.owner))
+        with self.engine.connect() as connection:
+            return [row._asdict() for row in connection.execute(query)]
+
+    def prune_workers(self) -> int:
+        """Forget workers not seen for a lease (dead); returns how many."""
+        since = time.time() - self.lease_seconds
+        with write_transaction(self.engine) as connection:
+            return connection.execute(workers.delete().where(workers.c.last_seen < since)).rowcount
 
     def _update_owned(self, job_id: str, owner: str, **values) -> bool:
         """Update a job only while ``owner`` still holds its lease."""
@@ -390,6 +474,36 @@ class _LeaseKeeper:
         self.latest = (fraction, stage)
 
 
+class _Periodic:
+    """Calls ``action`` now and then every ``interval`` seconds in a daemon thread, until stopped.
+
+    A database error is logged and the next call tried: presence and
+    reclaiming are best effort, and a lease has slack.
+    """
+
+    def __init__(self, interval: float, action: Callable[[], Any], name: str):
+        self.interval, self.action = interval, action
+        self._stopped = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> _Periodic:
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        while True:
+            try:
+                self.action()
+            except SQLAlchemyError:
+                log.exception("%s failed; trying again", self._thread.name)
+            if self._stopped.wait(self.interval):
+                return
+
+    def stop(self) -> None:
+        self._stopped.set()
+        self._thread.join()
+
+
 class Worker:
     """Claims jobs, builds their analyses, stores them, marks them ready.
 
@@ -418,6 +532,7 @@ class Worker:
         self.heartbeat_seconds = heartbeat_seconds
         self.poll_seconds = poll_seconds
         self.stop_flag: _StopFlag = stop if stop is not None else threading.Event()
+        self.started_at = time.time()
 
     def run_once(self) -> Job | None:
         """Claim and process one job; the job as it ended, or None if idle."""
@@ -467,19 +582,28 @@ class Worker:
         ``should_continue`` is polled between jobs (e.g. the parent is alive).
         """
         done = 0
-        while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
-            try:
-                job = self.run_once()
-            except SQLAlchemyError:
-                log.exception("worker %s: database error, retrying", self.owner)
-                job = None
-            if job is not None:
-                done += 1
-                continue
-            if exit_when_idle:
-                break
-            self.stop_flag.wait(self.poll_seconds)
+        presence = _Periodic(self.heartbeat_seconds, self._beat, f"presence-{self.owner[-8:]}").start()
+        try:
+            while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
+                try:
+                    job = self.run_once()
+                except SQLAlchemyError:
+                    log.exception("worker %s: database error, retrying", self.owner)
+                    job = None
+                if job is not None:
+                    done += 1
+                    continue
+                if exit_when_idle:
+                    break
+                self.stop_flag.wait(self.poll_seconds)
+        finally:
+            presence.stop()
+            with contextlib.suppress(SQLAlchemyError):
+                self.queue.forget_worker(self.owner)
         return done
+
+    def _beat(self) -> None:
+        self.queue.beat(self.owner, self.started_at)
 
     def stop(self) -> None:
         self.stop_flag.set()
@@ -503,36 +627,127 @@ def _embedded_worker_main(settings_data: dict, stop, owner: str, parent_pid: int
 
 
 class EmbeddedWorker:
-    """A worker in a child process of the API, so that a build (CPU-bound,
-    holding the GIL for long stretches) never delays a request."""
+    """A supervised worker in a child process of the API, so that a build
+    (CPU-bound, holding the GIL for long stretches) never delays a request.
 
-    def __init__(self, settings: Settings, *, grace_seconds: float = 10.0):
+    A thread of the API watches the child.  When it dies without being
+    asked to stop (killed, out of memory), the death is logged, its jobs are
+    reclaimed at once (the attempt counts, see :meth:`JobQueue.expire_owner`)
+    and a new child is started after a backoff: ``min_backoff`` seconds,
+    doubling with each death up to ``max_backoff``, back to the minimum once a
+    child has lived ``stable_seconds``.
+    """
+
+    def __init__(self, settings: Settings, *, grace_seconds: float = 10.0, min_backoff: float = 1.0,
+                 max_backoff: float = 60.0, stable_seconds: float = 60.0):
         self.settings = settings
         self.grace_seconds = grace_seconds
+        self.min_backoff, self.max_backoff, self.stable_seconds = min_backoff, max_backoff, stable_seconds
+        self.restarts = 0
+        self.last_exit_code: int | None = None
+        self._context = multiprocessing.get_context("spawn")
+        self._stop = self._context.Event()
+        self._stopping = threading.Event()
+        self._engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
+        self._queue = JobQueue(self._engine, lease_seconds=settings.lease_seconds,
+                               max_attempts=settings.max_attempts)
+        self._process = self._spawn()
+        self._supervisor = threading.Thread(target=self._supervise, name="embedded-worker-supervisor",
+                                            daemon=True)
+
+    def _spawn(self):
         self.owner = f"{default_owner()}:embedded"
-        context = multiprocessing.get_context("spawn")
-        self._stop = context.Event()
-        self._process = context.Process(
+        self._born = time.monotonic()
+        return self._context.Process(
             target=_embedded_worker_main, name="assembly-modes-worker", daemon=True,
-            args=(settings.model_dump(), self._stop, self.owner, os.getpid()))
+            args=(self.settings.model_dump(), self._stop, self.owner, os.getpid()))
+
+    @property
+    def pid(self) -> int | None:
+        return self._process.pid
+
+    @property
+    def alive(self) -> bool:
+        return self._process.is_alive()
 
     def start(self) -> EmbeddedWorker:
         self._process.start()
+        self._supervisor.start()
         return self
+
+    def _supervise(self) -> None:
+        backoff = self.min_backoff
+        while not self._stopping.is_set():
+            self._process.join(0.2)  # joining also reaps a dead child: no zombie
+            if self._process.is_alive() or self._stopping.is_set():
+                continue
+            self.last_exit_code = self._process.exitcode
+            lived = time.monotonic() - self._born
+            if lived >= self.stable_seconds:
+                backoff = self.min_backoff
+            log.error("embedded worker %s (pid %s) died with exit code %s after %.1f s; restarting it in %.1f s",
+                      self.owner, self._process.pid, self.last_exit_code, lived, backoff)
+            try:
+                reclaimed = self._queue.expire_owner(self.owner)
+                if reclaimed:
+                    log.warning("embedded worker %s: %d job(s) back in the queue", self.owner, reclaimed)
+            except SQLAlchemyError:
+                # Its leases then expire on their own and are reclaimed later.
+                log.exception("embedded worker %s: could not reclaim its jobs", self.owner)
+            if self._stopping.wait(backoff):
+                return
+            backoff = min(2 * backoff, self.max_backoff)
+            self._process = self._spawn()
+            self._process.start()
+            self.restarts += 1
+            log.warning("embedded worker restarted as %s (pid %s), restart %d", self.owner, self._process.pid,
+                        self.restarts)
+
+    def status(self) -> dict[str, Any]:
+        """What ``/readyz`` shows of the embedded worker."""
+        return {"alive": self.alive, "pid": self.pid, "owner": self.owner, "restarts": self.restarts,
+                "last_exit_code": self.last_exit_code}
 
     def stop(self) -> None:
         """Ask the worker to stop; terminate it if it does not within the grace period.
 
         A build in progress goes back to the queue either way.
         """
+        self._stopping.set()
+        if self._supervisor.is_alive():
+            self._supervisor.join()
         self._stop.set()
-        self._process.join(self.grace_seconds)
-        if self._process.is_alive():
-            self._process.terminate()
-            self._process.join(5)
-        engine = make_engine(self.settings.database_url,
-                             lock_timeout=self.settings.database_lock_timeout)
+        if self._process.pid is not None:
+            self._process.join(self.grace_seconds)
+            if self._process.is_alive():
+                self._process.terminate()
+                self._process.join(5)
         try:
-            JobQueue(engine, lease_seconds=self.settings.lease_seconds).release_owner(self.owner)
+            self._queue.release_owner(self.owner)
+            self._queue.forget_worker(self.owner)
         finally:
-            engine.dispose()
+            self._engine.dispose()
+
+
+class LeaseJanitor:
+    """Reclaims expired leases and forgets dead workers, every ``interval`` seconds, in the API process.
+
+    Workers reclaim too, as they claim; the API does it as well so that a
+    job whose worker died shows as queued, not ``running``, even while no
+    worker runs, and is taken by the next worker to start.
+    """
+
+    def __init__(self, queue: JobQueue, interval: float):
+        self.queue = queue
+        self._periodic = _Periodic(interval, self._sweep, "lease-janitor")
+
+    def _sweep(self) -> None:
+        self.queue.reclaim_expired()
+        self.queue.prune_workers()
+
+    def start(self) -> LeaseJanitor:
+        self._periodic.start()
+        return self
+
+    def stop(self) -> None:
+        self._periodic.stop()

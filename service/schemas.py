@@ -34,7 +34,7 @@ __all__ = [
     "FigureInfo", "FigureList", "FigureParameter", "JointSliceRequest", "JointSliceResponse", "SWEEP_PARAMETERS",
     "SweepAxis", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
-    "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
+    "EmbeddedWorkerStatus", "ErrorItem", "InvalidBody", "LiveWorker", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
     "SliceRegions", "Solution", "Status",
     "SEED_GEOMETRY",
 ]
@@ -341,10 +341,28 @@ class Health(BaseModel):
     status: Literal["ok"]
 
 
+class LiveWorker(BaseModel):
+    owner: str = Field(description="The worker's identity (host:pid:nonce), as written on the jobs it claims.")
+    seconds_since_seen: float = Field(description="Since its last heartbeat (at most a lease).")
+
+
+class EmbeddedWorkerStatus(BaseModel):
+    alive: bool
+    pid: int | None
+    owner: str
+    restarts: int = Field(description="Times the API restarted it after it died.")
+    last_exit_code: int | None = Field(description="Exit code of the last child that died (-9: SIGKILL).")
+
+
 class Readiness(BaseModel):
-    status: Literal["ready", "unavailable"]
+    status: Literal["ready", "degraded", "unavailable"] = Field(
+        description="ready: database and at least one live worker; degraded: queries are answered but no "
+                    "worker is alive, so queued builds wait; unavailable (503): no database.")
     database: str = Field(description="'ok', or why the database cannot be reached.")
     jobs: dict[str, int] = Field(description="Number of jobs by status.")
+    workers: list[LiveWorker] = Field(default_factory=list, description="Workers seen within a lease.")
+    embedded_worker: EmbeddedWorkerStatus | None = Field(
+        default=None, description="The worker process the API supervises, if it runs one.")
 
 
 SWEEP_PARAMETERS = (

@@ -1,7 +1,9 @@
 """Liveness and readiness probes."""
 from __future__ import annotations
 
-from fastapi import APIRouter
+import time
+
+from fastapi import APIRouter, Request
 from fastapi.responses import JSONResponse
 from sqlalchemy.exc import SQLAlchemyError
 
@@ -21,11 +23,21 @@ def health() -> Health:
 @router.get("/readyz", operation_id="readiness",
             summary="Readiness", response_model=Readiness,
             responses={503: {"model": Readiness, "description": "The database cannot be reached."}})
-def readiness(registry: RegistryDep):
-    """The service can answer: the database is reachable. Also counts jobs by status."""
+def readiness(registry: RegistryDep, request: Request):
+    """The service can answer: the database is reachable.  Also counts jobs by
+    status and lists the live workers: with none, the status is ``degraded``
+    (queries are answered, but queued builds wait)."""
+    embedded = request.app.state.embedded_worker
+    embedded_status = embedded.status() if embedded is not None else None
     try:
         counts = registry.queue.counts()
+        live = registry.queue.live_workers()
     except SQLAlchemyError as error:
-        body = Readiness(status="unavailable", database=type(error).__name__, jobs={})
+        body = Readiness(status="unavailable", database=type(error).__name__, jobs={},
+                         embedded_worker=embedded_status)
         return JSONResponse(body.model_dump(), status_code=503)
-    return Readiness(status="ready", database="ok", jobs=counts)
+    now = time.time()
+    return Readiness(status="ready" if live else "degraded", database="ok", jobs=counts,
+                     workers=[{"owner": w["owner"], "seconds_since_seen": max(now - w["last_seen"], 0.0)}
+                              for w in live],
+                     embedded_worker=embedded_status)

@@ -82,8 +82,10 @@ def test_classify_before_ready_is_409_with_status(api):
 
 def test_readiness_counts_jobs(api):
     assert api.get("/healthz").json() == {"status": "ok"}
-    assert api.get("/readyz").json() == {"status": "ready", "database": "ok",
-                                         "jobs": {"queued": 1, "running": 0, "ready": 0, "failed": 0}}
+    # No worker runs beside this app: queries are answered, builds wait.
+    assert api.get("/readyz").json() == {"status": "degraded", "database": "ok",
+                                         "jobs": {"queued": 1, "running": 0, "ready": 0, "failed": 0},
+                                         "workers": [], "embedded_worker": None}
 
 
 def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, seed_analysis):
