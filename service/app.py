@@ -23,6 +23,7 @@ from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_
 from .jobs import EmbeddedWorker, LeaseJanitor
 from .registry import Registry
 from .routes import designs, figures, health, kinematics, manipulators
+from .routes.deps import QueryToken, QueueToken
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -97,8 +98,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return await _service_error(request, DatabaseUnavailable(error))
 
     @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, error: RequestValidationError):
-        return JSONResponse({"detail": validation_errors(error.errors())}, status_code=422)
+    async def _invalid(request: Request, error: RequestValidationError):
+        errors = validation_errors(error.errors())
+        content_type = request.headers.get("content-type", "")
+        if any(e["loc"][:1] == ["body"] for e in errors) and not _is_json(content_type):
+            # FastAPI reads any other content type as raw bytes and then says
+            # "Input should be a valid dictionary", which hides the cause.
+            errors = [{"loc": ["body"], "type": "content_type",
+                       "msg": f"the request body must be JSON sent with Content-Type: application/json, "
+                              f"not {content_type or 'no Content-Type'}"}]
+        return JSONResponse({"detail": errors}, status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, error: StarletteHTTPException):
@@ -116,13 +125,19 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["GET", "POST"], allow_headers=["*"])
 
-    app.include_router(kinematics.router)
-    app.include_router(manipulators.router)
-    app.include_router(designs.router)
-    app.include_router(figures.router)
+    app.include_router(kinematics.router, dependencies=[QueryToken])
+    app.include_router(manipulators.router, dependencies=[QueryToken])
+    # Comparing designs queues their builds: the token guards it like a registration.
+    app.include_router(designs.router, dependencies=[QueueToken])
+    app.include_router(figures.router, dependencies=[QueryToken])
     app.include_router(health.router)
     _add_docs(app)
     return app
+
+
+def _is_json(content_type: str) -> bool:
+    media_type = content_type.split(";", 1)[0].strip().lower()
+    return media_type == "application/json" or (media_type.startswith("application/") and media_type.endswith("+json"))
 
 
 class BodySizeLimit:

@@ -40,6 +40,7 @@ twice).
 from __future__ import annotations
 
 import asyncio
+import os
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -75,8 +76,9 @@ from .schemas import (
 )
 
 __all__ = [
-    "APIError", "AsyncClient", "BuildFailed", "Client", "ConnectionError", "InvalidInput", "NotFound",
-    "NotReady", "RequestTooLarge", "ServerError", "ServiceConnectionError", "plot_comparison",
+    "APIError", "AsyncClient", "BuildFailed", "Client", "ConnectionError", "InvalidInput", "NameConflict", "NotFound",
+    "NotReady", "QueueFull", "RequestTooLarge", "ServerError", "ServiceConnectionError", "TOKEN_VARIABLE",
+    "Unauthorized", "plot_comparison",
 ]
 
 DEFAULT_URL = "http://127.0.0.1:8000"
@@ -131,6 +133,22 @@ class ServiceConnectionError(APIError):
 ConnectionError = ServiceConnectionError  # noqa: A001 - the documented short name
 
 
+class Unauthorized(APIError):
+    """401: the server sets ASSEMBLY_MODES_API_TOKEN and the client's token is missing or wrong."""
+
+
+class NameConflict(APIError):
+    """409 on a registration: the name is another manipulator's, or this one has another (``body["name"]``)."""
+
+
+class QueueFull(APIError):
+    """429: the server's build queue is full; ``retry_after`` seconds is its advice."""
+
+    @property
+    def retry_after(self) -> int | None:
+        return (self.body or {}).get("retry_after")
+
+
 class BuildFailed(APIError):
     """The analysis awaited by ``wait_until_ready`` failed; ``manipulator`` tells why."""
 
@@ -139,7 +157,15 @@ class BuildFailed(APIError):
         self.manipulator = manipulator
 
 
-_BY_STATUS = {404: NotFound, 409: NotReady, 413: RequestTooLarge, 422: InvalidInput}
+_BY_STATUS = {401: Unauthorized, 404: NotFound, 409: NotReady, 413: RequestTooLarge, 422: InvalidInput,
+              429: QueueFull}
+TOKEN_VARIABLE = "ASSEMBLY_MODES_API_TOKEN"
+"""The environment variable of the server's token, read by the clients too."""
+
+
+def _token_headers(token: str | None) -> dict[str, str]:
+    token = token if token is not None else os.environ.get(TOKEN_VARIABLE) or None
+    return {"Authorization": f"Bearer {token}"} if token else {}
 _MANIPULATORS = TypeAdapter(list[Manipulator])
 
 
@@ -155,8 +181,12 @@ def _error_for(response: httpx.Response) -> APIError:
     detail = body.get("detail") if isinstance(body, dict) else body
     message = _describe(detail) if isinstance(detail, list) else str(detail)
     kind = _BY_STATUS.get(response.status_code)
+    if response.status_code == 409 and isinstance(body, dict) and "loc" in body:
+        kind = NameConflict
     if kind is None:
         kind = ServerError if response.status_code >= 500 else APIError
+    if kind is QueueFull and isinstance(body, dict):
+        body = {**body, "retry_after": int(response.headers.get("Retry-After", "0") or 0)}
     return kind(f"{response.status_code}: {message}", status_code=response.status_code, body=body)
 
 
@@ -361,20 +391,25 @@ class Client(_Endpoints):
     http_client : httpx.Client, optional
         A client to use instead (e.g. Starlette's TestClient); its base URL
         is used and it is not closed by :meth:`close`.
+    token : str, optional
+        Sent as ``Authorization: Bearer``; by default the environment's
+        ``ASSEMBLY_MODES_API_TOKEN``, the server's own setting (none if unset).
     """
 
     def __init__(self, base_url: str = DEFAULT_URL, *, timeout: float = 60.0, retries: int = 3,
                  backoff: float = 0.2, transport: httpx.BaseTransport | None = None,
-                 http_client: httpx.Client | None = None):
+                 http_client: httpx.Client | None = None, token: str | None = None):
         self._owned = http_client is None
         self._http = http_client or httpx.Client(base_url=base_url, timeout=timeout, transport=transport)
+        self._headers = _token_headers(token)
         self._retry = _Retrying(retries, backoff)
 
     def _call(self, call: _Call):
         for delay in [*self._retry.delays(call), None]:
             response, error = None, None
             try:
-                response = self._http.request(call.method, call.path, json=call.json, params=call.params)
+                response = self._http.request(call.method, call.path, json=call.json, params=call.params,
+                                              headers=self._headers)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)
@@ -442,9 +477,10 @@ class AsyncClient(_Endpoints):
 
     def __init__(self, base_url: str = DEFAULT_URL, *, timeout: float = 60.0, retries: int = 3,
                  backoff: float = 0.2, transport: httpx.AsyncBaseTransport | None = None,
-                 http_client: httpx.AsyncClient | None = None):
+                 http_client: httpx.AsyncClient | None = None, token: str | None = None):
         self._owned = http_client is None
         self._http = http_client or httpx.AsyncClient(base_url=base_url, timeout=timeout, transport=transport)
+        self._headers = _token_headers(token)
         self._retry = _Retrying(retries, backoff)
 
     async def _call(self, call: _Call):
@@ -452,7 +488,7 @@ class AsyncClient(_Endpoints):
             response, error = None, None
             try:
                 response = await self._http.request(call.method, call.path, json=call.json,
-                                                    params=call.params)
+                                                    params=call.params, headers=self._headers)
             except httpx.TransportError as caught:
                 error = caught
             retry, result = self._retry.outcome(call, response, error)

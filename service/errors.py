@@ -10,8 +10,9 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
-__all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "RequestTooLarge",
-           "ServiceError", "UnknownFigure", "UnknownManipulator", "validation_errors"]
+__all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "NameConflict",
+           "QueueFull", "RequestTooLarge", "ServiceError", "Unauthorized", "UnknownFigure", "UnknownManipulator",
+           "validation_errors"]
 
 
 def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
@@ -125,3 +126,48 @@ class ManipulatorNotReady(ServiceError):
     def body(self) -> dict[str, Any]:
         return {"detail": str(self), "id": self.manipulator_id, "status": self.status,
                 "progress": self.progress, "error": self.error}
+
+
+class NameConflict(ServiceError):
+    """409: a registration's name conflicts with the names already given.
+
+    Either the name belongs to another manipulator, or this manipulator
+    already has another name: a manipulator has one name (no aliases), so
+    that a name always answers the same analysis.
+    """
+
+    status_code = 409
+
+    def __init__(self, message: str, loc: Sequence[str | int], manipulator_id: str, name: str | None):
+        super().__init__(message)
+        self.loc = list(loc)
+        self.manipulator_id = manipulator_id
+        self.name = name
+
+    def body(self) -> dict[str, Any]:
+        return {"detail": str(self), "loc": self.loc, "id": self.manipulator_id, "name": self.name}
+
+
+class QueueFull(ServiceError):
+    """429: the build queue holds as many jobs as the server accepts; retry after ``Retry-After``."""
+
+    status_code = 429
+
+    def __init__(self, queued: int, limit: int, retry_after: int):
+        super().__init__(f"the build queue is full ({queued} queued jobs, limit {limit}); retry later")
+        self.retry_after = retry_after
+
+    def headers(self) -> dict[str, str]:
+        return {"Retry-After": str(self.retry_after)}
+
+
+class Unauthorized(ServiceError):
+    """401: this endpoint needs ``Authorization: Bearer <ASSEMBLY_MODES_API_TOKEN>``."""
+
+    status_code = 401
+
+    def __init__(self, reason: str):
+        super().__init__(f"{reason}: send Authorization: Bearer <token> (the server's ASSEMBLY_MODES_API_TOKEN)")
+
+    def headers(self) -> dict[str, str]:
+        return {"WWW-Authenticate": "Bearer"}

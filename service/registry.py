@@ -14,14 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from kinematics import SEED_NAME, WENGER_CHABLAT
+from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, inverse_kinematics, within_limits
 from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from . import figures
 from .designs import Design, design_metrics, expand_designs
-from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator
+from .errors import (InvalidRequest, ManipulatorNotReady, NameConflict, QueueFull, UnknownFigure,
+                     UnknownManipulator)
 from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner
 from .operations import check_count
 from .schemas import (ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow, FigureList, Geometry,
@@ -35,6 +36,23 @@ READY_REF_SECONDS = 1.0
 """How long a query may trust that a manipulator it found ready still is, without asking the database."""
 BATCHED_BELOW = 64
 """Classify requests with fewer poses than this share a batch with concurrent ones."""
+WORKSPACE_SAMPLES = 20_000
+"""Poses sampled at registration to tell an empty (or measure-zero) workspace: about 3 ms of IK."""
+
+
+def workspace_share(geometry: KinematicGeometry, samples: int = WORKSPACE_SAMPLES) -> float:
+    """Share of uniform poses of the position box times [-pi, pi) whose legs are within limits.
+
+    Deterministic (a fixed seed), so a registration is refused or accepted
+    the same way every time.  0 means the workspace is empty or of measure
+    zero (say rho_min = rho_max), or thinner than the sampling can see, and
+    no octree could label it either.
+    """
+    rng = np.random.default_rng(0)
+    lower, upper = geometry.position_box()
+    poses = np.column_stack([rng.uniform(lower[0], upper[0], samples), rng.uniform(lower[1], upper[1], samples),
+                             rng.uniform(-np.pi, np.pi, samples)])
+    return float(within_limits(geometry, inverse_kinematics(geometry, poses)).mean())
 
 
 class LRU:
@@ -264,25 +282,49 @@ class Registry:
             geometry.position_box()
         except ValueError as error:
             raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
+        if workspace_share(geometry) == 0:
+            raise InvalidRequest(geometry_loc, f"the workspace is empty or of measure zero: none of "
+                                               f"{WORKSPACE_SAMPLES} poses sampled in its position box has every "
+                                               "leg within [rho_min, rho_max]", "empty_workspace")
         return analysis_key(geometry, depth), depth
 
-    def register(self, request: ManipulatorCreate, *, take_name: bool = False) -> tuple[Manipulator, bool]:
+    def _check_queue_room(self, new_jobs: int) -> None:
+        queued = self.queue.count_queued()
+        if queued + new_jobs > self.settings.max_queued_jobs:
+            raise QueueFull(queued, self.settings.max_queued_jobs, self.settings.queue_retry_after)
+
+    def register(self, request: ManipulatorCreate, *, take_name: bool = False,
+                 name_loc: tuple[str | int, ...] = ("body", "name")) -> tuple[Manipulator, bool]:
         """``POST /v1/manipulators``: the manipulator and whether it is new.
 
-        A known manipulator is returned as it is; it only takes the request's
-        name when it has none yet.  A new one is queued, or recorded ready
-        when its analysis is already stored (built by the CLI, say).
+        A known manipulator is returned as it is.  A manipulator has at most
+        one name: asking a known one for another name than its own, or for
+        a name another manipulator has, raises :class:`NameConflict` (409)
+        and changes nothing.  A new one is queued, unless the queue is full
+        (:class:`QueueFull`, 429), or recorded ready when its analysis is
+        already stored (built by the CLI, say).
         """
         key, depth = self._resolve(request)
+        known = self.queue.get(key)
+        if request.name is not None and not take_name:
+            if known is not None and known.name not in (None, request.name):
+                raise NameConflict(f"manipulator {key} is already named {known.name!r} (a manipulator has one "
+                                   f"name): use {known.name!r} or its id", name_loc, key, known.name)
+            holder = self.queue.find(request.name)
+            if holder is not None and holder.id != key:
+                raise NameConflict(f"name {request.name!r} is already used by manipulator {holder.id}",
+                                   name_loc, holder.id, request.name)
+        stored = self.store.exists(key)
+        if known is None and not stored:
+            self._check_queue_room(1)
         try:
             job, created = self.queue.submit(
                 key, request.geometry.to_kinematics().to_dict(), depth,
-                name=None if take_name else request.name,
-                status="ready" if self.store.exists(key) else "queued")
+                name=None if take_name else request.name, status="ready" if stored else "queued")
             if request.name is not None and (take_name or job.name is None) and job.name != request.name:
                 self.queue.set_name(key, request.name, take_over=take_name)
-        except NameTaken as error:
-            raise InvalidRequest(("body", "name"), str(error), "name_taken") from None
+        except NameTaken as error:  # lost a race for the name
+            raise NameConflict(str(error), name_loc, error.job_id, request.name) from None
         return self.get(key), created
 
     def register_seed(self) -> tuple[Manipulator, bool]:
@@ -360,12 +402,10 @@ class Registry:
         """
         designs, creates, keys = self.compare_requests(request)
         known = {job.id: job for job in self.queue.get_many(keys)}
+        self._check_queue_room(len({key for key in keys if key not in known and not self.store.exists(key)}))
         for index, (key, create) in enumerate(zip(keys, creates, strict=True)):
-            if key not in known or (create.name is not None and known[key].name is None):
-                try:
-                    self.register(create)
-                except InvalidRequest as error:  # the name is taken
-                    raise InvalidRequest(("body", "names", index), str(error), error.errors[0]["type"]) from None
+            if key not in known or (create.name is not None and known[key].name != create.name):
+                self.register(create, name_loc=("body", "names", index))
         manipulators = {manipulator.id: manipulator
                         for manipulator in self._manipulators(self.queue.get_many(list(set(keys))))}
         rows = []

@@ -27,23 +27,32 @@ from pydantic import (
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import kinematics
-from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, MIN_DEPTH, analysis_key
+from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, analysis_key
 
 __all__ = [
     "ClassifyRequest", "ClassifyResponse", "CompareRequest", "Comparison", "DesignMetrics", "DesignRow",
     "FigureInfo", "FigureList", "FigureParameter", "JointSliceRequest", "JointSliceResponse", "SWEEP_PARAMETERS",
     "SweepAxis", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
-    "EmbeddedWorkerStatus", "ErrorItem", "InvalidBody", "LiveWorker", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
-    "SliceRegions", "Solution", "Status",
+    "EmbeddedWorkerStatus", "ErrorItem", "InvalidBody", "LiveWorker", "NameConflictBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
+    "SliceRegions", "Solution", "Status", "MIN_BUILDABLE_DEPTH",
     "SEED_GEOMETRY",
 ]
 
 MAX_MAGNITUDE = 1e6
 """Largest absolute coordinate, length or angle accepted."""
 
-Coordinate = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
-Length = Annotated[float, Field(allow_inf_nan=False, gt=0, le=MAX_MAGNITUDE)]
+MIN_BUILDABLE_DEPTH = 5
+"""Shallowest depth a request may ask for.  At depth 4 the seed and the
+geometry base (0,0),(20,0),(8,16), sides (10,9,12), limits [8,30] fail ("too
+coarse: no cell lies inside one basic region"); depth 5 builds both.
+(``octree_store`` accepts 4, which some geometries survive.)"""
+
+# Strict: a number is a JSON number, never a string ("5") or a boolean; a
+# JSON integer is a number all the same ([0, 0] is ordinary JSON).
+Coordinate = Annotated[float, Field(strict=True, allow_inf_nan=False, ge=-MAX_MAGNITUDE, le=MAX_MAGNITUDE)]
+Length = Annotated[float, Field(strict=True, allow_inf_nan=False, gt=0, le=MAX_MAGNITUDE)]
+Depth = Annotated[int, Field(strict=True, ge=MIN_BUILDABLE_DEPTH, le=MAX_DEPTH)]
 Point = tuple[Coordinate, Coordinate]
 Pose = tuple[Coordinate, Coordinate, Coordinate]
 JointVector = tuple[Length, Length, Length]
@@ -168,10 +177,11 @@ class JointSliceRequest(BaseModel):
         "examples": [{"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98}]})
 
     geometry: Geometry
-    leg: Literal[1, 2, 3] = Field(description="The fixed leg.")
+    # Not Literal[1, 2, 3], which takes true for 1 and 2.0 for 2.
+    leg: int = Field(strict=True, ge=1, le=3, description="The fixed leg, 1, 2 or 3.")
     value: Length = Field(description="Its length, within that leg's [rho_min, rho_max].")
     resolution: int = Field(
-        kinematics.DEFAULT_SLICE_RESOLUTION, ge=2, le=kinematics.MAX_SLICE_RESOLUTION,
+        kinematics.DEFAULT_SLICE_RESOLUTION, strict=True, ge=2, le=kinematics.MAX_SLICE_RESOLUTION,
         description=f"Grid values per axis of regions.solutions (at most {kinematics.MAX_SLICE_RESOLUTION}, "
                     "which bounds the answer); the curves and cusps do not depend on it.")
 
@@ -217,8 +227,7 @@ class ManipulatorCreate(BaseModel):
         "examples": [{"geometry": SEED_GEOMETRY, "depth": 7, "name": "my-design"}]})
 
     geometry: Geometry
-    depth: int | None = Field(None, ge=MIN_DEPTH, le=MAX_DEPTH,
-                              description="Octree depth; the server's default when omitted.")
+    depth: Depth | None = Field(None, description="Octree depth; the server's default when omitted.")
     name: ManipulatorName | None = Field(None, description="A unique name, usable wherever an id is.")
 
 
@@ -325,6 +334,15 @@ class Message(BaseModel):
     detail: str
 
 
+class NameConflictBody(BaseModel):
+    """The 409 answer to a registration whose name conflicts."""
+
+    detail: str
+    loc: list[str | int] = Field(description="The name's field: [\"body\", \"name\"], or [\"body\", \"names\", i].")
+    id: str = Field(description="The manipulator that has the name, or that has another name.")
+    name: str | None = Field(description="The name that manipulator has.")
+
+
 class ErrorItem(BaseModel):
     loc: list[str | int] = Field(description="Where the error is, e.g. [\"body\", \"geometry\", \"base\"].")
     msg: str
@@ -393,7 +411,8 @@ class SweepAxis(BaseModel):
     values: list[Coordinate] | None = Field(None, min_length=1, max_length=MAX_SWEEP_VALUES)
     start: Coordinate | None = None
     stop: Coordinate | None = None
-    num: int | None = Field(None, ge=1, le=MAX_SWEEP_VALUES, description="Values from start to stop, both included.")
+    num: Annotated[int, Field(strict=True, ge=1, le=MAX_SWEEP_VALUES)] | None = Field(
+        None, description="Values from start to stop, both included.")
 
     @model_validator(mode="after")
     def _one_form(self):
@@ -432,8 +451,7 @@ class CompareRequest(BaseModel):
     sweep: list[SweepAxis] | None = Field(
         None, min_length=1, max_length=2, description="One or two axes; two give their grid product, "
                                                       "the first axis varying slowest.")
-    depth: int | None = Field(None, ge=MIN_DEPTH, le=MAX_DEPTH,
-                              description="Octree depth of every design; the server's default when omitted.")
+    depth: Depth | None = Field(None, description="Octree depth of every design; the server's default when omitted.")
     names: list[ManipulatorName | None] | None = Field(
         None, description="A manipulator name per design (null for none), taken as POST /v1/manipulators "
                           "takes a name.")

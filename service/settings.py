@@ -4,10 +4,11 @@ from __future__ import annotations
 from functools import lru_cache
 from typing import Annotated
 
-from pydantic import Field, field_validator, model_validator
+from pydantic import Field, SecretStr, field_validator, model_validator
 from pydantic_settings import BaseSettings, NoDecode, SettingsConfigDict
 
 from octree_store import analysis
+from .schemas import MIN_BUILDABLE_DEPTH
 from octree_store.store import DEFAULT_DATABASE_URL, DEFAULT_LOCK_TIMEOUT_SECONDS
 
 __all__ = ["Settings", "get_settings"]
@@ -26,12 +27,21 @@ class Settings(BaseSettings):
         DEFAULT_LOCK_TIMEOUT_SECONDS, gt=0, le=3600,
         description="Seconds a request waits for a database lock held by another process before "
                     "it answers 503 with Retry-After.")
-    default_depth: int = Field(analysis.DEFAULT_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
+    default_depth: int = Field(analysis.DEFAULT_DEPTH, ge=MIN_BUILDABLE_DEPTH, le=analysis.MAX_DEPTH,
                                description="Octree depth used when a request gives none.")
-    max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
+    max_depth: int = Field(analysis.MAX_DEPTH, ge=MIN_BUILDABLE_DEPTH, le=analysis.MAX_DEPTH,
                            description="Deepest analysis a request may ask for.")
     max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
     max_designs: int = Field(64, ge=1, description="Most designs in one comparison (a list or a sweep's grid).")
+    max_queued_jobs: int = Field(
+        256, ge=1, description="Most jobs waiting for a worker: a registration or comparison that would queue "
+                               "more answers 429 with Retry-After.")
+    queue_retry_after: int = Field(60, ge=1, description="Retry-After (seconds) of a 429 for a full queue.")
+    api_token: SecretStr | None = Field(
+        None, description="When set, the endpoints that queue work (POST /v1/manipulators, POST "
+                          "/v1/designs/compare) need Authorization: Bearer <token>; the SDK sends it.")
+    api_token_for_queries: bool = Field(
+        False, description="With api_token, every /v1 endpoint needs the token, queries included.")
     large_classify_concurrency: int = Field(
         2, ge=1, description="Classify requests of 64 poses or more computed at once (others wait): "
                              "more than the cores only adds memory.")

@@ -1,9 +1,13 @@
 """Dependencies and documented error answers shared by the routes."""
 from __future__ import annotations
 
+import secrets
 from typing import Annotated, Any
 
 from fastapi import Depends, Path, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+
+from ..errors import Unauthorized
 
 from ..registry import Registry
 from ..schemas import InvalidBody, Message, NotReadyBody
@@ -23,11 +27,47 @@ Ref = Annotated[str, Path(description="A manipulator id, or its name.", max_leng
                           examples=["wenger-chablat"])]
 SettingsDep = Annotated[Settings, Depends(_settings)]
 
+_bearer = HTTPBearer(auto_error=False, description="The server's ASSEMBLY_MODES_API_TOKEN, when it sets one.")
+Credentials = Annotated[HTTPAuthorizationCredentials | None, Depends(_bearer)]
+
+
+def _check_token(settings: Settings, credentials: HTTPAuthorizationCredentials | None) -> None:
+    if settings.api_token is None:
+        return
+    if credentials is None:
+        raise Unauthorized("this endpoint needs a token")
+    expected = settings.api_token.get_secret_value().encode()
+    # Constant time: the answer's timing must not reveal how much of a guess was right.
+    if not secrets.compare_digest(credentials.credentials.encode(), expected):
+        raise Unauthorized("the token is wrong")
+
+
+def require_token_to_queue(settings: SettingsDep, credentials: Credentials) -> None:
+    """The endpoints that queue builds need the token whenever the server sets one."""
+    _check_token(settings, credentials)
+
+
+def require_token_to_query(settings: SettingsDep, credentials: Credentials) -> None:
+    """Every other /v1 endpoint needs it only with ``api_token_for_queries``."""
+    if settings.api_token_for_queries:
+        _check_token(settings, credentials)
+
+
+QueueToken = Depends(require_token_to_queue)
+QueryToken = Depends(require_token_to_query)
+
 _ERRORS: dict[int, dict[str, Any]] = {
+    401: {"model": Message, "description": "The server sets ASSEMBLY_MODES_API_TOKEN and the request's "
+                                           "`Authorization: Bearer` token is missing or wrong.",
+          "headers": {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}}},
     404: {"model": Message, "description": "No manipulator has this id or name."},
     409: {"model": NotReadyBody, "description": "The analysis is not ready: its status is in the body."},
     413: {"model": InvalidBody, "description": "More items (poses, joint vectors, designs) than the server accepts."},
     422: {"model": InvalidBody, "description": "Invalid input: each error names its field in `loc`."},
+    429: {"model": Message, "description": "The build queue is full (ASSEMBLY_MODES_MAX_QUEUED_JOBS): retry "
+                                           "after `Retry-After` seconds.",
+          "headers": {"Retry-After": {"description": "Seconds to wait before retrying.",
+                                      "schema": {"type": "integer"}}}},
     503: {"model": Message, "description": "The database is locked by another process past the lock "
                                            "timeout, or unreachable: retry after `Retry-After` seconds.",
           "headers": {"Retry-After": {"description": "Seconds to wait before retrying.",

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from ..schemas import SWEEP_PARAMETERS, CompareRequest, Comparison
+from ..schemas import SWEEP_PARAMETERS, CompareRequest, Comparison, NameConflictBody
 from .deps import RegistryDep, error_responses
 
 router = APIRouter(prefix="/v1/designs", tags=["designs"])
@@ -46,7 +46,8 @@ several workers build a comparison in parallel.
              description=_DESCRIPTION, response_model=Comparison, status_code=status.HTTP_202_ACCEPTED,
              responses={200: {"model": Comparison, "description": "Every design is ready or failed."},
                         202: {"description": "Some designs are still queued or running: repeat the request."},
-                        **error_responses(413, 422)})
+                        409: {"model": NameConflictBody, "description": "A name in `names` conflicts (see `loc`)."},
+                        **error_responses(401, 413, 422, 429)})
 def compare(request: CompareRequest, registry: RegistryDep, response: Response) -> Comparison:
     comparison = registry.compare(request)
     if comparison.status == "complete":

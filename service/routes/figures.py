@@ -3,8 +3,9 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import APIRouter, Path, Query, Response
+from fastapi import APIRouter, Path, Query, Request, Response
 
+from ..errors import InvalidRequest
 from ..figures import FIGURES
 from ..schemas import FigureList
 from .deps import Ref, RegistryDep, error_responses
@@ -29,21 +30,32 @@ def list_figures(ref: Ref, registry: RegistryDep) -> FigureList:
             responses={200: {"content": {"image/png": {"schema": {"type": "string", "format": "binary"}}},
                              "description": "The PNG image."},
                        **error_responses(404, 409, 422)})
-def figure(ref: Ref, name: FigureName, registry: RegistryDep,
+def figure(ref: Ref, name: FigureName, registry: RegistryDep, request: Request,
            phi: Annotated[float | None, Query(description="Orientation (rad) of an (x, y) section instead "
                                                           "of the 3-D view (space figures).")] = None,
            aspect: Annotated[int | None, Query(description="Aspect id (basic-regions, uniqueness-domains; "
                                                            "default 0).")] = None,
-           start: Pose = None, goal: Pose = None) -> Response:
+           start: Pose = None, goal: Pose = None,
+           leg: Annotated[int | None, Query(description="The fixed leg of the joint-slice figure, 1, 2 or 3 "
+                                                        "(default 1).")] = None,
+           value: Annotated[float | None, Query(description="Its length (joint-slice figure), within the leg's "
+                                                            "limits (default: their middle).")] = None) -> Response:
     """A figure of the analysis, drawn from the cached octree.
 
     Space figures (workspace, singular-surface, aspects, basic-regions,
     uniqueness-domains) draw the 3-D view, or with ``phi`` the (x, y)
-    section at that orientation.  The path figure plans between ``start``
+    section at that orientation.  The joint-slice figure cuts the joint
+    space at ``rho_leg = value``.  The path figure plans between ``start``
     and ``goal`` (by default a pose and its same-aspect FK sibling) and
-    shows the direct joint motion beside it.  Answered only when the
+    shows the direct joint motion beside it.  A parameter the figure does not
+    take, or an unknown one, answers 422 naming it.  Answered only when the
     analysis is ready; otherwise 409 with its status.
     """
+    params = {"phi": phi, "aspect": aspect, "start": start, "goal": goal, "leg": leg, "value": value}
+    unknown = sorted(set(request.query_params) - set(params))
+    if unknown:
+        raise InvalidRequest(("query", unknown[0]), f"unknown parameter {unknown[0]!r} (figures take: "
+                                                    f"{', '.join(params)})", "unknown_parameter")
     # A plain def: FastAPI runs it in the threadpool, off the event loop, while matplotlib draws.
-    png = registry.figure(ref, name, {"phi": phi, "aspect": aspect, "start": start, "goal": goal})
+    png = registry.figure(ref, name, params)
     return Response(content=png, media_type="image/png")

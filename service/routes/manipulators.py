@@ -3,23 +3,30 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from ..schemas import (ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate, PlanRequest,
-                       PlanResponse)
-from .deps import Ref, RegistryDep, error_responses
+from ..schemas import (ClassifyRequest, ClassifyResponse, Manipulator, ManipulatorCreate, NameConflictBody,
+                       PlanRequest, PlanResponse)
+from .deps import QueueToken, Ref, RegistryDep, error_responses
 
 router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
 
 
 @router.post("", operation_id="create_manipulator",
              summary="Register a manipulator", response_model=Manipulator,
-             status_code=status.HTTP_202_ACCEPTED,
+             status_code=status.HTTP_202_ACCEPTED, dependencies=[QueueToken],
              responses={200: {"model": Manipulator, "description": "Already known: nothing new is built."},
-                        202: {"description": "Newly queued for analysis."}, **error_responses(422, 503)})
+                        202: {"description": "Newly queued for analysis."},
+                        409: {"model": NameConflictBody,
+                              "description": "The name belongs to another manipulator, or this one already has "
+                                             "another name (`name` in the body)."},
+                        **error_responses(401, 422, 429, 503)})
 def create(request: ManipulatorCreate, registry: RegistryDep, response: Response) -> Manipulator:
     """Register a manipulator and queue its analysis.
 
     The id is a content hash of (geometry, depth, algorithm version), so a
-    repeated request builds nothing new and answers 200.
+    repeated request builds nothing new and answers 200.  A manipulator has
+    one name: registering it again under another name, or under a name of
+    another manipulator, answers 409 with the name it has.  An empty (or
+    measure-zero) workspace is refused with 422 before anything is queued.
     """
     manipulator, created = registry.register(request)
     if not created:

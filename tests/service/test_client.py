@@ -91,9 +91,9 @@ def test_server_side_errors_are_typed(app):
             api.inverse(SEED_GEOMETRY, [[10.0, 12.0, 0.5]] * 1001)
         assert too_large.value.status_code == 413 and too_large.value.errors[0]["loc"] == ["body", "poses"]
         api.create_manipulator({**SEED_GEOMETRY, "rho_max": 31}, name="taken")
-        with pytest.raises(sdk.InvalidInput) as invalid:
+        with pytest.raises(sdk.NameConflict) as taken:
             api.create_manipulator({**SEED_GEOMETRY, "rho_max": 30}, name="taken")
-        assert invalid.value.errors[0]["loc"] == ["body", "name"]
+        assert taken.value.status_code == 409 and taken.value.body["loc"] == ["body", "name"]
 
 
 def _flaky(failures: list, answer: tuple):

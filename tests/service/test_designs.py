@@ -139,11 +139,12 @@ def test_too_many_designs_is_413(api, body, loc):
     assert response.json()["detail"][0]["loc"] == loc and "limit of 10" in response.json()["detail"][0]["msg"]
 
 
-def test_a_taken_name_is_422_at_its_index(api):
+def test_a_taken_name_is_409_at_its_index(api):
     assert api.post("/v1/manipulators", json={"geometry": BIGGER, "depth": 5, "name": "big"}).status_code == 202
     response = api.post("/v1/designs/compare", json={"designs": [SEED_GEOMETRY, OTHER_PLATFORM],
                                                      "depth": 5, "names": [None, "big"]})
-    assert response.status_code == 422 and response.json()["detail"][0]["loc"] == ["body", "names", 1]
+    assert response.status_code == 409 and response.json()["loc"] == ["body", "names", 1]
+    assert response.json()["name"] == "big"
 
 
 def _monte_carlo_volume(geometry: KinematicGeometry, rng, samples=400_000) -> tuple[float, float]:

@@ -274,6 +274,12 @@ def test_route_lists_the_figures(api, seed_analysis):
     ("path.png?start=1,2,3", 422, ["query", "goal"]),
     ("basic-regions.png?aspect=7", 422, ["query", "aspect"]),
     ("joint-space.png?phi=0", 422, ["query", "phi"]),
+    ("joint-slice.png?leg=1&value=99", 422, ["query", "value"]),
+    ("joint-slice.png?leg=4", 422, ["query", "leg"]),
+    ("joint-slice.png?leg=1.5", 422, ["query", "leg"]),
+    ("joint-slice.png?value=abc", 422, ["query", "value"]),
+    ("joint-slice.png?bogus=1", 422, ["query", "bogus"]),
+    ("workspace.png?phi=0&bogus=1", 422, ["query", "bogus"]),
 ])
 def test_route_errors(api, path, status, loc):
     response = api.get(f"{URL}/{path}")
@@ -281,6 +287,19 @@ def test_route_errors(api, path, status, loc):
     if loc is not None:
         assert response.json()["detail"][0]["loc"] == loc
     assert api.get("/v1/manipulators/nobody/figures/workspace.png").status_code == 404
+
+
+def test_route_joint_slice_honours_leg_and_value(api, seed_analysis):
+    # Issue 13: every parameter set used to give the same rho1 = 21 image.
+    served = {params: api.get(f"{URL}/joint-slice.png", params=dict(params)).content
+              for params in ((("leg", "1"), ("value", "14.98")), (("leg", "2"), ("value", "20")), ())}
+    assert len(set(served.values())) == 3
+    # Each is the figure drawn directly with those parameters (the default: leg 1 at the middle of its range).
+    for params, png in served.items():
+        given = {"leg": int(dict(params)["leg"]), "value": float(dict(params)["value"])} if params else {}
+        direct = figures.render(seed_analysis, "joint-slice", SEED_NAME, **figures.parse_params(
+            "joint-slice", seed_analysis, given))
+        assert np.array_equal(decode(png), decode(direct))
 
 
 def test_route_answers_409_while_queued(sqlite_url, make_settings):

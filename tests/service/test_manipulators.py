@@ -35,15 +35,15 @@ def test_seed_is_registered_at_start_up(api, seed_analysis):
 
 
 def test_create_is_202_then_200(api):
-    first = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 4, "name": "other"})
+    first = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 6, "name": "other"})
     assert first.status_code == 202
     body = first.json()
     assert set(body) == {"id", "name", "geometry", "depth", "status", "progress", "error", "summary"}
-    assert (body["name"], body["depth"], body["status"], body["progress"]) == ("other", 4, "queued", 0.0)
-    again = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 4})
+    assert (body["name"], body["depth"], body["status"], body["progress"]) == ("other", 6, "queued", 0.0)
+    again = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 6})
     assert again.status_code == 200 and again.json() == body
     # The same geometry given by its points is the same manipulator.
-    points = api.post("/v1/manipulators", json={"geometry": body["geometry"], "depth": 4})
+    points = api.post("/v1/manipulators", json={"geometry": body["geometry"], "depth": 6})
     assert points.status_code == 200 and points.json()["id"] == body["id"]
     # The server's default depth applies when none is given.
     default = api.post("/v1/manipulators", json={"geometry": OTHER})
@@ -55,7 +55,7 @@ def test_create_is_202_then_200(api):
     ({"geometry": OTHER, "depth": 7}, 422, ["body", "depth"]),  # above this server's max_depth
     ({"geometry": OTHER, "depth": 99}, 422, ["body", "depth"]),
     ({"geometry": OTHER, "depth": 3}, 422, ["body", "depth"]),
-    ({"geometry": OTHER, "name": "wenger-chablat"}, 422, ["body", "name"]),
+    ({"geometry": OTHER, "depth": 4}, 422, ["body", "depth"]),  # too coarse to build (schemas.MIN_BUILDABLE_DEPTH)
     ({"geometry": OTHER, "name": "no spaces"}, 422, ["body", "name"]),
     ({"geometry": OTHER, "name": "f" * 64}, 422, ["body", "name"]),
     ({"geometry": {**OTHER, "rho_min": 0.1, "rho_max": 0.2}}, 422, ["body", "geometry", "rho_max"]),
@@ -177,7 +177,7 @@ def test_failed_local_build_is_recorded(database_url, make_settings):
         raise ValueError("no workspace")
 
     registry = Registry(make_settings(database_url), builder=boom)
-    manipulator = registry.analyze(ManipulatorCreate(geometry=OTHER, depth=4, name="broken"))
+    manipulator = registry.analyze(ManipulatorCreate(geometry=OTHER, depth=5, name="broken"))
     assert (manipulator.status, manipulator.error, manipulator.name) == ("failed", "ValueError: no workspace",
                                                                           "broken")
     assert registry.get("broken") == manipulator

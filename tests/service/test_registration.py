@@ -1,0 +1,175 @@
+"""What registration refuses before anything is queued, names, the token and the queue bound (issue 13)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fastapi.testclient import TestClient
+
+from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry, inverse_kinematics, within_limits
+from octree_store.analysis import analysis_key
+from service.app import create_app
+from service.client import Client, NameConflict, QueueFull, Unauthorized
+from service.registry import WORKSPACE_SAMPLES, workspace_share
+from service.schemas import SEED_GEOMETRY
+
+SECOND = {"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12], "rho_min": 8, "rho_max": 30}
+THIRD = {"base": [[3, -2], [25, 1], [9, 19]], "platform": [[1, 1], [12, 0], [5, 8]], "rho_min": 6, "rho_max": 28}
+
+
+@pytest.fixture
+def api(sqlite_url, make_settings):
+    with TestClient(create_app(make_settings(sqlite_url))) as client:
+        yield client
+
+
+def _jobs(api):
+    return api.app.state.registry.queue.counts()
+
+
+# -- an empty workspace, too coarse a depth -----------------------------------
+@pytest.mark.parametrize("geometry, loc, kind, words", [
+    # The issue's: legs too short to hold the platform, though each leg reaches around its base point.
+    ({**SEED_GEOMETRY, "rho_min": 1, "rho_max": 2}, ["body", "geometry"], "empty_workspace", "workspace is empty"),
+    # Leg 3 all but fixed (equal limits are refused by the Geometry itself): a workspace a hair thick.
+    ({**SEED_GEOMETRY, "rho_min": [10, 10, 20 - 1e-9], "rho_max": [32, 32, 20]}, ["body", "geometry"],
+     "empty_workspace", "measure zero"),
+    ({**SECOND, "rho_min": [8, 8, 12], "rho_max": [30, 30, 12 + 1e-9]}, ["body", "geometry"], "empty_workspace",
+     "measure zero"),
+    # No position within reach of every leg at all (caught before the sampling).
+    ({**SECOND, "rho_min": 3, "rho_max": 4}, ["body", "geometry", "rho_max"], "geometry", "no reachable position"),
+    ({**THIRD, "rho_min": 1, "rho_max": 1.5}, ["body", "geometry", "rho_max"], "geometry", "no reachable position"),
+], ids=["seed-short-legs", "seed-thin-leg", "second-thin-leg", "second-short-legs", "third-short-legs"])
+def test_an_empty_workspace_is_refused_before_anything_is_queued(api, geometry, loc, kind, words):
+    before = _jobs(api)
+    response = api.post("/v1/manipulators", json={"geometry": geometry})
+    assert response.status_code == 422, response.json()
+    (error,) = response.json()["detail"]
+    assert (error["loc"], error["type"]) == (loc, kind) and words in error["msg"]
+    assert _jobs(api) == before
+    compared = api.post("/v1/designs/compare", json={"designs": [SEED_GEOMETRY, geometry], "depth": 5})
+    assert compared.status_code == 422 and compared.json()["detail"][0]["loc"][:3] == ["body", "designs", 1]
+    assert _jobs(api) == before
+
+
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT.to_dict(), SECOND, THIRD], ids=["seed", "second", "third"])
+def test_the_sampling_check_agrees_with_a_brute_force_grid(geometry):
+    # An independent oracle: a dense regular grid of the position box times [-pi, pi).
+    kinematic = Geometry.from_dict(geometry)
+    lower, upper = kinematic.position_box()
+    axes = [np.linspace(lower[0], upper[0], 41), np.linspace(lower[1], upper[1], 41), np.linspace(-np.pi, np.pi, 41)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    dense = within_limits(kinematic, inverse_kinematics(kinematic, grid)).mean()
+    share = workspace_share(kinematic)
+    # Binomial error of WORKSPACE_SAMPLES draws, plus the grid's own discretisation.
+    assert abs(share - dense) < 4 * np.sqrt(dense * (1 - dense) / WORKSPACE_SAMPLES) + 0.01
+    assert share > 0
+
+
+def test_a_real_workspace_is_accepted(api):
+    response = api.post("/v1/manipulators", json={"geometry": THIRD, "depth": 5})
+    assert response.status_code == 202 and response.json()["status"] == "queued"
+
+
+@pytest.mark.parametrize("depth", [3, 4])
+def test_a_depth_too_coarse_to_build_is_refused(api, depth):
+    response = api.post("/v1/manipulators", json={"geometry": SECOND, "depth": depth})
+    assert response.status_code == 422 and response.json()["detail"][0]["loc"] == ["body", "depth"]
+    response = api.post("/v1/designs/compare", json={"designs": [SECOND], "depth": depth})
+    assert response.status_code == 422 and response.json()["detail"][0]["loc"] == ["body", "depth"]
+
+
+# -- names ---------------------------------------------------------------------
+def test_a_second_name_for_a_known_geometry_is_409_with_its_name(api):
+    before = api.get(f"/v1/manipulators/{SEED_NAME}").json()
+    response = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": "seed-copy"})
+    assert response.status_code == 409
+    body = response.json()
+    assert (body["name"], body["id"], body["loc"]) == (SEED_NAME, before["id"], ["body", "name"])
+    assert SEED_NAME in body["detail"]
+    # Nothing changed: the first name still answers, the refused one does not.
+    assert api.get(f"/v1/manipulators/{SEED_NAME}").json() == before
+    assert api.get("/v1/manipulators/seed-copy").status_code == 404
+    # The same name again, or none, is fine.
+    assert api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": SEED_NAME}).status_code == 200
+    assert api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY}).status_code == 200
+
+
+def test_a_name_of_another_geometry_is_409(api):
+    seed_id = analysis_key(WENGER_CHABLAT, 5)
+    response = api.post("/v1/manipulators", json={"geometry": SECOND, "name": SEED_NAME})
+    assert response.status_code == 409
+    assert (response.json()["id"], response.json()["name"]) == (seed_id, SEED_NAME)
+    assert len(api.get("/v1/manipulators").json()) == 1
+    with Client(http_client=api) as client, pytest.raises(NameConflict) as raised:
+        client.create_manipulator(SECOND, name=SEED_NAME)
+    assert raised.value.body["id"] == seed_id
+
+
+# -- the token -----------------------------------------------------------------
+@pytest.fixture
+def guarded(sqlite_url, make_settings):
+    with TestClient(create_app(make_settings(sqlite_url, api_token="s3cret"))) as client:
+        yield client
+
+
+@pytest.mark.parametrize("headers", [{}, {"Authorization": "Bearer wrong"}, {"Authorization": "Basic s3cret"},
+                                     {"Authorization": "Bearer s3cret2"}], ids=["none", "wrong", "scheme", "longer"])
+def test_queueing_work_needs_the_token(guarded, headers):
+    before = _jobs(guarded)
+    for path, body in (("/v1/manipulators", {"geometry": SECOND}),
+                       ("/v1/designs/compare", {"designs": [SECOND], "depth": 5})):
+        response = guarded.post(path, json=body, headers=headers)
+        assert response.status_code == 401, (path, response.json())
+        assert response.headers["WWW-Authenticate"] == "Bearer"
+        assert "token" in response.json()["detail"]
+    assert _jobs(guarded) == before
+
+
+def test_the_token_queues_work_and_queries_stay_open(guarded, monkeypatch):
+    token = {"Authorization": "Bearer s3cret"}
+    assert guarded.post("/v1/manipulators", json={"geometry": SECOND}, headers=token).status_code == 202
+    # Queries need no token: reading, kinematics, figures' list.
+    assert guarded.get("/v1/manipulators").status_code == 200
+    assert guarded.post("/v1/kinematics/inverse", json={"geometry": SECOND, "poses": [[10, 8, 0]]}).status_code == 200
+    assert guarded.get(f"/v1/manipulators/{SEED_NAME}/figures").status_code == 200
+    # The SDK reads the token from the server's own setting.
+    monkeypatch.setenv("ASSEMBLY_MODES_API_TOKEN", "s3cret")
+    with Client(http_client=guarded) as client:
+        assert client.create_manipulator(THIRD).status == "queued"
+    monkeypatch.delenv("ASSEMBLY_MODES_API_TOKEN")
+    with Client(http_client=guarded) as client, pytest.raises(Unauthorized):
+        client.create_manipulator(THIRD, depth=6)
+
+
+def test_a_second_setting_closes_the_queries_too(sqlite_url, make_settings):
+    settings = make_settings(sqlite_url, api_token="s3cret", api_token_for_queries=True)
+    with TestClient(create_app(settings)) as api:
+        assert api.get("/v1/manipulators").status_code == 401
+        assert api.post("/v1/kinematics/forward", json={"geometry": SECOND, "joints": [[20, 20, 20]]}).status_code == 401
+        assert api.get("/v1/manipulators", headers={"Authorization": "Bearer s3cret"}).status_code == 200
+        # Probes and docs stay open for orchestrators and readers.
+        assert api.get("/healthz").status_code == 200 and api.get("/readyz").status_code == 200
+        assert api.get("/openapi.json").status_code == 200
+
+
+def test_without_a_token_setting_nothing_is_asked(api):
+    assert api.post("/v1/manipulators", json={"geometry": SECOND}, headers={"Authorization": "Bearer x"}).status_code == 202
+
+
+# -- the queue bound -----------------------------------------------------------
+def test_a_full_queue_answers_429_with_retry_after(sqlite_url, make_settings):
+    settings = make_settings(sqlite_url, max_queued_jobs=2, queue_retry_after=17)
+    with TestClient(create_app(settings)) as api:  # the seed is queued at start-up: 1 of 2
+        assert api.post("/v1/manipulators", json={"geometry": SECOND}).status_code == 202
+        response = api.post("/v1/manipulators", json={"geometry": THIRD})
+        assert response.status_code == 429 and response.headers["Retry-After"] == "17"
+        assert "queue is full" in response.json()["detail"]
+        # A known manipulator queues nothing: still answered.
+        assert api.post("/v1/manipulators", json={"geometry": SECOND}).status_code == 200
+        # A comparison that would overflow the queue is refused as a whole.
+        response = api.post("/v1/designs/compare", json={"designs": [SECOND, THIRD], "depth": 5})
+        assert response.status_code == 429
+        assert api.app.state.registry.queue.counts()["queued"] == 2
+        with Client(http_client=api) as client, pytest.raises(QueueFull) as raised:
+            client.create_manipulator(THIRD)
+        assert raised.value.retry_after == 17
