@@ -9,15 +9,17 @@ input exits with status 2 (and, with ``--json``, prints the 422 body).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 from collections import Counter
 import logging
 import math
 import os
+import re
 import signal
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +40,10 @@ _EPILOG = ("Configuration comes from ASSEMBLY_MODES_* environment variables, e.g
            "ASSEMBLY_MODES_DATABASE_URL (default sqlite:///./assembly_modes.db).")
 
 
+_DRIVERS = {"psycopg": "postgres", "psycopg2": "postgres"}
+"""Database drivers that are optional dependencies, and the extra that installs each."""
+
+
 class UsageError(Exception):
     """Bad command-line input (exit status 2)."""
 
@@ -55,13 +61,92 @@ def _geometry(args) -> Any:
     return _read_json(args.geometry, "the geometry") if args.geometry else SEED_GEOMETRY
 
 
-def _vectors(args, name: str) -> Any:
+FILE_CHUNK = 4096
+"""Vectors of a ``--poses-file``/``--joints-file`` computed and printed at a time."""
+_READ_CHARS = 1 << 16
+_SCALAR_END = re.compile(r"[,\]\s]")
+
+
+def _json_array_items(stream, what: str) -> Iterator[Any]:
+    """The items of a JSON array read from a text stream piece by piece.
+
+    Memory holds one read and one item, whatever the array's length, so a
+    local file of any size streams through (the HTTP request limit is for
+    HTTP).
+    """
+    decoder = json.JSONDecoder()
+    buffer, at, ended = "", 0, False
+
+    def more() -> bool:
+        nonlocal buffer, at, ended
+        data = "" if ended else stream.read(_READ_CHARS)
+        ended = not data
+        buffer, at = buffer[at:] + data, 0
+        return bool(data)
+
+    def next_char() -> str:
+        nonlocal at
+        while True:
+            while at < len(buffer) and buffer[at].isspace():
+                at += 1
+            if at < len(buffer) or not more():
+                return buffer[at] if at < len(buffer) else ""
+
+    def fail(message: str):
+        raise UsageError(f"cannot read {what}: {message}")
+
+    if next_char() != "[":
+        fail("expected a JSON list")
+    at += 1
+    if next_char() == "]":
+        return
+    while True:
+        if next_char() not in '[{"':
+            # A number (or literal) may go on in the next read: read up to its end.
+            while not _SCALAR_END.search(buffer, at) and more():
+                pass
+        while True:
+            try:
+                item, end = decoder.raw_decode(buffer, at)
+            except json.JSONDecodeError as error:
+                # Perhaps the item goes on in the next read.
+                if more():
+                    continue
+                fail(str(error))
+            break
+        at = end
+        yield item
+        separator = next_char()
+        at += 1
+        if separator == "]":
+            if next_char():
+                fail("extra data after the list")
+            return
+        if separator != ",":
+            fail(f"expected ',' or ']' after item, found {separator or 'the end of the file'!r}")
+
+
+def _vector_source(args, name: str) -> Iterator[list[Any]]:
+    """Chunks of at most FILE_CHUNK vectors: from the command line, or streamed from a JSON file or stdin."""
     given, path = getattr(args, name), getattr(args, f"{name}_file")
-    if path is not None:
-        return _read_json(path, name)
-    if given:
-        return given
-    raise UsageError(f"give --{name} or --{name}-file")
+    if path is None:
+        if not given:
+            raise UsageError(f"give --{name} or --{name}-file")
+        yield given
+        return
+    try:
+        with contextlib.ExitStack() as stack:
+            stream = sys.stdin if path == "-" else stack.enter_context(open(path, encoding="utf-8"))
+            chunk = []
+            for item in _json_array_items(stream, f"{name} from {path}"):
+                chunk.append(item)
+                if len(chunk) == FILE_CHUNK:
+                    yield chunk
+                    chunk = []
+            if chunk:
+                yield chunk
+    except (OSError, UnicodeDecodeError) as error:
+        raise UsageError(f"cannot read {name} from {path}: {error}") from None
 
 
 def _request(model: type[BaseModel], data: dict[str, Any]) -> BaseModel:
@@ -84,9 +169,13 @@ def _number(value: float, width: int = 10) -> str:
     return f"{value:{width}.4f}"
 
 
-def _ik_table(poses, response) -> str:
-    head = f"{'x':>10} {'y':>10} {'phi':>10} | {'rho1':>10} {'rho2':>10} {'rho3':>10} | limits | {'det A':>12}"
-    lines = [head, "-" * len(head)]
+_IK_HEAD = f"{'x':>10} {'y':>10} {'phi':>10} | {'rho1':>10} {'rho2':>10} {'rho3':>10} | limits | {'det A':>12}"
+_FK_HEAD = (f"{'rho1':>10} {'rho2':>10} {'rho3':>10} | {'#':>2} | {'x':>10} {'y':>10} {'phi':>10} | "
+            f"{'det A':>12}")
+
+
+def _ik_rows(poses, response) -> str:
+    lines = []
     for pose, result in zip(poses, response.results, strict=True):
         lines.append(" ".join(_number(v) for v in pose) + " | "
                      + " ".join(_number(v) for v in result.joints)
@@ -94,10 +183,8 @@ def _ik_table(poses, response) -> str:
     return "\n".join(lines)
 
 
-def _fk_table(joint_vectors, response) -> str:
-    head = (f"{'rho1':>10} {'rho2':>10} {'rho3':>10} | {'#':>2} | {'x':>10} {'y':>10} {'phi':>10} | "
-            f"{'det A':>12}")
-    lines = [head, "-" * len(head)]
+def _fk_rows(joint_vectors, response) -> str:
+    lines = []
     for joints, result in zip(joint_vectors, response.results, strict=True):
         left = " ".join(_number(v) for v in joints)
         if not result.solutions:
@@ -165,16 +252,43 @@ class ProgressBar:
 
 
 # -- commands ---------------------------------------------------------------
+def _stream_vectors(args, name: str, model: type[BaseModel], operation, head: str, rows) -> None:
+    """``ik``/``fk``: each chunk validated, computed and printed before the next is read.
+
+    ``--json`` prints the HTTP body, ``{"results": [...]}``, one result at a
+    time; an invalid vector is reported at its index in the whole list
+    (after the results of the chunks before it, which are printed already).
+    """
+    geometry, done = _geometry(args), 0
+    out = sys.stdout
+    for chunk in _vector_source(args, name):
+        try:
+            request = model.model_validate({"geometry": geometry, name: chunk})
+        except ValidationError as error:
+            errors = validation_errors(error.errors(), prefix=("body",))
+            for entry in errors:  # the index in the whole list, not in the chunk
+                if entry["loc"][1:2] == [name] and len(entry["loc"]) > 2 and isinstance(entry["loc"][2], int):
+                    entry["loc"][2] += done
+            if done:
+                out.write("\n")
+            raise InvalidRequest.from_errors(errors) from None
+        response = operation(request, max_poses=len(chunk))
+        if args.json:
+            out.write(("," if done else '{"results":[') + ",".join(map(operations.render_json, response.results)))
+        else:
+            out.write(("" if done else f"{head}\n{'-' * len(head)}\n") + rows(getattr(request, name), response)
+                      + "\n")
+        done += len(chunk)
+    if args.json:
+        out.write(("" if done else '{"results":[') + "]}\n")
+
+
 def _cmd_ik(args, settings: Settings) -> None:
-    request = _request(InverseRequest, {"geometry": _geometry(args), "poses": _vectors(args, "poses")})
-    _emit(args, operations.inverse(request, max_poses=settings.max_poses),
-          lambda response: _ik_table(request.poses, response))
+    _stream_vectors(args, "poses", InverseRequest, operations.inverse, _IK_HEAD, _ik_rows)
 
 
 def _cmd_fk(args, settings: Settings) -> None:
-    request = _request(ForwardRequest, {"geometry": _geometry(args), "joints": _vectors(args, "joints")})
-    _emit(args, operations.forward(request, max_poses=settings.max_poses),
-          lambda response: _fk_table(request.joints, response))
+    _stream_vectors(args, "joints", ForwardRequest, operations.forward, _FK_HEAD, _fk_rows)
 
 
 def _cmd_slice(args, settings: Settings) -> None:
@@ -514,6 +628,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         # and point stdout at /dev/null so the interpreter's final flush cannot fail.
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return 0
+    except ModuleNotFoundError as error:
+        if error.name not in _DRIVERS:
+            raise
+        # A PostgreSQL URL without its driver: say which extra installs it, not a traceback.
+        print(f"error: {settings.database_url.split(':', 1)[0]} needs the {error.name} driver: install the "
+              f"extra with pip install 'assembly-modes[{_DRIVERS[error.name]}]' (or -e '.[{_DRIVERS[error.name]}]')",
+              file=sys.stderr)
+        return 2
     except ServiceError as error:
         # What the HTTP twin would answer, and an exit status by its class.
         if getattr(args, "json", False):
