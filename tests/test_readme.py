@@ -82,23 +82,15 @@ def test_compare_example(tmp_path):
     assert len(volumes) == 2 and max(volumes) > min(volumes) > 0
 
 
-def test_postgres_set_up():
-    engine = sa.create_engine(POSTGRES)
-    try:
-        with engine.connect():
-            pass
-    except sa.exc.OperationalError as error:
-        engine.dispose()
-        pytest.skip(f"PostgreSQL unreachable at {POSTGRES}: {error}")
+def test_postgres_set_up(postgres_admin):
     script = block("postgres-setup")
     assert POSTGRES in script
     done = run_shell(script, {}, timeout=900)
     assert done.returncode == 0, done.stderr
     assert "status:   ready" in done.stdout
     key = analysis_key(WENGER_CHABLAT, 5)
-    with engine.connect() as connection:
+    with postgres_admin.connect() as connection:
         status = connection.execute(sa.text("SELECT status FROM jobs WHERE id = :key"), {"key": key}).scalar()
-    engine.dispose()
     assert status == "ready"
     assert "pip install -q -e '.[postgres]'" in README
     assert 'postgres = ["psycopg' in (ROOT / "pyproject.toml").read_text()

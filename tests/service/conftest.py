@@ -10,14 +10,13 @@ import time
 import uuid
 
 import pytest
-import sqlalchemy as sa
 import uvicorn
 
 from kinematics import WENGER_CHABLAT
 from octree_store.analysis import build_analysis
 from service.settings import Settings
 
-POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
+POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"  # as postgres_admin (tests/conftest.py)
 SEED_DEPTH = 5  # the tests' default depth: a real build in seconds
 
 
@@ -25,19 +24,6 @@ SEED_DEPTH = 5  # the tests' default depth: a real build in seconds
 def seed_analysis():
     """The real analysis of the seed example at the tests' depth."""
     return build_analysis(WENGER_CHABLAT, depth=SEED_DEPTH)
-
-
-@pytest.fixture(scope="session")
-def postgres_admin():
-    engine = sa.create_engine(POSTGRES)
-    try:
-        with engine.connect():
-            pass
-    except sa.exc.OperationalError as error:
-        engine.dispose()
-        pytest.skip(f"PostgreSQL unreachable at {POSTGRES}: {error}")
-    yield engine
-    engine.dispose()
 
 
 @pytest.fixture
