@@ -172,13 +172,22 @@ class ForwardResponse(BaseModel):
     results: list[ForwardResult]
 
 
+def _leg_number(value):
+    # Not Literal[1, 2, 3], which takes true for 1 and 2.0 for 2.
+    if type(value) is not int or value not in (1, 2, 3):
+        raise PydanticCustomError("literal_error", "Input should be 1, 2 or 3 (a JSON integer)")
+    return value
+
+
+LegNumber = Annotated[int, BeforeValidator(_leg_number), WithJsonSchema({"type": "integer", "enum": [1, 2, 3]})]
+
+
 class JointSliceRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={
         "examples": [{"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98}]})
 
     geometry: Geometry
-    # Not Literal[1, 2, 3], which takes true for 1 and 2.0 for 2.
-    leg: int = Field(strict=True, ge=1, le=3, description="The fixed leg, 1, 2 or 3.")
+    leg: LegNumber = Field(description="The fixed leg.")
     value: Length = Field(description="Its length, within that leg's [rho_min, rho_max].")
     resolution: int = Field(
         kinematics.DEFAULT_SLICE_RESOLUTION, strict=True, ge=2, le=kinematics.MAX_SLICE_RESOLUTION,
