@@ -20,11 +20,19 @@ Errors
 ------
 :class:`APIError` is the base of every error raised here.
 ``NotFound`` (404), ``NotReady`` (409, with ``status`` and ``progress``),
-``InvalidInput`` (422, and its subclass ``RequestTooLarge`` for 413, with the
-server's ``errors``), ``ServerError`` (5xx), ``ServiceConnectionError`` (the
+``NameConflict`` (409 on a registration: the name is taken, or the
+manipulator has another), ``Unauthorized`` (401), ``QueueFull`` (429, with
+``retry_after``), ``InvalidInput`` (422, and its subclass ``RequestTooLarge``
+for 413, with the server's ``errors``), ``ServerError`` (5xx), ``ServiceConnectionError`` (the
 server could not be reached; also exported as ``ConnectionError``, which
 shadows the builtin only when imported by that name), ``BuildFailed`` (from
 :meth:`Client.wait_until_ready`).
+
+Token
+-----
+Both clients send ``Authorization: Bearer <token>`` when given ``token=``
+or, by default, when the environment sets ``ASSEMBLY_MODES_API_TOKEN``,
+the variable the server reads its own token from.
 
 Retries
 -------

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import signal
 import time
 
@@ -79,3 +80,21 @@ def test_a_job_whose_workers_keep_dying_fails_after_max_attempts(sqlite_url):
     job = queue.get("job")
     assert job.status == "failed" and "abandoned after 2 attempts" in job.error
     engine.dispose()
+
+
+def test_restarts_back_off_and_are_logged(sqlite_url, make_settings, helpers, caplog):
+    from service.jobs import EmbeddedWorker
+
+    caplog.set_level(logging.WARNING, logger="service.jobs")
+    supervised = EmbeddedWorker(make_settings(sqlite_url), min_backoff=0.2, max_backoff=0.4).start()
+    try:
+        for restart in (1, 2, 3):
+            pid = helpers.wait_for(lambda: supervised.alive and supervised.pid, 60, "a live child")
+            os.kill(pid, signal.SIGKILL)
+            helpers.wait_for(lambda restart=restart: supervised.restarts == restart, 60, f"restart {restart}")
+    finally:
+        supervised.stop()
+    delays = [float(m.group(1)) for record in caplog.records
+              if (m := re.search(r"restarting it in ([0-9.]+) s", record.getMessage()))]
+    assert delays == [0.2, 0.4, 0.4]  # doubling, up to the maximum
+    assert not supervised.alive
