@@ -36,8 +36,9 @@ READY_REF_SECONDS = 1.0
 """How long a query may trust that a manipulator it found ready still is, without asking the database."""
 BATCHED_BELOW = 64
 """Classify requests with fewer poses than this share a batch with concurrent ones."""
-WORKSPACE_SAMPLES = 20_000
-"""Poses sampled at registration to tell an empty (or measure-zero) workspace: about 3 ms of IK."""
+WORKSPACE_SAMPLES = 8192
+"""Poses sampled at registration to tell an empty (or measure-zero) workspace: a few ms of IK,
+cached per manipulator so that polling a comparison does not repeat it."""
 
 
 def workspace_share(geometry: KinematicGeometry, samples: int = WORKSPACE_SAMPLES) -> float:
@@ -222,6 +223,7 @@ class Registry:
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
         self.figures = LRU(settings.figure_cache_size)
+        self._workspace_shares = LRU(4096)  # analysis key -> workspace_share, a float each
         self.batcher = ClassifyBatcher()
         # Large requests gain nothing from running many at once (the GIL and
         # the cores bound them) but each holds its arrays: bound them.
@@ -282,11 +284,16 @@ class Registry:
             geometry.position_box()
         except ValueError as error:
             raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
-        if workspace_share(geometry) == 0:
+        key = analysis_key(geometry, depth)
+        share = self._workspace_shares.get(key)
+        if share is None:
+            share = workspace_share(geometry)
+            self._workspace_shares.put(key, share)
+        if share == 0:
             raise InvalidRequest(geometry_loc, f"the workspace is empty or of measure zero: none of "
                                                f"{WORKSPACE_SAMPLES} poses sampled in its position box has every "
                                                "leg within [rho_min, rho_max]", "empty_workspace")
-        return analysis_key(geometry, depth), depth
+        return key, depth
 
     def _check_queue_room(self, new_jobs: int) -> None:
         queued = self.queue.count_queued()
