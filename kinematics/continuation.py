@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import _kernels
 from .forward import newton_polish
 from .geometry import Geometry
 from .inverse import as_poses
@@ -76,19 +77,41 @@ def track_assembly_mode(geometry: Geometry, start_poses, joint_paths, *, tol=Non
     -------
     Tracking
     """
+    start_poses, joint_paths, tol, max_jump, sign = _prepare(geometry, start_poses, joint_paths, tol, max_jump)
+    steps = joint_paths.shape[1]
+    poses, lost_at = _kernels.track_paths(*_kernels.geometry_arrays(geometry), geometry.characteristic_length,
+                                          start_poses, joint_paths, float(tol), sign, not allow_sign_change,
+                                          float(max_jump), _ITERATIONS)
+    return _tracking(poses, lost_at == steps, lost_at, sign)
+
+
+def _prepare(geometry, start_poses, joint_paths, tol, max_jump):
+    """Validated inputs and the defaults of :func:`track_assembly_mode`, and the start signs."""
     start_poses = as_poses(start_poses)
-    joint_paths = np.asarray(joint_paths, dtype=float)
+    joint_paths = np.ascontiguousarray(joint_paths, dtype=float)
     if joint_paths.ndim != 3 or joint_paths.shape[0] != len(start_poses) or joint_paths.shape[2] != 3:
         raise ValueError("joint_paths must have shape (k, s, 3) matching start_poses")
-    k, steps, _ = joint_paths.shape
     if tol is None:
         tol = 1e-7 * max(float(np.abs(joint_paths).max()) if joint_paths.size else 1.0, 1.0)
+    if max_jump is None:
+        max_jump = 0.25 * geometry.characteristic_length
+    sign = np.sign(normalized_det_a(geometry, start_poses)) if len(start_poses) else np.zeros(0)
+    return start_poses, joint_paths, tol, max_jump, sign
+
+
+def _tracking(poses, ok, lost_at, sign):
+    poses[..., 2] = (poses[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    return Tracking(poses=poses, ok=ok, lost_at=lost_at, det_sign=sign)
+
+
+def _track_numpy(geometry: Geometry, start_poses, joint_paths, *, tol=None, allow_sign_change=False,
+                 max_jump=None):
+    """:func:`track_assembly_mode` in numpy, all tracks a step at a time: the compiled kernel's reference."""
+    start_poses, joint_paths, tol, max_jump, sign = _prepare(geometry, start_poses, joint_paths, tol, max_jump)
+    k, steps, _ = joint_paths.shape
     poses = np.full((k, steps, 3), np.nan)
     poses[:, 0] = start_poses
-    sign = np.sign(normalized_det_a(geometry, start_poses)) if k else np.zeros(0)
     length = geometry.characteristic_length
-    if max_jump is None:
-        max_jump = 0.25 * length
     alive = np.ones(k, dtype=bool)
     lost_at = np.full(k, steps)
     current = start_poses.copy()
@@ -111,5 +134,4 @@ def track_assembly_mode(geometry: Geometry, start_poses, joint_paths, *, tol=Non
         kept = index[good]
         current[kept] = polished[good]
         poses[kept, step] = polished[good]
-    poses[..., 2] = (poses[..., 2] + np.pi) % (2 * np.pi) - np.pi
-    return Tracking(poses=poses, ok=alive, lost_at=lost_at, det_sign=sign)
+    return _tracking(poses, alive, lost_at, sign)

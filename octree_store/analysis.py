@@ -36,11 +36,12 @@ from scipy.spatial import cKDTree
 
 from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
                         within_limits, wrap_angle)
+from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
-from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
+from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
 from .sheets import fragment_merges
@@ -85,19 +86,22 @@ def workspace_box(geometry: Geometry):
     return np.array([lower[0], lower[1], -np.pi]), np.array([upper[0], upper[1], np.pi])
 
 
-def _workspace_status(geometry, joints, delta):
-    inside = np.all((joints - delta >= geometry.rho_min) & (joints + delta <= geometry.rho_max), axis=1)
-    outside = np.any((joints + delta < geometry.rho_min) | (joints - delta > geometry.rho_max), axis=1)
-    return np.where(inside, INSIDE, np.where(outside, OUTSIDE, STRADDLE)).astype(np.int8)
+def _workspace_status(geometry, centres, half_sizes):
+    """Leg-limit status of cells (OUTSIDE, INSIDE, STRADDLE), int8 (m,): IK at the centre +- the rigorous bound.
+
+    A compiled kernel of ``inverse_kinematics`` and
+    :func:`~octree_store.joint_space.leg_variation` fused, without their
+    temporaries.
+    """
+    return kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
+                                    geometry.rho_min, geometry.rho_max, np.ascontiguousarray(centres, dtype=float),
+                                    np.ascontiguousarray(half_sizes, dtype=float))
 
 
 def det_sign_over_cells(geometry, centres, half_sizes):
-    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0."""
-    points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half_sizes[:, None, :]],
-                            axis=1)
-    signs = np.sign(normalized_det_a(geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
-    agree = np.all(signs == signs[:, :1], axis=1)
-    return np.where(agree, signs[:, 0], 0).astype(np.int8)
+    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0, int8 shape (m,)."""
+    return kernels.cell_det_signs(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres, dtype=float),
+                                  np.ascontiguousarray(half_sizes, dtype=float), _CORNER_SIGNS)
 
 
 # The 3x3x3 lattice of a cell (corners, edge and face midpoints, centre) holds
@@ -113,14 +117,10 @@ def _straddling_children(geometry, centres, half):
     Equivalent to :func:`det_sign_over_cells` on the eight children, with the
     corners the children share evaluated once (35 evaluations, not 72).
     """
+    straddle = kernels.straddling_children(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres),
+                                           np.ascontiguousarray(half), _LATTICE, _CHILD_CORNERS, _CORNER_SIGNS)
     half = half / 2
-    lattice = centres[:, None, :] + _LATTICE * 2 * half[:, None, :]
     children = centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]
-    points = np.concatenate([lattice, children], axis=1).reshape(-1, 3)
-    signs = np.sign(normalized_det_a(geometry, points)).reshape(len(centres), 35)
-    corner_signs = signs[:, _CHILD_CORNERS]  # (m, 8 children, 8 corners)
-    centre_signs = signs[:, 27:, None]
-    straddle = ~np.all(corner_signs == centre_signs, axis=2)
     return children[straddle], np.repeat(half, 8, axis=0).reshape(-1, 8, 3)[straddle]
 
 
@@ -139,9 +139,7 @@ class _Workspace:
     def _evaluate(self, index):
         centres = self.tree.centers()[index]
         half = self.tree.half_sizes()[index]
-        joints = inverse_kinematics(self.geometry, centres)
-        delta = leg_variation(self.geometry, half)
-        workspace = _workspace_status(self.geometry, joints, delta)
+        workspace = _workspace_status(self.geometry, centres, half)
         sign = det_sign_over_cells(self.geometry, centres, half)
         component = np.full(len(index), -1, dtype=np.int64)
         if self.joint_space is not None:

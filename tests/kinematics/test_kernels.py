@@ -1,0 +1,142 @@
+"""The compiled kernels against the numpy functions they replace, on seeded random input."""
+import warnings
+
+import numpy as np
+import pytest
+
+from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
+                        sample_poses, track_assembly_mode)
+from kinematics import _kernels as kernels
+from kinematics.continuation import _track_numpy
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
+# A third geometry nobody tuned for: an obtuse base, a long thin platform, per-leg limits.
+THIRD = Geometry.from_dict({"base": [[0, 0], [25, 3], [-4, 12]], "platform": [[0, 0], [14, 1], [3, 4]],
+                            "rho_min": [6, 7, 5], "rho_max": [28, 31, 26]})
+GEOMETRIES = pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
+
+CORNERS = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float) * 2 - 1
+
+
+def random_paths(geometry, rng, k, steps, spread):
+    """Start poses and straight joint paths from their leg lengths to random nearby ones."""
+    poses = sample_poses(geometry, k, rng)
+    start = inverse_kinematics(geometry, poses)
+    end = np.maximum(start + rng.normal(scale=spread, size=start.shape), 1.0)
+    fraction = np.linspace(0.0, 1.0, steps)
+    return poses, start[:, None] + fraction[None, :, None] * (end - start)[:, None]
+
+
+@GEOMETRIES
+@pytest.mark.parametrize("allow_sign_change", [False, True])
+def test_track_kernel_matches_the_numpy_reference(geometry, allow_sign_change):
+    rng = np.random.default_rng(11)
+    poses, paths = random_paths(geometry, rng, 300, 50, 3.0)
+    compiled = track_assembly_mode(geometry, poses, paths, allow_sign_change=allow_sign_change)
+    reference = _track_numpy(geometry, poses, paths, allow_sign_change=allow_sign_change)
+    # Both outcomes occur, so the comparison sees lost and kept tracks.
+    assert 0 < reference.ok.sum() < len(poses)
+    np.testing.assert_array_equal(compiled.ok, reference.ok)
+    np.testing.assert_array_equal(compiled.lost_at, reference.lost_at)
+    np.testing.assert_array_equal(compiled.det_sign, reference.det_sign)
+    np.testing.assert_array_equal(np.isnan(compiled.poses), np.isnan(reference.poses))
+    np.testing.assert_allclose(compiled.poses, reference.poses, rtol=0, atol=1e-9)
+
+
+@GEOMETRIES
+def test_tracked_poses_meet_the_leg_lengths_and_stay_in_the_start_mode(geometry):
+    """FK continuation against FK itself: every kept point is an FK solution, the nearest to its predecessor."""
+    rng = np.random.default_rng(12)
+    poses, paths = random_paths(geometry, rng, 60, 30, 1.0)
+    tracking = track_assembly_mode(geometry, poses, paths)
+    kept = ~np.isnan(tracking.poses[..., 0])
+    np.testing.assert_allclose(inverse_kinematics(geometry, tracking.poses[kept]), paths[kept], atol=1e-6)
+    track, step = np.nonzero(kept[:, 1:])
+    step += 1
+    fk = forward_kinematics(geometry, paths[track, step])
+    delta = fk.poses - tracking.poses[track, step - 1][:, None]
+    delta[..., 2] = (delta[..., 2] + np.pi) % (2 * np.pi) - np.pi
+    nearest = np.nanargmin(np.where(fk.valid, np.linalg.norm(delta, axis=2), np.inf), axis=1)
+    chosen = fk.poses[np.arange(len(track)), nearest]
+    gap = chosen - tracking.poses[track, step]
+    gap[:, 2] = (gap[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    # The tracker accepts a leg error up to 1e-7 max(rho); another branch is O(1) away.
+    assert np.abs(gap).max() < 1e-4
+    assert np.all(np.sign(normalized_det_a(geometry, tracking.poses[kept])) == np.repeat(
+        tracking.det_sign[:, None], paths.shape[1], 1)[kept])
+
+
+def test_track_handles_empty_and_single_step_input():
+    empty = track_assembly_mode(WENGER_CHABLAT, np.zeros((0, 3)), np.zeros((0, 5, 3)))
+    assert empty.poses.shape == (0, 5, 3) and empty.ok.shape == (0,)
+    pose = sample_poses(WENGER_CHABLAT, 1, np.random.default_rng(3))
+    single = track_assembly_mode(WENGER_CHABLAT, pose, inverse_kinematics(WENGER_CHABLAT, pose)[:, None])
+    assert single.ok.tolist() == [True] and single.lost_at.tolist() == [1]
+    with pytest.raises(ValueError, match="joint_paths"):
+        track_assembly_mode(WENGER_CHABLAT, pose, np.zeros((2, 3, 3)))
+
+
+def test_track_kernel_raises_no_warning_near_singular_poses():
+    rng = np.random.default_rng(13)
+    poses, paths = random_paths(WENGER_CHABLAT, rng, 200, 40, 8.0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        tracking = track_assembly_mode(WENGER_CHABLAT, poses, paths, allow_sign_change=True)
+    assert (~tracking.ok).any()
+
+
+def random_cells(geometry, rng, m, size):
+    lower, upper = geometry.position_box()
+    centres = np.column_stack([rng.uniform(lower[0], upper[0], m), rng.uniform(lower[1], upper[1], m),
+                               rng.uniform(-np.pi, np.pi, m)])
+    return centres, rng.uniform(0.1, 1.0, (m, 3)) * np.array([size, size, size / 5])
+
+
+def det_sign_reference(geometry, centres, half):
+    points = np.concatenate([centres[:, None], centres[:, None] + CORNERS * half[:, None]], axis=1)
+    signs = np.sign(normalized_det_a(geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
+    return np.where(np.all(signs == signs[:, :1], axis=1), signs[:, 0], 0)
+
+
+@GEOMETRIES
+def test_det_sign_kernels_match_normalized_det_a(geometry):
+    rng = np.random.default_rng(14)
+    centres, half = random_cells(geometry, rng, 4000, 2.0)
+    base, platform = kernels.geometry_arrays(geometry)
+    np.testing.assert_array_equal(kernels.det_signs(base, platform, centres),
+                                  np.sign(normalized_det_a(geometry, centres)))
+    expected = det_sign_reference(geometry, centres, half)
+    assert {-1, 0, 1} <= set(expected.tolist())
+    np.testing.assert_array_equal(kernels.cell_det_signs(base, platform, centres, half, CORNERS), expected)
+
+
+@GEOMETRIES
+def test_straddling_children_is_the_cell_test_on_each_child(geometry):
+    from octree_store.analysis import _CHILD_CORNERS, _LATTICE
+
+    rng = np.random.default_rng(15)
+    centres, half = random_cells(geometry, rng, 2000, 3.0)
+    base, platform = kernels.geometry_arrays(geometry)
+    straddle = kernels.straddling_children(base, platform, centres, half, _LATTICE, _CHILD_CORNERS, CORNERS)
+    children = (centres[:, None] + CORNERS * half[:, None] / 2).reshape(-1, 3)
+    expected = det_sign_reference(geometry, children, np.repeat(half / 2, 8, axis=0)) == 0
+    assert 0 < expected.sum() < len(expected)
+    np.testing.assert_array_equal(straddle.ravel(), expected)
+
+
+@GEOMETRIES
+def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
+    from octree_store.joint_space import leg_variation
+
+    rng = np.random.default_rng(16)
+    centres, half = random_cells(geometry, rng, 5000, 1.5)
+    joints = inverse_kinematics(geometry, centres)
+    delta = leg_variation(geometry, half)
+    inside = np.all((joints - delta >= geometry.rho_min) & (joints + delta <= geometry.rho_max), axis=1)
+    outside = np.any((joints + delta < geometry.rho_min) | (joints - delta > geometry.rho_max), axis=1)
+    expected = np.where(inside, 1, np.where(outside, 0, 2))
+    assert set(expected.tolist()) == {0, 1, 2}
+    status = kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
+                                      geometry.rho_min, geometry.rho_max, centres, half)
+    np.testing.assert_array_equal(status, expected)
