@@ -155,6 +155,11 @@ class ForwardSolutions:
         """Poses of one joint vector, shape (count, 3)."""
         return self.poses[index, : self.count[index]]
 
+    def take(self, rows):
+        """The solutions of the joint vectors ``rows`` (int array, shape (k,)), as a ForwardSolutions."""
+        return ForwardSolutions(poses=self.poses[rows], count=self.count[rows], det_a=self.det_a[rows],
+                                residual=self.residual[rows])
+
 
 # --------------------------------------------------------------------------
 # The polynomial E, per geometry and per joint vector.

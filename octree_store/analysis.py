@@ -250,8 +250,15 @@ class Analysis:
         """Workspace leaf of each pose, shape (n,)."""
         return self.tree.locate(as_poses(poses))
 
-    def classify_arrays(self, poses):
+    def classify_arrays(self, poses, *, fk=None):
         """Labels of each pose, as arrays of shape (n,) (region ids -1 where none).
+
+        Parameters
+        ----------
+        poses : array, shape (n, 3)
+        fk : ForwardSolutions, optional
+            The forward kinematics of the poses' joint vectors, row i for
+            pose i, when the caller already has it (it is solved otherwise).
 
         Returns
         -------
@@ -271,7 +278,8 @@ class Analysis:
         certified = found & (labels["basic_region"] >= 0)
         index = np.nonzero(inside)[0]
         if len(index):
-            self._check_with_siblings(poses[index], joints[index], index, labels, certified)
+            self._check_with_siblings(poses[index], joints[index], index, labels, certified,
+                                      None if fk is None else fk.take(index))
         region = labels["basic_region"]
         domains = np.zeros((len(poses), len(self.membership)), bool)
         has_region = region >= 0
@@ -305,7 +313,7 @@ class Analysis:
             self._kdtree = (cKDTree(points, boxsize=box), inside, scale, lower)
         return self._kdtree
 
-    def _check_with_siblings(self, poses, joints, index, labels, certified):
+    def _check_with_siblings(self, poses, joints, index, labels, certified, fk=None):
         """Check leaf labels against the pose's FK siblings; label the rest point by point.
 
         All FK solutions of one joint vector lie over one basic component, so
@@ -316,19 +324,27 @@ class Analysis:
         is on.  A leaf label that disagrees is replaced by a point label:
         the nearest basic region of the pose's aspect, over its component,
         whose count is ``n(X)``.  ``labels`` and ``certified`` are updated
-        in place at ``index``.
+        in place at ``index``.  ``fk``, when given, is the forward kinematics
+        of ``joints``, so that a caller that already solved it does not solve it
+        again.  The nearest inside leaves are looked up only for the poses
+        that need a point label.
         """
-        near = self._nearest(poses)
+        near = _NearestLeaves(self, poses)
         sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
-        aspect_of = self.labels["aspect"][near]
-        aspect = np.where(labels["aspect"][index] >= 0, labels["aspect"][index],
-                          _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near] == sign[:, None])))
-        component_of = self.labels["component"][near]
-        labels["component"][index] = np.where(labels["component"][index] >= 0, labels["component"][index],
-                                              _first_match(component_of, component_of >= 0))
+        aspect = labels["aspect"][index]
+        rows = np.nonzero(aspect < 0)[0]
+        aspect_of = self.labels["aspect"][near.of(rows)]
+        aspect[rows] = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near.of(rows)]
+                                                                   == sign[rows, None]))
+        leaf_component = labels["component"][index]
+        rows = np.nonzero(leaf_component < 0)[0]
+        component_of = self.labels["component"][near.of(rows)]
+        leaf_component[rows] = _first_match(component_of, component_of >= 0)
+        labels["component"][index] = leaf_component
         labels["aspect"][index] = aspect
 
-        fk = forward_kinematics(self.geometry, joints)
+        if fk is None:
+            fk = forward_kinematics(self.geometry, joints)
         delta = fk.poses - poses[:, None, :]
         delta[..., 2] = wrap_angle(delta[..., 2])
         distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(delta, nan=1e9), axis=2), np.inf)
@@ -371,16 +387,18 @@ class Analysis:
                  & ((component < 0) | (region_component == component)))
         certified[index] &= agree
 
-        candidate = self.labels["basic_region"][near]
+        rows = np.nonzero(~agree)[0]
+        candidate = self.labels["basic_region"][near.of(rows)]
         valid = candidate >= 0
         safe = np.maximum(candidate, 0)
         cand_aspect = self.regions["aspect"][safe]
         cand_component = self.regions["basic_component"][safe]
         cand_count = self.aspect_counts[cand_component, cand_aspect]
-        fits = (valid & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
-                & ((component[:, None] < 0) | (cand_component == component[:, None])))
-        fit = np.where(aspect >= 0, _first_match(candidate, fits), -1)
-        labels["basic_region"][index] = np.where(agree, region, fit)
+        aspect, n, component = aspect[rows, None], n[rows, None], component[rows, None]
+        fits = (valid & sheet[safe] & (cand_aspect == aspect) & (cand_count == n)
+                & ((component < 0) | (cand_component == component)))
+        region[rows] = np.where(aspect[:, 0] >= 0, _first_match(candidate, fits), -1)
+        labels["basic_region"][index] = region
 
     def _nearest(self, poses):
         """The nearest inside leaves of each pose, shape (n, k), nearest first."""
@@ -410,6 +428,24 @@ class Analysis:
             regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
             glue=np.asarray(arrays["glue"]), aspect_counts=np.asarray(arrays["aspect_counts"]),
         )
+
+
+class _NearestLeaves:
+    """The nearest inside leaves of each of some poses (:meth:`Analysis._nearest`), looked up on demand once."""
+
+    def __init__(self, analysis, poses):
+        self.analysis, self.poses = analysis, poses
+        k = min(_NEIGHBOURS, len(analysis._nearest_leaves()[1]))
+        self.near = np.empty((len(poses), k), dtype=np.int64)
+        self.known = np.zeros(len(poses), bool)
+
+    def of(self, rows):
+        """The nearest leaves of the poses ``rows``, shape (len(rows), k), nearest first."""
+        missing = rows[~self.known[rows]]
+        if len(missing):
+            self.near[missing] = self.analysis._nearest(self.poses[missing])
+            self.known[missing] = True
+        return self.near[rows]
 
 
 def _row_mode(values):

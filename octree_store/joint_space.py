@@ -13,9 +13,12 @@ the failure the design warns about (regions touching along a curve).
 """
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
@@ -40,6 +43,8 @@ SPECK_SHARE = 1e-3
 # off have been merged back (the seed example has a true 4-solution region of
 # share 7e-4 at depth 7, and nothing else below 1e-2 but specks of 2e-5).
 JOINT_SPECK_SHARE = 1e-4
+# Threads counting FK solutions over chunks of joint vectors.
+_FK_THREADS = min(os.cpu_count() or 1, 4)
 
 
 def leg_variation(geometry: Geometry, half_sizes):
@@ -86,20 +91,31 @@ def mark_boxes(geometry: Geometry, depth, lower, upper):
     -------
     marked : array of bool, shape (2**depth,) * 3
     """
-    n = 2**depth
     first, last, hit = _voxel_range(geometry, depth, lower, upper)
-    first, last = first[hit], last[hit] + 1
-    # A difference array: +-1 at the box corners, then a cumulative sum
-    # along each axis gives the coverage count of every voxel.
-    diff = np.zeros((n + 1,) * 3, dtype=np.int32)
-    for corner in range(8):
-        bits = [(corner >> axis) & 1 for axis in range(3)]
-        index = tuple(np.where(bit, last[:, axis], first[:, axis]) for axis, bit in enumerate(bits))
-        flat = np.ravel_multi_index(index, diff.shape)
-        sign = -1 if sum(bits) % 2 else 1
-        diff.ravel()[:] += sign * np.bincount(flat, minlength=diff.size).astype(np.int32)
-    coverage = diff.cumsum(0).cumsum(1).cumsum(2)
-    return coverage[:n, :n, :n] > 0
+    return _covered(first[hit], last[hit], 2**depth)
+
+
+@njit(cache=True, nogil=True)
+def _covered(first, last, n):
+    """Voxels of an ``n**3`` grid inside at least one box ``[first, last]`` (voxel indices, inclusive).
+
+    A difference array, +-1 at the box corners, and a running sum along
+    each axis in place give every voxel's coverage count.
+    """
+    diff = np.zeros((n + 1, n + 1, n + 1), dtype=np.int32)
+    for box in range(first.shape[0]):
+        for corner in range(8):
+            i = last[box, 0] + 1 if corner & 1 else first[box, 0]
+            j = last[box, 1] + 1 if corner & 2 else first[box, 1]
+            k = last[box, 2] + 1 if corner & 4 else first[box, 2]
+            diff[i, j, k] += -1 if ((corner & 1) + (corner >> 1 & 1) + (corner >> 2 & 1)) % 2 else 1
+    for i in range(1, n + 1):
+        diff[i] += diff[i - 1]
+    for j in range(1, n + 1):
+        diff[:, j] += diff[:, j - 1]
+    for k in range(1, n + 1):
+        diff[:, :, k] += diff[:, :, k - 1]
+    return diff[:n, :n, :n] > 0
 
 
 @dataclass
@@ -435,10 +451,17 @@ def _voxel_components(tree, component, depth):
     return painted
 
 
-def _fk_counts(geometry, joints, chunk=2**17):
-    """FK solution count of each joint vector, in chunks that bound memory."""
-    return np.concatenate([forward_kinematics(geometry, joints[i:i + chunk]).count
-                           for i in range(0, len(joints), chunk)] or [np.zeros(0, np.int64)])
+def _fk_counts(geometry, joints, chunk=2**15):
+    """FK solution count of each joint vector, in chunks that bound memory, on every core.
+
+    ``forward_kinematics`` spends its time in numpy loops over whole chunks,
+    which release the GIL, so threads over the chunks share the cores.
+    """
+    starts = range(0, len(joints), chunk)
+    with ThreadPoolExecutor(min(_FK_THREADS, max(len(starts), 1))) as pool:
+        counts = list(pool.map(lambda start: forward_kinematics(geometry, joints[start:start + chunk]).count,
+                               starts))
+    return np.concatenate(counts or [np.zeros(0, np.int64)])
 
 
 @dataclass(frozen=True)

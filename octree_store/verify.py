@@ -45,9 +45,8 @@ def verify_domains(analysis, *, rng):
     joints = geometry.rho_min + rng.random((_COVERING_SAMPLES, 3)) * (geometry.rho_max - geometry.rho_min)
     fk = forward_kinematics(geometry, joints)
     valid = fk.valid
-    flat = fk.poses[valid]
     solution_region = np.full(valid.shape, -1)
-    solution_region[valid] = analysis.region_at(flat)
+    solution_region[valid] = _classify_solutions(analysis, fk, valid)["basic_region"]
     solution_sign = np.zeros(valid.shape, dtype=np.int64)
     solution_sign[valid] = np.sign(fk.det_a[valid]).astype(np.int64)
     joint_component = analysis.joint_space.component_of(joints)
@@ -90,6 +89,15 @@ def _component_of_samples(analysis, joint_component, solution_region):
     return np.where(joint_component >= 0, joint_component, np.where(agreed, highest, -1))
 
 
+def _classify_solutions(analysis, fk, chosen):
+    """:meth:`Analysis.classify_arrays` of the FK solutions ``chosen`` (bool, shape (n, 6)).
+
+    The solutions of one joint vector share its forward kinematics, so the
+    classification reuses ``fk`` instead of solving it again per solution.
+    """
+    return analysis.classify_arrays(fk.poses[chosen], fk=fk.take(np.nonzero(chosen)[0]))
+
+
 def _aspect_signs(labels):
     aspect, sign = labels["aspect"], labels["sign"]
     count = int(aspect.max()) + 1 if (aspect >= 0).any() else 0
@@ -103,11 +111,11 @@ def _injectivity(analysis, leaves, members, sign, rng):
     # Sample the domain's leaves, then keep the poses that the classification
     # itself puts in the domain: that is the membership users are given.
     poses = sample_leaves(analysis.tree, leaves, 2 * _INJECTIVITY_SAMPLES, rng)
-    own = analysis.classify_arrays(poses)
-    keep = (own["basic_region"] >= 0) & members[np.maximum(own["basic_region"], 0)]
-    poses = poses[keep][:_INJECTIVITY_SAMPLES]
-    pose_on_boundary = own["on_boundary"][keep][:_INJECTIVITY_SAMPLES]
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
+    own = analysis.classify_arrays(poses, fk=fk)
+    keep = np.nonzero((own["basic_region"] >= 0) & members[np.maximum(own["basic_region"], 0)])[0]
+    keep = keep[:_INJECTIVITY_SAMPLES]
+    poses, fk, pose_on_boundary = poses[keep], fk.take(keep), own["on_boundary"][keep]
     delta = fk.poses - poses[:, None, :]
     delta[..., 2] = wrap_angle(delta[..., 2]) * geometry.characteristic_length
     distance = np.linalg.norm(delta, axis=2)
@@ -117,7 +125,7 @@ def _injectivity(analysis, leaves, members, sign, rng):
     sibling &= np.sign(np.nan_to_num(fk.det_a)) == sign
     region = np.full(sibling.shape, -1)
     on_boundary = np.zeros(sibling.shape, bool)
-    labels = analysis.classify_arrays(fk.poses[sibling])
+    labels = _classify_solutions(analysis, fk, sibling)
     region[sibling], on_boundary[sibling] = labels["basic_region"], labels["on_boundary"]
     in_domain = sibling & (region >= 0) & members[np.maximum(region, 0)]
     violation = in_domain.any(axis=1)

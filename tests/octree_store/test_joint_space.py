@@ -3,9 +3,12 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from kinematics import WENGER_CHABLAT, forward_kinematics, track_assembly_mode, wrap_angle
+from kinematics import WENGER_CHABLAT, Geometry, forward_kinematics, track_assembly_mode, wrap_angle
 from octree_store.analysis import _Workspace
-from octree_store.joint_space import STEPS_PER_VOXEL, band_merges, marked_joint_space
+from octree_store.joint_space import STEPS_PER_VOXEL, _fk_counts, band_merges, mark_boxes, marked_joint_space
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
 
 DENSE = 128
 
@@ -119,3 +122,33 @@ def test_steps_per_voxel_is_what_the_paths_use(unmerged_space):
     for path in found.paths:
         step = np.linalg.norm(np.diff(path, axis=0), axis=1)
         assert step.max() <= voxel / STEPS_PER_VOXEL * (1 + 1e-9)
+
+
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND], ids=["seed", "second"])
+def test_marked_boxes_are_the_voxels_each_box_touches(geometry):
+    """The compiled difference-array marking against painting every box's voxels one by one."""
+    rng = np.random.default_rng(21)
+    depth, n = 4, 16
+    span = geometry.rho_max - geometry.rho_min
+    centres = geometry.rho_min - 0.1 * span + rng.random((300, 3)) * 1.2 * span
+    radius = rng.random((300, 1)) * 0.1 * span
+    lower, upper = centres - radius, centres + radius
+    expected = np.zeros((n,) * 3, bool)
+    size = span / n
+    for low, high in zip(lower, upper):
+        first = np.floor((low - geometry.rho_min) / size).astype(int)
+        last = np.floor((high - geometry.rho_min) / size).astype(int)
+        if (last >= 0).all() and (first <= n - 1).all():
+            first, last = np.clip(first, 0, n - 1), np.clip(last, 0, n - 1)
+            expected[first[0]:last[0] + 1, first[1]:last[1] + 1, first[2]:last[2] + 1] = True
+    assert 0 < expected.sum() < expected.size
+    np.testing.assert_array_equal(mark_boxes(geometry, depth, lower, upper), expected)
+
+
+def test_fk_counts_over_threads_are_the_counts_of_one_call():
+    rng = np.random.default_rng(22)
+    joints = SECOND.rho_min + rng.random((5000, 3)) * (SECOND.rho_max - SECOND.rho_min)
+    counts = _fk_counts(SECOND, joints, chunk=700)
+    np.testing.assert_array_equal(counts, forward_kinematics(SECOND, joints).count)
+    assert len(set(counts.tolist())) > 1
+    assert _fk_counts(SECOND, joints[:0]).shape == (0,)

@@ -1,0 +1,57 @@
+"""The analysis's compiled cell tests and its cheaper classification, against direct computation."""
+import numpy as np
+import pytest
+
+from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
+                        sample_poses, within_limits)
+from octree_store.analysis import INSIDE, OUTSIDE, STRADDLE, _Workspace, build_analysis, det_sign_over_cells
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
+THIRD = Geometry.from_dict({"base": [[0, 0], [25, 3], [-4, 12]], "platform": [[0, 0], [14, 1], [3, 4]],
+                            "rho_min": [6, 7, 5], "rho_max": [28, 31, 26]})
+
+
+@pytest.fixture(scope="module", params=[SECOND, WENGER_CHABLAT], ids=["second", "seed"])
+def small_analysis(request):
+    return build_analysis(request.param, 5)
+
+
+def test_classification_reusing_fk_is_the_classification_solving_it(small_analysis):
+    geometry = small_analysis.geometry
+    poses = sample_poses(geometry, 3000, np.random.default_rng(31))
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
+    solved = small_analysis.classify_arrays(poses)
+    reused = small_analysis.classify_arrays(poses, fk=fk)
+    for name, values in solved.items():
+        np.testing.assert_array_equal(reused[name], values, err_msg=name)
+    # Poses on boundary leaves took point labels, so the on-demand nearest leaves were used.
+    assert solved["on_boundary"].any() and (solved["basic_region"][solved["on_boundary"]] >= 0).any()
+
+
+def test_classification_does_not_depend_on_the_batch(small_analysis):
+    """Which poses look up their nearest leaves depends on the batch; the labels must not."""
+    geometry = small_analysis.geometry
+    poses = sample_poses(geometry, 120, np.random.default_rng(32))
+    batch = small_analysis.classify_arrays(poses)
+    for i in range(len(poses)):
+        one = small_analysis.classify_arrays(poses[i:i + 1])
+        for name in ("component", "aspect", "basic_region", "on_boundary"):
+            assert one[name][0] == batch[name][i], (name, i)
+
+
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
+def test_workspace_cells_are_classified_as_ik_on_a_fine_sample_says(geometry):
+    """A cell called inside (outside) has every sampled pose inside (outside) the leg limits; det A signs hold."""
+    workspace = _Workspace(geometry, 5)
+    tree, state = workspace.tree, workspace.state
+    rng = np.random.default_rng(33)
+    centres, half = tree.centers(), tree.half_sizes()
+    points = centres[:, None] + (rng.random((len(centres), 20, 3)) * 2 - 1) * half[:, None]
+    within = within_limits(geometry, inverse_kinematics(geometry, points.reshape(-1, 3))).reshape(-1, 20)
+    assert within[state["workspace"] == INSIDE].all()
+    assert not within[state["workspace"] == OUTSIDE].any()
+    assert (state["workspace"] == STRADDLE).any()
+    sign = det_sign_over_cells(geometry, centres, half)
+    np.testing.assert_array_equal(sign, state["sign"])
+    assert np.all(np.sign(normalized_det_a(geometry, centres))[sign != 0] == sign[sign != 0])
