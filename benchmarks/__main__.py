@@ -3,6 +3,7 @@
 Usage::
 
     python -m benchmarks                      # the full run (about 25 minutes on 2 cores)
+    python -m benchmarks --only analysis      # octree / dense ratios at depths 7 and 8, peak memory, depth 9
     python -m benchmarks --quick              # smoke run (a few minutes)
     python -m benchmarks --only fk plan       # some of them
     python -m benchmarks --out /tmp/perf.md   # another file (it must hold the markers)
@@ -32,7 +33,7 @@ from benchmarks import bench_analysis, bench_fk, bench_load, bench_plan  # noqa:
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
 BENCHMARKS = {"fk": bench_fk, "analysis": bench_analysis, "plan": bench_plan, "load": bench_load}
-FULL = {"fk": [], "analysis": ["--depths", "6", "7", "8"], "plan": [], "load": []}
+FULL = {"fk": [], "analysis": ["--depths", "6", "7", "8", "--moonshot", "--cold-start"], "plan": [], "load": []}
 QUICK = {name: ["--quick"] for name in BENCHMARKS}
 
 
@@ -98,6 +99,16 @@ def render_analysis(analysis: dict) -> list[str]:
         for depth, growth in sorted(analysis["growth"].items()):
             rows.append(f"| {int(depth) - 1} → {depth} | {growth['time']:.2f} | {growth['cpu_time']:.2f} "
                         f"| {growth['leaves']:.2f} | {growth['fk_vectors']:.2f} |")
+    moonshot, kernels = analysis.get("moonshot"), analysis.get("kernels")
+    if moonshot:
+        rows += ["", f"Depth {moonshot['depth']}: not built, {moonshot['reason']}." if moonshot["seconds"] is None
+                 else f"Depth {moonshot['depth']}: octree build {moonshot['seconds']:.1f} s "
+                      f"({moonshot['cpu_seconds']:.1f} CPU s), peak {moonshot['peak_mib']:.0f} MiB."]
+    if kernels:
+        rows += ["", f"Compiled kernels (numba): a depth-{kernels['depth']} build in a fresh process took "
+                     f"{kernels['cold_seconds']:.1f} s with an empty numba cache and {kernels['cached_seconds']:.1f} s "
+                     f"with the cache it left, so compiling costs {kernels['compile_seconds']:.1f} s, once per "
+                     "machine (the builds above load the cache)."]
     return rows + [""] + _goal_rows(analysis["goals"])
 
 

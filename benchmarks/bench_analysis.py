@@ -23,6 +23,8 @@ Usage::
     python benchmarks/bench_analysis.py --depths 6 7
     python benchmarks/bench_analysis.py --quick          # depth 5 only (smoke)
     python benchmarks/bench_analysis.py --json           # figures as JSON too
+    python benchmarks/bench_analysis.py --moonshot       # and depth 9 if allowed and affordable
+    python benchmarks/bench_analysis.py --cold-start     # and the numba kernels' compile time
 
 Peak memory is the peak resident set size of each phase: the kernel's
 high-water mark (``VmHWM``) reset through ``/proc/self/clear_refs`` before
@@ -38,8 +40,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import re
+import subprocess
 import sys
+import tempfile
 import time
 import tracemalloc
 from contextlib import contextmanager
@@ -56,7 +61,7 @@ except ImportError:  # run from a checkout without installing
 
 import kinematics.forward
 from kinematics import WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
-from octree_store.analysis import build_analysis, workspace_box
+from octree_store.analysis import MAX_DEPTH, build_analysis, workspace_box
 
 # Modules of octree_store that import forward_kinematics by name.
 FK_MODULES = ("octree_store.analysis", "octree_store.growth", "octree_store.joint_space",
@@ -74,7 +79,13 @@ GOALS = {
     "growth_per_level": 4.5,
     "depth8_speedup": 5.0,
     "depth8_cell_ratio": 10.0,
+    # Issue 11, point 4: octree time over the dense grid's in the same run, peak memory, the moonshot.
+    "depth7_dense_ratio": 5.0,
+    "depth8_dense_ratio": 3.0,
+    "depth8_peak_mib": 1536.0,
+    "depth9_seconds": 120.0,
 }
+MOONSHOT_DEPTH = 9
 
 
 # --------------------------------------------------------------------------- FK counting
@@ -361,6 +372,52 @@ def run_depth(geometry, depth, memory="rss"):
     }
 
 
+def moonshot_run(geometry, rows, memory="rss"):
+    """The depth-9 build, when the analysis allows that depth and depth 8 predicts it affordable.
+
+    Returns ``{"depth", "seconds", "cpu_seconds", "peak_mib", "reason"}``; the
+    figures are None and ``reason`` says why when it was not run.
+    """
+    figures = {"depth": MOONSHOT_DEPTH, "seconds": None, "cpu_seconds": None, "peak_mib": None, "reason": None}
+    by_depth = {r["depth"]: r for r in rows}
+    if MAX_DEPTH < MOONSHOT_DEPTH:
+        return {**figures, "reason": f"the analysis allows depths up to {MAX_DEPTH} (MAX_DEPTH)"}
+    if MOONSHOT_DEPTH - 1 not in by_depth:
+        return {**figures, "reason": f"depth {MOONSHOT_DEPTH - 1} was not run, so there is no prediction"}
+    last = by_depth[MOONSHOT_DEPTH - 1]["octree"]["seconds"]
+    previous = by_depth.get(MOONSHOT_DEPTH - 2)
+    # The measured growth of the last level, or the dense grid's 8x without it.
+    predicted = last * (last / previous["octree"]["seconds"] if previous else 8.0)
+    if predicted > 2 * GOALS["depth9_seconds"]:
+        return {**figures, "reason": f"predicted {predicted:.0f} s from the last levels: not affordable"}
+    _, octree = octree_run(geometry, MOONSHOT_DEPTH, memory)
+    return {**figures, "seconds": octree["seconds"], "cpu_seconds": octree["cpu_seconds"],
+            "peak_mib": octree["peak_mib"]}
+
+
+_COLD_START = ("import time; started = time.perf_counter(); from kinematics import WENGER_CHABLAT; "
+               "from octree_store.analysis import build_analysis; build_analysis(WENGER_CHABLAT, {depth}); "
+               "print(time.perf_counter() - started)")
+
+
+def kernel_start(depth=5):
+    """Cost of compiling the numba kernels: a depth-``depth`` build in a fresh process, cold and cached.
+
+    The first run has an empty numba cache (``NUMBA_CACHE_DIR`` set to a new
+    directory), so it compiles every kernel; the second loads them from the
+    cache the first left.  Returns the two wall times and their difference.
+    """
+    root = str(Path(__file__).resolve().parents[1])
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache,
+               "PYTHONPATH": os.pathsep.join(filter(None, [root, os.environ.get("PYTHONPATH")]))}
+        seconds = [float(subprocess.run([sys.executable, "-c", _COLD_START.format(depth=depth)], env=env,
+                                        capture_output=True, text=True, check=True).stdout)
+                   for _ in range(2)]
+    return {"depth": depth, "cold_seconds": seconds[0], "cached_seconds": seconds[1],
+            "compile_seconds": seconds[0] - seconds[1]}
+
+
 # --------------------------------------------------------------------------- report
 
 def growth(rows):
@@ -376,7 +433,7 @@ def growth(rows):
     return out
 
 
-def goals(rows, growth_figures):
+def goals(rows, growth_figures, moonshot=None):
     by_depth = {r["depth"]: r for r in rows}
 
     def check(value, limit, at_most=True):
@@ -387,9 +444,18 @@ def goals(rows, growth_figures):
     def seconds(d):
         return by_depth[d]["octree"]["seconds"] if d in by_depth else None
 
+    def ratio(d):
+        return by_depth[d]["ratios"]["time"] if d in by_depth else None
+
     worst = max((g["time"] for g in growth_figures.values()), default=None)
     d8 = by_depth.get(8)
     return {
+        "depth 7 time <= 5x dense": check(ratio(7), GOALS["depth7_dense_ratio"]),
+        "depth 8 time <= 3x dense": check(ratio(8), GOALS["depth8_dense_ratio"]),
+        "depth 8 peak memory <= 1.5 GiB (MiB)": check(d8["octree"]["peak_mib"] if d8 else None,
+                                                      GOALS["depth8_peak_mib"]),
+        "depth 9 build <= 120 s (moonshot)": check(moonshot["seconds"] if moonshot else None,
+                                                   GOALS["depth9_seconds"]),
         "depth 7 build <= 10 s": check(seconds(7), GOALS["depth7_seconds"]),
         "depth 8 build <= 40 s": check(seconds(8), GOALS["depth8_seconds"]),
         "time growth <= 4.5x per level (worst)": check(worst, GOALS["growth_per_level"]),
@@ -433,6 +499,19 @@ def print_report(figures):
         for d, g in sorted(figures["growth"].items()):
             print(f"  {d - 1}->{d}: time x{g['time']:.2f} (cpu x{g['cpu_time']:.2f}), "
                   f"leaves x{g['leaves']:.2f}, FK vectors x{g['fk_vectors']:.2f}")
+    moonshot, kernels = figures["moonshot"], figures["kernels"]
+    if moonshot:
+        print()
+        if moonshot["seconds"] is None:
+            print(f"depth {moonshot['depth']}: not built, {moonshot['reason']}")
+        else:
+            print(f"depth {moonshot['depth']}: octree {moonshot['seconds']:.1f} s "
+                  f"({moonshot['cpu_seconds']:.1f} CPU s), peak {moonshot['peak_mib']:.0f} MiB")
+    if kernels:
+        print()
+        print(f"numba kernels: a depth-{kernels['depth']} build in a fresh process takes {kernels['cold_seconds']:.1f} s "
+              f"with an empty cache, {kernels['cached_seconds']:.1f} s with it: "
+              f"{kernels['compile_seconds']:.1f} s of compilation, once per machine")
     print()
     print("goals")
     for name, goal in figures["goals"].items():
@@ -451,18 +530,24 @@ def main(argv=None):
     parser.add_argument("--memory", choices=("rss", "tracemalloc"), default="rss",
                         help="peak memory measure (tracemalloc slows the build)")
     parser.add_argument("--json", action="store_true", help="print the figures as JSON too")
+    parser.add_argument("--moonshot", action="store_true",
+                        help=f"also build depth {MOONSHOT_DEPTH} when allowed and predicted affordable")
+    parser.add_argument("--cold-start", action="store_true",
+                        help="measure the numba kernels' compilation in fresh processes (about a minute)")
     args = parser.parse_args(argv)
     depths = [5] if args.quick else sorted(set(args.depths))
 
     geometry = WENGER_CHABLAT
+    kernels = kernel_start() if args.cold_start else None
     rows = []
     for depth in depths:
         rows.append(run_depth(geometry, depth, args.memory))
         print(f"  depth {depth} done: octree {rows[-1]['octree']['seconds']:.1f} s, "
               f"dense {rows[-1]['dense']['seconds']:.1f} s", file=sys.stderr, flush=True)
     growth_figures = growth(rows)
-    figures = {"geometry": "wenger-chablat", "depths": rows, "growth": growth_figures,
-               "goals": goals(rows, growth_figures)}
+    moonshot = moonshot_run(geometry, rows, args.memory) if args.moonshot else None
+    figures = {"geometry": "wenger-chablat", "depths": rows, "growth": growth_figures, "moonshot": moonshot,
+               "kernels": kernels, "goals": goals(rows, growth_figures, moonshot)}
     print_report(figures)
     if args.json:
         print(json.dumps(figures, indent=2, default=float))

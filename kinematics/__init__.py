@@ -1,7 +1,8 @@
 """Kinematics of the planar 3-RPR fully-parallel manipulator.
 
-Pure numpy/scipy, no I/O.  Poses are arrays of shape (n, 3) ``[x, y, phi]``
-and joint vectors arrays of shape (n, 3) ``[rho1, rho2, rho3]``.
+Pure maths (numpy/scipy, and numba kernels for the hot loops in ``_kernels``),
+no I/O.  Poses are arrays of shape (n, 3) ``[x, y, phi]`` and joint vectors
+arrays of shape (n, 3) ``[rho1, rho2, rho3]``.
 """
 from .continuation import Tracking, track_assembly_mode
 from .forward import (MAX_SOLUTIONS, ArchitectureSingularityError, ForwardSolutions,

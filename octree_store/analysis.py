@@ -57,6 +57,8 @@ MAX_DEPTH = 8
 _START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
+# Cells whose basic component is looked up at once.
+_EVALUATE_BLOCK = 2**16
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -144,7 +146,11 @@ class _Workspace:
         component = np.full(len(index), -1, dtype=np.int64)
         if self.joint_space is not None:
             candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            component[candidate] = self._basic_component(centres[candidate], half[candidate])
+            # In blocks: the nine joint vectors per cell would otherwise take
+            # about 2 KiB per cell at once (gigabytes at depth 8).
+            for block in range(0, len(candidate), _EVALUATE_BLOCK):
+                cells = candidate[block:block + _EVALUATE_BLOCK]
+                component[cells] = self._basic_component(centres[cells], half[cells])
         return {"workspace": workspace, "sign": sign, "component": component}
 
     def _basic_component(self, centres, half):

@@ -50,6 +50,36 @@ def test_bench_analysis_quick(bench_analysis, capsys):
     # Depth 5 alone: no growth, and the timing goals are not measured.
     assert figures["growth"] == {}
     assert all(goal["met"] is None for goal in figures["goals"].values())
+    assert figures["moonshot"] is None and figures["kernels"] is None
+
+
+def _row(bench_analysis, depth, octree_seconds, dense_seconds, peak_mib):
+    octree = {"seconds": octree_seconds, "cpu_seconds": octree_seconds, "peak_mib": peak_mib, "leaves": 10,
+              "fk_vectors": 1}
+    dense = {"seconds": dense_seconds, "cpu_seconds": dense_seconds, "cells": 8**depth}
+    return {"depth": depth, "octree": octree, "dense": dense,
+            "ratios": {"time": octree_seconds / dense_seconds, "speedup": dense_seconds / octree_seconds,
+                       "fewer_cells": 8**depth / 10}}
+
+
+def test_issue_goals_are_the_ratios_to_the_dense_grid_and_the_peak(bench_analysis):
+    rows = [_row(bench_analysis, 7, 6.0, 1.5, 500.0), _row(bench_analysis, 8, 40.0, 10.0, 1400.0)]
+    goals = bench_analysis.goals(rows, bench_analysis.growth(rows),
+                                 {"depth": 9, "seconds": 130.0, "cpu_seconds": 130.0, "peak_mib": 9.0})
+    assert goals["depth 7 time <= 5x dense"] == {"value": 4.0, "limit": 5.0, "met": True}
+    assert goals["depth 8 time <= 3x dense"] == {"value": 4.0, "limit": 3.0, "met": False}
+    assert goals["depth 8 peak memory <= 1.5 GiB (MiB)"]["met"] is True
+    assert goals["depth 9 build <= 120 s (moonshot)"] == {"value": 130.0, "limit": 120.0, "met": False}
+
+
+def test_moonshot_says_why_it_was_not_built(bench_analysis, monkeypatch):
+    rows = [_row(bench_analysis, 7, 10.0, 1.0, 1.0), _row(bench_analysis, 8, 60.0, 10.0, 1.0)]
+    skipped = bench_analysis.moonshot_run(None, rows)
+    assert skipped["seconds"] is None and "MAX_DEPTH" in skipped["reason"]
+    monkeypatch.setattr(bench_analysis, "MAX_DEPTH", 9)
+    # 60 s at depth 8 after 10 s at depth 7 predicts 360 s, beyond twice the goal.
+    assert "predicted 360 s" in bench_analysis.moonshot_run(None, rows)["reason"]
+    assert "depth 8 was not run" in bench_analysis.moonshot_run(None, rows[:1])["reason"]
 
 
 def test_merge_seam_joins_labels_across_phi(bench_analysis):
