@@ -3,8 +3,8 @@
 For each depth ``d`` the analysis of the seed example is built once and
 measured: wall time (and CPU time, the machine may be shared), workspace
 octree leaves, joint-space octree leaves, FK evaluations (joint vectors
-passed to ``forward_kinematics`` by the ``octree_store`` modules) and peak
-memory.
+passed to ``forward_kinematics`` or ``solution_counts`` by the
+``octree_store`` modules) and peak memory.
 
 In the same run a dense-grid baseline labels the same workspace box at the
 same effective resolution: ``2**d`` cells per axis.  At every cell centre
@@ -90,47 +90,53 @@ MOONSHOT_DEPTH = 9
 
 # --------------------------------------------------------------------------- FK counting
 
-class FKCounter:
-    """Counts the calls and joint vectors passed to ``forward_kinematics``."""
+# The FK entry points counted: every solve, poses or counts only.
+FK_FUNCTIONS = ("forward_kinematics", "solution_counts")
 
-    def __init__(self, function):
-        self.function = function
+
+class FKCounter:
+    """Counts the calls and joint vectors passed to the FK functions it wraps."""
+
+    def __init__(self):
         self.calls = 0
         self.vectors = 0
 
-    def __call__(self, geometry, joints, *args, **kwargs):
-        self.calls += 1
-        self.vectors += int(np.asarray(joints, dtype=float).reshape(-1, 3).shape[0])
-        return self.function(geometry, joints, *args, **kwargs)
+    def wrap(self, function):
+        def counted(geometry, joints, *args, **kwargs):
+            self.calls += 1
+            self.vectors += int(np.asarray(joints, dtype=float).reshape(-1, 3).shape[0])
+            return function(geometry, joints, *args, **kwargs)
+        return counted
 
 
 @contextmanager
 def count_fk():
-    """Patch ``forward_kinematics`` in the octree_store modules; restore on exit.
+    """Patch the FK functions (``FK_FUNCTIONS``) in the octree_store modules; restore on exit.
 
     Yields the counter; ``counter.patched`` lists the module names patched.
     """
-    original = kinematics.forward.forward_kinematics
-    counter = FKCounter(original)
-    saved = {}
+    originals = {name: getattr(kinematics.forward, name) for name in FK_FUNCTIONS}
+    counter = FKCounter()
+    saved = {}  # (module name, function name) -> original
     names = set(FK_MODULES) | {name for name, module in sys.modules.items()
                                if name.startswith("octree_store.") and module is not None
-                               and getattr(module, "forward_kinematics", None) is original}
+                               and any(getattr(module, f, None) is originals[f] for f in FK_FUNCTIONS)}
     for name in sorted(names):
         module = sys.modules.get(name)
         if module is None:
             __import__(name)
             module = sys.modules[name]
-        if hasattr(module, "forward_kinematics"):
-            saved[name] = module.forward_kinematics
-            module.forward_kinematics = counter
-    counter.patched = sorted(saved)
-    counter.missing = sorted(set(FK_MODULES) - set(saved))
+        for function in FK_FUNCTIONS:
+            if getattr(module, function, None) is originals[function]:
+                saved[name, function] = originals[function]
+                setattr(module, function, counter.wrap(originals[function]))
+    counter.patched = sorted({name for name, _ in saved})
+    counter.missing = sorted(set(FK_MODULES) - set(counter.patched))
     try:
         yield counter
     finally:
-        for name, function in saved.items():
-            sys.modules[name].forward_kinematics = function
+        for (name, function), original in saved.items():
+            setattr(sys.modules[name], function, original)
 
 
 # --------------------------------------------------------------------------- memory

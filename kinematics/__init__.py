@@ -6,7 +6,7 @@ arrays of shape (n, 3) ``[rho1, rho2, rho3]``.
 """
 from .continuation import Tracking, track_assembly_mode
 from .forward import (MAX_SOLUTIONS, ArchitectureSingularityError, ForwardSolutions,
-                      fk_polynomial, forward_kinematics, newton_polish)
+                      fk_polynomial, forward_kinematics, newton_polish, solution_counts)
 from .geometry import SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides, wrap_angle
 from .inverse import as_joints, as_poses, inverse_kinematics, platform_points, sample_poses, within_limits
 from .joint_slice import DEFAULT_SLICE_RESOLUTION, MAX_SLICE_RESOLUTION, JointSlice, joint_slice
@@ -18,5 +18,5 @@ __all__ = [
     "SEED_NAME", "Tracking", "WENGER_CHABLAT", "as_joints", "as_poses", "concurrency_point", "det_a",
     "fk_polynomial", "forward_kinematics", "inverse_kinematics", "is_singular",
     "jacobian_matrices", "joint_slice", "newton_polish", "normalized_det_a", "platform_from_sides",
-    "platform_points", "sample_poses", "track_assembly_mode", "within_limits", "wrap_angle",
+    "platform_points", "sample_poses", "solution_counts", "track_assembly_mode", "within_limits", "wrap_angle",
 ]

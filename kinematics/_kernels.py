@@ -256,3 +256,90 @@ def workspace_status(base, platform, radii, rho_min, rho_max, centres, half_size
 def geometry_arrays(geometry):
     """``(base, platform)`` as the kernels take them: writable copies, one compiled signature."""
     return np.array(geometry.base, dtype=float), np.array(geometry.platform, dtype=float)
+
+
+# Certified root counting (``forward._isolate_roots`` without the roots):
+# intervals still undecided at this many halvings, or holding a root at
+# more halvings than _NARROW_LEVEL (two roots closer than about 1e-3 rad, a
+# near double root where FK would merge or polish poses with care), send
+# their joint vector to the full solver.
+_COUNT_LEVELS = 12
+_NARROW_LEVEL = 10
+_MAX_INTERVALS = 256
+
+
+@njit(**_JIT)
+def _interval_roots(b, margin):
+    """0 or 1 certified roots in a Bernstein interval, or -1 when undecided."""
+    changes = 0
+    for i in range(7):
+        if abs(b[i]) <= margin:
+            return -1
+        if i and (b[i] > 0.0) != (b[i - 1] > 0.0):
+            changes += 1
+    return changes if changes <= 1 else -1
+
+
+@njit(**_JIT)
+def root_counts(real, margin, to_bernstein, charts, max_solutions):
+    """Certified number of roots of E on the circle per joint vector, and whether it is undecided.
+
+    Parameters
+    ----------
+    real : array, shape (n, 7)
+        Real coefficients ``[c0, alpha1, beta1, ...]`` of E.
+    margin : array, shape (n,)
+        Rounding margin of the Bernstein coefficients.
+    to_bernstein : array, shape (7 * charts, 7)
+        ``forward._TO_BERNSTEIN``.
+
+    Returns
+    -------
+    count : array of int, shape (n,)
+    undecided : array of bool, shape (n,)
+        Rows whose count this kernel does not certify (the full solver decides).
+    """
+    n = real.shape[0]
+    count = np.zeros(n, dtype=np.int64)
+    undecided = np.zeros(n, dtype=np.bool_)
+    stack = np.empty((2 * _COUNT_LEVELS + 2, 7))
+    levels = np.empty(2 * _COUNT_LEVELS + 2, dtype=np.int64)
+    for row in range(n):
+        roots = 0
+        visited = 0
+        bad = False
+        for chart in range(charts):
+            for i in range(7):
+                total = 0.0
+                for k in range(7):
+                    total += to_bernstein[i * charts + chart, k] * real[row, k]
+                stack[0, i] = total
+            levels[0] = 0
+            top = 1
+            while top and not bad:
+                top -= 1
+                level = levels[top]
+                b = stack[top].copy()
+                visited += 1
+                found = _interval_roots(b, margin[row])
+                if found == 1:
+                    roots += 1
+                    bad = level > _NARROW_LEVEL
+                elif found == -1:
+                    if level == _COUNT_LEVELS or visited > _MAX_INTERVALS:
+                        bad = True
+                        break
+                    # De Casteljau at the midpoint, as forward._split.
+                    left, right = stack[top], stack[top + 1]
+                    left[0], right[6] = b[0], b[6]
+                    for step in range(1, 7):
+                        for i in range(7 - step):
+                            b[i] = 0.5 * (b[i] + b[i + 1])
+                        left[step], right[6 - step] = b[0], b[6 - step]
+                    levels[top] = levels[top + 1] = level + 1
+                    top += 2
+            if bad:
+                break
+        count[row] = roots
+        undecided[row] = bad or roots % 2 == 1 or roots > max_solutions
+    return count, undecided

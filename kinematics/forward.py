@@ -65,11 +65,12 @@ from math import comb
 
 import numpy as np
 
+from . import _kernels
 from .geometry import Geometry, wrap_angle
 from .inverse import as_joints, as_poses
 
 __all__ = ["MAX_SOLUTIONS", "ForwardSolutions", "ArchitectureSingularityError",
-           "forward_kinematics", "newton_polish", "fk_polynomial"]
+           "forward_kinematics", "solution_counts", "newton_polish", "fk_polynomial"]
 
 MAX_SOLUTIONS = 6
 
@@ -866,6 +867,56 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
     if tol is None:
         tol = 1e-9 * max(float(joints.max()) if n else 1.0, 1.0)
     model = _model(geometry)
+    real, scale = _coefficients(model, joints, tol)
+    if not n:
+        return _table(model, 0, np.zeros(0, int), np.zeros((4, 0)), np.zeros(0))
+    if n <= _BLOCK:
+        return _solve(model, joints, real, scale, tol)
+    # Blocks keep the working arrays in cache.
+    parts = [_solve(model, joints[a : a + _BLOCK], real[a : a + _BLOCK], scale[a : a + _BLOCK], tol)
+             for a in range(0, n, _BLOCK)]
+    return ForwardSolutions(*(np.concatenate([getattr(p, name) for p in parts])
+                              for name in ("poses", "count", "det_a", "residual")))
+
+
+def solution_counts(geometry: Geometry, joints, *, tol=None):
+    """Number of real assembly modes of each joint vector: ``forward_kinematics(...).count``, faster.
+
+    A compiled kernel runs the certified isolation of the roots of E
+    without computing the poses; the joint vectors whose count it does not
+    certify (near double roots, undecided intervals) go to
+    :func:`forward_kinematics`.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joints : array, shape (n, 3)
+    tol : float, optional
+        As for :func:`forward_kinematics`.
+
+    Returns
+    -------
+    count : array of int, shape (n,)
+
+    Raises
+    ------
+    ArchitectureSingularityError
+        Where the leg equations admit a continuum of poses.
+    """
+    joints = as_joints(joints)
+    if tol is None:
+        tol = 1e-9 * max(float(joints.max()) if len(joints) else 1.0, 1.0)
+    model = _model(geometry)
+    real, scale = _coefficients(model, joints, tol)
+    count, undecided = _kernels.root_counts(np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale,
+                                            _TO_BERNSTEIN, _CHARTS, MAX_SOLUTIONS)
+    if undecided.any():
+        count[undecided] = forward_kinematics(geometry, joints[undecided], tol=tol).count
+    return count
+
+
+def _coefficients(model, joints, tol):
+    """The real coefficients of E (n, 7) and their natural scale (n,), after the checks of forward_kinematics."""
     if model.congruent:
         equal = np.abs(joints - joints[:, :1]).max(axis=1) <= tol
         if equal.any():
@@ -889,15 +940,7 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
         raise ArchitectureSingularityError(
             f"architecture singularity: joint vector(s) {bad[:10].tolist()} have a continuum "
             "of forward-kinematics solutions")
-    if not n:
-        return _table(model, 0, np.zeros(0, int), np.zeros((4, 0)), np.zeros(0))
-    if n <= _BLOCK:
-        return _solve(model, joints, real, scale, tol)
-    # Blocks keep the working arrays in cache.
-    parts = [_solve(model, joints[a : a + _BLOCK], real[a : a + _BLOCK], scale[a : a + _BLOCK], tol)
-             for a in range(0, n, _BLOCK)]
-    return ForwardSolutions(*(np.concatenate([getattr(p, name) for p in parts])
-                              for name in ("poses", "count", "det_a", "residual")))
+    return real, scale
 
 
 def _solve(model, joints, real, scale, tol):

@@ -22,7 +22,8 @@ from numba import njit
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-from kinematics import Geometry, forward_kinematics, inverse_kinematics, track_assembly_mode, wrap_angle
+from kinematics import (Geometry, forward_kinematics, inverse_kinematics, solution_counts, track_assembly_mode,
+                        wrap_angle)
 
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
@@ -454,13 +455,13 @@ def _voxel_components(tree, component, depth):
 def _fk_counts(geometry, joints, chunk=2**15):
     """FK solution count of each joint vector, in chunks that bound memory, on every core.
 
-    ``forward_kinematics`` spends its time in numpy loops over whole chunks,
-    which release the GIL, so threads over the chunks share the cores.
+    ``solution_counts`` spends its time in a compiled kernel and numpy loops
+    over whole chunks, which release the GIL, so threads over the chunks
+    share the cores.
     """
     starts = range(0, len(joints), chunk)
     with ThreadPoolExecutor(min(_FK_THREADS, max(len(starts), 1))) as pool:
-        counts = list(pool.map(lambda start: forward_kinematics(geometry, joints[start:start + chunk]).count,
-                               starts))
+        counts = list(pool.map(lambda start: solution_counts(geometry, joints[start:start + chunk]), starts))
     return np.concatenate(counts or [np.zeros(0, np.int64)])
 
 

@@ -4,8 +4,8 @@ import warnings
 import numpy as np
 import pytest
 
-from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
-                        sample_poses, track_assembly_mode)
+from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, forward_kinematics,
+                        inverse_kinematics, normalized_det_a, sample_poses, solution_counts, track_assembly_mode)
 from kinematics import _kernels as kernels
 from kinematics.continuation import _track_numpy
 
@@ -140,3 +140,46 @@ def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
     status = kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
                                       geometry.rho_min, geometry.rho_max, centres, half)
     np.testing.assert_array_equal(status, expected)
+
+
+def near_singular_joints(geometry, rng, share=2e-3):
+    """Joint vectors of poses close to the singular surface: where roots of E nearly coincide."""
+    poses = sample_poses(geometry, 600000, rng)
+    return inverse_kinematics(geometry, poses[np.abs(normalized_det_a(geometry, poses)) < share])
+
+
+@GEOMETRIES
+def test_solution_counts_are_the_forward_kinematics_counts(geometry):
+    rng = np.random.default_rng(17)
+    uniform = geometry.rho_min + rng.random((40000, 3)) * (geometry.rho_max - geometry.rho_min)
+    near = near_singular_joints(geometry, rng)
+    assert len(near) > 300
+    for joints in (uniform, near):
+        expected = forward_kinematics(geometry, joints).count
+        np.testing.assert_array_equal(solution_counts(geometry, joints), expected)
+    assert len(set(forward_kinematics(geometry, uniform).count.tolist())) >= 3
+
+
+def test_solution_counts_hand_uncertain_vectors_to_the_full_solver():
+    """Near double roots the kernel does not certify a count: those rows are a real share near singularities."""
+    import kinematics.forward as forward
+
+    rng = np.random.default_rng(18)
+    joints = near_singular_joints(WENGER_CHABLAT, rng)
+    model = forward._model(WENGER_CHABLAT)
+    real, scale = forward._coefficients(model, joints, 1e-9 * joints.max())
+    count, undecided = kernels.root_counts(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale,
+                                           forward._TO_BERNSTEIN, forward._CHARTS, 6)
+    assert 0 < undecided.mean() < 0.5
+    certified = ~undecided
+    np.testing.assert_array_equal(count[certified], forward_kinematics(WENGER_CHABLAT, joints[certified]).count)
+
+
+def test_solution_counts_raise_as_forward_kinematics_does():
+    congruent = Geometry.from_dict({"base": [[0, 0], [10, 0], [0, 8]], "platform": [[0, 0], [10, 0], [0, 8]],
+                                    "rho_min": 1, "rho_max": 20})
+    with pytest.raises(ArchitectureSingularityError):
+        solution_counts(congruent, [[5.0, 5.0, 5.0]])
+    with pytest.raises(ValueError, match="joints"):
+        solution_counts(WENGER_CHABLAT, [[1.0, -2.0, 3.0]])
+    assert solution_counts(WENGER_CHABLAT, np.zeros((0, 3))).shape == (0,)
