@@ -121,9 +121,10 @@ def _straddling_children(geometry, centres, half):
     """
     straddle = kernels.straddling_children(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres),
                                            np.ascontiguousarray(half), _LATTICE, _CHILD_CORNERS, _CORNER_SIGNS)
-    half = half / 2
-    children = centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]
-    return children[straddle], np.repeat(half, 8, axis=0).reshape(-1, 8, 3)[straddle]
+    # Only the kept children are built: at depth 8 all eight would take gigabytes.
+    cell, child = np.nonzero(straddle)
+    half = half[cell] / 2
+    return centres[cell] + _CORNER_SIGNS[child] * half, half
 
 
 class _Workspace:

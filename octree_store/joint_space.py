@@ -13,6 +13,7 @@ the failure the design warns about (regions touching along a curve).
 """
 from __future__ import annotations
 
+import math
 import os
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
@@ -69,14 +70,6 @@ def leg_variation(geometry: Geometry, half_sizes):
     return planar[:, None] + geometry.platform_radii[None, :] * half_sizes[:, 2:3]
 
 
-def _voxel_range(geometry, depth, lower, upper):
-    size = (geometry.rho_max - geometry.rho_min) / 2**depth
-    first = np.floor((lower - geometry.rho_min) / size).astype(np.int64)
-    last = np.floor((upper - geometry.rho_min) / size).astype(np.int64)
-    top = 2**depth - 1
-    return np.clip(first, 0, top), np.clip(last, 0, top), (last >= 0).all(1) & (first <= top).all(1)
-
-
 def mark_boxes(geometry: Geometry, depth, lower, upper):
     """Voxels of the joint grid touched by a set of boxes.
 
@@ -92,23 +85,37 @@ def mark_boxes(geometry: Geometry, depth, lower, upper):
     -------
     marked : array of bool, shape (2**depth,) * 3
     """
-    first, last, hit = _voxel_range(geometry, depth, lower, upper)
-    return _covered(first[hit], last[hit], 2**depth)
+    n = 2**depth
+    return _covered(np.ascontiguousarray(lower, dtype=float), np.ascontiguousarray(upper, dtype=float),
+                    geometry.rho_min, (geometry.rho_max - geometry.rho_min) / n, n)
 
 
 @njit(cache=True, nogil=True)
-def _covered(first, last, n):
-    """Voxels of an ``n**3`` grid inside at least one box ``[first, last]`` (voxel indices, inclusive).
+def _covered(lower, upper, rho_min, size, n):
+    """Voxels of an ``n**3`` grid of voxel edges ``size`` from ``rho_min`` that boxes ``[lower, upper]`` touch.
 
-    A difference array, +-1 at the box corners, and a running sum along
-    each axis in place give every voxel's coverage count.
+    A difference array, +-1 at the corners of each box's voxel range, and
+    a running sum along each axis in place give every voxel's coverage
+    count.
     """
     diff = np.zeros((n + 1, n + 1, n + 1), dtype=np.int32)
-    for box in range(first.shape[0]):
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    for box in range(lower.shape[0]):
+        hit = True
+        for axis in range(3):
+            first[axis] = math.floor((lower[box, axis] - rho_min[axis]) / size[axis])
+            last[axis] = math.floor((upper[box, axis] - rho_min[axis]) / size[axis])
+            hit = hit and last[axis] >= 0 and first[axis] <= n - 1
+        if not hit:
+            continue
+        for axis in range(3):
+            first[axis] = min(max(first[axis], 0), n - 1)
+            last[axis] = min(max(last[axis], 0), n - 1) + 1
         for corner in range(8):
-            i = last[box, 0] + 1 if corner & 1 else first[box, 0]
-            j = last[box, 1] + 1 if corner & 2 else first[box, 1]
-            k = last[box, 2] + 1 if corner & 4 else first[box, 2]
+            i = last[0] if corner & 1 else first[0]
+            j = last[1] if corner & 2 else first[1]
+            k = last[2] if corner & 4 else first[2]
             diff[i, j, k] += -1 if ((corner & 1) + (corner >> 1 & 1) + (corner >> 2 & 1)) % 2 else 1
     for i in range(1, n + 1):
         diff[i] += diff[i - 1]
