@@ -117,13 +117,26 @@ def _covered(lower, upper, rho_min, size, n):
             j = last[1] if corner & 2 else first[1]
             k = last[2] if corner & 4 else first[2]
             diff[i, j, k] += -1 if ((corner & 1) + (corner >> 1 & 1) + (corner >> 2 & 1)) % 2 else 1
+    # Plain loops, not array expressions on views: the same speed, and a
+    # fraction of the compile time.
+    covered = np.empty((n, n, n), dtype=np.bool_)
+    for i in range(n + 1):
+        for j in range(n + 1):
+            for k in range(1, n + 1):
+                diff[i, j, k] += diff[i, j, k - 1]
+    for i in range(n + 1):
+        for j in range(1, n + 1):
+            for k in range(n + 1):
+                diff[i, j, k] += diff[i, j - 1, k]
     for i in range(1, n + 1):
-        diff[i] += diff[i - 1]
-    for j in range(1, n + 1):
-        diff[:, j] += diff[:, j - 1]
-    for k in range(1, n + 1):
-        diff[:, :, k] += diff[:, :, k - 1]
-    return diff[:n, :n, :n] > 0
+        for j in range(n):
+            for k in range(n):
+                diff[i, j, k] += diff[i - 1, j, k]
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                covered[i, j, k] = diff[i, j, k] > 0
+    return covered
 
 
 @dataclass
