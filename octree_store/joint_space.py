@@ -13,13 +13,18 @@ the failure the design warns about (regions touching along a curve).
 """
 from __future__ import annotations
 
+import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, replace
 
 import numpy as np
+from numba import njit
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
-from kinematics import Geometry, forward_kinematics, inverse_kinematics, track_assembly_mode, wrap_angle
+from kinematics import (Geometry, forward_kinematics, inverse_kinematics, solution_counts, track_assembly_mode,
+                        wrap_angle)
 
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
@@ -40,6 +45,8 @@ SPECK_SHARE = 1e-3
 # off have been merged back (the seed example has a true 4-solution region of
 # share 7e-4 at depth 7, and nothing else below 1e-2 but specks of 2e-5).
 JOINT_SPECK_SHARE = 1e-4
+# Threads counting FK solutions over chunks of joint vectors.
+_FK_THREADS = min(os.cpu_count() or 1, 4)
 
 
 def leg_variation(geometry: Geometry, half_sizes):
@@ -63,14 +70,6 @@ def leg_variation(geometry: Geometry, half_sizes):
     return planar[:, None] + geometry.platform_radii[None, :] * half_sizes[:, 2:3]
 
 
-def _voxel_range(geometry, depth, lower, upper):
-    size = (geometry.rho_max - geometry.rho_min) / 2**depth
-    first = np.floor((lower - geometry.rho_min) / size).astype(np.int64)
-    last = np.floor((upper - geometry.rho_min) / size).astype(np.int64)
-    top = 2**depth - 1
-    return np.clip(first, 0, top), np.clip(last, 0, top), (last >= 0).all(1) & (first <= top).all(1)
-
-
 def mark_boxes(geometry: Geometry, depth, lower, upper):
     """Voxels of the joint grid touched by a set of boxes.
 
@@ -87,19 +86,57 @@ def mark_boxes(geometry: Geometry, depth, lower, upper):
     marked : array of bool, shape (2**depth,) * 3
     """
     n = 2**depth
-    first, last, hit = _voxel_range(geometry, depth, lower, upper)
-    first, last = first[hit], last[hit] + 1
-    # A difference array: +-1 at the box corners, then a cumulative sum
-    # along each axis gives the coverage count of every voxel.
-    diff = np.zeros((n + 1,) * 3, dtype=np.int32)
-    for corner in range(8):
-        bits = [(corner >> axis) & 1 for axis in range(3)]
-        index = tuple(np.where(bit, last[:, axis], first[:, axis]) for axis, bit in enumerate(bits))
-        flat = np.ravel_multi_index(index, diff.shape)
-        sign = -1 if sum(bits) % 2 else 1
-        diff.ravel()[:] += sign * np.bincount(flat, minlength=diff.size).astype(np.int32)
-    coverage = diff.cumsum(0).cumsum(1).cumsum(2)
-    return coverage[:n, :n, :n] > 0
+    return _covered(np.ascontiguousarray(lower, dtype=float), np.ascontiguousarray(upper, dtype=float),
+                    geometry.rho_min, (geometry.rho_max - geometry.rho_min) / n, n)
+
+
+@njit(cache=True, nogil=True)
+def _covered(lower, upper, rho_min, size, n):
+    """Voxels of an ``n**3`` grid of voxel edges ``size`` from ``rho_min`` that boxes ``[lower, upper]`` touch.
+
+    A difference array, +-1 at the corners of each box's voxel range, and
+    a running sum along each axis in place give every voxel's coverage
+    count.
+    """
+    diff = np.zeros((n + 1, n + 1, n + 1), dtype=np.int32)
+    first = np.empty(3, dtype=np.int64)
+    last = np.empty(3, dtype=np.int64)
+    for box in range(lower.shape[0]):
+        hit = True
+        for axis in range(3):
+            first[axis] = math.floor((lower[box, axis] - rho_min[axis]) / size[axis])
+            last[axis] = math.floor((upper[box, axis] - rho_min[axis]) / size[axis])
+            hit = hit and last[axis] >= 0 and first[axis] <= n - 1
+        if not hit:
+            continue
+        for axis in range(3):
+            first[axis] = min(max(first[axis], 0), n - 1)
+            last[axis] = min(max(last[axis], 0), n - 1) + 1
+        for corner in range(8):
+            i = last[0] if corner & 1 else first[0]
+            j = last[1] if corner & 2 else first[1]
+            k = last[2] if corner & 4 else first[2]
+            diff[i, j, k] += -1 if ((corner & 1) + (corner >> 1 & 1) + (corner >> 2 & 1)) % 2 else 1
+    # Plain loops, not array expressions on views: the same speed, and a
+    # fraction of the compile time.
+    covered = np.empty((n, n, n), dtype=np.bool_)
+    for i in range(n + 1):
+        for j in range(n + 1):
+            for k in range(1, n + 1):
+                diff[i, j, k] += diff[i, j, k - 1]
+    for i in range(n + 1):
+        for j in range(1, n + 1):
+            for k in range(n + 1):
+                diff[i, j, k] += diff[i, j - 1, k]
+    for i in range(1, n + 1):
+        for j in range(n):
+            for k in range(n):
+                diff[i, j, k] += diff[i - 1, j, k]
+    for i in range(n):
+        for j in range(n):
+            for k in range(n):
+                covered[i, j, k] = diff[i, j, k] > 0
+    return covered
 
 
 @dataclass
@@ -435,10 +472,17 @@ def _voxel_components(tree, component, depth):
     return painted
 
 
-def _fk_counts(geometry, joints, chunk=2**17):
-    """FK solution count of each joint vector, in chunks that bound memory."""
-    return np.concatenate([forward_kinematics(geometry, joints[i:i + chunk]).count
-                           for i in range(0, len(joints), chunk)] or [np.zeros(0, np.int64)])
+def _fk_counts(geometry, joints, chunk=2**15):
+    """FK solution count of each joint vector, in chunks that bound memory, on every core.
+
+    ``solution_counts`` spends its time in a compiled kernel and numpy loops
+    over whole chunks, which release the GIL, so threads over the chunks
+    share the cores.
+    """
+    starts = range(0, len(joints), chunk)
+    with ThreadPoolExecutor(min(_FK_THREADS, max(len(starts), 1))) as pool:
+        counts = list(pool.map(lambda start: solution_counts(geometry, joints[start:start + chunk]), starts))
+    return np.concatenate(counts or [np.zeros(0, np.int64)])
 
 
 @dataclass(frozen=True)
