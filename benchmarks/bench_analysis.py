@@ -12,7 +12,8 @@ it computes the workspace membership (IK within the leg limits), the sign
 of ``det A`` and the basic component from the analysis's own joint space,
 then labels with ``scipy.ndimage.label`` (6-connectivity) the workspace,
 the aspects (by sign) and the sheets (by sign and basic component),
-merging labels across the phi seam with a small union-find.  The cells are
+merging labels across the phi seam (:func:`octree_store.verify.label_periodic`,
+the labelling the analysis' aspect check uses).  The cells are
 evaluated in chunks of x slabs, so memory stays bounded at depth 8
 (``2**24`` cells); the labelling itself runs on the whole grid (a few bytes
 per cell).
@@ -46,7 +47,6 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
-from scipy import ndimage
 
 try:
     import octree_store  # noqa: F401
@@ -57,6 +57,7 @@ except ImportError:  # run from a checkout without installing
 import kinematics.forward
 from kinematics import WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
 from octree_store.analysis import build_analysis, workspace_box
+from octree_store.verify import label_periodic
 
 # Modules of octree_store that import forward_kinematics by name.
 FK_MODULES = ("octree_store.analysis", "octree_store.growth", "octree_store.joint_space",
@@ -66,7 +67,6 @@ FK_MODULES = ("octree_store.analysis", "octree_store.growth", "octree_store.join
 TINY_SHARE = 1e-3
 # Cells evaluated per chunk by the dense baseline.
 CHUNK_CELLS = 1 << 18
-SIX_CONNECTED = ndimage.generate_binary_structure(3, 1)
 
 GOALS = {
     "depth7_seconds": 10.0,
@@ -178,40 +178,6 @@ class PeakMemory:
 
 
 # --------------------------------------------------------------------------- dense baseline
-
-def _find(parent, i):
-    while parent[i] != i:
-        parent[i] = parent[parent[i]]
-        i = parent[i]
-    return i
-
-
-def merge_seam(labels, count):
-    """Merge labels across the phi seam (last and first slab along axis 2).
-
-    ``labels`` is the output of ``ndimage.label`` (0 background, 1..count).
-    Returns the merged labels renumbered 1..k and k.
-    """
-    last, first = labels[:, :, -1].ravel(), labels[:, :, 0].ravel()
-    both = (last > 0) & (first > 0) & (last != first)
-    if not both.any():
-        return labels, count
-    pairs = np.unique(np.stack([last[both], first[both]], axis=1), axis=0)
-    parent = list(range(count + 1))
-    for a, b in pairs.tolist():
-        ra, rb = _find(parent, a), _find(parent, b)
-        if ra != rb:
-            parent[max(ra, rb)] = min(ra, rb)
-    roots = np.array([_find(parent, i) for i in range(count + 1)])
-    unique, new = np.unique(roots, return_inverse=True)  # root 0 (background) maps to 0
-    return new[labels].astype(labels.dtype), len(unique) - 1
-
-
-def label_periodic(mask):
-    """6-connected labels of a boolean grid, periodic along axis 2: (labels, count)."""
-    labels, count = ndimage.label(mask, structure=SIX_CONNECTED)
-    return merge_seam(labels, count)
-
 
 def _sizes(labels, count):
     return np.bincount(labels.ravel(), minlength=count + 1)[1:]

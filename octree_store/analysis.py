@@ -20,7 +20,11 @@ The construction follows DESIGN.md section 2:
 5. Sheets are glued across the singular image by following FK solutions
    along short joint paths (:mod:`octree_store.domains`); uniqueness
    domains are the connected transversals of the gluing graph.
-6. Every domain is verified by sampling (:mod:`octree_store.verify`).
+6. The analysis is checked against the kinematics (:mod:`octree_store.verify`):
+   its aspects against a dense labelling of the sign of det A, every domain's
+   injectivity and covering, the share of the workspace in no domain and the
+   pose–sibling pairs in a common domain.  ``summary["verified"]`` is true
+   only when every check passes.
 """
 from __future__ import annotations
 
@@ -44,12 +48,12 @@ from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_spac
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
 from .sheets import fragment_merges
-from .verify import verify_domains
+from .verify import verify_analysis
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "2"
+ALGORITHM_VERSION = "3"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
@@ -568,10 +572,10 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                                  sheet=analysis.regions["sheet"], partial=partial)
     analysis.membership = domains.membership
     report(0.8, "verification")
-    verification = verify_domains(analysis, rng=rng)
+    checks, verification = verify_analysis(analysis, rng=rng, speck_share=SPECK_SHARE)
 
     analysis.summary = _summary(analysis, component_volume, aspect_volume, aspect_sign, domains,
-                                verification, glue_report, time.perf_counter() - started)
+                                verification, checks, glue_report, time.perf_counter() - started)
     report(1.0, "ready")
     return analysis
 
@@ -655,7 +659,7 @@ def _merge_regions(analysis, same, glue):
     return glue[glue[:, 0] != glue[:, 1]]
 
 
-def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification,
+def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification, checks,
              glue_report, seconds):
     tree, labels, js = analysis.tree, analysis.labels, analysis.joint_space
     volumes = tree.volumes()
@@ -697,6 +701,8 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
             "verification": verification[d],
         })
     return {
+        "verified": all(check["passed"] for check in checks),
+        "checks": checks,
         "workspace": {"volume": volume, "components": int(len(component_volume)), "dextrous": dextrous,
                       "component_volumes": component_volume.tolist()},
         "fk_max_solutions": int(js.solutions.max()) if js.n_components else 0,

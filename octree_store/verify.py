@@ -1,150 +1,304 @@
-"""Verification of the uniqueness domains by sampling.
+"""Verification of an analysis against the kinematics, independently of its construction.
 
-Each domain is checked against the forward kinematics directly, not
-against the construction that produced it:
+Every figure here is measured on samples and checked against the forward
+kinematics or against an independent labelling, never against the
+construction that produced the analysis:
 
-- injectivity: no pose of the domain has an FK sibling (another solution
-  of its own joint vector, in the same aspect) in the same domain;
-- covering: every sampled joint vector reachable from the aspect has
-  exactly one FK solution in the domain;
-- connectivity: the domain's basic regions are connected through glued pairs.
+- **aspects**: the regions of one sign of ``det A`` are labelled again on a
+  dense ``(x, y, phi)`` grid restricted to the workspace by IK
+  (``scipy.ndimage.label``, the phi seam wrapped); the number of aspects
+  above the speck share must be the octree's, sign by sign;
+- **injectivity** of each uniqueness domain: no sampled pose of the domain
+  has an FK sibling (another solution of its own joint vector, in the same
+  aspect) that the classification also puts in the domain;
+- **covering** of each domain: the joint vector of every sampled pose of
+  the domain's aspect, over one of the domain's basic components, has
+  exactly one same-aspect FK solution in the domain;
+- **unassigned share**: workspace poses that lie in no uniqueness domain;
+- **sibling pairs**: workspace poses sharing a domain with a same-aspect FK
+  sibling, in all and between two labelled (not boundary) leaves.
 
-A failure is *attributable to the boundary* when a pose involved lies in
-a boundary leaf (no region label) or the joint vector lies on the marked
-singular image: the octree's resolution, not the labelling, is at fault.
+One uniform sample of the workspace, its classification and one FK solve of
+its joint vectors serve every check but the aspects: injectivity, covering
+and the sibling pairs are different counts over the same pose–sibling
+table.  The joint vectors of the covering check are therefore drawn as IK
+images of uniform poses (not uniformly in the joint box); every joint
+vector reachable from an aspect has a preimage there, so the same errors
+are found.
+
+A domain failure is *attributable to the boundary* when a pose involved is
+on a boundary leaf or point-labelled (``on_boundary``), or the joint vector
+lies on the marked singular image: the octree's resolution, not the
+labelling, is at fault.
 """
 from __future__ import annotations
 
 import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
 
-from kinematics import forward_kinematics, inverse_kinematics, wrap_angle
+from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a, within_limits, wrap_angle
 
 from .sampling import sample_leaves
 
-__all__ = ["verify_domains"]
+__all__ = ["ASPECT_GRID", "DOMAIN_RATE_LIMIT", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT", "WORKSPACE_SAMPLES",
+           "grid_aspects", "label_periodic", "verify_analysis"]
 
-_INJECTIVITY_SAMPLES = 1500
-_COVERING_SAMPLES = 6000
-_TOLERATED_RATE = 0.01
+WORKSPACE_SAMPLES = 12_000
+"""Uniform workspace poses shared by the sampled checks."""
+ASPECT_GRID = 96
+"""Grid points per axis of the independent aspect labelling."""
+DOMAIN_RATE_LIMIT = 0.01
+"""Largest injectivity violation or covering error rate of a domain."""
+UNASSIGNED_LIMIT = 0.01
+"""Largest share of workspace poses in no uniqueness domain."""
+SIBLING_PAIR_LIMIT = 0.002
+"""Largest share of workspace poses sharing a domain with a same-aspect FK sibling."""
+_SIX_CONNECTED = ndimage.generate_binary_structure(3, 1)
+_SELF_DISTANCE = 1e-6
 
 
-def verify_domains(analysis, *, rng):
-    """Verification figures of every uniqueness domain.
+def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, grid=ASPECT_GRID):
+    """Checks of an analysis, and the verification figures of each uniqueness domain.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        With its labels, regions and membership set.
+    rng : numpy.random.Generator
+    speck_share : float
+        Share of the workspace below which a grid aspect is a speck (the
+        octree's own threshold).
+    samples : int
+        Uniform workspace poses drawn for the sampled checks.
+    grid : int
+        Grid points per axis of the aspect labelling.
 
     Returns
     -------
-    list of dict, one per domain, with ``injectivity``, ``covering``,
-    ``connected`` and ``passed``.
+    checks : list of dict
+        ``{name, value, limit, passed, detail}`` each, JSON-ready.
+    domains : list of dict
+        One per domain: ``injectivity``, ``covering`` and ``passed``.
     """
-    geometry = analysis.geometry
-    membership = analysis.membership
-    region_aspect = analysis.regions["aspect"]
-    labels = analysis.labels
-    results = []
-    # Covering samples are shared by the domains: uniform in the joint box.
-    joints = geometry.rho_min + rng.random((_COVERING_SAMPLES, 3)) * (geometry.rho_max - geometry.rho_min)
-    fk = forward_kinematics(geometry, joints)
-    valid = fk.valid
-    flat = fk.poses[valid]
-    solution_region = np.full(valid.shape, -1)
-    solution_region[valid] = analysis.region_at(flat)
-    solution_sign = np.zeros(valid.shape, dtype=np.int64)
-    solution_sign[valid] = np.sign(fk.det_a[valid]).astype(np.int64)
-    joint_component = analysis.joint_space.component_of(joints)
-    on_image = joint_component < 0
-    sample_component = _component_of_samples(analysis, joint_component, solution_region)
-    aspect_sign = {a: int(s) for a, s in enumerate(_aspect_signs(labels))}
-
-    for d, members in enumerate(membership):
-        aspect = int(region_aspect[members][0]) if members.any() else -1
-        sign = aspect_sign.get(aspect, 0)
-        regions = np.nonzero(members)[0]
-        leaves = np.nonzero(np.isin(labels["basic_region"], regions))[0]
-        results.append({
-            "injectivity": _injectivity(analysis, leaves, members, sign, rng),
-            "covering": _covering(valid, solution_region, solution_sign, on_image, members, sign,
-                                  np.isin(sample_component, analysis.regions["basic_component"][members])),
-        })
-    for entry in results:
-        entry["passed"] = bool(
-            entry["injectivity"]["violation_rate"] <= _TOLERATED_RATE
-            and entry["injectivity"]["unexplained"] == 0
-            and entry["covering"]["error_rate"] <= _TOLERATED_RATE
-            and entry["covering"]["unexplained"] == 0)
-    return results
+    table = _sibling_table(analysis, rng, samples)
+    domains = [_domain_figures(analysis, table, d) for d in range(len(analysis.membership))]
+    checks = [_aspect_check(analysis, speck_share, grid),
+              _domain_check("injectivity", domains, "violation_rate", "violations"),
+              _domain_check("covering", domains, "error_rate", "errors"),
+              _unassigned_check(table),
+              *_sibling_pair_checks(table)]
+    return checks, domains
 
 
-def _component_of_samples(analysis, joint_component, solution_region):
-    """Basic component of each joint sample.
+def label_periodic(mask):
+    """Face-connected components of a boolean grid, periodic along axis 2.
 
-    Off the marked image it is the joint octree's label.  On it (the marking
-    is thick), it is the component of the basic regions its FK solutions lie
-    in, when they agree.
+    Parameters
+    ----------
+    mask : array of bool, shape (nx, ny, nz)
+
+    Returns
+    -------
+    labels : array of int, shape (nx, ny, nz)
+        0 off the mask, 1..count on it.
+    count : int
     """
-    region_component = analysis.regions["basic_component"]
-    labelled = solution_region >= 0
-    components = np.where(labelled, region_component[np.maximum(solution_region, 0)], -1)
-    highest = components.max(axis=1)
-    lowest = np.where(labelled, components, np.iinfo(np.int64).max).min(axis=1)
-    agreed = labelled.any(axis=1) & (highest == lowest)
-    return np.where(joint_component >= 0, joint_component, np.where(agreed, highest, -1))
+    labels, count = ndimage.label(mask, structure=_SIX_CONNECTED)
+    last, first = labels[:, :, -1].ravel(), labels[:, :, 0].ravel()
+    across = (last > 0) & (first > 0)
+    seam = coo_matrix((np.ones(int(across.sum())), (last[across], first[across])), shape=(count + 1, count + 1))
+    count, merged = connected_components(seam, directed=False)
+    # The background is one of the merged components: it takes 0, the others 1..count-1.
+    background = merged[0]
+    relabel = np.zeros(count, dtype=labels.dtype)
+    relabel[np.arange(count) != background] = np.arange(1, count)
+    return relabel[merged][labels], count - 1
 
 
-def _aspect_signs(labels):
-    aspect, sign = labels["aspect"], labels["sign"]
-    count = int(aspect.max()) + 1 if (aspect >= 0).any() else 0
-    out = np.zeros(count, dtype=np.int64)
-    out[aspect[aspect >= 0]] = sign[aspect >= 0]
-    return out
+def grid_aspects(geometry, lower, upper, grid, speck_share):
+    """Aspects of a geometry on a dense grid: the number above the speck share, by sign.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    lower, upper : array, shape (3,)
+        The box ``(x, y, phi)``; phi spans one period.
+    grid : int
+        Points per axis (cell centres).
+    speck_share : float
+
+    Returns
+    -------
+    dict ``{1: count, -1: count}``
+    """
+    axes = [lower[a] + (np.arange(grid) + 0.5) * (upper[a] - lower[a]) / grid for a in range(3)]
+    poses = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    inside = within_limits(geometry, inverse_kinematics(geometry, poses)).reshape((grid,) * 3)
+    sign = np.sign(normalized_det_a(geometry, poses)).reshape((grid,) * 3)
+    total = max(int(inside.sum()), 1)
+    counts = {}
+    for s in (1, -1):
+        labels, count = label_periodic(inside & (sign == s))
+        sizes = np.bincount(labels.ravel(), minlength=count + 1)[1:]
+        counts[s] = int((sizes >= speck_share * total).sum())
+    return counts
 
 
-def _injectivity(analysis, leaves, members, sign, rng):
-    geometry = analysis.geometry
-    # Sample the domain's leaves, then keep the poses that the classification
-    # itself puts in the domain: that is the membership users are given.
-    poses = sample_leaves(analysis.tree, leaves, 2 * _INJECTIVITY_SAMPLES, rng)
+def _check(name, value, limit, passed, detail):
+    return {"name": name, "value": value, "limit": limit, "passed": bool(passed), "detail": detail}
+
+
+def _aspect_check(analysis, speck_share, grid):
+    signs = analysis.aspect_signs
+    octree = {s: int((signs == s).sum()) for s in (1, -1)}
+    dense = grid_aspects(analysis.geometry, analysis.tree.lower, analysis.tree.upper, grid, speck_share)
+    return _check(
+        "aspects", sum(octree.values()), sum(dense.values()), octree == dense,
+        f"The octree has {octree[1]} aspect(s) with det A > 0 and {octree[-1]} with det A < 0; "
+        f"a {grid}³ grid labelling of the sign of det A over the workspace has {dense[1]} and {dense[-1]} "
+        f"above {speck_share:.1%} of the workspace.")
+
+
+def _sibling_table(analysis, rng, samples):
+    """Uniform workspace poses, their same-aspect FK siblings and the labels of both.
+
+    Returns
+    -------
+    dict of arrays: per pose (n,) ``aspect``, ``region``, ``on_boundary``,
+    ``labelled_leaf``, ``joint_component``, ``domains (n, d)``; per sibling
+    slot (n, 6) ``sibling`` (a same-aspect sibling is there), ``sibling_region``,
+    ``sibling_on_boundary``, ``sibling_labelled_leaf``, and
+    ``sibling_domains (n, 6, d)``; ``self_found``.
+    """
+    geometry, tree, labels = analysis.geometry, analysis.tree, analysis.labels
+    candidate = np.nonzero(labels["workspace"] != 0)[0]
+    poses = sample_leaves(tree, candidate, samples, rng) if len(candidate) else np.zeros((0, 3))
+    joints = inverse_kinematics(geometry, poses)
+    inside = within_limits(geometry, joints)
+    poses, joints = poses[inside], joints[inside]
     own = analysis.classify_arrays(poses)
-    keep = (own["basic_region"] >= 0) & members[np.maximum(own["basic_region"], 0)]
-    poses = poses[keep][:_INJECTIVITY_SAMPLES]
-    pose_on_boundary = own["on_boundary"][keep][:_INJECTIVITY_SAMPLES]
-    fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
+
+    fk = forward_kinematics(geometry, joints)
     delta = fk.poses - poses[:, None, :]
     delta[..., 2] = wrap_angle(delta[..., 2]) * geometry.characteristic_length
-    distance = np.linalg.norm(delta, axis=2)
-    itself = np.nanargmin(np.where(np.isnan(distance), np.inf, distance), axis=1)
-    sibling = fk.valid.copy()
-    sibling[np.arange(len(poses)), itself] = False
-    sibling &= np.sign(np.nan_to_num(fk.det_a)) == sign
-    region = np.full(sibling.shape, -1)
-    on_boundary = np.zeros(sibling.shape, bool)
-    labels = analysis.classify_arrays(fk.poses[sibling])
-    region[sibling], on_boundary[sibling] = labels["basic_region"], labels["on_boundary"]
-    in_domain = sibling & (region >= 0) & members[np.maximum(region, 0)]
-    violation = in_domain.any(axis=1)
-    # A violation on a boundary leaf (the pose or its sibling) is the
-    # octree's resolution; one between two certified leaves is a labelling error.
-    attributable = violation & (pose_on_boundary | (in_domain & on_boundary).any(axis=1))
+    distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(delta, nan=np.inf), axis=2), np.inf)
+    rows = np.arange(len(poses))
+    itself = np.argmin(distance, axis=1) if len(poses) else np.zeros(0, np.int64)
+    other = fk.valid.copy()
+    other[rows, itself] = False
+    # The siblings that can share an aspect with the pose: those of its det A sign.
+    same_sign = other & (np.sign(np.nan_to_num(fk.det_a)) == np.sign(own["det_a"])[:, None])
+    theirs = analysis.classify_arrays(fk.poses[same_sign])
+
+    def per_slot(values, fill):
+        out = np.full(same_sign.shape + values.shape[1:], fill, dtype=values.dtype)
+        out[same_sign] = values
+        return out
+
+    sibling_aspect = per_slot(theirs["aspect"], -1)
+    sibling = same_sign & (sibling_aspect == own["aspect"][:, None]) & (own["aspect"][:, None] >= 0)
     return {
-        "samples": int(len(poses)),
-        "violations": int(violation.sum()),
-        "violation_rate": float(violation.mean()) if len(poses) else 0.0,
-        "unresolved_siblings": int((sibling & (region < 0)).any(axis=1).sum()),
-        "unexplained": int((violation & ~attributable).sum()),
-        "self_found": bool(np.all(distance[np.arange(len(poses)), itself] < 1e-6)),
+        "aspect": own["aspect"], "region": own["basic_region"], "on_boundary": own["on_boundary"],
+        "labelled_leaf": _on_labelled_leaf(analysis, poses),
+        "joint_component": analysis.joint_space.component_of(joints),
+        "domains": own["domains"],
+        "sibling": sibling,
+        "sibling_region": per_slot(theirs["basic_region"], -1),
+        "sibling_on_boundary": per_slot(theirs["on_boundary"], False),
+        "sibling_labelled_leaf": per_slot(_on_labelled_leaf(analysis, fk.poses[same_sign]), False),
+        "sibling_domains": per_slot(theirs["domains"], False),
+        "self_found": bool(np.all(distance[rows, itself] < _SELF_DISTANCE)),
     }
 
 
-def _covering(valid, solution_region, solution_sign, on_image, members, sign, in_domain_components):
-    same_aspect = valid & (solution_sign == sign)
-    reachable = same_aspect.any(axis=1) & in_domain_components
-    in_domain = same_aspect & (solution_region >= 0) & members[np.maximum(solution_region, 0)]
-    count = in_domain.sum(axis=1)
+def _on_labelled_leaf(analysis, poses):
+    """Whether each pose lies in a leaf that carries a basic region label, shape (n,)."""
+    leaf = analysis.tree.locate(poses)
+    return (leaf >= 0) & (analysis.labels["basic_region"][np.maximum(leaf, 0)] >= 0)
+
+
+def _domain_figures(analysis, table, d):
+    """Injectivity and covering figures of domain ``d`` from the shared pose–sibling table."""
+    members = analysis.membership[d]
+    region_aspect = analysis.regions["aspect"]
+    region_component = analysis.regions["basic_component"]
+    aspect = int(region_aspect[members][0]) if members.any() else -1
+    components = np.unique(region_component[members])
+
+    pose_in = table["domains"][:, d]
+    sibling_in = table["sibling"] & table["sibling_domains"][:, :, d]
+    violation = pose_in & sibling_in.any(axis=1)
+    boundary = table["on_boundary"] | (sibling_in & table["sibling_on_boundary"]).any(axis=1)
+    n_in = int(pose_in.sum())
+    injectivity = {
+        "samples": n_in,
+        "violations": int(violation.sum()),
+        "violation_rate": float(violation.sum() / max(n_in, 1)),
+        "unresolved_siblings": int((pose_in & (table["sibling"] & (table["sibling_region"] < 0)).any(axis=1)).sum()),
+        "unexplained": int((violation & ~boundary).sum()),
+        "self_found": table["self_found"],
+    }
+
+    # The component of a joint vector: that of the pose's region, else of a sibling's.
+    region = table["region"]
+    component = np.where(region >= 0, region_component[np.maximum(region, 0)], -1)
+    sibling_component = np.where(table["sibling"] & (table["sibling_region"] >= 0),
+                                 region_component[np.maximum(table["sibling_region"], 0)], -1)
+    component = np.where(component >= 0, component, sibling_component.max(axis=1, initial=-1))
+    reachable = (table["aspect"] == aspect) & np.isin(component, components)
+    count = pose_in.astype(np.int64) + sibling_in.sum(axis=1)
     error = reachable & (count != 1)
-    attributable = error & ((same_aspect & (solution_region < 0)).any(axis=1) | on_image)
-    n = int(reachable.sum())
-    return {
-        "samples": n,
+    unlabelled = (region < 0) | (table["sibling"] & (table["sibling_region"] < 0)).any(axis=1)
+    attributable = (table["on_boundary"] | (table["sibling"] & table["sibling_on_boundary"]).any(axis=1)
+                    | unlabelled | (table["joint_component"] < 0))
+    n_reachable = int(reachable.sum())
+    covering = {
+        "samples": n_reachable,
         "errors": int(error.sum()),
-        "error_rate": float(error.sum() / max(n, 1)),
+        "error_rate": float(error.sum() / max(n_reachable, 1)),
         "unexplained": int((error & ~attributable).sum()),
     }
+    passed = (injectivity["violation_rate"] <= DOMAIN_RATE_LIMIT and injectivity["unexplained"] == 0
+              and covering["error_rate"] <= DOMAIN_RATE_LIMIT and covering["unexplained"] == 0)
+    return {"injectivity": injectivity, "covering": covering, "passed": bool(passed)}
+
+
+def _domain_check(name, domains, rate, events):
+    rates = [entry[name][rate] for entry in domains]
+    unexplained = sum(entry[name]["unexplained"] for entry in domains)
+    failing = [d for d, entry in enumerate(domains)
+               if entry[name][rate] > DOMAIN_RATE_LIMIT or entry[name]["unexplained"] > 0]
+    worst = max(rates, default=0.0)
+    if not domains:
+        detail = "There is no uniqueness domain to check."
+    else:
+        detail = (f"The worst of {len(domains)} domains has {worst:.2%} {events}; "
+                  f"{unexplained} {events} involve no boundary leaf; "
+                  + (f"domains {', '.join(map(str, failing))} fail." if failing else "every domain passes."))
+    return _check(name, worst, DOMAIN_RATE_LIMIT, bool(domains) and not failing, detail)
+
+
+def _unassigned_check(table):
+    n = len(table["aspect"])
+    share = float((~table["domains"].any(axis=1)).sum() / max(n, 1))
+    return _check("unassigned_share", share, UNASSIGNED_LIMIT, n > 0 and share <= UNASSIGNED_LIMIT,
+                  f"{share:.2%} of {n} uniform workspace poses lie in no uniqueness domain.")
+
+
+def _sibling_pair_checks(table):
+    """Workspace poses that share a domain with a same-aspect FK sibling: in all, and off boundary leaves."""
+    common = table["sibling"] & (table["sibling_domains"] & table["domains"][:, None, :]).any(axis=2)
+    paired = common.any(axis=1)
+    off_boundary = (common & table["labelled_leaf"][:, None] & table["sibling_labelled_leaf"]).any(axis=1)
+    n = len(paired)
+    share = float(paired.sum() / max(n, 1))
+    return [
+        _check("sibling_pairs", share, SIBLING_PAIR_LIMIT, share <= SIBLING_PAIR_LIMIT,
+               f"{int(paired.sum())} of {n} uniform workspace poses share a uniqueness domain with a "
+               "same-aspect FK solution of their own joint vector."),
+        _check("sibling_pairs_off_boundary", int(off_boundary.sum()), 0, not off_boundary.any(),
+               f"{int(off_boundary.sum())} of those pairs lie on two labelled leaves, where the octree "
+               "resolution does not explain them."),
+    ]

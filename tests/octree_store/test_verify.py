@@ -1,0 +1,260 @@
+"""The analysis' own checks (octree_store.verify) and the deepening rule (octree_store.deepening).
+
+The checks are tested against oracles that share no code with them: a
+breadth-first flood fill for the periodic labelling, rejection sampling of
+the workspace box for the unassigned share, analyses whose domains are
+corrupted on purpose (every check that should notice must fail), and the
+second geometry at depth 6, whose octree splits an aspect.
+"""
+from __future__ import annotations
+
+import dataclasses
+from collections import deque
+
+import numpy as np
+import pytest
+
+from kinematics import WENGER_CHABLAT, Geometry, inverse_kinematics, within_limits
+from octree_store import build_analysis, build_verified_analysis, deepening_key
+from octree_store.analysis import SPECK_SHARE, analysis_key, workspace_box
+from octree_store.verify import (DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects, label_periodic,
+                                 verify_analysis)
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
+# Unlike both: three aspects, two of them with det A > 0.
+THIRD = Geometry.from_dict({"base": [[0, 0], [14, -3], [4, 12]], "platform_sides": [7, 10, 8],
+                            "rho_min": 6, "rho_max": 22})
+CHECK_NAMES = ["aspects", "injectivity", "covering", "unassigned_share", "sibling_pairs",
+               "sibling_pairs_off_boundary"]
+
+
+@pytest.fixture(scope="module")
+def second_depth6():
+    return build_analysis(SECOND, 6)
+
+
+@pytest.fixture(scope="module")
+def third_depth6():
+    return build_analysis(THIRD, 6)
+
+
+def _checks(analysis):
+    return {check["name"]: check for check in analysis.summary["checks"]}
+
+
+def _flood_fill_partition(mask):
+    """Components of a mask, periodic along axis 2, by breadth-first search: a set of frozensets."""
+    shape = mask.shape
+    seen = np.zeros(shape, bool)
+    parts = set()
+    for start in zip(*np.nonzero(mask)):
+        if seen[start]:
+            continue
+        seen[start] = True
+        queue, part = deque([start]), []
+        while queue:
+            cell = queue.popleft()
+            part.append(cell)
+            for axis in range(3):
+                for step in (-1, 1):
+                    other = list(cell)
+                    other[axis] += step
+                    if axis == 2:
+                        other[2] %= shape[2]
+                    elif not 0 <= other[axis] < shape[axis]:
+                        continue
+                    other = tuple(other)
+                    if mask[other] and not seen[other]:
+                        seen[other] = True
+                        queue.append(other)
+        parts.add(frozenset(part))
+    return parts
+
+
+@pytest.mark.parametrize("density", [0.3, 0.5, 0.7])
+def test_label_periodic_matches_flood_fill(density):
+    rng = np.random.default_rng(11)
+    mask = rng.random((6, 5, 7)) < density
+    labels, count = label_periodic(mask)
+    assert (labels > 0).sum() == mask.sum() and (labels[~mask] == 0).all()
+    assert set(np.unique(labels[mask])) == set(range(1, count + 1))
+    ours = {frozenset(zip(*np.nonzero(labels == k))) for k in range(1, count + 1)}
+    assert ours == _flood_fill_partition(mask)
+
+
+def test_label_periodic_joins_across_the_seam_only_along_phi():
+    mask = np.zeros((4, 4, 6), bool)
+    mask[1, 1, 0] = mask[1, 1, 5] = True  # neighbours through the phi seam
+    mask[0, 1, 2] = mask[3, 1, 2] = True  # x is not periodic
+    labels, count = label_periodic(mask)
+    assert count == 3 and labels[1, 1, 0] == labels[1, 1, 5] and labels[0, 1, 2] != labels[3, 1, 2]
+
+
+@pytest.mark.parametrize("geometry, expected", [(WENGER_CHABLAT, {1: 1, -1: 1}), (SECOND, {1: 1, -1: 1}),
+                                                (THIRD, {1: 2, -1: 1})])
+def test_grid_aspects_stable_under_resolution(geometry, expected):
+    # The paper's two aspects on the seed; the counts must not depend on the grid once it resolves them.
+    lower, upper = workspace_box(geometry)
+    assert grid_aspects(geometry, lower, upper, 64, SPECK_SHARE) == expected
+    assert grid_aspects(geometry, lower, upper, 96, SPECK_SHARE) == expected
+
+
+def test_second_geometry_at_depth_6_is_not_verified(second_depth6):
+    """The octree splits det A < 0 in two there: the aspect check must fail, and with it ``verified``."""
+    checks = _checks(second_depth6)
+    assert len(second_depth6.summary["aspects"]) == 3
+    assert checks["aspects"]["value"] == 3 and checks["aspects"]["limit"] == 2
+    assert not checks["aspects"]["passed"] and "2 with det A < 0" in checks["aspects"]["detail"]
+    assert second_depth6.summary["verified"] is False
+
+
+@pytest.mark.parametrize("fixture", ["second_depth6", "third_depth6"])
+def test_checks_shape_and_verdict(fixture, request):
+    summary = request.getfixturevalue(fixture).summary
+    assert [check["name"] for check in summary["checks"]] == CHECK_NAMES
+    for check in summary["checks"]:
+        assert set(check) == {"name", "value", "limit", "passed", "detail"}
+        assert isinstance(check["passed"], bool) and check["detail"].endswith(".")
+    assert summary["verified"] == all(check["passed"] for check in summary["checks"])
+    domains_passed = [domain["verification"]["passed"] for domain in summary["uniqueness_domains"]]
+    assert _checks_of(summary)["injectivity"]["passed"] or not all(domains_passed)
+
+
+def _checks_of(summary):
+    return {check["name"]: check for check in summary["checks"]}
+
+
+def test_unassigned_share_matches_rejection_sampling(second_depth6):
+    """The share of the workspace in no domain, measured again from uniform poses of the whole box."""
+    rng = np.random.default_rng(5)
+    lower, upper = workspace_box(SECOND)
+    poses = lower + rng.random((40_000, 3)) * (upper - lower)
+    poses = poses[within_limits(SECOND, inverse_kinematics(SECOND, poses))][:8000]
+    oracle = float((~second_depth6.classify_arrays(poses)["domains"].any(axis=1)).mean())
+    measured = _checks(second_depth6)["unassigned_share"]["value"]
+    # Two independent estimates of one share from about 8 000 and 10 000 poses: a few standard errors apart.
+    assert abs(measured - oracle) < 4 * np.sqrt(oracle * (1 - oracle) * (1 / 8000 + 1 / 10_000)) + 1e-3
+    # The issue measured 19 % (basic regions glued to others but in no domain); here the split-off aspect.
+    assert measured > UNASSIGNED_LIMIT
+
+
+def _recheck(analysis, membership):
+    corrupted = dataclasses.replace(analysis, membership=membership)
+    checks, domains = verify_analysis(corrupted, rng=np.random.default_rng(3), speck_share=SPECK_SHARE,
+                                      samples=4000)
+    return {check["name"]: check for check in checks}, domains
+
+
+def test_the_third_geometry_is_checked_against_its_three_aspects(third_depth6):
+    check = _checks(third_depth6)["aspects"]
+    assert check["limit"] == 3  # the grid oracle's 2 + 1 (test_grid_aspects_stable_under_resolution)
+    assert check["value"] == len(third_depth6.summary["aspects"])
+    assert check["passed"] == (sorted(a["det_sign"] for a in third_depth6.summary["aspects"]) == [-1, 1, 1])
+
+
+def test_a_domain_holding_two_sheets_fails_injectivity_and_sibling_pairs(second_depth6):
+    """Every region of aspect 0 in one domain: poses over its 2-solution component share it with a sibling."""
+    regions = second_depth6.regions
+    assert (second_depth6.aspect_counts[regions["basic_component"][regions["aspect"] == 0], 0] == 2).any()
+    membership = (regions["aspect"] == 0)[None, :]
+    checks, domains = _recheck(second_depth6, membership)
+    assert domains[0]["injectivity"]["violation_rate"] > 0.2 and not domains[0]["passed"]
+    assert not checks["injectivity"]["passed"] and checks["injectivity"]["value"] > DOMAIN_RATE_LIMIT
+    assert not checks["sibling_pairs"]["passed"] and checks["sibling_pairs"]["value"] > 0.1
+    assert not checks["sibling_pairs_off_boundary"]["passed"]
+
+
+def test_a_domain_with_a_second_sheet_fails_covering(second_depth6):
+    """A second sheet of one component added to a domain: its joint vectors have two solutions in it."""
+    regions, counts = second_depth6.regions, second_depth6.aspect_counts
+    domain = second_depth6.membership[0].copy()
+    aspect = regions["aspect"][domain][0]
+    others = np.nonzero(~domain & (regions["aspect"] == aspect)
+                        & np.isin(regions["basic_component"], regions["basic_component"][domain])
+                        & (counts[regions["basic_component"], aspect] >= 2))[0]
+    assert len(others)
+    domain[others[np.argmax(regions["volume"][others])]] = True
+    checks, domains = _recheck(second_depth6, np.vstack([domain, second_depth6.membership[1:]]))
+    assert domains[0]["covering"]["error_rate"] > DOMAIN_RATE_LIMIT and not domains[0]["passed"]
+    assert not checks["covering"]["passed"] and "domains 0" in checks["covering"]["detail"]
+
+
+def test_no_domains_fails_unassigned_share(second_depth6):
+    checks, domains = _recheck(second_depth6, np.zeros((0, len(second_depth6.regions["volume"])), bool))
+    assert domains == [] and checks["unassigned_share"]["value"] == 1.0
+    assert not checks["unassigned_share"]["passed"] and not checks["injectivity"]["passed"]
+
+
+# -- the deepening rule ------------------------------------------------------
+
+class _Builds:
+    """A stand-in for build_analysis: real analyses whose verdict is set per depth."""
+
+    def __init__(self, analysis, verified_from=None, too_coarse_below=None):
+        self.analysis, self.verified_from, self.too_coarse_below = analysis, verified_from, too_coarse_below
+        self.calls = []
+
+    def __call__(self, geometry, depth, progress):
+        self.calls.append(depth)
+        if self.too_coarse_below is not None and depth < self.too_coarse_below:
+            raise ValueError(f"depth {depth} is too coarse")
+        for fraction in (0.0, 0.5, 1.0):
+            progress(fraction, "stage")
+        verified = self.verified_from is not None and depth >= self.verified_from
+        return dataclasses.replace(self.analysis, depth=depth,
+                                   summary={**self.analysis.summary, "verified": verified})
+
+
+def test_deepening_stops_at_the_first_depth_that_verifies(second_depth6):
+    builds = _Builds(second_depth6, verified_from=6)
+    reports = []
+    analysis, tried = build_verified_analysis(SECOND, 5, 8, lambda f, s: reports.append((f, s)),
+                                              build=builds)
+    assert tried == builds.calls == [5, 6] and analysis.depth == 6 and analysis.summary["verified"]
+    assert analysis.summary["deepening"] == {"min_depth": 5, "max_depth": 8, "depths_tried": [5, 6]}
+    fractions = [f for f, _ in reports]
+    assert fractions == sorted(fractions) and fractions[-1] == 1.0 and 0 <= fractions[0]
+    assert reports[1] == (0.5 / 4, "depth 5: stage") and ("depth 6: stage" in {s for _, s in reports})
+    assert "deepening" not in second_depth6.summary  # the attempt itself is left as it was
+
+
+def test_deepening_serves_the_deepest_when_none_verifies(second_depth6):
+    builds = _Builds(second_depth6, too_coarse_below=6)
+    analysis, tried = build_verified_analysis(SECOND, 5, 7, build=builds)
+    assert tried == [5, 6, 7] and analysis.depth == 7 and analysis.summary["verified"] is False
+
+
+def test_an_exact_depth_is_one_attempt(second_depth6):
+    builds = _Builds(second_depth6)
+    analysis, tried = build_verified_analysis(SECOND, 6, 6, build=builds)
+    assert tried == [6] and analysis.summary["verified"] is False and "deepening" not in analysis.summary
+    with pytest.raises(ValueError, match="too coarse"):
+        build_verified_analysis(SECOND, 5, 5, build=_Builds(second_depth6, too_coarse_below=6))
+
+
+@pytest.mark.parametrize("low, high, message", [(7, 6, "min_depth must not exceed max_depth"),
+                                                (3, 6, "depth must be between"), (5, 9, "depth must be between"),
+                                                (5.0, 6, "depth must be an integer")])
+def test_deepening_rejects_bad_depths(low, high, message):
+    with pytest.raises(ValueError, match=message):
+        build_verified_analysis(WENGER_CHABLAT, low, high, build=_Builds(None))
+    with pytest.raises(ValueError, match=message):
+        deepening_key(WENGER_CHABLAT, low, high)
+
+
+def test_deepening_key():
+    assert deepening_key(WENGER_CHABLAT, 7, 7) == analysis_key(WENGER_CHABLAT, 7)
+    keys = {deepening_key(WENGER_CHABLAT, 7, 8), deepening_key(WENGER_CHABLAT, 6, 8),
+            deepening_key(SECOND, 7, 8), analysis_key(WENGER_CHABLAT, 7), analysis_key(WENGER_CHABLAT, 8)}
+    assert len(keys) == 5
+
+
+def test_real_deepening_on_the_second_geometry(second_depth6):
+    """Depths 5 and 6 both fail on the second geometry: the depth-6 analysis is served, unverified."""
+    def build(geometry, depth, progress):
+        return second_depth6 if depth == 6 else build_analysis(geometry, depth, progress)
+
+    analysis, tried = build_verified_analysis(SECOND, 5, 6, build=build)
+    assert tried == [5, 6] and analysis.depth == 6 and analysis.key == second_depth6.key
+    assert analysis.summary["verified"] is False
