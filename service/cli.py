@@ -114,6 +114,15 @@ def _manipulator_text(manipulator: Manipulator) -> str:
     if manipulator.error:
         lines.append(f"error:    {manipulator.error}")
     summary = manipulator.summary or {}
+    if "verified" in summary:
+        failed = [check["name"] for check in summary.get("checks", []) if not check["passed"]]
+        lines.append(f"verified: {'yes' if summary['verified'] else 'NO, failed checks: ' + ', '.join(failed)}")
+    for check in summary.get("checks", []):
+        lines.append(f"check {check['name']}: {'passed' if check['passed'] else 'FAILED'} "
+                     f"({check['value']:.4g}, limit {check['limit']:.4g}): {check['detail']}")
+    deepening = summary.get("deepening")
+    if deepening and len(deepening["depths_tried"]) > 1:
+        lines.append(f"depths tried: {', '.join(map(str, deepening['depths_tried']))}")
     workspace = summary.get("workspace", {})
     if workspace:
         lines.append(f"workspace: volume {workspace.get('volume', float('nan')):.4g}, "
@@ -202,11 +211,12 @@ def _slice_text(response) -> str:
 
 def _manipulator_request(args, settings: Settings, name: str | None):
     """The ManipulatorCreate of a command, and whether it takes the seed's canonical name."""
-    depth = args.depth if args.depth is not None else settings.default_depth
-    canonical = not args.geometry and name is None and depth == settings.default_depth
+    depth = args.depth
+    canonical = not args.geometry and name is None and depth in (None, settings.default_depth)
     if canonical:
         # As at the server's start-up: the seed at the default depth is wenger-chablat.
-        name = SEED_NAME
+        name, depth = SEED_NAME, settings.default_depth
+    # Any other request without --depth follows the deepening rule, as the API does.
     return _request(ManipulatorCreate, {"geometry": _geometry(args), "depth": depth, "name": name}), canonical
 
 
@@ -249,7 +259,10 @@ def _plan_text(response) -> str:
         f"goal:  aspect {response.goal.aspect}, domains {response.goal.uniqueness_domains}",
         f"path: {len(response.workspace_path)} points at max step {response.max_step:g}; crossings: {events}",
         f"verified by FK continuation: {'yes' if response.verified else 'no'}",
+        f"analysis verified: {'yes' if response.analysis_verified else 'NO'}",
     ]
+    if response.analysis_warning:
+        lines.append(f"WARNING: {response.analysis_warning}")
     if response.singularity:
         lines.append(f"singularity: {response.singularity.get('note', '')}")
     return "\n".join(lines)
@@ -395,6 +408,11 @@ def _vector_command(commands, parent, name: str, option: str, metavar: tuple[str
     command.set_defaults(handler=handler)
 
 
+_DEPTH_HELP = ("octree depth, built exactly; without it, as the API, the deepening rule: from "
+               "ASSEMBLY_MODES_DEFAULT_DEPTH one level deeper while the analysis fails its verification, up to "
+               "ASSEMBLY_MODES_MAX_DEPTH (the seed, wenger-chablat, is at the default depth)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="assembly-modes", epilog=_EPILOG,
@@ -439,7 +457,7 @@ def build_parser() -> argparse.ArgumentParser:
                                   help="build (or load from the cache) an analysis and print its "
                                        "Manipulator (twin of GET /v1/manipulators/{ref})")
     analyze.add_argument("--depth", type=int, default=None,
-                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+                         help=_DEPTH_HELP)
     analyze.add_argument("--name", default=None, help="a name for the manipulator")
     analyze.set_defaults(handler=_cmd_analyze)
 
@@ -450,7 +468,7 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--max-step", type=float, default=None, metavar="S",
                       help="largest step between path points (default: half the finest leaf edge)")
     plan.add_argument("--depth", type=int, default=None,
-                      help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+                      help=_DEPTH_HELP)
     plan.set_defaults(handler=_cmd_plan)
 
     compare = commands.add_parser(
@@ -477,7 +495,7 @@ def build_parser() -> argparse.ArgumentParser:
     figures.add_argument("--geometry", metavar="FILE.json",
                          help="a Geometry as JSON (default: the seed example wenger-chablat)")
     figures.add_argument("--depth", type=int, default=None,
-                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+                         help=_DEPTH_HELP)
     figures.add_argument("--phi", type=_finite, default=0.0,
                          help="orientation (rad) of the (x, y) sections written beside the 3-D views (default 0)")
     figures.set_defaults(handler=_cmd_figures)

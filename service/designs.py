@@ -115,7 +115,7 @@ def design_metrics(summary: dict[str, Any]) -> DesignMetrics:
     return DesignMetrics(
         workspace_volume=volume, aspects=len(summary["aspects"]), uniqueness_domains=len(domains),
         largest_domain_volume=largest, largest_domain_share=largest / volume if volume > 0 else None,
-        verified=bool(domains) and all(domain["verification"].get("passed") is True for domain in domains))
+        verified=summary.get("verified") is True)
 
 
 # -- the chart --------------------------------------------------------------

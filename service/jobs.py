@@ -1,7 +1,10 @@
 """The build queue: a ``jobs`` table beside ``analyses``, and the worker.
 
-A job's id is its analysis key, so a job is submitted at most once per
-(geometry, depth, algorithm version).
+A job's id is the key of its request: the analysis key of (geometry, depth,
+algorithm version) for an exact depth, the deepening key of (geometry,
+starting depth, maximum depth, algorithm version) for a request built by the
+deepening rule (:mod:`octree_store.deepening`).  A job is submitted at most
+once per request; ``analysis_key`` names the stored analysis that serves it.
 
 Life of a job
 -------------
@@ -50,13 +53,14 @@ from sqlalchemy.engine import Engine
 from sqlalchemy.exc import IntegrityError, SQLAlchemyError
 
 from kinematics import Geometry
-from octree_store.analysis import Analysis, build_analysis
+from octree_store.analysis import Analysis, analysis_key, build_analysis
+from octree_store.deepening import build_verified_analysis
 from octree_store.store import AnalysisStore, CorruptAnalysisError, create_tables, make_engine, write_transaction
 
 from .settings import Settings
 
 __all__ = ["Builder", "Job", "JobQueue", "LeaseLost", "NameTaken", "Worker", "WorkerStopping",
-           "EmbeddedWorker", "default_owner", "jobs", "worker_from_settings"]
+           "EmbeddedWorker", "default_owner", "jobs", "stored_or_built", "worker_from_settings"]
 
 log = logging.getLogger(__name__)
 
@@ -71,6 +75,10 @@ jobs = sa.Table(
     sa.Column("name", sa.String(200), nullable=True, unique=True),
     sa.Column("geometry", sa.JSON, nullable=False),
     sa.Column("depth", sa.Integer, nullable=False),
+    # The deepening rule's deepest depth; NULL: exactly ``depth``.
+    sa.Column("max_depth", sa.Integer, nullable=True),
+    # The stored analysis serving the job once ready; NULL: the job's id.
+    sa.Column("analysis_key", sa.String(64), nullable=True),
     sa.Column("status", sa.String(16), nullable=False, index=True),
     sa.Column("progress", sa.Float, nullable=False, default=0.0),
     sa.Column("stage", sa.String(200), nullable=True),
@@ -117,6 +125,18 @@ class Job:
     updated_at: datetime
     started_at: datetime | None
     finished_at: datetime | None
+    max_depth: int | None = None
+    analysis_key: str | None = None
+
+    @property
+    def deepest(self) -> int:
+        """The deepest depth the job may build."""
+        return self.max_depth if self.max_depth is not None else self.depth
+
+    @property
+    def served_key(self) -> str:
+        """Key of the stored analysis that serves the job (its id until it is known)."""
+        return self.analysis_key or self.id
 
 
 class NameTaken(Exception):
@@ -181,10 +201,11 @@ class JobQueue:
 
     # -- submitting ------------------------------------------------------
     def submit(self, job_id: str, geometry: dict[str, Any], depth: int, *, name: str | None = None,
-               status: str = "queued") -> tuple[Job, bool]:
+               status: str = "queued", max_depth: int | None = None) -> tuple[Job, bool]:
         """Add a job unless its id is known; returns the job and whether it is new.
 
         ``status="ready"`` records an analysis that is already stored.
+        ``max_depth`` makes the job deepen from ``depth`` up to it.
 
         Raises
         ------
@@ -200,7 +221,7 @@ class JobQueue:
                     created = False
                 else:
                     connection.execute(jobs.insert().values(
-                        id=job_id, name=name, geometry=geometry, depth=depth, status=status,
+                        id=job_id, name=name, geometry=geometry, depth=depth, max_depth=max_depth, status=status,
                         progress=1.0 if ready else 0.0, stage="ready" if ready else None, attempts=0,
                         created_at=now, updated_at=now, finished_at=now if ready else None))
                     created = True
@@ -309,15 +330,18 @@ class JobQueue:
         held = self._select(sa.and_(jobs.c.lease_owner == owner, jobs.c.status == "running"))
         return sum(self.release(job.id, owner) for job in held)
 
-    def mark_ready(self, job_id: str, built_by: str | None = None) -> None:
+    def mark_ready(self, job_id: str, built_by: str | None = None, analysis_key: str | None = None) -> None:
         """Record that the analysis of ``job_id`` is stored.
 
         ``built_by`` names the process that built it (a worker's owner
         identity); ``None`` leaves the record as it is, for a caller that
-        found the analysis already stored.
+        found the analysis already stored.  ``analysis_key`` names the
+        stored analysis that serves the job (``None`` leaves it as it is).
         """
         stamp = _now()
         builder = {} if built_by is None else {"built_by": built_by}
+        if analysis_key is not None:
+            builder["analysis_key"] = analysis_key
         with write_transaction(self.engine) as connection:
             connection.execute(jobs.update().where(jobs.c.id == job_id).values(
                 status="ready", progress=1.0, stage="ready", error=None, lease_owner=None,
@@ -328,7 +352,7 @@ class JobQueue:
         with write_transaction(self.engine) as connection:
             connection.execute(jobs.update().where(jobs.c.id == job_id).values(
                 status="queued", progress=0.0, stage=None, error=None, attempts=0, lease_owner=None,
-                lease_expires=None, built_by=None, updated_at=_now(), finished_at=None))
+                lease_expires=None, built_by=None, analysis_key=None, updated_at=_now(), finished_at=None))
 
 
 class LeaseLost(Exception):
@@ -341,6 +365,17 @@ class WorkerStopping(Exception):
 
 Builder = Callable[[Geometry, int, Callable[[float, str], None]], Analysis]
 """``builder(geometry, depth, progress) -> Analysis``, like :func:`build_analysis`."""
+
+
+def stored_or_built(store: AnalysisStore, builder: Builder) -> Builder:
+    """``builder`` behind the store: an analysis already stored (by its content key) is loaded, not built."""
+    def build(geometry: Geometry, depth: int, progress: Callable[[float, str], None]) -> Analysis:
+        try:
+            stored = store.load(analysis_key(geometry, depth))
+        except CorruptAnalysisError:
+            stored = None
+        return stored if stored is not None else builder(geometry, depth, progress)
+    return build
 
 
 class _StopFlag(Protocol):
@@ -398,8 +433,10 @@ class Worker:
     queue : JobQueue
     store : AnalysisStore
     builder : callable, optional
-        ``builder(geometry, depth, progress) -> Analysis``; by default
-        :func:`octree_store.analysis.build_analysis`.
+        ``builder(geometry, depth, progress) -> Analysis``, one depth; by
+        default :func:`octree_store.analysis.build_analysis`.  A job that
+        deepens calls it depth after depth (the deepening rule), loading
+        instead the depths already stored.
     owner : str, optional
         Identity written on claimed jobs; unique by default.
     heartbeat_seconds, poll_seconds : float
@@ -425,16 +462,23 @@ class Worker:
         if job is None:
             return None
         log.info("worker %s: job %s (depth %d, attempt %d)", self.owner, job.id, job.depth, job.attempts)
-        if self._already_stored(job.id):
+        if job.deepest == job.depth and self._already_stored(job.id):
             self.queue.mark_ready(job.id)
             return self.queue.get(job.id)
         with _LeaseKeeper(self.queue, job, self.owner, self.heartbeat_seconds, self.stop_flag) as keeper:
             try:
-                analysis = self.builder(Geometry.from_dict(job.geometry), job.depth, keeper.progress)
-                if analysis.key != job.id:
-                    raise RuntimeError(f"the builder returned analysis {analysis.key}, not {job.id}")
+                geometry = Geometry.from_dict(job.geometry)
+                analysis, _ = build_verified_analysis(geometry, job.depth, job.deepest, keeper.progress,
+                                                      build=stored_or_built(self.store, self.builder))
+                # An exact depth's job is its analysis' key; a deepening job takes any depth of its range.
+                allowed = ({job.id} if job.deepest == job.depth
+                           else {analysis_key(geometry, d) for d in range(job.depth, job.deepest + 1)})
+                if analysis.key not in allowed:
+                    raise RuntimeError(f"the builder returned analysis {analysis.key}, not {job.id} "
+                                       "(nor one of the depths it deepens to)")
+                # Saved even when it was loaded: its summary now records the depths tried.
                 self.store.save(analysis, name=job.name)
-                self.queue.mark_ready(job.id, built_by=self.owner)
+                self.queue.mark_ready(job.id, built_by=self.owner, analysis_key=analysis.key)
                 log.info("worker %s: job %s ready", self.owner, job.id)
             except LeaseLost:
                 log.warning("worker %s: abandoned job %s (lease lost)", self.owner, job.id)

@@ -15,20 +15,21 @@ from typing import Any
 import numpy as np
 
 from kinematics import SEED_NAME, WENGER_CHABLAT
-from octree_store.analysis import Analysis, analysis_key, build_analysis
+from octree_store.analysis import Analysis, build_analysis
+from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from . import figures
 from .designs import Design, design_metrics, expand_designs
 from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator
-from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner
+from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner, stored_or_built
 from .operations import check_count
 from .schemas import (ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow, FigureList, Geometry,
                       Manipulator, ManipulatorCreate, PlanRequest, PlanResponse)
 from .settings import Settings
 
-__all__ = ["AnalysisCache", "ClassifyBatcher", "LRU", "Registry"]
+__all__ = ["AnalysisCache", "ClassifyBatcher", "LRU", "Registry", "verification_fields"]
 
 
 READY_REF_SECONDS = 1.0
@@ -186,6 +187,17 @@ class ClassifyBatcher:
                 start += len(poses)
 
 
+def verification_fields(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """``analysis_verified`` and ``analysis_warning`` of an answer computed on an analysis with this summary."""
+    if summary.get("verified") is True:
+        return {"analysis_verified": True, "analysis_warning": None}
+    failed = [check for check in summary.get("checks", []) if not check["passed"]]
+    named = "; ".join(f"{check['name']} ({check['detail']})" for check in failed)
+    return {"analysis_verified": False, "analysis_warning": (
+        f"The analysis failed its own verification, so this answer may be wrong. Failed checks: {named}"
+        if failed else "The analysis records no verification checks, so this answer is unchecked.")}
+
+
 class Registry:
     """Registers, describes and queries manipulators.
 
@@ -221,17 +233,18 @@ class Registry:
 
     # -- responses -------------------------------------------------------
     def _manipulators(self, found: list[Job]) -> list[Manipulator]:
-        summaries = self.store.summaries([job.id for job in found if job.status == "ready"])
+        summaries = self.store.summaries([job.served_key for job in found if job.status == "ready"])
         out = []
         for job in found:
-            if job.status == "ready" and job.id not in summaries:
+            if job.status == "ready" and job.served_key not in summaries:
                 # The stored analysis vanished (deleted as corrupt): build again.
                 self.queue.requeue(job.id)
                 job = self.queue.get(job.id)
+            summary = summaries.get(job.served_key) if job.status == "ready" else None
             out.append(Manipulator(
-                id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry), depth=job.depth,
-                status=job.status, progress=job.progress, error=job.error,
-                summary=summaries.get(job.id) if job.status == "ready" else None))
+                id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry),
+                depth=summary["octree"]["depth"] if summary else job.depth, max_depth=job.max_depth,
+                status=job.status, progress=job.progress, error=job.error, summary=summary))
         return out
 
     def _find(self, ref: str) -> Job:
@@ -257,14 +270,21 @@ class Registry:
         return depth
 
     def _resolve(self, request: ManipulatorCreate,
-                 geometry_loc: tuple[str | int, ...] = ("body", "geometry")) -> tuple[str, int]:
+                 geometry_loc: tuple[str | int, ...] = ("body", "geometry")) -> tuple[str, int, int]:
+        """The manipulator id of a request, its depth and the deepest depth it may build.
+
+        An explicit depth builds exactly that depth (id: the analysis key);
+        without one, the deepening rule goes from the default depth to the
+        maximum (id: the deepening key).
+        """
         depth = self._depth(request.depth)
+        deepest = depth if request.depth is not None else self.settings.max_depth
         geometry = request.geometry.to_kinematics()
         try:
             geometry.position_box()
         except ValueError as error:
             raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
-        return analysis_key(geometry, depth), depth
+        return deepening_key(geometry, depth, deepest), depth, deepest
 
     def register(self, request: ManipulatorCreate, *, take_name: bool = False) -> tuple[Manipulator, bool]:
         """``POST /v1/manipulators``: the manipulator and whether it is new.
@@ -273,12 +293,14 @@ class Registry:
         name when it has none yet.  A new one is queued, or recorded ready
         when its analysis is already stored (built by the CLI, say).
         """
-        key, depth = self._resolve(request)
+        key, depth, deepest = self._resolve(request)
         try:
             job, created = self.queue.submit(
                 key, request.geometry.to_kinematics().to_dict(), depth,
                 name=None if take_name else request.name,
-                status="ready" if self.store.exists(key) else "queued")
+                # A deepening request is never stored under its own key: its worker decides.
+                status="ready" if deepest == depth and self.store.exists(key) else "queued",
+                max_depth=deepest if deepest != depth else None)
             if request.name is not None and (take_name or job.name is None) and job.name != request.name:
                 self.queue.set_name(key, request.name, take_over=take_name)
         except NameTaken as error:
@@ -303,25 +325,27 @@ class Registry:
         build that raises is recorded as failed, with its error, as a
         worker would.
         """
-        key, depth = self._resolve(request)
+        key, depth, deepest = self._resolve(request)
+        known = self.queue.get(key)
+        served = known.served_key if known is not None and known.status == "ready" else key
         try:
-            stored = self.store.load(key) is not None
+            stored = self.store.load(served) is not None
         except CorruptAnalysisError:
             stored = False
         failure, built_by = None, None
         if not stored:
             try:
-                analysis = self.builder(request.geometry.to_kinematics(), depth,
-                                        progress or (lambda fraction, stage: None))
+                analysis, _ = build_verified_analysis(request.geometry.to_kinematics(), depth, deepest, progress,
+                                                      build=stored_or_built(self.store, self.builder))
             except Exception as error:  # noqa: BLE001 - recorded as a worker records a failed build
                 failure = f"{type(error).__name__}: {error}"
             else:
                 self.store.save(analysis, name=request.name)
-                built_by = f"{default_owner()}:in-process"
+                built_by, served = f"{default_owner()}:in-process", analysis.key
         self.register(request, take_name=take_name)
         if failure is None:
             # A worker may hold this job; ready now, it gives up at its next heartbeat.
-            self.queue.mark_ready(key, built_by=built_by)
+            self.queue.mark_ready(key, built_by=built_by, analysis_key=served)
         else:
             self.queue.mark_failed(key, failure)
         return self.get(key)
@@ -401,14 +425,14 @@ class Registry:
         job = self._find(ref)
         if job.status == "ready":
             try:
-                analysis = self.cache.get(job.id)
+                analysis = self.cache.get(job.served_key)
             except CorruptAnalysisError:
                 analysis = None
             if analysis is not None:
-                self._ready_ids[ref] = (job.id, time.monotonic() + READY_REF_SECONDS)
+                self._ready_ids[ref] = (job.served_key, time.monotonic() + READY_REF_SECONDS)
                 return analysis
             # Ready in the queue, yet gone from the store: rebuild it.
-            self.cache.discard(job.id)
+            self.cache.discard(job.served_key)
             self.queue.requeue(job.id)
             job = self.queue.get(job.id)
         raise ManipulatorNotReady(job.id, job.status, job.progress, job.error)
@@ -422,7 +446,7 @@ class Registry:
         except ValueError as error:
             field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
             raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None
-        return PlanResponse.model_validate(result)
+        return PlanResponse.model_validate({**result, **verification_fields(analysis.summary)})
 
     def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:
         """``POST /v1/manipulators/{ref}/classify``."""
@@ -435,7 +459,7 @@ class Registry:
                 results = analysis.classify(poses)
         else:
             results = self.batcher.classify(analysis, poses)
-        return ClassifyResponse.model_validate({"results": results})
+        return ClassifyResponse.model_validate({"results": results, **verification_fields(analysis.summary)})
 
 
     def figure_list(self, ref: str) -> FigureList:

@@ -217,25 +217,35 @@ class ManipulatorCreate(BaseModel):
         "examples": [{"geometry": SEED_GEOMETRY, "depth": 7, "name": "my-design"}]})
 
     geometry: Geometry
-    depth: int | None = Field(None, ge=MIN_DEPTH, le=MAX_DEPTH,
-                              description="Octree depth; the server's default when omitted.")
+    depth: int | None = Field(
+        None, ge=MIN_DEPTH, le=MAX_DEPTH,
+        description="Octree depth, built exactly. When omitted, the deepening rule applies: the analysis is "
+                    "built at the server's default depth and one level deeper while it fails its own "
+                    "verification, up to the server's max_depth; if even that fails it is served as unverified.")
     name: ManipulatorName | None = Field(None, description="A unique name, usable wherever an id is.")
 
 
 class Manipulator(BaseModel):
     model_config = ConfigDict(json_schema_extra={"examples": [{
         "id": analysis_key(kinematics.WENGER_CHABLAT, DEFAULT_DEPTH), "name": kinematics.SEED_NAME,
-        "geometry": SEED_GEOMETRY, "depth": DEFAULT_DEPTH,
+        "geometry": SEED_GEOMETRY, "depth": DEFAULT_DEPTH, "max_depth": None,
         "status": "running", "progress": 0.4, "error": None, "summary": None}]})
 
-    id: str = Field(description="Content hash of (geometry, depth, algorithm version).")
+    id: str = Field(description="Content hash of the request: (geometry, depth, algorithm version) for an "
+                                "explicit depth; (geometry, default depth, max_depth, algorithm version) for "
+                                "one built by the deepening rule.")
     name: str | None
     geometry: Geometry
-    depth: int
+    depth: int = Field(description="Octree depth of the analysis once ready (the depth the deepening rule "
+                                   "kept); before, the depth requested or the one deepening starts from.")
+    max_depth: int | None = Field(None, description="Registered without a depth: the deepest depth the "
+                                                    "deepening rule may build. Null for an explicit depth.")
     status: Status
     progress: float = Field(ge=0, le=1)
     error: str | None
-    summary: dict[str, Any] | None = Field(description="The analysis Summary once ready, else null.")
+    summary: dict[str, Any] | None = Field(
+        description="The analysis Summary once ready, else null. summary.verified is true only when every "
+                    "entry of summary.checks ({name, value, limit, passed, detail}) passed.")
 
 
 class ClassifyRequest(BaseModel):
@@ -256,8 +266,16 @@ class PoseInfo(BaseModel):
     on_boundary: bool = Field(description="On a surface between regions at this resolution.")
 
 
+_ANALYSIS_VERIFIED = ("Whether the analysis this answer is computed on passed every check of its own "
+                      "verification (summary.verified). When false, aspects, regions and domains may be wrong.")
+_ANALYSIS_WARNING = ("Null on a verified analysis; otherwise which checks of summary.checks failed, "
+                     "with their figures.")
+
+
 class ClassifyResponse(BaseModel):
     results: list[PoseInfo]
+    analysis_verified: bool = Field(description=_ANALYSIS_VERIFIED)
+    analysis_warning: str | None = Field(None, description=_ANALYSIS_WARNING)
 
 
 class PlanRequest(BaseModel):
@@ -291,6 +309,8 @@ class PlanResponse(BaseModel):
     max_step: float
     singularity: dict[str, Any] | None = Field(
         default=None, description="Case 1: where det A changes sign, and the condition for crossing it.")
+    analysis_verified: bool = Field(description=_ANALYSIS_VERIFIED)
+    analysis_warning: str | None = Field(None, description=_ANALYSIS_WARNING)
 
 
 class FigureParameter(BaseModel):
@@ -443,8 +463,8 @@ class DesignMetrics(BaseModel):
     largest_domain_volume: float = Field(description="Volume of the largest uniqueness domain (0 if none).")
     largest_domain_share: float | None = Field(
         description="largest_domain_volume / workspace_volume (null for an empty workspace).")
-    verified: bool = Field(description="Every uniqueness domain passed the analysis' own sampling verification "
-                                       "(low depths usually do not).")
+    verified: bool = Field(description="The analysis passed every check of its own verification "
+                                       "(summary.verified; low depths usually do not).")
 
 
 class DesignRow(BaseModel):

@@ -18,8 +18,11 @@ router = APIRouter(prefix="/v1/manipulators", tags=["manipulators"])
 def create(request: ManipulatorCreate, registry: RegistryDep, response: Response) -> Manipulator:
     """Register a manipulator and queue its analysis.
 
-    The id is a content hash of (geometry, depth, algorithm version), so a
-    repeated request builds nothing new and answers 200.
+    The id is a content hash of the request, so a repeated request builds
+    nothing new and answers 200.  An explicit ``depth`` is built exactly;
+    without one the deepening rule applies: the smallest depth from the
+    server's default up to its ``max_depth`` whose analysis passes its own
+    verification, else the deepest, served as unverified.
     """
     manipulator, created = registry.register(request)
     if not created:
@@ -39,7 +42,13 @@ def list_all(registry: RegistryDep) -> list[Manipulator]:
             summary="Get a manipulator", response_model=Manipulator,
             responses=error_responses(404, 422, 503))
 def get(ref: Ref, registry: RegistryDep) -> Manipulator:
-    """One manipulator, by id or name: its status, progress and, once ready, its summary."""
+    """One manipulator, by id or name: its status, progress and, once ready, its summary.
+
+    The summary's ``verified`` is true only when every entry of its
+    ``checks`` passed: aspects against a dense labelling of the sign of
+    det A, each domain's injectivity and covering, the share of the workspace
+    in no domain, and pose–sibling pairs in a common domain.
+    """
     return registry.get(ref)
 
 
@@ -50,6 +59,8 @@ def classify(ref: Ref, request: ClassifyRequest, registry: RegistryDep) -> Class
     """Where each pose lies: workspace component, aspect, basic region, uniqueness domains.
 
     Answered only when the analysis is ready; otherwise 409 with its status.
+    ``analysis_verified`` is false on an analysis that failed its own
+    verification, and ``analysis_warning`` then names the failed checks.
     """
     return registry.classify(ref, request)
 
@@ -64,6 +75,7 @@ def plan(ref: Ref, request: PlanRequest, registry: RegistryDep) -> PlanResponse:
     workspace path and its joint path, the characteristic-surface and
     singularity crossings, and whether FK continuation along the joint path
     really arrives at the goal (``verified``).  Answered only when the
-    analysis is ready; otherwise 409 with its status.
+    analysis is ready; otherwise 409 with its status.  ``analysis_verified``
+    and ``analysis_warning`` say whether the analysis passed its own checks.
     """
     return registry.plan(ref, request)

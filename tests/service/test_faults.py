@@ -28,6 +28,7 @@ from service.app import create_app
 from service.client import Client
 from service.schemas import ClassifyResponse
 from service.jobs import JobQueue, worker_from_settings
+from service.registry import verification_fields
 
 OTHER = {"base": [[0, 0], [12, 0], [3, 9]], "platform_sides": [8, 7, 9], "rho_min": 5, "rho_max": 20}
 OTHER_DEPTH = 4  # the cheapest depth: under a second to build
@@ -137,7 +138,8 @@ def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, 
     stored = AnalysisStore(engine=engine).load(seed_analysis.key).to_arrays()
     expected = seed_analysis.to_arrays()
     assert all(np.array_equal(stored[name], expected[name]) for name in expected)
-    assert classified == ClassifyResponse.model_validate({"results": seed_analysis.classify(poses)})
+    assert classified == ClassifyResponse.model_validate({"results": seed_analysis.classify(poses),
+                                                          **verification_fields(seed_analysis.summary)})
     engine.dispose()
 
 

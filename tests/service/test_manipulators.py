@@ -9,7 +9,9 @@ import pytest
 from fastapi.testclient import TestClient
 
 from kinematics import SEED_NAME, WENGER_CHABLAT, track_assembly_mode
+from kinematics import Geometry
 from octree_store.analysis import analysis_key
+from octree_store.deepening import deepening_key
 from octree_store.store import AnalysisStore
 from service.app import create_app
 from service.client import Client, InvalidInput, NotFound, NotReady
@@ -17,6 +19,7 @@ from service.jobs import worker_from_settings
 from service.schemas import SEED_GEOMETRY
 
 OTHER = {"base": [[0, 0], [12, 0], [3, 9]], "platform_sides": [8, 7, 9], "rho_min": 5, "rho_max": 20}
+OTHER_GEOMETRY = Geometry.from_dict(OTHER)
 POSES = np.array([[10.0, 12.0, 0.5], [5.0, 15.0, -2.0], [2.0, 18.0, 2.9], [100.0, 0.0, 0.0]])
 
 
@@ -38,16 +41,18 @@ def test_create_is_202_then_200(api):
     first = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 4, "name": "other"})
     assert first.status_code == 202
     body = first.json()
-    assert set(body) == {"id", "name", "geometry", "depth", "status", "progress", "error", "summary"}
+    assert set(body) == {"id", "name", "geometry", "depth", "max_depth", "status", "progress", "error", "summary"}
     assert (body["name"], body["depth"], body["status"], body["progress"]) == ("other", 4, "queued", 0.0)
+    assert body["max_depth"] is None  # an explicit depth is built exactly
     again = api.post("/v1/manipulators", json={"geometry": OTHER, "depth": 4})
     assert again.status_code == 200 and again.json() == body
     # The same geometry given by its points is the same manipulator.
     points = api.post("/v1/manipulators", json={"geometry": body["geometry"], "depth": 4})
     assert points.status_code == 200 and points.json()["id"] == body["id"]
-    # The server's default depth applies when none is given.
+    # Without a depth the deepening rule applies, from the server's default up to its max_depth.
     default = api.post("/v1/manipulators", json={"geometry": OTHER})
-    assert default.status_code == 202 and default.json()["depth"] == 5
+    assert default.status_code == 202 and (default.json()["depth"], default.json()["max_depth"]) == (5, 6)
+    assert default.json()["id"] == deepening_key(OTHER_GEOMETRY, 5, 6) != analysis_key(OTHER_GEOMETRY, 5)
     assert len(api.get("/v1/manipulators").json()) == 3
 
 
