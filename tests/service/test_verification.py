@@ -152,3 +152,18 @@ def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_ana
         worker_from_settings(settings, builder=builder).run_once()
         ready = api.get(f"/v1/manipulators/{seed_analysis.key}").json()
     assert builder.calls == [5] and ready["status"] == "ready" and ready["summary"]["verified"] is False
+
+
+def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    readme, analysis = (root / "README.md").read_text(), (root / "docs" / "analysis.md").read_text()
+    for text in (readme, analysis):
+        for check in seed_analysis.summary["checks"]:
+            assert f"`{check['name']}`" in text, check["name"]
+        for phrase in ("deepening rule", "analysis_verified", "analysis_warning", "depths_tried",
+                       "ASSEMBLY_MODES_MAX_DEPTH"):
+            assert phrase in text, phrase
+    assert "explicit `depth` (`--depth N`) builds exactly that depth" in readme
+    assert "`deepening_key(geometry, default depth, maximum depth)`" in analysis
