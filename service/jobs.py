@@ -476,8 +476,9 @@ class Worker:
                 if analysis.key not in allowed:
                     raise RuntimeError(f"the builder returned analysis {analysis.key}, not {job.id} "
                                        "(nor one of the depths it deepens to)")
-                # Saved even when it was loaded: its summary now records the depths tried.
-                self.store.save(analysis, name=job.name)
+                # A loaded analysis is saved again only when deepening added its record to the summary.
+                if self.store.summaries([analysis.key]).get(analysis.key) != analysis.summary:
+                    self.store.save(analysis, name=job.name)
                 self.queue.mark_ready(job.id, built_by=self.owner, analysis_key=analysis.key)
                 log.info("worker %s: job %s ready", self.owner, job.id)
             except LeaseLost:

@@ -243,7 +243,7 @@ class Registry:
             summary = summaries.get(job.served_key) if job.status == "ready" else None
             out.append(Manipulator(
                 id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry),
-                depth=summary["octree"]["depth"] if summary else job.depth, max_depth=job.max_depth,
+                depth=(summary or {}).get("octree", {}).get("depth", job.depth), max_depth=job.max_depth,
                 status=job.status, progress=job.progress, error=job.error, summary=summary))
         return out
 
