@@ -27,9 +27,11 @@ class Settings(BaseSettings):
         description="Seconds a request waits for a database lock held by another process before "
                     "it answers 503 with Retry-After.")
     default_depth: int = Field(analysis.DEFAULT_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
-                               description="Octree depth used when a request gives none.")
+                               description="Octree depth of the seed and of comparisons that name none, and "
+                                           "where the deepening rule starts for a registration without one.")
     max_depth: int = Field(analysis.MAX_DEPTH, ge=analysis.MIN_DEPTH, le=analysis.MAX_DEPTH,
-                           description="Deepest analysis a request may ask for.")
+                           description="Deepest analysis a request may ask for, and how deep the "
+                                       "deepening rule goes for a request without a depth.")
     max_poses: int = Field(10_000, ge=1, description="Most poses or joint vectors in one request.")
     max_designs: int = Field(64, ge=1, description="Most designs in one comparison (a list or a sweep's grid).")
     large_classify_concurrency: int = Field(
