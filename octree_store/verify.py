@@ -11,25 +11,27 @@ construction that produced the analysis:
 - **injectivity** of each uniqueness domain: no sampled pose of the domain
   has an FK sibling (another solution of its own joint vector, in the same
   aspect) that the classification also puts in the domain;
-- **covering** of each domain: the joint vector of every sampled pose of
-  the domain's aspect, over one of the domain's basic components, has
-  exactly one same-aspect FK solution in the domain;
+- **covering** of each domain: every joint vector sampled uniformly in the
+  joint box, over one of the domain's basic components and reachable from
+  its aspect, has exactly one FK solution in the domain;
 - **unassigned share**: workspace poses that lie in no uniqueness domain;
 - **sibling pairs**: workspace poses sharing a domain with a same-aspect FK
   sibling, in all and between two labelled (not boundary) leaves.
 
 One uniform sample of the workspace, its classification and one FK solve of
-its joint vectors serve every check but the aspects: injectivity, covering
-and the sibling pairs are different counts over the same pose–sibling
-table.  The joint vectors of the covering check are therefore drawn as IK
-images of uniform poses (not uniformly in the joint box); every joint
-vector reachable from an aspect has a preimage there, so the same errors
-are found.
+its joint vectors serve injectivity, the unassigned share and the sibling
+pairs: they are different counts over the same pose–sibling table.  The
+covering check keeps joint vectors uniform in the joint box (poses would
+weight the joint space by workspace volume, heavily near the singular
+image); their solutions are classified once for every domain.  Both tables
+take a solution's aspect from the classification, not from the sign of
+``det A``, so that two aspects of one sign are not confused.
 
-A domain failure is *attributable to the boundary* when a pose involved is
-on a boundary leaf or point-labelled (``on_boundary``), or the joint vector
-lies on the marked singular image: the octree's resolution, not the
-labelling, is at fault.
+A domain failure is *attributable to the boundary* when the octree's
+resolution, not the labelling, explains it: for injectivity, the pose or
+its sibling is on a boundary leaf or point-labelled (``on_boundary``); for
+covering, a same-aspect solution has no region or the joint vector lies on
+the marked singular image.
 """
 from __future__ import annotations
 
@@ -42,11 +44,14 @@ from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a,
 
 from .sampling import sample_leaves
 
-__all__ = ["ASPECT_GRID", "DOMAIN_RATE_LIMIT", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT", "WORKSPACE_SAMPLES",
+__all__ = ["ASPECT_GRID", "DOMAIN_RATE_LIMIT", "JOINT_SAMPLES", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT",
+           "WORKSPACE_SAMPLES",
            "grid_aspects", "label_periodic", "verify_analysis"]
 
 WORKSPACE_SAMPLES = 12_000
 """Uniform workspace poses shared by the sampled checks."""
+JOINT_SAMPLES = 6000
+"""Uniform joint vectors of the covering check, shared by the domains."""
 ASPECT_GRID = 96
 """Grid points per axis of the independent aspect labelling."""
 DOMAIN_RATE_LIMIT = 0.01
@@ -83,7 +88,8 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
         One per domain: ``injectivity``, ``covering`` and ``passed``.
     """
     table = _sibling_table(analysis, rng, samples)
-    domains = [_domain_figures(analysis, table, d) for d in range(len(analysis.membership))]
+    joints = _joint_table(analysis, rng, JOINT_SAMPLES)
+    domains = [_domain_figures(analysis, table, joints, d) for d in range(len(analysis.membership))]
     checks = [_aspect_check(analysis, speck_share, grid),
               _domain_check("injectivity", domains, "violation_rate", "violations"),
               _domain_check("covering", domains, "error_rate", "errors"),
@@ -167,7 +173,7 @@ def _sibling_table(analysis, rng, samples):
     Returns
     -------
     dict of arrays: per pose (n,) ``aspect``, ``region``, ``on_boundary``,
-    ``labelled_leaf``, ``joint_component``, ``domains (n, d)``; per sibling
+    ``labelled_leaf``, ``domains (n, d)``; per sibling
     slot (n, 6) ``sibling`` (a same-aspect sibling is there), ``sibling_region``,
     ``sibling_on_boundary``, ``sibling_labelled_leaf``, and
     ``sibling_domains (n, 6, d)``; ``self_found``.
@@ -192,25 +198,26 @@ def _sibling_table(analysis, rng, samples):
     same_sign = other & (np.sign(np.nan_to_num(fk.det_a)) == np.sign(own["det_a"])[:, None])
     theirs = analysis.classify_arrays(fk.poses[same_sign])
 
-    def per_slot(values, fill):
-        out = np.full(same_sign.shape + values.shape[1:], fill, dtype=values.dtype)
-        out[same_sign] = values
-        return out
-
-    sibling_aspect = per_slot(theirs["aspect"], -1)
+    sibling_aspect = _scatter(same_sign, theirs["aspect"], -1)
     sibling = same_sign & (sibling_aspect == own["aspect"][:, None]) & (own["aspect"][:, None] >= 0)
     return {
         "aspect": own["aspect"], "region": own["basic_region"], "on_boundary": own["on_boundary"],
         "labelled_leaf": _on_labelled_leaf(analysis, poses),
-        "joint_component": analysis.joint_space.component_of(joints),
         "domains": own["domains"],
         "sibling": sibling,
-        "sibling_region": per_slot(theirs["basic_region"], -1),
-        "sibling_on_boundary": per_slot(theirs["on_boundary"], False),
-        "sibling_labelled_leaf": per_slot(_on_labelled_leaf(analysis, fk.poses[same_sign]), False),
-        "sibling_domains": per_slot(theirs["domains"], False),
+        "sibling_region": _scatter(same_sign, theirs["basic_region"], -1),
+        "sibling_on_boundary": _scatter(same_sign, theirs["on_boundary"], False),
+        "sibling_labelled_leaf": _scatter(same_sign, _on_labelled_leaf(analysis, fk.poses[same_sign]), False),
+        "sibling_domains": _scatter(same_sign, theirs["domains"], False),
         "self_found": bool(np.all(distance[rows, itself] < _SELF_DISTANCE)),
     }
+
+
+def _scatter(mask, values, fill):
+    """``values`` of the true entries of ``mask`` (shape (n, k)) at their places, ``fill`` elsewhere."""
+    out = np.full(mask.shape + values.shape[1:], fill, dtype=values.dtype)
+    out[mask] = values
+    return out
 
 
 def _on_labelled_leaf(analysis, poses):
@@ -219,13 +226,43 @@ def _on_labelled_leaf(analysis, poses):
     return (leaf >= 0) & (analysis.labels["basic_region"][np.maximum(leaf, 0)] >= 0)
 
 
-def _domain_figures(analysis, table, d):
-    """Injectivity and covering figures of domain ``d`` from the shared pose–sibling table."""
+def _joint_table(analysis, rng, samples):
+    """Uniform joint vectors, the classification of their FK solutions and their basic component.
+
+    Returns
+    -------
+    dict of arrays: per joint vector (n,) ``component`` (-1 where unknown) and
+    ``on_image``; per solution slot (n, 6) ``valid``, ``aspect``, ``region``
+    and ``domains (n, 6, d)``.
+    """
+    geometry = analysis.geometry
+    joints = geometry.rho_min + rng.random((samples, 3)) * (geometry.rho_max - geometry.rho_min)
+    fk = forward_kinematics(geometry, joints)
+    valid = fk.valid
+    solutions = analysis.classify_arrays(fk.poses[valid])
+
+    region = _scatter(valid, solutions["basic_region"], -1)
+    joint_component = analysis.joint_space.component_of(joints)
+    # On the marked image (the marking is thick) the joint octree has no label: there the
+    # component is that of the regions the solutions lie in, when they agree.
+    region_component = np.where(region >= 0, analysis.regions["basic_component"][np.maximum(region, 0)], -1)
+    highest = region_component.max(axis=1)
+    lowest = np.where(region >= 0, region_component, np.iinfo(np.int64).max).min(axis=1)
+    agreed = (region >= 0).any(axis=1) & (highest == lowest)
+    return {
+        "component": np.where(joint_component >= 0, joint_component, np.where(agreed, highest, -1)),
+        "on_image": joint_component < 0,
+        "valid": valid, "aspect": _scatter(valid, solutions["aspect"], -1), "region": region,
+        "domains": _scatter(valid, solutions["domains"], False),
+    }
+
+
+def _domain_figures(analysis, table, joints, d):
+    """Injectivity (from the pose–sibling table) and covering (from the joint table) of domain ``d``."""
     members = analysis.membership[d]
     region_aspect = analysis.regions["aspect"]
-    region_component = analysis.regions["basic_component"]
     aspect = int(region_aspect[members][0]) if members.any() else -1
-    components = np.unique(region_component[members])
+    components = np.unique(analysis.regions["basic_component"][members])
 
     pose_in = table["domains"][:, d]
     sibling_in = table["sibling"] & table["sibling_domains"][:, :, d]
@@ -241,18 +278,11 @@ def _domain_figures(analysis, table, d):
         "self_found": table["self_found"],
     }
 
-    # The component of a joint vector: that of the pose's region, else of a sibling's.
-    region = table["region"]
-    component = np.where(region >= 0, region_component[np.maximum(region, 0)], -1)
-    sibling_component = np.where(table["sibling"] & (table["sibling_region"] >= 0),
-                                 region_component[np.maximum(table["sibling_region"], 0)], -1)
-    component = np.where(component >= 0, component, sibling_component.max(axis=1, initial=-1))
-    reachable = (table["aspect"] == aspect) & np.isin(component, components)
-    count = pose_in.astype(np.int64) + sibling_in.sum(axis=1)
+    same_aspect = joints["valid"] & (joints["aspect"] == aspect)
+    reachable = same_aspect.any(axis=1) & np.isin(joints["component"], components)
+    count = (same_aspect & joints["domains"][:, :, d]).sum(axis=1)
     error = reachable & (count != 1)
-    unlabelled = (region < 0) | (table["sibling"] & (table["sibling_region"] < 0)).any(axis=1)
-    attributable = (table["on_boundary"] | (table["sibling"] & table["sibling_on_boundary"]).any(axis=1)
-                    | unlabelled | (table["joint_component"] < 0))
+    attributable = (same_aspect & (joints["region"] < 0)).any(axis=1) | joints["on_image"]
     n_reachable = int(reachable.sum())
     covering = {
         "samples": n_reachable,
