@@ -360,7 +360,7 @@ def track_joint_path(geometry: Geometry, start, joint_path, goal=None, max_step=
     poses, stop = _follow(geometry, start, points)
     if stop is None:
         # Continuation accepts a pose once its leg-length error is below its
-        # tolerance; near the singular surface that pose can still be 1e-4 L
+        # tolerance; near the singular surface that pose can still be 1e-5 L
         # off the solution on its branch, so the end is polished before it is
         # compared with the goal.
         poses[-1], _ = newton_polish(geometry, poses[-1:], points[-1:])

@@ -13,7 +13,17 @@ Cases
    exactly once.
 2. Same aspect, no uniqueness domain holds both: a non-singular change of
    assembly mode, crossing characteristic surfaces.
-3. Some uniqueness domain holds both.
+3. Some uniqueness domain holds both: a path within it exists and is
+   returned.  This does not mean that the straight joint motion
+   IK(start) -> IK(goal) arrives: the domains are connected transversals of
+   the gluing graph, not closed under continuation, and that motion can
+   leave the domain through a characteristic surface (every answer carries
+   ``direct_joint_motion``, which says what it does).
+
+A pose and its same-aspect FK sibling (same joint values within
+``START_TOLERANCE * L``, same det A sign, poses more than ``1e-6 L`` apart)
+are case 2 whatever the labels say: IK is one-to-one on a uniqueness domain,
+so no domain holds both.
 
 The labels are those of :meth:`Analysis.classify_arrays` (which gives a pose
 in a boundary leaf point labels); a label still missing is taken from the
@@ -100,8 +110,9 @@ the next one, with ``det A`` keeping its sign; chained, this is the
 continuation from the start pose, and it ends at the goal.  The steps run as
 one batch (one track per step of the path, each from the path's exact
 pose), which is the same continuation as a single track from the start:
-each sub-track ends within ``1e-7 L`` of the next point, where Newton's
-method converges to the same solution.  For case 1, both sides of the
+each sub-track's end, polished by Newton's method to full precision, lies
+within ``1e-7 L`` of the next point, where Newton's method converges to the
+same solution.  For case 1, both sides of the
 crossing are tracked that way; at the crossing, the joint vector alone
 cannot tell the two merging branches apart (the joint path touches the
 singular image and turns back), so the branch is the one the
@@ -121,8 +132,9 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components, dijkstra
 
 from kinematics.geometry import finite_array
-from kinematics import (det_a, forward_kinematics, inverse_kinematics, jacobian_matrices,
-                        normalized_det_a, track_assembly_mode, within_limits)
+from kinematics.tracking import START_TOLERANCE
+from kinematics import (det_a, inverse_kinematics, jacobian_matrices, newton_polish, normalized_det_a,
+                        same_aspect_counts, track_assembly_mode, track_joint_path, within_limits)
 
 __all__ = ["plan", "direct_joint_motion", "pose_distance", "planning_graph",
            "DEFAULT_STEP_FRACTION", "MIN_STEP_FRACTION", "MAX_PATH_POINTS"]
@@ -145,6 +157,7 @@ _CROSSING_TRIES = 3
 _SHORTCUT_REFINE = 8     # candidates tried between two rungs of the shortcut ladder
 _EVENT_POINTS = 200      # at most this many path steps sampled finer for events
 _NEAR_SINGULAR = 0.25    # near the singular surface, steps of at most this share of the distance to it
+_NEAR_SINGULAR_SPLIT = 16  # ... but no smaller than this share of the step
 _ARRIVAL = 1e-7          # arrival tolerance of the verification, times L
 _GOAL_TOLERANCE = 1e-6   # "equals the goal", times L
 _SINGULAR = 1e-6         # largest |normalized det A| of a crossing pose
@@ -797,7 +810,10 @@ def _refine_near_singular(graph, points, step):
     fraction of the distance to the singular surface keep it on.
     """
     length = graph.length
-    floor = MIN_STEP_FRACTION * length
+    # The floor is below the default step: at depth 7 on the seed the default
+    # step is about 1e-3 L, and a floor there left a path that runs along the
+    # singular surface (|det A| ~ 5e-4) in steps whose joint chords leave its branch.
+    floor = min(MIN_STEP_FRACTION * length, step) / _NEAR_SINGULAR_SPLIT
     for _ in range(2):
         if len(points) < 2:
             return points
@@ -838,15 +854,6 @@ def _polyline(graph, leaves, start, goal):
 
 # --------------------------------------------------------------------------
 # Events: characteristic-surface crossings.
-
-def _same_aspect_counts(geometry, poses):
-    """Number of FK solutions of IK(pose) with the pose's own det A sign."""
-    if not len(poses):
-        return np.zeros(0, np.int64)
-    fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
-    sign = np.sign(normalized_det_a(geometry, poses))
-    return (fk.valid & (np.sign(np.nan_to_num(fk.det_a)) == sign[:, None])).sum(axis=1)
-
 
 def _transitions(values, region_aspect=None):
     """(i, j) pairs: last labelled index before a change of label, first labelled index after."""
@@ -904,7 +911,8 @@ def _characteristic_events(graph, points, protect):
     fine = points[k] + np.tile(t, len(closer))[:, None] * (points[k + 1] - points[k])
     batch = np.vstack([points[unknown], fine])
     if len(batch):
-        found = _same_aspect_counts(geometry, batch)
+        found = same_aspect_counts(geometry, inverse_kinematics(geometry, batch),
+                                   np.sign(normalized_det_a(geometry, batch)))
         counts[unknown] = found[:len(unknown)]
         fine_counts = found[len(unknown):].reshape(len(closer), sub - 1)
     positions, values = [], []
@@ -998,27 +1006,35 @@ def _crossing(graph, chain, sign_before, step):
 # --------------------------------------------------------------------------
 # Verification.
 
-def _track_segments(graph, points, joints, segments):
+def _track_segments(geometry, points, joints, segments, voxel, period):
     """FK continuation over the given steps of a path, as one batch.
 
+    Each step is split into sub-steps of at most one joint-space ``voxel``.
     Returns a boolean array: each step's track arrived at the next point,
-    det A keeping its sign.
+    det A keeping its sign.  The track's end is polished by Newton's method
+    at full precision before it is compared with the next point: the
+    continuation accepts a pose once its leg-length error is below its
+    tolerance, and near the singular surface such a pose can still be
+    ``1e-6 L`` off the point on the same branch (a path at ``|det A| ~ 1e-3``
+    of the second geometry was reported lost for that reason alone).
     """
-    geometry, length = graph.geometry, graph.length
+    length = geometry.characteristic_length
     segments = np.asarray(segments, np.int64)
     if not len(segments):
         return np.ones(0, bool)
     j0, j1 = joints[segments], joints[segments + 1]
-    voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2 ** graph.depth))
     largest = float(np.abs(j1 - j0).max())
     substeps = int(min(max(math.ceil(largest / voxel), 1), _MAX_SUBSTEPS))
     fraction = np.linspace(0.0, 1.0, substeps + 1)
     paths = j0[:, None, :] + fraction[None, :, None] * (j1 - j0)[:, None, :]
-    step_len = float(_metric(points[segments], points[segments + 1], length, graph.period).max())
+    step_len = float(_metric(points[segments], points[segments + 1], length, period).max())
     max_jump = max(4.0 * step_len / substeps, 1e-3 * length)
     tracking = track_assembly_mode(geometry, points[segments], paths, max_jump=max_jump)
-    return tracking.ok & (_metric(tracking.final, points[segments + 1], length, graph.period)
-                          <= _ARRIVAL * length)
+    arrived = tracking.ok.copy()
+    if arrived.any():
+        final, _ = newton_polish(geometry, tracking.final[arrived], j1[arrived])
+        arrived[arrived] = _metric(final, points[segments + 1][arrived], length, period) <= _ARRIVAL * length
+    return arrived
 
 
 def _verify(graph, points, joints, sign, crossing=None):
@@ -1046,7 +1062,8 @@ def _verify(graph, points, joints, sign, crossing=None):
         around = _metric(points[c - 1:c + 1], points[c:c + 2], length, graph.period)
         if np.any(around > _metric(points[:-1], points[1:], length, graph.period).max() + 1e-12):
             return False, "the crossing is longer than a step"
-    arrived = _track_segments(graph, points, joints, steps)
+    voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2 ** graph.depth))
+    arrived = _track_segments(geometry, points, joints, steps, voxel, graph.period)
     if not arrived.all():
         first = int(steps[np.nonzero(~arrived)[0][0]])
         return False, f"FK continuation lost the path between points {first} and {first + 1}"
@@ -1175,8 +1192,10 @@ def plan(analysis, start, goal, *, max_step=None) -> dict:
     dict
         The contract's Plan: ``case``, ``reason``, ``start``, ``goal``
         (PoseInfo), ``connected``, ``workspace_path``, ``joint_path``,
-        ``events``, ``verified``; plus ``max_step`` and, for case 1,
-        ``singularity``.
+        ``events``, ``verified``, ``direct_joint_motion`` (see
+        :func:`direct_joint_motion`); plus ``max_step`` and, for case 1,
+        ``singularity``.  Where the labels say case 2 but the straight
+        joint motion arrives, or case 3 and it does not, the reason says so.
 
     Raises
     ------
@@ -1187,8 +1206,33 @@ def plan(analysis, start, goal, *, max_step=None) -> dict:
     goal = _pose(goal, "goal")
     graph = planning_graph(analysis)
     step = _step(max_step, graph)
-    geometry = analysis.geometry
     arrays = analysis.classify_arrays(np.stack([start, goal]))
+    start, goal = arrays["pose"][0].copy(), arrays["pose"][1].copy()
+    direct = direct_joint_motion(analysis.geometry, start, goal)
+    result = _plan_case(analysis, graph, arrays, step)
+    result["direct_joint_motion"] = direct
+    arrives = direct["outcome"] == "arrives"
+    if result["case"] == 2 and arrives:
+        result["reason"] += (" The straight joint motion IK(start) -> IK(goal) nevertheless arrives at the goal: "
+                             "the labels separate the poses, the kinematics along that segment do not.")
+    elif result["case"] == 3 and not arrives:
+        result["reason"] += (f" The straight joint motion IK(start) -> IK(goal) does not arrive (outcome "
+                             f"{direct['outcome']}): case 3 guarantees the returned path within the domain, "
+                             "not the straight joint motion.")
+    return result
+
+
+def _same_aspect_siblings(geometry, arrays):
+    """Whether the goal is a same-aspect FK sibling of the start: same joints, same det sign, another pose."""
+    length = geometry.characteristic_length
+    joints, signs = arrays["joints"], np.sign(arrays["det_a"])
+    return bool(np.abs(joints[0] - joints[1]).max() <= START_TOLERANCE * length and signs[0] == signs[1] != 0
+                and pose_distance(geometry, arrays["pose"][0], arrays["pose"][1]) > _GOAL_TOLERANCE * length)
+
+
+def _plan_case(analysis, graph, arrays, step):
+    """The case, path and verification of a classified start/goal pair (without the direct motion)."""
+    geometry = analysis.geometry
     infos = [_pose_info(arrays, i) for i in range(2)]
     start, goal = arrays["pose"][0].copy(), arrays["pose"][1].copy()
     for i, which in enumerate(("start", "goal")):
@@ -1214,21 +1258,24 @@ def plan(analysis, start, goal, *, max_step=None) -> dict:
         return _result(1 if signs[0] != signs[1] else 2,
                        f"The analysis gives no aspect to the {'start' if aspects[0] < 0 else 'goal'} pose, so no "
                        f"path was planned{note}.", infos, True, step)
+    # A pose and its same-aspect FK sibling are never in one uniqueness domain
+    # (IK would not be one-to-one on it), whatever the labels say.
+    siblings = _same_aspect_siblings(geometry, arrays)
     if aspects[0] != aspects[1]:
         case = 1
     else:
-        case = 3 if set(lab[0]["domains"]) & set(lab[1]["domains"]) else 2
+        case = 3 if set(lab[0]["domains"]) & set(lab[1]["domains"]) and not siblings else 2
     try:
         if case == 1:
             return _plan_singular(graph, start, goal, leaf, aspects, infos, step, note)
-        return _plan_regular(graph, start, goal, leaf, aspects[0], lab, infos, step, note)
+        return _plan_regular(graph, start, goal, leaf, aspects[0], lab, infos, step, note, siblings)
     except _TooLong:
         return _result(case, f"The path would need more than {MAX_PATH_POINTS} points at max_step {step:g}{note}.",
                        infos, True, step)
 
 
-def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note):
-    common = sorted(set(lab[0]["domains"]) & set(lab[1]["domains"]))
+def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note, siblings):
+    common = [] if siblings else sorted(set(lab[0]["domains"]) & set(lab[1]["domains"]))
     sign = int(graph.aspect_sign[aspect])
     if common:
         case = 3
@@ -1241,9 +1288,18 @@ def _plan_regular(graph, start, goal, leaf, aspect, lab, infos, step, note):
         orphans = [w for w, entry in zip(("start", "goal"), lab) if entry["region"] >= 0 and not entry["domains"]]
         gap = (f"; the analysis puts the {' and '.join(orphans)} pose's basic region in no uniqueness domain"
                if orphans else "")
-        head = (f"Both poses lie in aspect {aspect} but no uniqueness domain holds both (start in "
-                f"{lab[0]['domains']}, goal in {lab[1]['domains']}): a non-singular change of assembly "
-                f"mode is needed, crossing characteristic surfaces{note}{gap}")
+        if siblings:
+            domains = f"start in {lab[0]['domains']}, goal in {lab[1]['domains']}"
+            clash = (f"; the labels ({domains}) share a domain, which this overrides"
+                     if set(lab[0]["domains"]) & set(lab[1]["domains"]) else f" ({domains})")
+            head = (f"The goal is a same-aspect FK sibling of the start (the same joint values, another pose, "
+                    f"in aspect {aspect}): no uniqueness domain holds both, since IK is one-to-one on a "
+                    f"domain{clash}, so a non-singular change of assembly mode is needed, around a cusp"
+                    f"{note}{gap}")
+        else:
+            head = (f"Both poses lie in aspect {aspect} but no uniqueness domain holds both (start in "
+                    f"{lab[0]['domains']}, goal in {lab[1]['domains']}): a non-singular change of assembly "
+                    f"mode is needed, crossing characteristic surfaces{note}{gap}")
         attempts = [(("aspect", aspect), None), (("aspect+", aspect), None)]
     best = None
     for key, domain in attempts:
@@ -1326,62 +1382,56 @@ def _pose_info(arrays, i):
 # --------------------------------------------------------------------------
 # Direct joint motion.
 
-def direct_joint_motion(analysis, start, goal, *, steps=200) -> dict:
-    """Track FK along the straight joint path IK(start) -> IK(goal), from the start pose.
+def direct_joint_motion(geometry, start, goal, *, max_step=None) -> dict:
+    """What the straight joint motion IK(start) -> IK(goal) does, by FK continuation from the start.
 
-    The robot keeps its assembly mode (``allow_sign_change=False``): where the
-    poses lie in different uniqueness domains it does not arrive at the goal.
+    The robot keeps the start's assembly mode along the segment (see
+    :func:`kinematics.track_joint_path`): it arrives at the goal, completes
+    the segment in another assembly mode, stops at the singular surface (a
+    fold of the joint map), or leaves the joint limits (only when a pose is
+    outside the workspace: the limits are a box, so a segment between two
+    joint vectors within them stays within them).
 
     Parameters
     ----------
-    analysis : Analysis
+    geometry : Geometry
     start, goal : array-like, shape (3,)
-    steps : int
-        Number of joint points, in [2, 100000].
+    max_step : float, optional
+        Largest joint-space step, by default
+        ``kinematics.tracking.DEFAULT_TRACK_STEP * L``.
 
     Returns
     -------
-    dict with ``start``, ``goal`` (PoseInfo), ``joint_path``, ``tracked_path``
-    (poses up to where tracking was lost), ``lost_at`` (index of the first
-    joint point not reached, or None) and ``lost_joints`` (that joint vector),
-    ``final_pose``, ``final`` (PoseInfo of
-    the final pose), ``reached_goal``, ``distance_to_goal`` (planning metric)
-    and ``reason``.
+    dict
+        The contract's DirectJointMotion: ``outcome`` (``arrives``,
+        ``other_assembly_mode``, ``singularity``, ``joint_limits``),
+        ``final_pose`` (None unless the motion completes), ``stop_fraction``,
+        ``stop_joints``, ``stop_pose``, ``min_normalized_abs_det``,
+        ``joint_path``, ``tracked_poses`` and ``reason``.  "Arrives" means
+        within ``ARRIVAL_TOLERANCE * L`` of the goal.
     """
     start = _pose(start, "start")
     goal = _pose(goal, "goal")
-    if isinstance(steps, (bool, np.bool_)) or not isinstance(steps, (int, np.integer)):
-        raise ValueError("steps must be an integer")
-    if not 2 <= steps <= 100_000:
-        raise ValueError("steps must be between 2 and 100000")
-    steps = int(steps)
-    geometry = analysis.geometry
-    arrays = analysis.classify_arrays(np.stack([start, goal]))
-    infos = [_pose_info(arrays, i) for i in range(2)]
-    start, goal = arrays["pose"][0], arrays["pose"][1]
-    j0, j1 = arrays["joints"][0], arrays["joints"][1]
-    fraction = np.linspace(0.0, 1.0, steps)
-    joint_path = j0 + fraction[:, None] * (j1 - j0)
-    tracking = track_assembly_mode(geometry, start[None], joint_path[None])
-    lost = int(tracking.lost_at[0])
-    tracked = tracking.poses[0, :min(lost, steps)]
-    final = tracked[-1]
-    length = geometry.characteristic_length
-    distance = float(_metric(final, goal, length, 2 * np.pi))
-    at_goal = bool(lost >= steps and distance <= _GOAL_TOLERANCE * length)
-    if lost < steps:
-        reason = (f"FK continuation lost the assembly mode at joint point {lost} of {steps} (the joint path "
-                  "meets the singular image there), so the robot stops short of the goal.")
-    elif at_goal:
-        reason = "The robot arrives at the goal: the straight joint path keeps it in the goal's assembly mode."
+    track = track_joint_path(geometry, start, inverse_kinematics(geometry, np.stack([start, goal])), goal=goal,
+                             max_step=max_step)
+    at = f"at {track.stop_fraction:.3g} of the segment"
+    if track.outcome == "arrives":
+        reason = "The straight joint motion arrives at the goal, keeping the start's assembly mode."
+    elif track.outcome == "other_assembly_mode":
+        reason = (f"The straight joint motion completes in another assembly mode, "
+                  f"{float(pose_distance(geometry, track.final_pose, goal)):.4g} from the goal: the robot "
+                  "reaches the goal's joint values but not the goal.")
+    elif track.outcome == "singularity":
+        reason = (f"The straight joint motion meets the singular surface {at} (FK continuation loses the "
+                  "assembly mode at a fold of the joint map), where the robot stops.")
     else:
-        reason = (f"The robot ends {distance:.4g} away from the goal, in another assembly mode, because the "
-                  "straight joint path keeps the start's assembly mode.")
+        limit = next(e for e in track.events if e.kind == "joint_limit")
+        reason = (f"The straight joint segment leaves the actuator limits {at}: leg {limit.detail['leg']} "
+                  f"reaches {limit.detail['bound']}.")
     return {
-        "start": infos[0], "goal": infos[1],
-        "joint_path": joint_path.tolist(), "tracked_path": tracked.tolist(),
-        "lost_at": None if lost >= steps else lost,
-        "lost_joints": None if lost >= steps else joint_path[lost].tolist(),
-        "final_pose": final.tolist(), "final": analysis.classify(final[None])[0],
-        "reached_goal": at_goal, "distance_to_goal": distance, "reason": reason,
+        "outcome": track.outcome,
+        "final_pose": None if track.final_pose is None else track.final_pose.tolist(),
+        "stop_fraction": track.stop_fraction, "stop_joints": track.stop_joints.tolist(),
+        "stop_pose": track.stop_pose.tolist(), "min_normalized_abs_det": track.min_normalized_abs_det,
+        "joint_path": track.joints.tolist(), "tracked_poses": track.poses.tolist(), "reason": reason,
     }

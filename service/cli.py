@@ -29,7 +29,7 @@ from octree_store.analysis import analysis_key
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
 from .schemas import (SEED_GEOMETRY, CompareRequest, Comparison, ForwardRequest, InverseRequest, JointSliceRequest,
-                      Manipulator, ManipulatorCreate, PlanRequest)
+                      Manipulator, ManipulatorCreate, PlanRequest, TrackRequest)
 from .settings import Settings
 
 __all__ = ["build_parser", "main"]
@@ -249,9 +249,36 @@ def _plan_text(response) -> str:
         f"goal:  aspect {response.goal.aspect}, domains {response.goal.uniqueness_domains}",
         f"path: {len(response.workspace_path)} points at max step {response.max_step:g}; crossings: {events}",
         f"verified by FK continuation: {'yes' if response.verified else 'no'}",
+        f"straight joint motion: {response.direct_joint_motion.outcome}: {response.direct_joint_motion.reason}",
     ]
     if response.singularity:
         lines.append(f"singularity: {response.singularity.get('note', '')}")
+    return "\n".join(lines)
+
+
+def _cmd_track(args, settings: Settings) -> None:
+    request = _request(TrackRequest, {
+        "geometry": _geometry(args), "start": args.start, "joint_path": _read_json(args.joints_file, "joint_path"),
+        "goal": args.goal, "return_poses": args.return_poses, "max_step": args.max_step})
+    _emit(args, operations.track(request, max_poses=settings.max_poses), _track_text)
+
+
+def _track_text(response) -> str:
+    final = "-" if response.final_pose is None else " ".join(_number(v) for v in response.final_pose)
+    lines = [f"{response.outcome}: {response.reason}", f"final pose: {final}",
+             f"stops on segment {response.stop.index} at fraction {response.stop.fraction:.4g}; smallest "
+             f"normalised |det A| {response.min_normalized_abs_det:.3g}"]
+    head = f"{'event':<24} {'segment':>7} {'fraction':>8} | {'x':>10} {'y':>10} {'phi':>10} | detail"
+    lines += [head, "-" * len(head)]
+    for event in response.events:
+        if event.kind == "characteristic_crossing":
+            detail = f"n {event.solutions_before} -> {event.solutions_after}"
+        elif event.kind == "closest_to_singular":
+            detail = f"normalised det A {event.normalized_det_a:.3g}"
+        else:
+            detail = f"leg {event.leg} at {event.bound}"
+        lines.append(f"{event.kind:<24} {event.index:>7} {event.fraction:8.4f} | "
+                     + " ".join(_number(v) for v in event.pose) + f" | {detail}")
     return "\n".join(lines)
 
 
@@ -452,6 +479,20 @@ def build_parser() -> argparse.ArgumentParser:
     plan.add_argument("--depth", type=int, default=None,
                       help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
     plan.set_defaults(handler=_cmd_plan)
+
+    track = commands.add_parser("track", parents=[geometry], epilog=_EPILOG,
+                                help="what a joint motion really does: FK continuation from a start pose along a "
+                                     "piecewise-linear joint path (twin of POST /v1/kinematics/track)")
+    track.add_argument("--start", nargs=3, type=float, required=True, metavar=("X", "Y", "PHI"),
+                       help="the start pose, an FK solution of the first joint vector")
+    track.add_argument("--joints-file", required=True, metavar="F|-",
+                       help="a JSON list of joint vectors (the knots), '-' for stdin")
+    track.add_argument("--goal", nargs=3, type=float, default=None, metavar=("X", "Y", "PHI"),
+                       help="a goal pose, an FK solution of the last joint vector")
+    track.add_argument("--max-step", type=float, default=None, metavar="S",
+                       help="largest joint-space step of the continuation (default 0.01 L)")
+    track.add_argument("--return-poses", action="store_true", help="include the tracked poses (with --json)")
+    track.set_defaults(handler=_cmd_track)
 
     compare = commands.add_parser(
         "compare", epilog=_EPILOG, help="compare designs: a list of geometries or a sweep, one analysis each, "

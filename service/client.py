@@ -30,7 +30,7 @@ Retries
 -------
 Only idempotent calls are retried, on connection errors and on 503:
 ``health``, ``readiness``, ``get_manipulator``, ``list_manipulators``, ``figures``, ``figure`` (GET),
-``inverse``, ``forward``, ``joint_slice``, ``classify`` and ``plan`` (pure POSTs), and
+``inverse``, ``forward``, ``joint_slice``, ``track``, ``classify`` and ``plan`` (pure POSTs), and
 ``compare``, whose polling repeats its POST anyway (it registers nothing it
 has registered before, and takes no name from another manipulator).
 ``create_manipulator`` writes, so it is not retried behind the caller's back;
@@ -72,6 +72,8 @@ from .schemas import (
     PlanRequest,
     PlanResponse,
     Readiness,
+    TrackRequest,
+    TrackResponse,
 )
 
 __all__ = [
@@ -186,6 +188,14 @@ def _rows(values) -> Any:
         return values  # let validation name the problem
 
 
+def _vector(value) -> Any:
+    """One pose as a JSON list (numpy arrays and tuples alike)."""
+    try:
+        return np.asarray(value, dtype=float).tolist()
+    except (TypeError, ValueError):
+        return value  # let validation name the problem
+
+
 @dataclass(frozen=True)
 class _Call:
     method: str
@@ -236,6 +246,18 @@ class _Endpoints:
             data["resolution"] = resolution
         body = _validated(JointSliceRequest, data)
         return self._call(_Call("POST", "/v1/kinematics/joint-slice", JointSliceResponse.model_validate, body))
+
+    def track(self, geometry, start, joint_path, *, goal=None, return_poses: bool = False,
+              max_step: float | None = None) -> TrackResponse:
+        """``POST /v1/kinematics/track``: FK continuation from ``start`` along the joint path (m, 3).
+
+        The answer's ``outcome`` says whether the robot arrives at ``goal``, ends in another assembly
+        mode, completes (no goal), stops at a singularity or leaves the joint limits.
+        """
+        body = _validated(TrackRequest, {
+            "geometry": _geometry(geometry), "start": _vector(start), "joint_path": _rows(joint_path),
+            "goal": None if goal is None else _vector(goal), "return_poses": return_poses, "max_step": max_step})
+        return self._call(_Call("POST", "/v1/kinematics/track", TrackResponse.model_validate, body))
 
     def create_manipulator(self, geometry, *, depth: int | None = None, name: str | None = None) -> Manipulator:
         """``POST /v1/manipulators``: register (and queue) an analysis."""

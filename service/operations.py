@@ -13,13 +13,13 @@ import numpy as np
 from pydantic import BaseModel
 
 from kinematics import (ArchitectureSingularityError, det_a, forward_kinematics, inverse_kinematics, joint_slice,
-                        within_limits)
+                        track_joint_path, within_limits)
 
 from .errors import InvalidRequest, RequestTooLarge
 from .schemas import (ForwardRequest, ForwardResponse, InverseRequest, InverseResponse, JointSliceRequest,
-                      JointSliceResponse)
+                      JointSliceResponse, TrackRequest, TrackResponse)
 
-__all__ = ["check_count", "forward", "inverse", "joint_slice_section", "render_json"]
+__all__ = ["check_count", "forward", "inverse", "joint_slice_section", "render_json", "track"]
 
 
 def check_count(items: Sequence, loc: Sequence[str], limit: int) -> None:
@@ -72,3 +72,30 @@ def joint_slice_section(request: JointSliceRequest) -> JointSliceResponse:
         "leg": section.leg, "value": section.value, "axes": section.axes, "cusps": section.cusps.tolist(),
         "singular_curves": [curve.tolist() for curve in section.singular_curves],
         "regions": {"a": section.a.tolist(), "b": section.b.tolist(), "solutions": section.solutions.tolist()}})
+
+
+# track_joint_path's ValueError messages start with the name of the input they are about.
+_TRACK_FIELDS = ("start", "goal", "joint_path", "max_step")
+
+
+def track(request: TrackRequest, *, max_poses: int) -> TrackResponse:
+    """``POST /v1/kinematics/track``: what FK continuation along a joint path does."""
+    check_count(request.joint_path, ("body", "joint_path"), max_poses)
+    geometry = request.geometry.to_kinematics()
+    try:
+        result = track_joint_path(geometry, request.start, request.joint_path, goal=request.goal,
+                                  max_step=request.max_step)
+    except ValueError as error:
+        message = str(error)
+        field = next((name for name in _TRACK_FIELDS if message.startswith(name)), "joint_path")
+        raise InvalidRequest(("body", field), message) from None
+    return TrackResponse.model_validate({
+        "outcome": result.outcome,
+        "final_pose": None if result.final_pose is None else result.final_pose.tolist(),
+        "reached_goal": result.reached_goal,
+        "stop": {"index": result.stop_index, "fraction": result.stop_fraction, "pose": result.stop_pose.tolist(),
+                 "joints": result.stop_joints.tolist()},
+        "min_normalized_abs_det": result.min_normalized_abs_det,
+        "events": [event.as_dict() for event in result.events],
+        "poses": result.poses.tolist() if request.return_poses else None,
+        "reason": result.reason})

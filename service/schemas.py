@@ -35,7 +35,8 @@ __all__ = [
     "SweepAxis", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "ErrorItem", "InvalidBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
-    "SliceRegions", "Solution", "Status",
+    "SliceRegions", "Solution", "Status", "DirectJointMotion", "TrackEvent", "TrackRequest", "TrackResponse",
+    "TrackStop",
     "SEED_GEOMETRY",
 ]
 
@@ -277,20 +278,121 @@ class PlanEvent(BaseModel):
     pose: tuple[float, float, float]
 
 
+class DirectJointMotion(BaseModel):
+    """What the straight joint segment IK(start) -> IK(goal) does under FK continuation from the start."""
+
+    outcome: Literal["arrives", "other_assembly_mode", "singularity", "joint_limits"] = Field(
+        description="'arrives': the robot reaches the goal (final pose within 1e-6 L of it, L the platform's "
+                    "characteristic length); 'other_assembly_mode': it completes the segment in another "
+                    "assembly mode, at the goal's joint values but not at the goal; 'singularity': it meets the "
+                    "singular surface (FK continuation loses the assembly mode at a fold) and stops; "
+                    "'joint_limits': the segment leaves the actuator limits (only when a pose is outside the "
+                    "workspace).")
+    final_pose: tuple[float, float, float] | None = Field(
+        description="[x, y, phi] where the motion completes ('arrives', 'other_assembly_mode'), else null.")
+    stop_fraction: float = Field(ge=0, le=1, description="Fraction of the segment where the motion stops "
+                                                         "(1.0 when it completes).")
+    stop_joints: tuple[float, float, float] = Field(description="[rho1, rho2, rho3] where the motion stops.")
+    stop_pose: tuple[float, float, float] = Field(description="The last tracked pose [x, y, phi].")
+    min_normalized_abs_det: float = Field(
+        description="Smallest |det A| / (|d1| |d2| |d3| L) met along the tracked part (0 at a singularity).")
+    joint_path: list[tuple[float, float, float]] = Field(
+        description="The straight segment, cut into joint-space steps of at most 0.01 L.")
+    tracked_poses: list[tuple[float, float, float]] = Field(
+        description="The pose tracked at each joint_path point, up to the stop.")
+    reason: str = Field(description="One sentence.")
+
+
 class PlanResponse(BaseModel):
-    case: int = Field(ge=0, le=3, description="The paper's case: 0 no path, 1 different aspects, "
-                                              "2 same aspect but different uniqueness domains, 3 same domain.")
-    reason: str
+    case: int = Field(ge=0, le=3, description=(
+        "The paper's case, from the analysis labels, checked against the kinematics. 0: a pose is outside the "
+        "workspace or the two are in different components: no path. 1: different aspects: every path crosses "
+        "the singular surface (a singular change of assembly mode); the returned path crosses it once. 2: same "
+        "aspect, no uniqueness domain holds both: a non-singular change of assembly mode is needed, and the "
+        "returned path goes around a cusp, crossing characteristic surfaces; a pose and its same-aspect FK "
+        "sibling (same joint values) are always case 2. 3: a uniqueness domain holds both: a path within it "
+        "exists and is returned (see verified). Case 3 does NOT mean that the straight joint motion "
+        "IK(start) -> IK(goal) arrives: read direct_joint_motion, or check your own motion with "
+        "POST /v1/kinematics/track."))
+    reason: str = Field(description="Why this case; where the labels and the straight joint motion disagree "
+                                    "(case 2 but it arrives, case 3 but it does not), it says so.")
     start: PoseInfo
     goal: PoseInfo
     connected: bool
     workspace_path: list[tuple[float, float, float]]
     joint_path: list[tuple[float, float, float]]
     events: list[PlanEvent]
-    verified: bool = Field(description="FK continuation along the joint path from the start arrives at the goal.")
+    verified: bool = Field(description=(
+        "The returned path was checked by FK continuation: every joint vector within the limits, and "
+        "continuation from the start along joint_path follows workspace_path point by point to the goal, det A "
+        "keeping its sign (case 1: on each side of the one crossing). True is a guarantee for this path only; "
+        "false means the check failed (the reason says where), not that no path exists."))
     max_step: float
     singularity: dict[str, Any] | None = Field(
         default=None, description="Case 1: where det A changes sign, and the condition for crossing it.")
+    direct_joint_motion: DirectJointMotion = Field(description=(
+        "What the straight joint motion IK(start) -> IK(goal) does, by FK continuation from the start: "
+        "independent of the case, and the honest answer to 'if I command this joint motion, where does the "
+        "robot end up?'."))
+
+
+class TrackRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{
+        "geometry": SEED_GEOMETRY, "start": [-8.73, 12.18, -0.99],
+        "joint_path": [[14.9855029946, 15.429254777, 11.9900511676], [20.0, 25.0, 15.0]], "return_poses": False}]})
+
+    geometry: Geometry
+    start: Pose = Field(description="The start pose [x, y, phi]: an FK solution of joint_path[0] (leg-length "
+                                    "residual at most 1e-6 L).")
+    joint_path: list[JointVector] = Field(min_length=2, description=(
+        "Knots [rho1, rho2, rho3], followed by straight segments; at most ASSEMBLY_MODES_MAX_POSES of them "
+        "(413 above)."))
+    goal: Pose | None = Field(None, description="Optional goal [x, y, phi]: an FK solution of the last knot "
+                                                "(same tolerance).")
+    return_poses: bool = Field(False, description="Also return the tracked poses.")
+    max_step: Length | None = Field(None, description=(
+        "Largest joint-space step of the continuation, by default 0.01 L; the path may be cut into at most "
+        "200000 points (422 above)."))
+
+
+class TrackEvent(BaseModel):
+    kind: Literal["characteristic_crossing", "closest_to_singular", "joint_limit"] = Field(description=(
+        "'characteristic_crossing': n, the number of FK solutions in the tracked pose's aspect, changes "
+        "(another assembly mode meets the singular surface); 'closest_to_singular': the smallest normalised "
+        "|det A| along the motion; 'joint_limit': the path leaves the actuator limits, where the motion stops."))
+    index: int = Field(description="The segment, from knot index to knot index + 1.")
+    fraction: float = Field(ge=0, le=1, description="Where along that segment.")
+    pose: tuple[float, float, float] = Field(description="The tracked pose there.")
+    joints: tuple[float, float, float] = Field(description="The joint vector there.")
+    solutions_before: int | None = Field(None, description="characteristic_crossing: n before.")
+    solutions_after: int | None = Field(None, description="characteristic_crossing: n after.")
+    normalized_det_a: float | None = Field(None, description="closest_to_singular: the value there.")
+    leg: int | None = Field(None, description="joint_limit: the leg (1-3) that reaches its bound.")
+    bound: Literal["rho_min", "rho_max"] | None = Field(None, description="joint_limit: which bound.")
+
+
+class TrackStop(BaseModel):
+    index: int = Field(description="The segment where the motion stops (the last one when it completes).")
+    fraction: float = Field(ge=0, le=1, description="Where along that segment (1.0 when it completes).")
+    pose: tuple[float, float, float] = Field(description="The last tracked pose.")
+    joints: tuple[float, float, float] = Field(description="The joint vector there.")
+
+
+class TrackResponse(BaseModel):
+    outcome: Literal["arrives", "other_assembly_mode", "completes", "singularity", "joint_limits"] = Field(
+        description="'arrives': at the goal (within 1e-6 L); 'other_assembly_mode': a goal was given and the "
+                    "motion completed elsewhere; 'completes': no goal was given and the motion completed; "
+                    "'singularity': FK continuation loses the assembly mode at a fold, where the motion stops; "
+                    "'joint_limits': the path leaves the actuator limits, where the motion stops.")
+    final_pose: tuple[float, float, float] | None = Field(
+        description="Where the motion completes; null when it stops on the way.")
+    reached_goal: bool | None = Field(description="Whether final_pose is the goal; null without a goal.")
+    stop: TrackStop
+    min_normalized_abs_det: float = Field(description="Smallest normalised |det A| along the tracked part.")
+    events: list[TrackEvent] = Field(description="In path order.")
+    poses: list[tuple[float, float, float]] | None = Field(
+        None, description="With return_poses: the tracked pose at each point of the discretised path.")
+    reason: str = Field(description="One sentence.")
 
 
 class FigureParameter(BaseModel):

@@ -1,11 +1,11 @@
-"""Stateless kinematics: ``/v1/kinematics/inverse``, ``/forward`` and ``/joint-slice``."""
+"""Stateless kinematics: ``/v1/kinematics/inverse``, ``/forward``, ``/joint-slice`` and ``/track``."""
 from __future__ import annotations
 
 from fastapi import APIRouter
 
 from .. import operations
 from ..schemas import (ForwardRequest, ForwardResponse, InverseRequest, InverseResponse, JointSliceRequest,
-                       JointSliceResponse)
+                       JointSliceResponse, TrackRequest, TrackResponse)
 from .deps import SettingsDep, error_responses
 
 router = APIRouter(prefix="/v1/kinematics", tags=["kinematics"])
@@ -48,3 +48,21 @@ def joint_slice(request: JointSliceRequest) -> JointSliceResponse:
     so does an architecture-singular design (a continuum of FK solutions on the grid).
     """
     return operations.joint_slice_section(request)
+
+
+@router.post("/track", operation_id="track_joint_path",
+             summary="Track a joint motion", response_model=TrackResponse,
+             responses=error_responses(413, 422))
+def track(request: TrackRequest, settings: SettingsDep) -> TrackResponse:
+    """What a joint motion really does: FK continuation from ``start`` along ``joint_path``, piecewise linear.
+
+    The answer says whether the robot arrives at ``goal``, completes the path in another assembly mode,
+    stops at the singular surface (a fold of the joint map) or leaves the joint limits, and lists the
+    events on the way: each characteristic-surface crossing (where the number of FK solutions in the
+    robot's aspect changes), the closest approach to the singular surface, and the limit violation.
+
+    422 when ``start`` is not an FK solution of ``joint_path[0]`` (or ``goal`` of the last knot) within
+    a leg-length residual of 1e-6 L, or when the path needs more than 200000 continuation steps;
+    413 for more knots than ``ASSEMBLY_MODES_MAX_POSES``.
+    """
+    return operations.track(request, max_poses=settings.max_poses)

@@ -1,140 +1,15 @@
-"""track_joint_path against an independent tracker, on three geometries.
+"""track_joint_path against an independent tracker (tests/independent_tracking.py), on three geometries.
 
-The independent tracker is written here from the leg equations alone: plain
-Newton's method on ``f_i(p) = |B_i(p) - A_i|^2 - rho_i^2`` with its own
-analytic Jacobian, at half the library's step, no loss confirmation, and its
-own singularity test: the sign of ``det J`` (``J = 2 A``, so it is the sign
-of det A) must not change.
+The straight segments IK(start) -> IK(goal) are tested through
+``octree_store.planning.direct_joint_motion`` in tests/octree_store/test_planning.py.
 """
 import numpy as np
 import pytest
+from independent_tracking import SECOND, THIRD, agreement, distance, independent_tracks, same_sign_pairs
 
-from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
-                        sample_poses, track_joint_path, within_limits)
-from kinematics.tracking import ARRIVAL_TOLERANCE, DEFAULT_TRACK_STEP, START_TOLERANCE
-
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-# A third geometry nobody tuned for: a wide base, a slim platform, per-leg limits.
-THIRD = Geometry.from_dict({"base": [[0, 0], [24, 2], [6, 20]], "platform_sides": [7, 11, 9.5],
-                            "rho_min": [6, 7, 6.5], "rho_max": [27, 29, 26]})
-
-
-def _platform(geometry, poses):
-    cos, sin = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    px, py = geometry.platform[:, 0], geometry.platform[:, 1]
-    rx = cos[:, None] * px - sin[:, None] * py
-    ry = sin[:, None] * px + cos[:, None] * py
-    return rx, ry
-
-
-def _residual_and_jacobian(geometry, poses, rho):
-    rx, ry = _platform(geometry, poses)
-    dx = poses[:, 0, None] + rx - geometry.base[:, 0]
-    dy = poses[:, 1, None] + ry - geometry.base[:, 1]
-    residual = dx ** 2 + dy ** 2 - rho ** 2
-    jacobian = 2 * np.stack([dx, dy, -dx * ry + dy * rx], axis=-1)
-    return residual, jacobian
-
-
-def independent_tracks(geometry, cases, step=None):
-    """(outcome, final pose or None) per (start, knots, goal) case, by plain Newton at half the library's step.
-
-    All cases march together, one joint point per round (a finished path
-    repeats its last point, which Newton's method leaves alone).
-    """
-    length = geometry.characteristic_length
-    step = 0.5 * DEFAULT_TRACK_STEP * length if step is None else step
-    paths = []
-    for _, knots, _ in cases:
-        points = [knots[:1]]
-        for a, b in zip(knots[:-1], knots[1:]):
-            pieces = max(int(np.ceil(np.linalg.norm(b - a) / step)), 1)
-            points.append(a + np.arange(1, pieces + 1)[:, None] / pieces * (b - a))
-        paths.append(np.vstack(points))
-    longest = max(len(p) for p in paths)
-    joints = np.stack([np.vstack([p, np.repeat(p[-1:], longest - len(p), axis=0)]) for p in paths])
-    inside = np.all((joints >= geometry.rho_min) & (joints <= geometry.rho_max), axis=2)
-    pose = np.array([start for start, _, _ in cases], float)
-    sign = np.sign(np.linalg.det(_residual_and_jacobian(geometry, pose, joints[:, 0])[1]))
-    outcome = np.full(len(cases), "", dtype=object)
-    for k in range(1, longest):
-        alive = outcome == ""
-        outcome[alive & ~inside[:, k]] = "joint_limits"
-        alive = outcome == ""
-        if not alive.any():
-            break
-        previous = pose.copy()
-        rho = joints[:, k]
-        for _ in range(30):
-            residual, jacobian = _residual_and_jacobian(geometry, pose, rho)
-            todo = alive & (np.abs(residual).max(axis=1) >= 1e-11 * rho.max(axis=1) ** 2)
-            if not todo.any():
-                break
-            pose[todo] -= np.linalg.solve(jacobian[todo], residual[todo][..., None])[..., 0]
-        residual, jacobian = _residual_and_jacobian(geometry, pose, rho)
-        jump = _distance(geometry, previous, pose)
-        lost = alive & ((np.abs(residual).max(axis=1) > 1e-8 * rho.max(axis=1) ** 2) | (jump > 0.25 * length)
-                        | (np.sign(np.linalg.det(jacobian)) != sign))
-        outcome[lost] = "singularity"
-        pose[lost] = previous[lost]
-    results = []
-    for (_, _, goal), kind, final in zip(cases, outcome, pose):
-        final = np.array([final[0], final[1], (final[2] + np.pi) % (2 * np.pi) - np.pi])
-        if kind:
-            results.append((kind, None))
-        elif goal is None:
-            results.append(("completes", final))
-        else:
-            arrived = _distance(geometry, final, goal) <= ARRIVAL_TOLERANCE * length
-            results.append(("arrives" if arrived else "other_assembly_mode", final))
-    return results
-
-
-def _distance(geometry, a, b):
-    d = np.asarray(b, float) - np.asarray(a, float)
-    dphi = (d[..., 2] + np.pi) % (2 * np.pi) - np.pi
-    return np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2 + (geometry.characteristic_length * dphi) ** 2)
-
-
-def same_sign_pairs(geometry, rng, count):
-    poses = sample_poses(geometry, 6 * count, rng)
-    signs = np.sign(normalized_det_a(geometry, poses))
-    pairs = []
-    for sign in (-1, 1):
-        mine = poses[signs == sign]
-        half = len(mine) // 2
-        pairs += list(zip(mine[:half], mine[half:2 * half]))
-    order = rng.permutation(len(pairs))[:count]
-    return [pairs[i] for i in order]
-
-
-def agreement(geometry, cases):
-    """Share of (start, knots, goal) cases where library and independent outcomes (and final poses) agree."""
-    length = geometry.characteristic_length
-    agree, outcomes, disagreements = 0, {}, []
-    for (start, knots, goal), (expected, final) in zip(cases, independent_tracks(geometry, cases)):
-        result = track_joint_path(geometry, start, knots, goal=goal)
-        same = result.outcome == expected
-        if same and final is not None:
-            same = _distance(geometry, result.final_pose, final) <= 1e-6 * length
-        agree += same
-        outcomes[result.outcome] = outcomes.get(result.outcome, 0) + 1
-        if not same:
-            disagreements.append((result.outcome, expected, start.tolist()))
-    return agree / len(cases), outcomes, disagreements
-
-
-@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (THIRD, 60, 3)],
-                         ids=["seed", "second", "third"])
-def test_straight_segments_agree_with_an_independent_tracker(geometry, count, seed):
-    rng = np.random.default_rng(seed)
-    cases = [(s, inverse_kinematics(geometry, np.stack([s, g])), g) for s, g in same_sign_pairs(geometry, rng, count)]
-    share, outcomes, disagreements = agreement(geometry, cases)
-    print(f"\n{count} same-sign pairs: agreement {share:.1%}, outcomes {outcomes}, disagreements {disagreements[:3]}")
-    assert share >= 0.99, disagreements[:5]
-    # The pairs exercise every outcome a straight segment between workspace poses can have.
-    assert {"arrives", "other_assembly_mode", "singularity"} <= set(outcomes)
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
+                        track_joint_path, within_limits)
+from kinematics.tracking import START_TOLERANCE
 
 
 def random_joint_paths(geometry, rng, count):
@@ -184,7 +59,7 @@ def test_a_return_trip_comes_back_to_the_start():
         returned += 1
         assert result.outcome == "arrives"
         assert result.reached_goal is True
-        assert _distance(WENGER_CHABLAT, result.final_pose, start) <= 1e-6 * WENGER_CHABLAT.characteristic_length
+        assert distance(WENGER_CHABLAT, result.final_pose, start) <= 1e-6 * WENGER_CHABLAT.characteristic_length
         assert np.allclose(inverse_kinematics(WENGER_CHABLAT, result.poses), result.joints[:len(result.poses)],
                            atol=1e-6)
     assert returned >= 30
@@ -264,11 +139,11 @@ def test_a_sibling_goal_is_another_assembly_mode():
         fk = forward_kinematics(WENGER_CHABLAT, joints)
         sign = np.sign(normalized_det_a(WENGER_CHABLAT, start[None]))[0]
         for pose, det in zip(fk.poses[0, :fk.count[0]], fk.det_a[0, :fk.count[0]]):
-            if np.sign(det) == sign and _distance(WENGER_CHABLAT, pose, start) > 1e-3:
+            if np.sign(det) == sign and distance(WENGER_CHABLAT, pose, start) > 1e-3:
                 result = track_joint_path(WENGER_CHABLAT, start, np.vstack([joints, joints]), goal=pose)
                 assert result.outcome == "other_assembly_mode"
                 assert result.reached_goal is False
-                assert _distance(WENGER_CHABLAT, result.final_pose, start) < 1e-9
+                assert distance(WENGER_CHABLAT, result.final_pose, start) < 1e-9
                 return
     pytest.fail("no same-sign sibling found")
 

@@ -11,10 +11,11 @@ kernel of A (Nenchev et al.'s condition).
 """
 import numpy as np
 import pytest
+from independent_tracking import SECOND, THIRD, agreement, same_sign_pairs
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
-                        normalized_det_a, sample_poses, track_assembly_mode, within_limits)
-from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
+                        normalized_det_a, sample_poses, track_assembly_mode, track_joint_path, within_limits)
+from octree_store.planning import _track_segments, direct_joint_motion, plan, planning_graph, pose_distance
 
 PAIRS = 200
 SUBSTEPS = 4
@@ -245,13 +246,9 @@ def _characteristic(r):
 
 
 @pytest.fixture(scope="module")
-def case_2_plans(analysis, random_plans):
-    """Verified case-2 plans, each with the direct joint motion between its poses."""
-    out = []
-    for r in random_plans:
-        if r["case"] == 2 and r["verified"]:
-            motion = direct_joint_motion(analysis, r["start"]["pose"], r["goal"]["pose"], steps=60)
-            out.append((r, motion))
+def case_2_plans(random_plans):
+    """Verified case-2 plans."""
+    out = [r for r in random_plans if r["case"] == 2 and r["verified"]]
     if not out:
         pytest.skip("no verified case-2 pair among the random pairs")
     return out
@@ -260,36 +257,131 @@ def case_2_plans(analysis, random_plans):
 def test_every_verified_case_2_path_crosses_two_characteristic_surfaces(case_2_plans):
     # The paper: a non-singular change of assembly mode leaves the initial basic
     # component through a characteristic surface and enters the goal's through another.
-    counts = [_characteristic(r) for r, _ in case_2_plans]
+    counts = [_characteristic(r) for r in case_2_plans]
     assert min(counts) >= 2, sorted(counts)
 
 
-def test_direct_joint_motion_keeps_the_assembly_mode(analysis):
+def test_every_plan_carries_the_direct_joint_motion(random_plans):
+    outcomes = {}
+    for r in random_plans:
+        motion = r["direct_joint_motion"]
+        outcomes[motion["outcome"]] = outcomes.get(motion["outcome"], 0) + 1
+        again = direct_joint_motion(WENGER_CHABLAT, r["start"]["pose"], r["goal"]["pose"])
+        assert again == motion
+        joints = np.array(motion["joint_path"])
+        assert np.allclose(joints[0], r["start"]["joints"]) and np.allclose(joints[-1], r["goal"]["joints"])
+        tracked = np.array(motion["tracked_poses"])
+        assert np.allclose(inverse_kinematics(WENGER_CHABLAT, tracked), joints[:len(tracked)], atol=1e-6)
+        assert (motion["final_pose"] is None) == (motion["outcome"] in ("singularity", "joint_limits"))
+        if motion["final_pose"] is not None:
+            assert motion["stop_fraction"] == 1.0
+            arrived = pose_distance(WENGER_CHABLAT, motion["final_pose"], r["goal"]["pose"]) <= TOL
+            assert arrived == (motion["outcome"] == "arrives")
+        # A label case that the straight motion contradicts is said so.
+        if r["case"] == 3 and motion["outcome"] != "arrives":
+            assert "does not arrive" in r["reason"]
+        if r["case"] == 2 and motion["outcome"] == "arrives":
+            assert "nevertheless arrives" in r["reason"]
+    print("\ndirect joint motion outcomes of the random pairs:", outcomes)
+    assert {"arrives", "singularity"} <= set(outcomes)
+
+
+def _direct(geometry, start, knots, goal):
+    motion = direct_joint_motion(geometry, start, goal)
+    return motion["outcome"], motion["final_pose"]
+
+
+@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (THIRD, 60, 3)],
+                         ids=["seed", "second", "third"])
+def test_direct_joint_motion_agrees_with_an_independent_tracker(geometry, count, seed):
+    # Same det sign is the same aspect on the seed (two aspects, one per sign).
+    pairs = same_sign_pairs(geometry, np.random.default_rng(seed), count)
+    cases = [(s, inverse_kinematics(geometry, np.stack([s, g])), g) for s, g in pairs]
+    share, outcomes, disagreements = agreement(geometry, cases, _direct)
+    print(f"\n{count} same-aspect pairs: agreement {share:.1%}, outcomes {outcomes}, "
+          f"disagreements {disagreements[:3]}")
+    assert len(cases) == count
+    assert share >= 0.99, disagreements[:5]
+    assert {"arrives", "other_assembly_mode", "singularity"} <= set(outcomes)
+
+
+def test_direct_joint_motion_to_a_sibling_does_not_move(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
-    motion = direct_joint_motion(analysis, start, goal)
+    motion = direct_joint_motion(WENGER_CHABLAT, start, goal)
     # The sibling has the same joint vector: the robot does not move, and is not at the goal.
-    assert motion["reached_goal"] is False
+    assert motion["outcome"] == "other_assembly_mode"
     assert pose_distance(WENGER_CHABLAT, motion["final_pose"], start) < TOL
-    assert motion["distance_to_goal"] > 1e-3
-    assert motion["final"]["aspect"] == motion["start"]["aspect"]
-
-
-def test_direct_joint_motion_never_reaches_a_case_2_goal(case_2_plans):
-    # The paper's figure 10: a straight joint motion keeps the assembly mode, so it
-    # does not arrive at a goal in another uniqueness domain.
-    for r, motion in case_2_plans:
-        assert motion["reached_goal"] is False, r["reason"]
-        assert motion["distance_to_goal"] > TOL
-        if motion["lost_at"] is None:
-            # It reached the goal's joint vector, in another assembly mode.
-            assert np.allclose(inverse_kinematics(WENGER_CHABLAT, np.array([motion["final_pose"]]))[0],
-                               r["goal"]["joints"], atol=1e-6)
+    assert pose_distance(WENGER_CHABLAT, motion["final_pose"], goal) > 1e-3
 
 
 def test_direct_joint_motion_within_a_region_arrives(analysis):
     pose = labelled_poses(analysis, np.random.default_rng(7), 1)[0]
-    motion = direct_joint_motion(analysis, pose, pose + np.array([0.02, 0.02, 0.002]), steps=20)
-    assert motion["reached_goal"] is True
+    motion = direct_joint_motion(WENGER_CHABLAT, pose, pose + np.array([0.02, 0.02, 0.002]))
+    assert motion["outcome"] == "arrives"
+    assert motion["stop_fraction"] == 1.0
+    assert motion["min_normalized_abs_det"] > 0
+
+
+def test_direct_joint_motion_from_outside_the_workspace_meets_the_limits():
+    outside, inside = np.array([60.0, 60.0, 0.0]), np.array([8.0, 6.0, 0.3])
+    motion = direct_joint_motion(WENGER_CHABLAT, outside, inside)
+    assert motion["outcome"] == "joint_limits"
+    assert motion["stop_fraction"] == 0.0 and motion["final_pose"] is None
+    assert "leaves the actuator limits" in motion["reason"]
+
+
+def _sibling_pairs(count, rng):
+    """Random workspace poses with each same-aspect FK sibling of their joint vector."""
+    pairs = []
+    while len(pairs) < count:
+        for pose in sample_poses(WENGER_CHABLAT, count, rng):
+            fk = forward_kinematics(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, pose[None]))
+            sign = np.sign(normalized_det_a(WENGER_CHABLAT, pose[None]))[0]
+            for other, det in zip(fk.poses[0, :fk.count[0]], fk.det_a[0, :fk.count[0]]):
+                if np.sign(det) == sign and pose_distance(WENGER_CHABLAT, pose, other) > 1e-6 * L:
+                    pairs.append((pose, other))
+    return pairs[:count]
+
+
+def test_no_pose_and_same_aspect_sibling_is_case_3(analysis):
+    pairs = _sibling_pairs(200, np.random.default_rng(11))
+    results = [plan(analysis, start, goal) for start, goal in pairs]
+    arrays = [analysis.classify_arrays(np.stack(pair)) for pair in pairs]
+    labelled_together = sum(bool((a["domains"][0] & a["domains"][1]).any()) for a in arrays)
+    cases = [r["case"] for r in results]
+    print(f"\n{len(pairs)} sibling pairs: cases {dict(zip(*np.unique(cases, return_counts=True)))}, "
+          f"{labelled_together} in a common domain by their labels, {sum(r['verified'] for r in results)} verified")
+    assert cases.count(3) == 0
+    assert set(cases) == {2}
+    # The planner still finds the loop around a cusp, and it passes the independent check.
+    assert not independent_check(results)
+    assert sum(r["verified"] for r in results) >= 0.95 * len(results)
+    for r, a in zip(results, arrays):
+        if (a["domains"][0] & a["domains"][1]).any():
+            assert "which this overrides" in r["reason"]
+
+
+def test_verification_polishes_a_track_near_the_singular_surface():
+    # Issue 12, point 7: on the second geometry at depth 7, the path from
+    # (5.674, 14.271, 3.055) to (6.034, 16.469, -0.315) was reported "lost
+    # between points 597 and 598", yet continuation follows it: at normalised
+    # |det A| ~ 7e-4 the continuation's accepted pose was 8.6e-7 off the next
+    # point, beyond the 1e-7 L arrival test (L = 5.96), on the same branch.
+    points = np.array([[18.0859375, 21.42139705882353, -2.5359698197994227],
+                       [18.0859375, 21.425514705882353, -2.535276821419954]])
+    joints = inverse_kinematics(SECOND, points)
+    voxel = float(np.min((SECOND.rho_max - SECOND.rho_min) / 2 ** 7))
+    assert _track_segments(SECOND, points, joints, [0], voxel, 2 * np.pi).tolist() == [True]
+    # An independent check: a track 1024 times finer ends on the same pose.
+    fine = joints[0] + np.linspace(0, 1, 1025)[:, None] * (joints[1] - joints[0])
+    tracked = track_joint_path(SECOND, points[0], fine, goal=points[1])
+    assert tracked.outcome == "arrives"
+    # And a wrong next point (another assembly mode of the same joints) is still refused.
+    fk = forward_kinematics(SECOND, joints[1:])
+    others = [p for p in fk.poses[0, :fk.count[0]] if pose_distance(SECOND, p, points[1]) > 1e-3]
+    for other in others:
+        assert _track_segments(SECOND, np.stack([points[0], other]), joints, [0], voxel,
+                               2 * np.pi).tolist() == [False]
 
 
 @pytest.mark.parametrize("start, goal, kwargs", [
@@ -312,10 +404,16 @@ def test_bad_inputs(analysis, start, goal, kwargs):
         plan(analysis, start, goal, **kwargs)
 
 
-@pytest.mark.parametrize("steps", [1, 0, 2.5, True, 10**9])
-def test_direct_joint_motion_bad_steps(analysis, steps):
+@pytest.mark.parametrize("kwargs", [{"max_step": 0.0}, {"max_step": -1.0}, {"max_step": True},
+                                    {"max_step": float("nan")}, {"max_step": 1e-9}, {"goal": [1.0, 2.0]},
+                                    {"start": "abc"}])
+def test_direct_joint_motion_bad_inputs(kwargs):
+    # Both poses in the workspace, so that the segment is tracked (and max_step 1e-9 refused).
+    poses = [[10.0, 12.0, 0.5], [10.5, 12.0, 0.5]]
+    assert within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses)).all()
+    arguments = {"start": poses[0], "goal": poses[1], **kwargs}
     with pytest.raises(ValueError):
-        direct_joint_motion(analysis, [5.0, 5.0, 0.0], [5.0, 5.0, 0.1], steps=steps)
+        direct_joint_motion(WENGER_CHABLAT, **arguments)
 
 
 def test_explicit_max_step_is_honoured(analysis):

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kinematics import SEED_NAME
+from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics
 from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "slice", "analyze", "plan", "compare", "figures"]
+COMMANDS = ["serve", "worker", "ik", "fk", "slice", "analyze", "plan", "track", "compare", "figures"]
 
 
 @pytest.fixture
@@ -158,8 +158,43 @@ def test_plan_json_is_the_http_body(capsys, environment, make_settings):
                              json={"start": [float(v) for v in start], "goal": [float(v) for v in goal]})
     assert response.status_code == 200
     assert out == response.text + "\n"
+    assert json.loads(out)["direct_joint_motion"]["outcome"] == "arrives"
     code, out, _ = run(capsys, "plan", "--start", *start, "--goal", "100", "0", "0")
     assert code == 0 and out.startswith("case 0:")
+    assert "straight joint motion: joint_limits" in out
+
+
+def _track_knots():
+    start = np.array([8.0, 6.0, 0.3])
+    a = inverse_kinematics(WENGER_CHABLAT, start[None])[0]
+    return start, np.array([a, a + [0.5, -0.4, 0.3], a + [1.0, 0.2, -0.2]])
+
+
+def test_track_json_from_stdin_is_the_http_body(capsys, http, monkeypatch):
+    start, knots = _track_knots()
+    final = http.post("/v1/kinematics/track", json={"geometry": SEED_GEOMETRY, "start": start.tolist(),
+                                                    "joint_path": knots.tolist()}).json()["final_pose"]
+    body = {"geometry": SEED_GEOMETRY, "start": start.tolist(), "joint_path": knots.tolist(), "goal": final,
+            "return_poses": True}
+    code, out, _ = run(capsys, "track", "--start", *map(repr, start.tolist()), "--joints-file", "-",
+                       "--goal", *map(repr, final), "--return-poses", "--json",
+                       stdin=json.dumps(knots.tolist()), monkeypatch=monkeypatch)
+    response = http.post("/v1/kinematics/track", json=body)
+    assert code == 0 and out == response.text + "\n"
+    assert response.json()["outcome"] == "arrives"
+
+
+def test_track_readable_and_errors(capsys, environment, tmp_path):
+    start, knots = _track_knots()
+    path = tmp_path / "knots.json"
+    path.write_text(json.dumps(knots.tolist()))
+    code, out, _ = run(capsys, "track", "--start", *map(repr, start.tolist()), "--joints-file", str(path))
+    assert code == 0 and out.startswith("completes: ") and "closest_to_singular" in out
+    code, out, err = run(capsys, "track", "--start", "0", "0", "0", "--joints-file", str(path), "--json")
+    assert code == 2
+    assert json.loads(out)["detail"][0]["loc"] == ["body", "start"]
+    code, _, err = run(capsys, "track", "--start", "0", "0", "0", "--joints-file", str(tmp_path / "missing.json"))
+    assert code == 2 and "cannot read joint_path" in err
 
 
 def test_compare_prints_the_table_and_json_is_the_http_body(capsys, environment, make_settings, tmp_path):

@@ -7,7 +7,7 @@ import httpx
 import numpy as np
 import pytest
 
-from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, joint_slice
+from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, joint_slice, track_joint_path
 from octree_store.store import AnalysisStore
 from service import client as sdk
 from service.app import create_app
@@ -34,6 +34,12 @@ def test_async_client_over_asgi(app, seed_analysis):
             assert np.allclose([r.joints for r in inverse.results], inverse_kinematics(WENGER_CHABLAT, POSES))
             forward = await api.forward(SEED_GEOMETRY, [20, 22, 18])  # one vector alone is fine
             assert len(forward.results) == 1 and len(forward.results[0].solutions) == 2
+            start = np.array(POSES[0])
+            knots = inverse_kinematics(WENGER_CHABLAT, np.stack([start, start + [0.2, 0.1, 0.01]]))
+            tracked = await api.track(WENGER_CHABLAT, start, knots, goal=start + [0.2, 0.1, 0.01], return_poses=True)
+            assert tracked.outcome == "arrives" and tracked.reached_goal is True
+            expected = track_joint_path(WENGER_CHABLAT, start, knots)
+            assert np.allclose(tracked.poses, expected.poses, rtol=0, atol=1e-12)
             section = await api.joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=11)
             assert section.axes == (2, 3) and len(section.cusps) == 4
             assert np.array_equal(section.regions.solutions, joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=11).solutions)
@@ -61,7 +67,10 @@ def test_invalid_input_is_refused_before_sending():
     with sdk.Client("http://x", transport=transport) as api:
         with pytest.raises(sdk.InvalidInput) as caught:
             api.inverse({**SEED_GEOMETRY, "base": [[0, 0], [1, 1], [2, 2]]}, POSES)
-    assert caught.value.errors[0]["loc"] == ["body", "geometry", "base"]
+        assert caught.value.errors[0]["loc"] == ["body", "geometry", "base"]
+        with pytest.raises(sdk.InvalidInput) as caught:
+            api.track(SEED_GEOMETRY, [0.0, 0.0, 0.0], [[20.0, 20.0, 20.0]])
+        assert caught.value.errors[0]["loc"] == ["body", "joint_path"]
     assert sent == []
 
 

@@ -1,11 +1,13 @@
-"""POST /v1/kinematics/inverse and /forward: results and errors."""
+"""POST /v1/kinematics/inverse, /forward, /joint-slice and /track: results and errors."""
 from __future__ import annotations
+
+import json
 
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
 
-from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, joint_slice
+from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, joint_slice, track_joint_path
 from service.app import create_app
 from service.schemas import SEED_GEOMETRY
 
@@ -126,6 +128,7 @@ def test_openapi_operation_ids_and_tags(api):
         "inverse_kinematics": ("post", "/v1/kinematics/inverse", ["kinematics"]),
         "forward_kinematics": ("post", "/v1/kinematics/forward", ["kinematics"]),
         "joint_slice": ("post", "/v1/kinematics/joint-slice", ["kinematics"]),
+        "track_joint_path": ("post", "/v1/kinematics/track", ["kinematics"]),
         "create_manipulator": ("post", "/v1/manipulators", ["manipulators"]),
         "list_manipulators": ("get", "/v1/manipulators", ["manipulators"]),
         "get_manipulator": ("get", "/v1/manipulators/{ref}", ["manipulators"]),
@@ -210,3 +213,73 @@ def test_joint_slice_architecture_singularity_is_422(api):
     assert response.status_code == 422
     (error,) = response.json()["detail"]
     assert error["loc"] == ["body", "geometry"] and error["type"] == "architecture_singularity"
+
+
+TRACK_START = [8.0, 6.0, 0.3]
+
+
+def _track_body(**change):
+    start = np.array(TRACK_START)
+    a = inverse_kinematics(WENGER_CHABLAT, start[None])[0]
+    knots = np.array([a, a + [0.5, -0.4, 0.3], a + [1.0, 0.2, -0.2]])
+    return {"geometry": SEED_GEOMETRY, "start": TRACK_START, "joint_path": knots.tolist(), **change}
+
+
+def test_track_is_the_library_tracking(api):
+    body = _track_body(return_poses=True)
+    response = api.post("/v1/kinematics/track", json=body)
+    assert response.status_code == 200
+    answer = response.json()
+    expected = track_joint_path(WENGER_CHABLAT, body["start"], body["joint_path"])
+    assert answer["outcome"] == expected.outcome == "completes"
+    assert answer["reached_goal"] is None
+    assert np.allclose(answer["final_pose"], expected.final_pose, rtol=0, atol=1e-12)
+    assert np.allclose(answer["poses"], expected.poses, rtol=0, atol=1e-12)
+    assert [e["kind"] for e in answer["events"]] == [e.kind for e in expected.events]
+    assert answer["stop"]["index"] == 1 and answer["stop"]["fraction"] == 1.0
+    # With the final pose as goal the same motion arrives; without return_poses no poses.
+    again = api.post("/v1/kinematics/track", json=_track_body(goal=answer["final_pose"])).json()
+    assert again["outcome"] == "arrives" and again["reached_goal"] is True and again["poses"] is None
+
+
+def test_track_reports_a_limit_violation(api):
+    body = _track_body()
+    body["joint_path"][-1][2] = 5.0
+    answer = api.post("/v1/kinematics/track", json=body).json()
+    assert answer["outcome"] == "joint_limits" and answer["final_pose"] is None
+    (limit,) = [e for e in answer["events"] if e["kind"] == "joint_limit"]
+    assert limit["index"] == 1 and limit["leg"] == 3 and limit["bound"] == "rho_min"
+    assert limit["joints"][2] == pytest.approx(10.0)
+    assert answer["stop"]["fraction"] == pytest.approx(limit["fraction"])
+
+
+@pytest.mark.parametrize("change, loc, text", [
+    ({"start": [0.0, 0.0, 0.0]}, ("body", "start"), "not an FK solution of joint_path[0]"),
+    ({"goal": [0.0, 0.0, 0.0]}, ("body", "goal"), "not an FK solution of the last joint vector"),
+    ({"start": [1.0, 2.0]}, ("body", "start", 2), "required"),
+    ({"joint_path": [[20.0, 20.0, 20.0]]}, ("body", "joint_path"), "at least 2"),
+    ({"joint_path": [[20.0, 20.0], [20.0, 20.0, 20.0]]}, ("body", "joint_path", 0, 2), "required"),
+    ({"joint_path": [[20.0, 20.0, 20.0], [20.0, -1.0, 20.0]]}, ("body", "joint_path", 1, 1), "greater than 0"),
+    ({"max_step": 1e-9}, ("body", "joint_path"), "would need"),
+    ({"return_poses": "maybe"}, ("body", "return_poses"), "boolean"),
+    ({"speed": 1}, ("body", "speed"), "not permitted"),
+])
+def test_track_invalid_input_names_the_field(api, change, loc, text):
+    response = api.post("/v1/kinematics/track", json=_track_body(**change))
+    assert response.status_code == 422
+    assert loc in _error_locs(response)
+    assert any(text in error["msg"] for error in response.json()["detail"])
+
+
+def test_track_non_finite_numbers_are_422(api):
+    text = json.dumps(_track_body()).replace(str(TRACK_START[0]), "NaN", 1)
+    response = api.post("/v1/kinematics/track", content=text, headers={"content-type": "application/json"})
+    assert response.status_code == 422
+
+
+def test_track_too_many_knots_is_413(api):
+    body = _track_body()
+    body["joint_path"] = [body["joint_path"][0]] * 51  # the fixture's max_poses is 50
+    response = api.post("/v1/kinematics/track", json=body)
+    assert response.status_code == 413
+    assert _error_locs(response) == [("body", "joint_path")]
