@@ -230,11 +230,13 @@ def _first_limit_violation(geometry, knots):
 def _discretise(knots, max_step):
     """Joint points at most max_step apart; (points (s, 3), segment (s,), fraction (s,))."""
     lengths = np.linalg.norm(np.diff(knots, axis=0), axis=1)
-    pieces = np.maximum(np.ceil(lengths / max_step * (1 - 1e-12)).astype(np.int64), 1)
-    total = int(pieces.sum()) + 1
-    if total > MAX_TRACK_POINTS:
-        raise ValueError(f"joint_path would need {total} points at max_step {max_step:.3g}, more than "
+    # Counted in floats first: a tiny max_step would overflow the integers.
+    pieces = np.maximum(np.ceil(lengths / max_step * (1 - 1e-12)), 1.0)
+    total = float(pieces.sum()) + 1
+    if not total <= MAX_TRACK_POINTS:
+        raise ValueError(f"joint_path would need {total:.4g} points at max_step {max_step:.3g}, more than "
                          f"{MAX_TRACK_POINTS}: give a larger max_step or a shorter path")
+    pieces = pieces.astype(np.int64)
     segment = np.repeat(np.arange(len(pieces)), pieces)
     first = np.cumsum(pieces) - pieces
     fraction = (np.arange(len(segment)) - first[segment]) / pieces[segment]

@@ -161,6 +161,7 @@ def test_a_sibling_goal_is_another_assembly_mode():
     ({"max_step": 0.0}, "max_step must be a positive"),
     ({"max_step": True}, "max_step must be a number"),
     ({"max_step": 1e-9}, "joint_path would need"),
+    ({"max_step": 1e-300}, "joint_path would need"),
 ])
 def test_bad_inputs_name_the_problem(kwargs, message):
     start = np.array([8.0, 6.0, 0.3])

@@ -355,7 +355,9 @@ def test_no_pose_and_same_aspect_sibling_is_case_3(analysis):
     assert set(cases) == {2}
     # The planner still finds the loop around a cusp, and it passes the independent check.
     assert not independent_check(results)
-    assert sum(r["verified"] for r in results) >= 0.95 * len(results)
+    # All of them: one pair, whose path runs along the singular surface at |det A| ~ 5e-4, was unverified
+    # while the near-singular refinement stopped at 1e-3 L (its joint chords left the branch).
+    assert all(r["verified"] for r in results), [r["reason"] for r in results if not r["verified"]][:2]
     for r, a in zip(results, arrays):
         if (a["domains"][0] & a["domains"][1]).any():
             assert "which this overrides" in r["reason"]
