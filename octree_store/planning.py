@@ -79,7 +79,8 @@ unlabelled leaf with the joint vector within the limits and det A of the
 aspect's sign.  The result is cut into pieces of at most ``max_step`` in the
 metric (default: half the smallest edge of the finest leaves, in the
 metric).  Near the singular surface the steps shrink to a quarter of the
-estimated distance to it (``|det A| / |grad det A|``): there the joint-space
+estimated distance to it (``|det A| / |grad det A|``), down to a sixteenth of
+the step (or of ``1e-3 L``, whichever is smaller): there the joint-space
 chord between two points could otherwise leave the FK branch the path lies
 on.  A point that bulges out of the joint limits between two workspace
 points is moved back in by a least-norm step.
