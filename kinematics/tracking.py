@@ -44,8 +44,6 @@ START_TOLERANCE = 1e-6
 MAX_TRACK_POINTS = 200_000
 """Most joint points a path may be cut into (a longer path, or a smaller ``max_step``, is refused)."""
 
-OUTCOMES = ("arrives", "other_assembly_mode", "completes", "singularity", "joint_limits")
-
 _REFINE = 16           # sub-steps per step when a loss is being confirmed
 _REFINE_LEVELS = 2     # confirmations, each _REFINE times finer
 _LOCATE_SAMPLES = 33   # FK samples per bracket when locating a characteristic crossing
