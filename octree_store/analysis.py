@@ -20,7 +20,11 @@ The construction follows DESIGN.md section 2:
 5. Sheets are glued across the singular image by following FK solutions
    along short joint paths (:mod:`octree_store.domains`); uniqueness
    domains are the connected transversals of the gluing graph.
-6. Every domain is verified by sampling (:mod:`octree_store.verify`).
+6. The analysis is checked against the kinematics (:mod:`octree_store.verify`):
+   its aspects against a dense labelling of the sign of det A, every domain's
+   injectivity and covering, the share of the workspace in no domain and the
+   pose–sibling pairs in a common domain.  ``summary["verified"]`` is true
+   only when every check passes.
 """
 from __future__ import annotations
 
@@ -36,26 +40,29 @@ from scipy.spatial import cKDTree
 
 from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
                         within_limits, wrap_angle)
+from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
-from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
+from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
 from .sheets import fragment_merges
-from .verify import verify_domains
+from .verify import verify_analysis
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "2"
+ALGORITHM_VERSION = "3"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
+# Cells whose basic component is looked up at once.
+_EVALUATE_BLOCK = 2**16
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -85,19 +92,22 @@ def workspace_box(geometry: Geometry):
     return np.array([lower[0], lower[1], -np.pi]), np.array([upper[0], upper[1], np.pi])
 
 
-def _workspace_status(geometry, joints, delta):
-    inside = np.all((joints - delta >= geometry.rho_min) & (joints + delta <= geometry.rho_max), axis=1)
-    outside = np.any((joints + delta < geometry.rho_min) | (joints - delta > geometry.rho_max), axis=1)
-    return np.where(inside, INSIDE, np.where(outside, OUTSIDE, STRADDLE)).astype(np.int8)
+def _workspace_status(geometry, centres, half_sizes):
+    """Leg-limit status of cells (OUTSIDE, INSIDE, STRADDLE), int8 (m,): IK at the centre +- the rigorous bound.
+
+    A compiled kernel of ``inverse_kinematics`` and
+    :func:`~octree_store.joint_space.leg_variation` fused, without their
+    temporaries.
+    """
+    return kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
+                                    geometry.rho_min, geometry.rho_max, np.ascontiguousarray(centres, dtype=float),
+                                    np.ascontiguousarray(half_sizes, dtype=float))
 
 
 def det_sign_over_cells(geometry, centres, half_sizes):
-    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0."""
-    points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half_sizes[:, None, :]],
-                            axis=1)
-    signs = np.sign(normalized_det_a(geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
-    agree = np.all(signs == signs[:, :1], axis=1)
-    return np.where(agree, signs[:, 0], 0).astype(np.int8)
+    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0, int8 shape (m,)."""
+    return kernels.cell_det_signs(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres, dtype=float),
+                                  np.ascontiguousarray(half_sizes, dtype=float), _CORNER_SIGNS)
 
 
 # The 3x3x3 lattice of a cell (corners, edge and face midpoints, centre) holds
@@ -113,15 +123,12 @@ def _straddling_children(geometry, centres, half):
     Equivalent to :func:`det_sign_over_cells` on the eight children, with the
     corners the children share evaluated once (35 evaluations, not 72).
     """
-    half = half / 2
-    lattice = centres[:, None, :] + _LATTICE * 2 * half[:, None, :]
-    children = centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]
-    points = np.concatenate([lattice, children], axis=1).reshape(-1, 3)
-    signs = np.sign(normalized_det_a(geometry, points)).reshape(len(centres), 35)
-    corner_signs = signs[:, _CHILD_CORNERS]  # (m, 8 children, 8 corners)
-    centre_signs = signs[:, 27:, None]
-    straddle = ~np.all(corner_signs == centre_signs, axis=2)
-    return children[straddle], np.repeat(half, 8, axis=0).reshape(-1, 8, 3)[straddle]
+    straddle = kernels.straddling_children(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres),
+                                           np.ascontiguousarray(half), _LATTICE, _CHILD_CORNERS, _CORNER_SIGNS)
+    # Only the kept children are built: at depth 8 all eight would take gigabytes.
+    cell, child = np.nonzero(straddle)
+    half = half[cell] / 2
+    return centres[cell] + _CORNER_SIGNS[child] * half, half
 
 
 class _Workspace:
@@ -139,14 +146,16 @@ class _Workspace:
     def _evaluate(self, index):
         centres = self.tree.centers()[index]
         half = self.tree.half_sizes()[index]
-        joints = inverse_kinematics(self.geometry, centres)
-        delta = leg_variation(self.geometry, half)
-        workspace = _workspace_status(self.geometry, joints, delta)
+        workspace = _workspace_status(self.geometry, centres, half)
         sign = det_sign_over_cells(self.geometry, centres, half)
         component = np.full(len(index), -1, dtype=np.int64)
         if self.joint_space is not None:
             candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            component[candidate] = self._basic_component(centres[candidate], half[candidate])
+            # In blocks: the nine joint vectors per cell would otherwise take
+            # about 2 KiB per cell at once (gigabytes at depth 8).
+            for block in range(0, len(candidate), _EVALUATE_BLOCK):
+                cells = candidate[block:block + _EVALUATE_BLOCK]
+                component[cells] = self._basic_component(centres[cells], half[cells])
         return {"workspace": workspace, "sign": sign, "component": component}
 
     def _basic_component(self, centres, half):
@@ -252,8 +261,15 @@ class Analysis:
         """Workspace leaf of each pose, shape (n,)."""
         return self.tree.locate(as_poses(poses))
 
-    def classify_arrays(self, poses):
+    def classify_arrays(self, poses, *, fk=None):
         """Labels of each pose, as arrays of shape (n,) (region ids -1 where none).
+
+        Parameters
+        ----------
+        poses : array, shape (n, 3)
+        fk : ForwardSolutions, optional
+            The forward kinematics of the poses' joint vectors, row i for
+            pose i, when the caller already has it (it is solved otherwise).
 
         Returns
         -------
@@ -273,7 +289,8 @@ class Analysis:
         certified = found & (labels["basic_region"] >= 0)
         index = np.nonzero(inside)[0]
         if len(index):
-            self._check_with_siblings(poses[index], joints[index], index, labels, certified)
+            self._check_with_siblings(poses[index], joints[index], index, labels, certified,
+                                      None if fk is None else fk.take(index))
         region = labels["basic_region"]
         domains = np.zeros((len(poses), len(self.membership)), bool)
         has_region = region >= 0
@@ -307,7 +324,7 @@ class Analysis:
             self._kdtree = (cKDTree(points, boxsize=box), inside, scale, lower)
         return self._kdtree
 
-    def _check_with_siblings(self, poses, joints, index, labels, certified):
+    def _check_with_siblings(self, poses, joints, index, labels, certified, fk=None):
         """Check leaf labels against the pose's FK siblings; label the rest point by point.
 
         All FK solutions of one joint vector lie over one basic component, so
@@ -318,19 +335,27 @@ class Analysis:
         is on.  A leaf label that disagrees is replaced by a point label:
         the nearest basic region of the pose's aspect, over its component,
         whose count is ``n(X)``.  ``labels`` and ``certified`` are updated
-        in place at ``index``.
+        in place at ``index``.  ``fk``, when given, is the forward kinematics
+        of ``joints``, so that a caller that already solved it does not solve it
+        again.  The nearest inside leaves are looked up only for the poses
+        that need a point label.
         """
-        near = self._nearest(poses)
+        near = _NearestLeaves(self, poses)
         sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
-        aspect_of = self.labels["aspect"][near]
-        aspect = np.where(labels["aspect"][index] >= 0, labels["aspect"][index],
-                          _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near] == sign[:, None])))
-        component_of = self.labels["component"][near]
-        labels["component"][index] = np.where(labels["component"][index] >= 0, labels["component"][index],
-                                              _first_match(component_of, component_of >= 0))
+        aspect = labels["aspect"][index]
+        rows = np.nonzero(aspect < 0)[0]
+        aspect_of = self.labels["aspect"][near.of(rows)]
+        aspect[rows] = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near.of(rows)]
+                                                                   == sign[rows, None]))
+        leaf_component = labels["component"][index]
+        rows = np.nonzero(leaf_component < 0)[0]
+        component_of = self.labels["component"][near.of(rows)]
+        leaf_component[rows] = _first_match(component_of, component_of >= 0)
+        labels["component"][index] = leaf_component
         labels["aspect"][index] = aspect
 
-        fk = forward_kinematics(self.geometry, joints)
+        if fk is None:
+            fk = forward_kinematics(self.geometry, joints)
         delta = fk.poses - poses[:, None, :]
         delta[..., 2] = wrap_angle(delta[..., 2])
         distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(delta, nan=1e9), axis=2), np.inf)
@@ -373,16 +398,18 @@ class Analysis:
                  & ((component < 0) | (region_component == component)))
         certified[index] &= agree
 
-        candidate = self.labels["basic_region"][near]
+        rows = np.nonzero(~agree)[0]
+        candidate = self.labels["basic_region"][near.of(rows)]
         valid = candidate >= 0
         safe = np.maximum(candidate, 0)
         cand_aspect = self.regions["aspect"][safe]
         cand_component = self.regions["basic_component"][safe]
         cand_count = self.aspect_counts[cand_component, cand_aspect]
-        fits = (valid & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
-                & ((component[:, None] < 0) | (cand_component == component[:, None])))
-        fit = np.where(aspect >= 0, _first_match(candidate, fits), -1)
-        labels["basic_region"][index] = np.where(agree, region, fit)
+        aspect, n, component = aspect[rows, None], n[rows, None], component[rows, None]
+        fits = (valid & sheet[safe] & (cand_aspect == aspect) & (cand_count == n)
+                & ((component < 0) | (cand_component == component)))
+        region[rows] = np.where(aspect[:, 0] >= 0, _first_match(candidate, fits), -1)
+        labels["basic_region"][index] = region
 
     def _nearest(self, poses):
         """The nearest inside leaves of each pose, shape (n, k), nearest first."""
@@ -412,6 +439,24 @@ class Analysis:
             regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
             glue=np.asarray(arrays["glue"]), aspect_counts=np.asarray(arrays["aspect_counts"]),
         )
+
+
+class _NearestLeaves:
+    """The nearest inside leaves of each of some poses (:meth:`Analysis._nearest`), looked up on demand once."""
+
+    def __init__(self, analysis, poses):
+        self.analysis, self.poses = analysis, poses
+        k = min(_NEIGHBOURS, len(analysis._nearest_leaves()[1]))
+        self.near = np.empty((len(poses), k), dtype=np.int64)
+        self.known = np.zeros(len(poses), bool)
+
+    def of(self, rows):
+        """The nearest leaves of the poses ``rows``, shape (len(rows), k), nearest first."""
+        missing = rows[~self.known[rows]]
+        if len(missing):
+            self.near[missing] = self.analysis._nearest(self.poses[missing])
+            self.known[missing] = True
+        return self.near[rows]
 
 
 def _row_mode(values):
@@ -568,10 +613,10 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                                  sheet=analysis.regions["sheet"], partial=partial)
     analysis.membership = domains.membership
     report(0.8, "verification")
-    verification = verify_domains(analysis, rng=rng)
+    checks, verification = verify_analysis(analysis, rng=rng, speck_share=SPECK_SHARE)
 
     analysis.summary = _summary(analysis, component_volume, aspect_volume, aspect_sign, domains,
-                                verification, glue_report, time.perf_counter() - started)
+                                verification, checks, glue_report, time.perf_counter() - started)
     report(1.0, "ready")
     return analysis
 
@@ -655,7 +700,7 @@ def _merge_regions(analysis, same, glue):
     return glue[glue[:, 0] != glue[:, 1]]
 
 
-def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification,
+def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification, checks,
              glue_report, seconds):
     tree, labels, js = analysis.tree, analysis.labels, analysis.joint_space
     volumes = tree.volumes()
@@ -697,6 +742,8 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
             "verification": verification[d],
         })
     return {
+        "verified": all(check["passed"] for check in checks),
+        "checks": checks,
         "workspace": {"volume": volume, "components": int(len(component_volume)), "dextrous": dextrous,
                       "component_volumes": component_volume.tolist()},
         "fk_max_solutions": int(js.solutions.max()) if js.n_components else 0,

@@ -14,27 +14,47 @@ from typing import Any
 
 import numpy as np
 
-from kinematics import SEED_NAME, WENGER_CHABLAT
-from octree_store.analysis import Analysis, analysis_key, build_analysis
+from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, inverse_kinematics, within_limits
+from octree_store.analysis import Analysis, build_analysis
+from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
 from . import figures
 from .designs import Design, design_metrics, expand_designs
-from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator
-from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner
+from .errors import (InvalidRequest, ManipulatorNotReady, NameConflict, QueueFull, UnknownFigure,
+                     UnknownManipulator)
+from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner, stored_or_built
 from .operations import check_count
 from .schemas import (ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow, FigureList, Geometry,
                       Manipulator, ManipulatorCreate, PlanRequest, PlanResponse)
 from .settings import Settings
 
-__all__ = ["AnalysisCache", "ClassifyBatcher", "LRU", "Registry"]
+__all__ = ["AnalysisCache", "ClassifyBatcher", "LRU", "Registry", "verification_fields"]
 
 
 READY_REF_SECONDS = 1.0
 """How long a query may trust that a manipulator it found ready still is, without asking the database."""
 BATCHED_BELOW = 64
 """Classify requests with fewer poses than this share a batch with concurrent ones."""
+WORKSPACE_SAMPLES = 8192
+"""Poses sampled at registration to tell an empty (or measure-zero) workspace: a few ms of IK,
+cached per manipulator so that polling a comparison does not repeat it."""
+
+
+def workspace_share(geometry: KinematicGeometry, samples: int = WORKSPACE_SAMPLES) -> float:
+    """Share of uniform poses of the position box times [-pi, pi) whose legs are within limits.
+
+    Deterministic (a fixed seed), so a registration is refused or accepted
+    the same way every time.  0 means the workspace is empty or of measure
+    zero (say rho_min = rho_max), or thinner than the sampling can see, and
+    no octree could label it either.
+    """
+    rng = np.random.default_rng(0)
+    lower, upper = geometry.position_box()
+    poses = np.column_stack([rng.uniform(lower[0], upper[0], samples), rng.uniform(lower[1], upper[1], samples),
+                             rng.uniform(-np.pi, np.pi, samples)])
+    return float(within_limits(geometry, inverse_kinematics(geometry, poses)).mean())
 
 
 class LRU:
@@ -186,6 +206,17 @@ class ClassifyBatcher:
                 start += len(poses)
 
 
+def verification_fields(summary: Mapping[str, Any]) -> dict[str, Any]:
+    """``analysis_verified`` and ``analysis_warning`` of an answer computed on an analysis with this summary."""
+    if summary.get("verified") is True:
+        return {"analysis_verified": True, "analysis_warning": None}
+    failed = [check for check in summary.get("checks", []) if not check["passed"]]
+    named = "; ".join(f"{check['name']} ({check['detail']})" for check in failed)
+    return {"analysis_verified": False, "analysis_warning": (
+        f"The analysis failed its own verification, so this answer may be wrong. Failed checks: {named}"
+        if failed else "The analysis records no verification checks, so this answer is unchecked.")}
+
+
 class Registry:
     """Registers, describes and queries manipulators.
 
@@ -204,6 +235,7 @@ class Registry:
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
         self.figures = LRU(settings.figure_cache_size)
+        self._workspace_shares = LRU(4096)  # analysis key -> workspace_share, a float each
         self.batcher = ClassifyBatcher()
         # Large requests gain nothing from running many at once (the GIL and
         # the cores bound them) but each holds its arrays: bound them.
@@ -221,17 +253,18 @@ class Registry:
 
     # -- responses -------------------------------------------------------
     def _manipulators(self, found: list[Job]) -> list[Manipulator]:
-        summaries = self.store.summaries([job.id for job in found if job.status == "ready"])
+        summaries = self.store.summaries([job.served_key for job in found if job.status == "ready"])
         out = []
         for job in found:
-            if job.status == "ready" and job.id not in summaries:
+            if job.status == "ready" and job.served_key not in summaries:
                 # The stored analysis vanished (deleted as corrupt): build again.
                 self.queue.requeue(job.id)
                 job = self.queue.get(job.id)
+            summary = summaries.get(job.served_key) if job.status == "ready" else None
             out.append(Manipulator(
-                id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry), depth=job.depth,
-                status=job.status, progress=job.progress, error=job.error,
-                summary=summaries.get(job.id) if job.status == "ready" else None))
+                id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry),
+                depth=(summary or {}).get("octree", {}).get("depth", job.depth), max_depth=job.max_depth,
+                status=job.status, progress=job.progress, error=job.error, summary=summary))
         return out
 
     def _find(self, ref: str) -> Job:
@@ -257,32 +290,70 @@ class Registry:
         return depth
 
     def _resolve(self, request: ManipulatorCreate,
-                 geometry_loc: tuple[str | int, ...] = ("body", "geometry")) -> tuple[str, int]:
+                 geometry_loc: tuple[str | int, ...] = ("body", "geometry")) -> tuple[str, int, int]:
+        """The manipulator id of a request, its depth and the deepest depth it may build.
+
+        An explicit depth builds exactly that depth (id: the analysis key);
+        without one, the deepening rule goes from the default depth to the
+        maximum (id: the deepening key).
+        """
         depth = self._depth(request.depth)
+        deepest = depth if request.depth is not None else self.settings.max_depth
         geometry = request.geometry.to_kinematics()
         try:
             geometry.position_box()
         except ValueError as error:
             raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
-        return analysis_key(geometry, depth), depth
+        key = deepening_key(geometry, depth, deepest)
+        share = self._workspace_shares.get(key)
+        if share is None:
+            share = workspace_share(geometry)
+            self._workspace_shares.put(key, share)
+        if share == 0:
+            raise InvalidRequest(geometry_loc, f"the workspace is empty or of measure zero: none of "
+                                               f"{WORKSPACE_SAMPLES} poses sampled in its position box has every "
+                                               "leg within [rho_min, rho_max]", "empty_workspace")
+        return key, depth, deepest
 
-    def register(self, request: ManipulatorCreate, *, take_name: bool = False) -> tuple[Manipulator, bool]:
+    def _check_queue_room(self, new_jobs: int) -> None:
+        queued = self.queue.count_queued()
+        if queued + new_jobs > self.settings.max_queued_jobs:
+            raise QueueFull(queued, self.settings.max_queued_jobs, self.settings.queue_retry_after)
+
+    def register(self, request: ManipulatorCreate, *, take_name: bool = False,
+                 name_loc: tuple[str | int, ...] = ("body", "name")) -> tuple[Manipulator, bool]:
         """``POST /v1/manipulators``: the manipulator and whether it is new.
 
-        A known manipulator is returned as it is; it only takes the request's
-        name when it has none yet.  A new one is queued, or recorded ready
-        when its analysis is already stored (built by the CLI, say).
+        A known manipulator is returned as it is.  A manipulator has at most
+        one name: asking a known one for another name than its own, or for
+        a name another manipulator has, raises :class:`NameConflict` (409)
+        and changes nothing.  A new one is queued, unless the queue is full
+        (:class:`QueueFull`, 429), or recorded ready when its analysis is
+        already stored (built by the CLI, say).
         """
-        key, depth = self._resolve(request)
+        key, depth, deepest = self._resolve(request)
+        known = self.queue.get(key)
+        if request.name is not None and not take_name:
+            if known is not None and known.name not in (None, request.name):
+                raise NameConflict(f"manipulator {key} is already named {known.name!r} (a manipulator has one "
+                                   f"name): use {known.name!r} or its id", name_loc, key, known.name)
+            holder = self.queue.find(request.name)
+            if holder is not None and holder.id != key:
+                raise NameConflict(f"name {request.name!r} is already used by manipulator {holder.id}",
+                                   name_loc, holder.id, request.name)
+        # A deepening request is never stored under its own key: its worker decides.
+        stored = deepest == depth and self.store.exists(key)
+        if known is None and not stored:
+            self._check_queue_room(1)
         try:
             job, created = self.queue.submit(
                 key, request.geometry.to_kinematics().to_dict(), depth,
-                name=None if take_name else request.name,
-                status="ready" if self.store.exists(key) else "queued")
+                name=None if take_name else request.name, status="ready" if stored else "queued",
+                max_depth=deepest if deepest != depth else None)
             if request.name is not None and (take_name or job.name is None) and job.name != request.name:
                 self.queue.set_name(key, request.name, take_over=take_name)
-        except NameTaken as error:
-            raise InvalidRequest(("body", "name"), str(error), "name_taken") from None
+        except NameTaken as error:  # lost a race for the name
+            raise NameConflict(str(error), name_loc, error.job_id, request.name) from None
         return self.get(key), created
 
     def register_seed(self) -> tuple[Manipulator, bool]:
@@ -303,25 +374,27 @@ class Registry:
         build that raises is recorded as failed, with its error, as a
         worker would.
         """
-        key, depth = self._resolve(request)
+        key, depth, deepest = self._resolve(request)
+        known = self.queue.get(key)
+        served = known.served_key if known is not None and known.status == "ready" else key
         try:
-            stored = self.store.load(key) is not None
+            stored = self.store.load(served) is not None
         except CorruptAnalysisError:
             stored = False
         failure, built_by = None, None
         if not stored:
             try:
-                analysis = self.builder(request.geometry.to_kinematics(), depth,
-                                        progress or (lambda fraction, stage: None))
+                analysis, _ = build_verified_analysis(request.geometry.to_kinematics(), depth, deepest, progress,
+                                                      build=stored_or_built(self.store, self.builder))
             except Exception as error:  # noqa: BLE001 - recorded as a worker records a failed build
                 failure = f"{type(error).__name__}: {error}"
             else:
                 self.store.save(analysis, name=request.name)
-                built_by = f"{default_owner()}:in-process"
+                built_by, served = f"{default_owner()}:in-process", analysis.key
         self.register(request, take_name=take_name)
         if failure is None:
             # A worker may hold this job; ready now, it gives up at its next heartbeat.
-            self.queue.mark_ready(key, built_by=built_by)
+            self.queue.mark_ready(key, built_by=built_by, analysis_key=served)
         else:
             self.queue.mark_failed(key, failure)
         return self.get(key)
@@ -360,12 +433,10 @@ class Registry:
         """
         designs, creates, keys = self.compare_requests(request)
         known = {job.id: job for job in self.queue.get_many(keys)}
+        self._check_queue_room(len({key for key in keys if key not in known and not self.store.exists(key)}))
         for index, (key, create) in enumerate(zip(keys, creates, strict=True)):
-            if key not in known or (create.name is not None and known[key].name is None):
-                try:
-                    self.register(create)
-                except InvalidRequest as error:  # the name is taken
-                    raise InvalidRequest(("body", "names", index), str(error), error.errors[0]["type"]) from None
+            if key not in known or (create.name is not None and known[key].name != create.name):
+                self.register(create, name_loc=("body", "names", index))
         manipulators = {manipulator.id: manipulator
                         for manipulator in self._manipulators(self.queue.get_many(list(set(keys))))}
         rows = []
@@ -401,14 +472,14 @@ class Registry:
         job = self._find(ref)
         if job.status == "ready":
             try:
-                analysis = self.cache.get(job.id)
+                analysis = self.cache.get(job.served_key)
             except CorruptAnalysisError:
                 analysis = None
             if analysis is not None:
-                self._ready_ids[ref] = (job.id, time.monotonic() + READY_REF_SECONDS)
+                self._ready_ids[ref] = (job.served_key, time.monotonic() + READY_REF_SECONDS)
                 return analysis
             # Ready in the queue, yet gone from the store: rebuild it.
-            self.cache.discard(job.id)
+            self.cache.discard(job.served_key)
             self.queue.requeue(job.id)
             job = self.queue.get(job.id)
         raise ManipulatorNotReady(job.id, job.status, job.progress, job.error)
@@ -422,7 +493,7 @@ class Registry:
         except ValueError as error:
             field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
             raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None
-        return PlanResponse.model_validate(result)
+        return PlanResponse.model_validate({**result, **verification_fields(analysis.summary)})
 
     def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:
         """``POST /v1/manipulators/{ref}/classify``."""
@@ -435,7 +506,7 @@ class Registry:
                 results = analysis.classify(poses)
         else:
             results = self.batcher.classify(analysis, poses)
-        return ClassifyResponse.model_validate({"results": results})
+        return ClassifyResponse.model_validate({"results": results, **verification_fields(analysis.summary)})
 
 
     def figure_list(self, ref: str) -> FigureList:
