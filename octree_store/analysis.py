@@ -43,6 +43,7 @@ from .growth import aspect_counts_per_component, aspect_of_solutions, grow_label
 from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
+from .safe_regions import SafeRegions, safe_regions
 from .sheets import fragment_merges
 from .verify import verify_domains
 
@@ -248,6 +249,21 @@ class Analysis:
         """Sign of det A on each aspect, shape (a,)."""
         return _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
 
+    @functools.cached_property
+    def safe_regions(self) -> SafeRegions:
+        """The safe regions (:mod:`octree_store.safe_regions`), from the regions and the gluing.
+
+        A pure function of stored arrays, so it is recomputed on load, not
+        stored.  Computed on first use: the build classifies poses only once
+        the regions and the gluing are final (in the verification).
+        """
+        js = self.joint_space
+        component_volume = np.bincount(np.maximum(js.component, 0), weights=js.tree.volumes() * (js.component >= 0),
+                                       minlength=js.n_components)
+        sheet, partial = _sheets(self.regions, self.aspect_counts)
+        return safe_regions(self.regions["aspect"], self.regions["basic_component"], self.glue,
+                            self.regions["volume"], component_volume, eligible=sheet & ~partial)
+
     def locate(self, poses):
         """Workspace leaf of each pose, shape (n,)."""
         return self.tree.locate(as_poses(poses))
@@ -259,7 +275,7 @@ class Analysis:
         -------
         dict with ``pose (n, 3)``, ``joints (n, 3)``, ``in_workspace``,
         ``det_a``, ``component``, ``aspect``, ``basic_region``,
-        ``on_boundary`` and ``domains (n, d)`` bool.
+        ``on_boundary``, ``domains (n, d)`` and ``safe_regions (n, s)`` bool.
         """
         poses = as_poses(poses).copy()
         poses[:, 2] = (poses[:, 2] + np.pi) % (2 * np.pi) - np.pi
@@ -278,11 +294,13 @@ class Analysis:
         domains = np.zeros((len(poses), len(self.membership)), bool)
         has_region = region >= 0
         domains[has_region] = self.membership[:, region[has_region]].T
+        in_safe = np.zeros((len(poses), len(self.safe_regions.membership)), bool)
+        in_safe[has_region] = self.safe_regions.membership[:, region[has_region]].T
         return {
             "pose": poses, "joints": joints, "in_workspace": inside,
             "det_a": det_a(self.geometry, poses), "component": labels["component"],
             "aspect": labels["aspect"], "basic_region": region,
-            "on_boundary": inside & ~certified, "domains": domains,
+            "on_boundary": inside & ~certified, "domains": domains, "safe_regions": in_safe,
         }
 
     def classify(self, poses):
@@ -445,6 +463,7 @@ def pose_info(arrays, i):
         "aspect": optional("aspect"),
         "basic_region": optional("basic_region"),
         "uniqueness_domains": np.nonzero(arrays["domains"][i])[0].tolist(),
+        "safe_regions": np.nonzero(arrays["safe_regions"][i])[0].tolist(),
         "on_boundary": bool(arrays["on_boundary"][i]),
     }
 
@@ -705,12 +724,20 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
                         "count_agreement": float(js.agreement.min()) if js.n_components else 1.0},
         "aspects": aspects,
         "uniqueness_domains": domain_entries,
+        "safe_regions": _safe_region_entries(analysis.safe_regions),
         "gluing": glue_report,
         "domain_enumeration": domains.report,
         "octree": {"depth": analysis.depth, "leaves": int(tree.n_leaves),
                    "boundary_leaves": int((labels["basic_region"] < 0).sum() - (labels["workspace"] == OUTSIDE).sum()),
                    "build_seconds": round(seconds, 3)},
     }
+
+
+def _safe_region_entries(safe):
+    """The summary's ``safe_regions``: one entry per safe region."""
+    return [{"id": k, "aspect": int(safe.aspect[k]), "basic_regions": np.nonzero(row)[0].tolist(),
+             "workspace_volume": float(safe.workspace_volume[k]), "joint_volume": float(safe.joint_volume[k])}
+            for k, row in enumerate(safe.membership)]
 
 
 def _dextrous(tree, inside):

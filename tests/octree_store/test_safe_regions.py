@@ -1,0 +1,287 @@
+"""Safe regions: against a brute-force oracle, and their property under FK continuation."""
+import itertools
+
+import numpy as np
+import pytest
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import connected_components
+
+from kinematics import Geometry, forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
+from octree_store import build_analysis
+from octree_store.analysis import Analysis
+from octree_store.safe_regions import compatible_pairs, safe_regions
+from octree_store.sampling import sample_leaves
+
+SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
+                             "rho_min": 8, "rho_max": 30})
+
+
+# -- the graph algorithm, against brute force --------------------------------
+def _connected(nodes, glue):
+    index = {n: i for i, n in enumerate(sorted(nodes))}
+    edges = [(index[a], index[b]) for a, b in glue if a in index and b in index]
+    rows, cols = zip(*edges) if edges else ((), ())
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(len(nodes),) * 2)
+    return connected_components(graph, directed=False)[0] == 1
+
+
+def _closed(nodes, component, glue):
+    """The definition, literally: a chosen region glued into a chosen component continues into its choice."""
+    chosen = {component[n] for n in nodes}
+    return all(not (i in nodes and component[j] in chosen and j not in nodes)
+               for a, b in glue for i, j in ((a, b), (b, a)))
+
+
+def _oracle(aspect, component, glue, eligible):
+    """Every subset of an aspect's eligible regions; keep the closed connected transversal pieces, then the maximal."""
+    found = []
+    for a in np.unique(aspect[eligible]):
+        mine = [r for r in range(len(aspect)) if aspect[r] == a and eligible[r]]
+        for size in range(1, len(mine) + 1):
+            for choice in itertools.combinations(mine, size):
+                if (len({component[r] for r in choice}) == size and _closed(set(choice), component, glue)
+                        and _connected(choice, glue)):
+                    found.append(frozenset(choice))
+    return {s for s in found if not any(s < other for other in found)}
+
+
+def _random_graph(rng):
+    n = int(rng.integers(3, 12))
+    aspect = rng.integers(0, 2, n)
+    component = rng.integers(0, 4, n)
+    eligible = rng.random(n) < 0.85
+    # Glue joins regions of one aspect over different components, as glue_sheets does.
+    glue = np.array([(i, j) for i in range(n) for j in range(i + 1, n)
+                     if aspect[i] == aspect[j] and component[i] != component[j] and rng.random() < 0.45],
+                    np.int64).reshape(-1, 2)
+    return aspect, component, glue, eligible
+
+
+@pytest.mark.parametrize("seed", range(40))
+def test_safe_regions_match_brute_force(seed):
+    rng = np.random.default_rng(seed)
+    aspect, component, glue, eligible = _random_graph(rng)
+    region_volume = rng.random(len(aspect)) * 10
+    component_volume = rng.random(4) * 100
+    safe = safe_regions(aspect, component, glue, region_volume, component_volume, eligible=eligible)
+    got = [frozenset(np.nonzero(row)[0].tolist()) for row in safe.membership]
+    assert set(got) == _oracle(aspect, component, [tuple(e) for e in glue.tolist()], eligible)
+    assert len(got) == len(set(got))
+    for k, members in enumerate(got):
+        assert set(aspect[list(members)]) == {safe.aspect[k]}
+        assert safe.workspace_volume[k] == pytest.approx(region_volume[list(members)].sum())
+        assert safe.joint_volume[k] == pytest.approx(component_volume[sorted({component[m] for m in members})].sum())
+    # Ordered by aspect, then by decreasing workspace volume.
+    assert list(zip(safe.aspect, -safe.workspace_volume)) == sorted(zip(safe.aspect, -safe.workspace_volume))
+    # A single eligible region is closed and connected: every one lies in some safe region.
+    assert set(np.nonzero(safe.membership.any(axis=0))[0]) == set(np.nonzero(eligible)[0])
+
+
+def test_compatibility_is_pairwise_closure():
+    rng = np.random.default_rng(7)
+    aspect, component, glue, eligible = _random_graph(rng)
+    compatible = compatible_pairs(aspect, component, glue, eligible)
+    edges = [tuple(e) for e in glue.tolist()]
+    for i, j in itertools.product(range(len(aspect)), repeat=2):
+        expected = (i != j and eligible[i] and eligible[j] and aspect[i] == aspect[j]
+                    and component[i] != component[j] and _closed({i, j}, component, edges))
+        assert compatible[i, j] == expected
+
+
+def test_a_sheet_glued_to_two_sheets_across_folds_stays_alone():
+    # The seed's pattern around a cusp: sheets 0, 1, 2 over a 6-solution
+    # component, 3 and 4 over a 4-solution one.  Sheet 3 is the continuation
+    # of 0 across one fold patch and of 1 across another (where 0 dies), so
+    # neither 0 nor 1 can go with 3, and 3 with no sheet over the first
+    # component; 2 always continues into 4.
+    aspect = np.zeros(5, np.int64)
+    component = np.array([0, 0, 0, 1, 1])
+    glue = np.array([[0, 3], [1, 3], [2, 4]])
+    safe = safe_regions(aspect, component, glue, np.ones(5), np.ones(2))
+    assert sorted(np.nonzero(row)[0].tolist() for row in safe.membership) == [[0], [1], [2, 4], [3]]
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"region_component": np.zeros(2, np.int64)}, "same shape"),
+    ({"glue": np.array([[0, 5]])}, "glue must hold region indices"),
+    ({"eligible": np.ones(2, bool)}, "eligible must have shape"),
+    ({"region_volume": np.ones(2)}, "region_volume must have shape"),
+    ({"component_volume": np.ones(1)}, "one entry per basic component"),
+])
+def test_bad_input_is_a_value_error(kwargs, message):
+    arguments = {"region_aspect": np.zeros(3, np.int64), "region_component": np.array([0, 1, 1]),
+                 "glue": np.array([[0, 1]]), "region_volume": np.ones(3), "component_volume": np.ones(2)}
+    with pytest.raises(ValueError, match=message):
+        safe_regions(**{**arguments, **kwargs})
+
+
+# -- on built analyses --------------------------------------------------------
+@pytest.fixture(scope="module")
+def second_analysis():
+    """The second geometry at depth 7 (about 40 s on an idle core)."""
+    return build_analysis(SECOND, 7)
+
+
+@pytest.fixture(params=["seed", "second"])
+def analysis(request, seed_analysis):
+    return seed_analysis if request.param == "seed" else request.getfixturevalue("second_analysis")
+
+
+def test_summary_volumes_against_the_leaves(analysis):
+    entries = analysis.summary["safe_regions"]
+    tree, labels, space = analysis.tree, analysis.labels, analysis.joint_space
+    joint_volume = space.tree.volumes()
+    for k, entry in enumerate(entries):
+        assert entry["id"] == k
+        members = entry["basic_regions"]
+        assert set(analysis.regions["aspect"][members]) == {entry["aspect"]}
+        in_region = np.isin(labels["basic_region"], members)
+        assert entry["workspace_volume"] == pytest.approx(tree.volumes()[in_region].sum(), rel=1e-9)
+        components = analysis.regions["basic_component"][members]
+        assert len(set(components)) == len(members)
+        assert entry["joint_volume"] == pytest.approx(joint_volume[np.isin(space.component, components)].sum(),
+                                                      rel=1e-9)
+    # Beyond single regions: measured, three safe regions of two or more regions
+    # per aspect on the seed, one per aspect on the second geometry.
+    multi = [e for e in entries if len(e["basic_regions"]) >= 2]
+    assert {e["aspect"] for e in multi} == set(range(len(analysis.summary["aspects"])))
+
+
+def test_the_safe_regions_survive_a_round_trip(seed_analysis):
+    loaded = Analysis.from_arrays(seed_analysis.geometry, seed_analysis.depth, seed_analysis.summary,
+                                  seed_analysis.to_arrays())
+    assert np.array_equal(loaded.safe_regions.membership, seed_analysis.safe_regions.membership)
+    entries = seed_analysis.summary["safe_regions"]
+    assert [np.nonzero(row)[0].tolist() for row in loaded.safe_regions.membership] == [
+        e["basic_regions"] for e in entries]
+
+
+def test_classify_marks_the_safe_regions_of_each_pose(seed_analysis):
+    poses = sample_poses(seed_analysis.geometry, 2000, np.random.default_rng(3))
+    infos = seed_analysis.classify(poses)
+    members = [set(e["basic_regions"]) for e in seed_analysis.summary["safe_regions"]]
+    for info in infos:
+        expected = [k for k, m in enumerate(members) if info["basic_region"] in m]
+        assert info["safe_regions"] == expected
+    # Every resolved sheet is in a safe region; only poses left without a region, or in a fragment, are in none.
+    assert sum(bool(info["safe_regions"]) for info in infos) > 0.97 * len(infos)
+
+
+# -- the property: joint motions inside a safe region's joint image ----------
+_CHECK_POINTS = 300  # joint points at which a motion's joint image is checked first
+_TRACK_POINTS = 2400  # joint points tracked (and checked again where a motion fails)
+
+
+def _inside_joint_image(analysis, paths, chosen):
+    """Whether each joint path stays in the chosen components, at its own discretisation.
+
+    Independent of the labelling's bands: the path is cut where the FK count
+    (from the polynomial solver) changes; every stretch of constant count
+    must hold joint points off the marked image, all in one chosen component.
+    A stretch entirely inside the marked image is a sliver of an unknown
+    component, so the path is rejected.
+
+    Parameters
+    ----------
+    paths : array, shape (m, s, 3)
+    chosen : array of bool, shape (m, c)
+    """
+    m, s, _ = paths.shape
+    flat = paths.reshape(-1, 3)
+    count = forward_kinematics(analysis.geometry, flat).valid.sum(axis=1).reshape(m, s)
+    component = analysis.joint_space.component_of(flat).reshape(m, s)
+    stretch = np.concatenate([np.zeros((m, 1), np.int64), np.cumsum(np.diff(count, axis=1) != 0, axis=1)], axis=1)
+    key = (np.arange(m)[:, None] * s + stretch).ravel()
+    off = component.ravel() >= 0
+    low = np.full(m * s, np.iinfo(np.int64).max)
+    high = np.full(m * s, -1)
+    np.minimum.at(low, key[off], component.ravel()[off])
+    np.maximum.at(high, key[off], component.ravel()[off])
+    path_of = key // s
+    used = np.unique(key)
+    good = (high[used] >= 0) & (low[used] == high[used])
+    good[good] = chosen[path_of[used][good], high[used][good]]
+    inside = np.ones(m, bool)
+    inside[path_of[used][~good]] = False
+    return inside
+
+
+def _motions(analysis, rng, per_region):
+    """Random joint motions between poses of one safe region: straight, and through 1-2 waypoints.
+
+    Returns the start and goal poses, the joint waypoints (m, 4, 3; a
+    straight motion repeats its ends) and the safe region of each.
+    """
+    safe = analysis.safe_regions
+    starts, goals, waypoints, owner = [], [], [], []
+    for k, members in enumerate(safe.membership):
+        leaves = np.nonzero(np.isin(analysis.labels["basic_region"], np.nonzero(members)[0]))[0]
+        poses = sample_leaves(analysis.tree, leaves, 8 * per_region, rng)
+        info = analysis.classify_arrays(poses)
+        poses = poses[info["safe_regions"][:, k] & ~info["on_boundary"]]
+        count = min(len(poses) // 4, per_region)
+        poses = poses[:4 * count].reshape(4, count, 3)
+        joints = inverse_kinematics(analysis.geometry, poses.reshape(-1, 3)).reshape(poses.shape)
+        kind = rng.integers(0, 3, count)  # 0 straight, 1 or 2 waypoints
+        middle = np.where((kind >= 1)[:, None], joints[1], joints[0])
+        second = np.where((kind == 2)[:, None], joints[2], middle)
+        waypoints.append(np.stack([joints[0], middle, second, joints[3]], axis=1))
+        starts.append(poses[0])
+        goals.append(poses[3])
+        owner.append(np.full(count, k))
+    return np.concatenate(starts), np.concatenate(goals), np.concatenate(waypoints), np.concatenate(owner)
+
+
+def _first_of_each(owner, keep, count):
+    """The first ``count`` items kept of each owner, as a mask."""
+    index = np.nonzero(keep)[0]
+    rank = np.arange(len(index)) - np.searchsorted(owner[index], owner[index])
+    mask = np.zeros(len(owner), bool)
+    mask[index[rank < count]] = True
+    return mask
+
+
+def _follow(waypoints, points):
+    """Piecewise-linear joint paths through the waypoints, ``points`` joint points each, evenly by length."""
+    pieces = np.diff(waypoints, axis=1)
+    length = np.linalg.norm(pieces, axis=2)
+    ends = np.cumsum(length, axis=1)  # (m, p): where each piece ends along the path
+    along = np.linspace(0.0, 1.0, points)[None, :] * ends[:, -1:]
+    piece = np.minimum((along[:, :, None] > ends[:, None, :]).sum(axis=2), pieces.shape[1] - 1)
+    rows = np.arange(len(waypoints))[:, None]
+    begin = ends[rows, piece] - length[rows, piece]
+    local = np.divide(along - begin, length[rows, piece], out=np.zeros_like(along), where=length[rows, piece] > 0)
+    return waypoints[rows, piece] + np.clip(local, 0.0, 1.0)[:, :, None] * pieces[rows, piece]
+
+
+def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
+    rng = np.random.default_rng(20261217)
+    safe = analysis.safe_regions
+    starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
+    chosen = np.zeros((len(safe.membership), analysis.joint_space.n_components), bool)
+    rows, columns = np.nonzero(safe.membership)
+    chosen[rows, analysis.regions["basic_component"][columns]] = True
+    inside = _inside_joint_image(analysis, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    inside = _first_of_each(owner, inside, 40)
+    starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
+    tracking = track_assembly_mode(analysis.geometry, starts, _follow(waypoints, _TRACK_POINTS))
+    final = analysis.classify_arrays(np.nan_to_num(tracking.final))
+    kept = tracking.ok & final["safe_regions"][np.arange(len(owner)), owner]
+    delta = tracking.final - goals
+    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
+    delta[:, 2] *= analysis.geometry.characteristic_length
+    arrived = tracking.ok & (np.linalg.norm(delta, axis=1) <= 1e-6 * analysis.geometry.characteristic_length)
+    # Every motion ends at the goal's joints, so keeping the assembly mode is arriving.
+    failed = ~(kept & arrived)
+    # A motion that fails must have left the joint image between the checked
+    # points (a sliver of another component, seen at the tracking resolution).
+    if failed.any():
+        fine = _inside_joint_image(analysis, _follow(waypoints[failed], _TRACK_POINTS), chosen[owner[failed]])
+        assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
+    assert failed.mean() < 0.02
+    # Enough motions of each safe region, crossing folds between its components.
+    per_region = np.bincount(owner, minlength=len(safe.membership))
+    assert per_region.min() >= 5 and len(owner) >= 20 * len(safe.membership)
+    crossing = np.array([len(set(analysis.joint_space.component_of(path).tolist()) - {-1}) > 1
+                         for path in _follow(waypoints, _CHECK_POINTS)])
+    assert crossing.sum() >= 10
