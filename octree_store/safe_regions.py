@@ -43,7 +43,9 @@ import numpy as np
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-__all__ = ["SafeRegions", "compatible_pairs", "safe_regions"]
+from kinematics import forward_kinematics
+
+__all__ = ["SafeRegions", "compatible_pairs", "safe_regions", "stays_in_joint_image"]
 
 # Maximal cliques enumerated per aspect before giving up (Bron-Kerbosch is
 # exponential in the worst case; a gluing graph has a few dozen regions).
@@ -241,3 +243,54 @@ def safe_regions(region_aspect, region_component, glue, region_volume, component
     return SafeRegions(membership=membership[order], aspect=aspect[order],
                        workspace_volume=workspace_volume[order], joint_volume=joint_volume[order],
                        report={"maximal_cliques": len(cliques), "capped": bool(capped)})
+
+
+def stays_in_joint_image(geometry, joint_space, paths, chosen):
+    """Whether each discretised joint path stays in its chosen basic components.
+
+    The marked singular image is thick, so a joint point on it has no
+    component; the FK count (from the polynomial solver) decides instead.
+    The path is cut where its count changes: every stretch of constant
+    count must hold points off the marked image, all in one chosen
+    component.  A stretch entirely on the marked image is a sliver of a
+    component the path cannot name (near a cusp), so the path is rejected.
+    Only the given points are checked: a sliver between two of them is
+    missed, so discretise as finely as the motion is tracked.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joint_space : JointSpace
+    paths : array, shape (m, s, 3)
+        Joint points along each path.
+    chosen : array of bool, shape (m, c)
+        The components each path may visit.
+
+    Returns
+    -------
+    inside : array of bool, shape (m,)
+    """
+    paths = np.asarray(paths, dtype=float)
+    chosen = np.asarray(chosen, bool)
+    if paths.ndim != 3 or paths.shape[2] != 3 or paths.shape[1] < 1:
+        raise ValueError("paths must have shape (m, s, 3)")
+    if chosen.shape != (len(paths), joint_space.n_components):
+        raise ValueError("chosen must have shape (m, c): one row per path, one column per basic component")
+    m, s, _ = paths.shape
+    flat = paths.reshape(-1, 3)
+    count = forward_kinematics(geometry, flat).valid.sum(axis=1).reshape(m, s)
+    component = joint_space.component_of(flat).reshape(m, s)
+    stretch = np.concatenate([np.zeros((m, 1), np.int64), np.cumsum(np.diff(count, axis=1) != 0, axis=1)], axis=1)
+    key = (np.arange(m)[:, None] * s + stretch).ravel()
+    off = component.ravel() >= 0
+    low = np.full(m * s, np.iinfo(np.int64).max)
+    high = np.full(m * s, -1)
+    np.minimum.at(low, key[off], component.ravel()[off])
+    np.maximum.at(high, key[off], component.ravel()[off])
+    used = np.unique(key)
+    path_of = used // s
+    good = (high[used] >= 0) & (low[used] == high[used])
+    good[good] = chosen[path_of[good], high[used][good]]
+    inside = np.ones(m, bool)
+    inside[path_of[~good]] = False
+    return inside

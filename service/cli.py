@@ -287,7 +287,7 @@ def _comparison_text(comparison: Comparison) -> str:
               for row in comparison.designs]
     width = max(len("design"), *map(len, labels))
     head = (f"{'#':>3} {'design':<{width}} {'status':<8} {'volume':>10} {'aspects':>7} {'domains':>7} "
-            f"{'largest':>10} {'share':>7} verified")
+            f"{'largest':>10} {'share':>7} {'safe':>10} {'share':>7} verified")
     lines = [f"{len(comparison.designs)} designs at depth {comparison.depth}: {comparison.status}", head,
              "-" * len(head)]
     failures = []
@@ -295,9 +295,11 @@ def _comparison_text(comparison: Comparison) -> str:
         line = f"{row.index:>3} {label:<{width}} {row.status:<8}"
         metrics = row.metrics
         if metrics is not None:
-            share = "-" if metrics.largest_domain_share is None else f"{metrics.largest_domain_share:7.1%}"
+            share, safe_share = ("-" if value is None else f"{value:7.1%}"
+                                 for value in (metrics.largest_domain_share, metrics.largest_safe_region_share))
             line += (f" {metrics.workspace_volume:10.4g} {metrics.aspects:>7} {metrics.uniqueness_domains:>7} "
-                     f"{metrics.largest_domain_volume:10.4g} {share:>7} {'yes' if metrics.verified else 'no'}")
+                     f"{metrics.largest_domain_volume:10.4g} {share:>7} {metrics.largest_safe_region_volume:10.4g} "
+                     f"{safe_share:>7} {'yes' if metrics.verified else 'no'}")
         lines.append(line)
         if row.error:
             failures.append(f"design {row.index}: {row.error}")

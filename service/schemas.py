@@ -253,6 +253,10 @@ class PoseInfo(BaseModel):
     aspect: int | None
     basic_region: int | None
     uniqueness_domains: list[int]
+    safe_regions: list[int] = Field(description=(
+        "Safe regions holding the pose (ids into the summary's safe_regions): within one, a joint motion that "
+        "stays in its joint image keeps the assembly mode, so a straight joint motion to another pose of the "
+        "same safe region, if it stays there, arrives."))
     on_boundary: bool = Field(description="On a surface between regions at this resolution.")
 
 
@@ -443,6 +447,12 @@ class DesignMetrics(BaseModel):
     largest_domain_volume: float = Field(description="Volume of the largest uniqueness domain (0 if none).")
     largest_domain_share: float | None = Field(
         description="largest_domain_volume / workspace_volume (null for an empty workspace).")
+    safe_regions: int = Field(description="Number of safe regions, all aspects together.")
+    largest_safe_region_volume: float = Field(
+        description="Workspace volume of the largest safe region (0 if none): where every joint motion inside "
+                    "its joint image keeps the assembly mode, the designer's honest figure of merit.")
+    largest_safe_region_share: float | None = Field(
+        description="largest_safe_region_volume / workspace_volume (null for an empty workspace).")
     verified: bool = Field(description="Every uniqueness domain passed the analysis' own sampling verification "
                                        "(low depths usually do not).")
 

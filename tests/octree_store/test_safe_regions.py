@@ -9,7 +9,7 @@ from scipy.sparse.csgraph import connected_components
 from kinematics import Geometry, forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
 from octree_store import build_analysis
 from octree_store.analysis import Analysis
-from octree_store.safe_regions import compatible_pairs, safe_regions
+from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
 
 SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
@@ -172,40 +172,6 @@ _CHECK_POINTS = 300  # joint points at which a motion's joint image is checked f
 _TRACK_POINTS = 2400  # joint points tracked (and checked again where a motion fails)
 
 
-def _inside_joint_image(analysis, paths, chosen):
-    """Whether each joint path stays in the chosen components, at its own discretisation.
-
-    Independent of the labelling's bands: the path is cut where the FK count
-    (from the polynomial solver) changes; every stretch of constant count
-    must hold joint points off the marked image, all in one chosen component.
-    A stretch entirely inside the marked image is a sliver of an unknown
-    component, so the path is rejected.
-
-    Parameters
-    ----------
-    paths : array, shape (m, s, 3)
-    chosen : array of bool, shape (m, c)
-    """
-    m, s, _ = paths.shape
-    flat = paths.reshape(-1, 3)
-    count = forward_kinematics(analysis.geometry, flat).valid.sum(axis=1).reshape(m, s)
-    component = analysis.joint_space.component_of(flat).reshape(m, s)
-    stretch = np.concatenate([np.zeros((m, 1), np.int64), np.cumsum(np.diff(count, axis=1) != 0, axis=1)], axis=1)
-    key = (np.arange(m)[:, None] * s + stretch).ravel()
-    off = component.ravel() >= 0
-    low = np.full(m * s, np.iinfo(np.int64).max)
-    high = np.full(m * s, -1)
-    np.minimum.at(low, key[off], component.ravel()[off])
-    np.maximum.at(high, key[off], component.ravel()[off])
-    path_of = key // s
-    used = np.unique(key)
-    good = (high[used] >= 0) & (low[used] == high[used])
-    good[good] = chosen[path_of[used][good], high[used][good]]
-    inside = np.ones(m, bool)
-    inside[path_of[used][~good]] = False
-    return inside
-
-
 def _motions(analysis, rng, per_region):
     """Random joint motions between poses of one safe region: straight, and through 1-2 waypoints.
 
@@ -261,7 +227,8 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     chosen = np.zeros((len(safe.membership), analysis.joint_space.n_components), bool)
     rows, columns = np.nonzero(safe.membership)
     chosen[rows, analysis.regions["basic_component"][columns]] = True
-    inside = _inside_joint_image(analysis, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    space = analysis.joint_space
+    inside = stays_in_joint_image(analysis.geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
     inside = _first_of_each(owner, inside, 40)
     starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
     tracking = track_assembly_mode(analysis.geometry, starts, _follow(waypoints, _TRACK_POINTS))
@@ -276,12 +243,43 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     # A motion that fails must have left the joint image between the checked
     # points (a sliver of another component, seen at the tracking resolution).
     if failed.any():
-        fine = _inside_joint_image(analysis, _follow(waypoints[failed], _TRACK_POINTS), chosen[owner[failed]])
+        fine = stays_in_joint_image(analysis.geometry, space, _follow(waypoints[failed], _TRACK_POINTS),
+                                    chosen[owner[failed]])
         assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
     assert failed.mean() < 0.02
     # Enough motions of each safe region, crossing folds between its components.
     per_region = np.bincount(owner, minlength=len(safe.membership))
     assert per_region.min() >= 5 and len(owner) >= 20 * len(safe.membership)
-    crossing = np.array([len(set(analysis.joint_space.component_of(path).tolist()) - {-1}) > 1
+    crossing = np.array([len(set(space.component_of(path).tolist()) - {-1}) > 1
                          for path in _follow(waypoints, _CHECK_POINTS)])
     assert crossing.sum() >= 10
+
+
+def _stays_by_loop(analysis, path, components):
+    """The joint-image check, one stretch of constant FK count at a time."""
+    count = forward_kinematics(analysis.geometry, path).valid.sum(axis=1)
+    component = analysis.joint_space.component_of(path)
+    cuts = np.concatenate([[0], np.nonzero(np.diff(count))[0] + 1, [len(path)]])
+    for begin, end in zip(cuts[:-1], cuts[1:]):
+        named = set(component[begin:end].tolist()) - {-1}
+        if len(named) != 1 or not named <= set(components):
+            return False
+    return True
+
+
+def test_the_joint_image_check_against_a_loop(seed_analysis):
+    rng = np.random.default_rng(11)
+    geometry, space = seed_analysis.geometry, seed_analysis.joint_space
+    ends = geometry.rho_min + rng.random((60, 2, 3)) * (geometry.rho_max - geometry.rho_min)
+    # Short segments, so that some stay inside and some cross a fold or two.
+    ends[:, 1] = ends[:, 0] + (ends[:, 1] - ends[:, 0]) * rng.uniform(0.02, 0.3, (60, 1))
+    paths = ends[:, :1] + np.linspace(0, 1, 150)[None, :, None] * (ends[:, 1:] - ends[:, :1])
+    chosen = rng.random((60, space.n_components)) < 0.6
+    got = stays_in_joint_image(geometry, space, paths, chosen)
+    expected = [_stays_by_loop(seed_analysis, path, np.nonzero(row)[0]) for path, row in zip(paths, chosen)]
+    assert got.tolist() == expected
+    assert 5 <= got.sum() <= 55
+    with pytest.raises(ValueError, match="paths must have shape"):
+        stays_in_joint_image(geometry, space, paths[0], chosen)
+    with pytest.raises(ValueError, match="chosen must have shape"):
+        stays_in_joint_image(geometry, space, paths, chosen[:, :2])

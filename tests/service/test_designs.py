@@ -197,6 +197,15 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
             assert metrics.largest_domain_share == pytest.approx(metrics.largest_domain_volume
                                                                  / metrics.workspace_volume, rel=1e-12)
             assert 0 < metrics.largest_domain_share <= 1
+            # The largest safe region, beside it: every resolved sheet lies in one, and
+            # none holds two regions over one basic component, so none outgrows its aspect.
+            safe = summary["safe_regions"]
+            assert metrics.safe_regions == len(safe) > 0
+            assert metrics.largest_safe_region_volume == max(r["workspace_volume"] for r in safe)
+            assert metrics.largest_safe_region_share == pytest.approx(metrics.largest_safe_region_volume
+                                                                      / metrics.workspace_volume, rel=1e-12)
+            aspect_volume = {a["id"]: a["volume"] for a in summary["aspects"]}
+            assert all(r["workspace_volume"] <= aspect_volume[r["aspect"]] for r in safe)
             # The workspace volume against sampling with IK: within 3% at depth 5
             # (measured: 0.2% to 0.9%), far above the sampling error (about 0.3%).
             estimate, error = _monte_carlo_volume(_kinematic(geometry), rng)
@@ -211,6 +220,20 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
                 return await client.compare(designs, depth=5, wait=False)
         assert asyncio.run(asynchronous()) == table
     _assert_png(plot_comparison(table))
+
+
+def test_design_metrics_read_the_summary():
+    summary = {"workspace": {"volume": 200.0}, "aspects": [{}, {}],
+               "uniqueness_domains": [{"volume": 60.0, "verification": {"passed": True}},
+                                      {"volume": 90.0, "verification": {"passed": True}}],
+               "safe_regions": [{"workspace_volume": 40.0}, {"workspace_volume": 70.0}, {"workspace_volume": 5.0}]}
+    metrics = design_metrics(summary)
+    assert (metrics.uniqueness_domains, metrics.largest_domain_volume, metrics.largest_domain_share) == (2, 90.0, 0.45)
+    assert (metrics.safe_regions, metrics.largest_safe_region_volume, metrics.largest_safe_region_share) == (3, 70.0, 0.35)
+    assert metrics.verified is True
+    empty = design_metrics({**summary, "workspace": {"volume": 0.0}, "uniqueness_domains": [], "safe_regions": []})
+    assert (empty.largest_safe_region_volume, empty.largest_safe_region_share, empty.largest_domain_share) == (0.0, None, None)
+    assert empty.verified is False
 
 
 def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_analysis):
