@@ -133,3 +133,14 @@ def test_runner_refuses_a_page_without_the_markers(runner, tmp_path):
     page.write_text("# no markers\n")
     with pytest.raises(SystemExit, match="generated:fk"):
         runner.write(page, {"fk": {}})
+
+
+def test_measure_case3_quick(capsys):
+    figures = _load("measure_case3").main(["--depth", "6", "--pairs", "300", "--geometries", "seed"])
+    out = capsys.readouterr().out
+    assert "| arrives |" in out and "closed under continuation" in out
+    seed = figures["seed"]
+    assert sum(seed["counts"]) == seed["case3"] > 0
+    assert seed["counts"][3] == 0  # a straight segment stays in the box of joint limits
+    assert sum(seed["safe_counts"]) == seed["safe_pairs"]
+    assert 0.9 <= seed["half_step_agreement"] <= 1.0

@@ -220,34 +220,56 @@ def _follow(waypoints, points):
     return waypoints[rows, piece] + np.clip(local, 0.0, 1.0)[:, :, None] * pieces[rows, piece]
 
 
+def _at_goal(geometry, final, goals):
+    """Whether each final pose is the goal rather than another FK solution of the goal's joints.
+
+    Near the singular surface Newton's method leaves a pose error far above
+    its leg-length tolerance, so a fixed distance would not do: the final
+    pose must be nearer the goal than half the distance from the goal to
+    any other solution.
+    """
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, goals))
+    scale = np.array([1.0, 1.0, geometry.characteristic_length])
+
+    def distance(a, b):
+        delta = a - b
+        delta[..., 2] = (delta[..., 2] + np.pi) % (2 * np.pi) - np.pi
+        return np.linalg.norm(delta * scale, axis=-1)
+
+    to_solutions = np.where(fk.valid, distance(np.nan_to_num(fk.poses), goals[:, None]), np.inf)
+    sibling = np.sort(to_solutions, axis=1)[:, 1]  # the nearest is the goal itself
+    return distance(np.nan_to_num(final, nan=1e9), goals) < sibling / 2
+
+
 def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     rng = np.random.default_rng(20261217)
-    safe = analysis.safe_regions
+    geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
     starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
-    chosen = np.zeros((len(safe.membership), analysis.joint_space.n_components), bool)
+    chosen = np.zeros((len(safe.membership), space.n_components), bool)
     rows, columns = np.nonzero(safe.membership)
     chosen[rows, analysis.regions["basic_component"][columns]] = True
-    space = analysis.joint_space
-    inside = stays_in_joint_image(analysis.geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    inside = stays_in_joint_image(geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
     inside = _first_of_each(owner, inside, 40)
     starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
-    tracking = track_assembly_mode(analysis.geometry, starts, _follow(waypoints, _TRACK_POINTS))
-    final = analysis.classify_arrays(np.nan_to_num(tracking.final))
-    kept = tracking.ok & final["safe_regions"][np.arange(len(owner)), owner]
-    delta = tracking.final - goals
-    delta[:, 2] = (delta[:, 2] + np.pi) % (2 * np.pi) - np.pi
-    delta[:, 2] *= analysis.geometry.characteristic_length
-    arrived = tracking.ok & (np.linalg.norm(delta, axis=1) <= 1e-6 * analysis.geometry.characteristic_length)
+    tracking = track_assembly_mode(geometry, starts, _follow(waypoints, _TRACK_POINTS))
+    # Lost near the singular surface: track again, ten times finer.
+    lost = np.nonzero(~tracking.ok)[0]
+    final = tracking.final.copy()
+    completed = tracking.ok.copy()
+    if len(lost):
+        again = track_assembly_mode(geometry, starts[lost], _follow(waypoints[lost], 10 * _TRACK_POINTS))
+        final[lost], completed[lost] = again.final, again.ok
+    in_region = analysis.classify_arrays(np.nan_to_num(final))["safe_regions"][np.arange(len(owner)), owner]
     # Every motion ends at the goal's joints, so keeping the assembly mode is arriving.
-    failed = ~(kept & arrived)
+    failed = ~(completed & in_region & _at_goal(geometry, final, goals))
     # A motion that fails must have left the joint image between the checked
     # points (a sliver of another component, seen at the tracking resolution).
     if failed.any():
-        fine = stays_in_joint_image(analysis.geometry, space, _follow(waypoints[failed], _TRACK_POINTS),
+        fine = stays_in_joint_image(geometry, space, _follow(waypoints[failed], 10 * _TRACK_POINTS),
                                     chosen[owner[failed]])
         assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
     assert failed.mean() < 0.02
-    # Enough motions of each safe region, crossing folds between its components.
+    # Enough motions of each safe region, and some crossing folds between its components.
     per_region = np.bincount(owner, minlength=len(safe.membership))
     assert per_region.min() >= 5 and len(owner) >= 20 * len(safe.membership)
     crossing = np.array([len(set(space.component_of(path).tolist()) - {-1}) > 1
