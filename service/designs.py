@@ -107,10 +107,6 @@ def expand_designs(request: CompareRequest, max_designs: int) -> list[Design]:
     return designs
 
 
-def _share(part: float, volume: float) -> float | None:
-    return part / volume if volume > 0 else None
-
-
 def design_metrics(summary: dict[str, Any]) -> DesignMetrics:
     """The comparison row of an analysis, from its Summary."""
     volume = float(summary["workspace"]["volume"])
@@ -119,10 +115,10 @@ def design_metrics(summary: dict[str, Any]) -> DesignMetrics:
     safe = summary["safe_regions"]
     largest_safe = max((float(region["workspace_volume"]) for region in safe), default=0.0)
     return DesignMetrics(
-        workspace_volume=volume, aspects=len(summary["aspects"]), uniqueness_domains=len(domains),
-        largest_domain_volume=largest, largest_domain_share=_share(largest, volume),
         safe_regions=len(safe), largest_safe_region_volume=largest_safe,
-        largest_safe_region_share=_share(largest_safe, volume),
+        largest_safe_region_share=largest_safe / volume if volume > 0 else None,
+        workspace_volume=volume, aspects=len(summary["aspects"]), uniqueness_domains=len(domains),
+        largest_domain_volume=largest, largest_domain_share=largest / volume if volume > 0 else None,
         verified=bool(domains) and all(domain["verification"].get("passed") is True for domain in domains))
 
 

@@ -444,15 +444,15 @@ class DesignMetrics(BaseModel):
     workspace_volume: float = Field(description="Volume of the workspace in (x, y, phi): length² · rad.")
     aspects: int = Field(description="Number of aspects.")
     uniqueness_domains: int = Field(description="Number of uniqueness domains, all aspects together.")
-    largest_domain_volume: float = Field(description="Volume of the largest uniqueness domain (0 if none).")
-    largest_domain_share: float | None = Field(
-        description="largest_domain_volume / workspace_volume (null for an empty workspace).")
     safe_regions: int = Field(description="Number of safe regions, all aspects together.")
     largest_safe_region_volume: float = Field(
         description="Workspace volume of the largest safe region (0 if none): where every joint motion inside "
                     "its joint image keeps the assembly mode, the designer's honest figure of merit.")
     largest_safe_region_share: float | None = Field(
         description="largest_safe_region_volume / workspace_volume (null for an empty workspace).")
+    largest_domain_volume: float = Field(description="Volume of the largest uniqueness domain (0 if none).")
+    largest_domain_share: float | None = Field(
+        description="largest_domain_volume / workspace_volume (null for an empty workspace).")
     verified: bool = Field(description="Every uniqueness domain passed the analysis' own sampling verification "
                                        "(low depths usually do not).")
 
