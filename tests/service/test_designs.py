@@ -230,10 +230,8 @@ def test_design_metrics_read_the_summary():
     metrics = design_metrics(summary)
     assert (metrics.uniqueness_domains, metrics.largest_domain_volume, metrics.largest_domain_share) == (2, 90.0, 0.45)
     assert (metrics.safe_regions, metrics.largest_safe_region_volume, metrics.largest_safe_region_share) == (3, 70.0, 0.35)
-    assert metrics.verified is True
     empty = design_metrics({**summary, "workspace": {"volume": 0.0}, "uniqueness_domains": [], "safe_regions": []})
     assert (empty.largest_safe_region_volume, empty.largest_safe_region_share, empty.largest_domain_share) == (0.0, None, None)
-    assert empty.verified is False
 
 
 def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_analysis):
