@@ -112,7 +112,11 @@ def design_metrics(summary: dict[str, Any]) -> DesignMetrics:
     volume = float(summary["workspace"]["volume"])
     domains = summary["uniqueness_domains"]
     largest = max((float(domain["volume"]) for domain in domains), default=0.0)
+    safe = summary["safe_regions"]
+    largest_safe = max((float(region["workspace_volume"]) for region in safe), default=0.0)
     return DesignMetrics(
+        safe_regions=len(safe), largest_safe_region_volume=largest_safe,
+        largest_safe_region_share=largest_safe / volume if volume > 0 else None,
         workspace_volume=volume, aspects=len(summary["aspects"]), uniqueness_domains=len(domains),
         largest_domain_volume=largest, largest_domain_share=largest / volume if volume > 0 else None,
         verified=summary.get("verified") is True)
