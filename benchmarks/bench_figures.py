@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from bench_plan import cached_analysis  # noqa: E402
 from kinematics import SEED_NAME  # noqa: E402
 from service import figures  # noqa: E402
+from service.resampling import workspace_extent  # noqa: E402
 
 GOAL_SECONDS = 3.0
 VOXEL_CELLS = 24
@@ -37,7 +38,7 @@ VOXEL_CELLS = 24
 def voxel_baseline(analysis, cells=VOXEL_CELLS):
     """Seconds and PNG bytes of the aspects drawn as voxels (one panel, both aspects)."""
     started = time.perf_counter()
-    lower, upper = figures._workspace_extent(analysis)
+    lower, upper = workspace_extent(analysis)
     edges = [np.linspace(lower[0], upper[0], cells + 1), np.linspace(lower[1], upper[1], cells + 1),
              np.linspace(-np.pi, np.pi, cells + 1)]
     centres = [(e[1:] + e[:-1]) / 2 for e in edges]

@@ -22,7 +22,7 @@ from octree_store.analysis import ALGORITHM_VERSION
 from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
 from .jobs import EmbeddedWorker
 from .registry import Registry
-from .routes import designs, figures, health, kinematics, manipulators
+from .routes import designs, figures, health, kinematics, manipulators, meshes
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -41,6 +41,8 @@ _TAGS = [
                                        "one analysis per design, and a table of their figures of merit."},
     {"name": "figures", "description": "PNG figures of an analysis: workspace, singular surface, aspects, "
                                        "basic regions, uniqueness domains, joint space, paths."},
+    {"name": "meshes", "description": "Triangle meshes (PLY, STL, GLB) of the workspace, aspects, singular surface, "
+                                      "basic regions and uniqueness domains, for CAD and viewers."},
     {"name": "health", "description": "Probes for orchestrators."},
 ]
 
@@ -116,6 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(manipulators.router)
     app.include_router(designs.router)
     app.include_router(figures.router)
+    app.include_router(meshes.router)
     app.include_router(health.router)
     _add_docs(app)
     return app

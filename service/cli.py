@@ -18,6 +18,7 @@ import signal
 import sys
 import threading
 from collections.abc import Callable, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -28,8 +29,8 @@ from octree_store.analysis import analysis_key
 
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
-from .schemas import (SEED_GEOMETRY, CompareRequest, Comparison, ForwardRequest, InverseRequest, JointSliceRequest,
-                      Manipulator, ManipulatorCreate, PlanRequest)
+from .schemas import (MESH_FORMATS, SEED_GEOMETRY, CompareRequest, Comparison, ForwardRequest, InverseRequest,
+                      JointSliceRequest, Manipulator, ManipulatorCreate, PlanRequest)
 from .settings import Settings
 
 __all__ = ["build_parser", "main"]
@@ -332,8 +333,9 @@ def _cmd_compare(args, settings: Settings) -> None:
     _emit(args, comparison, _comparison_text)
 
 
-def _cmd_figures(args, settings: Settings) -> None:
-    from .figures import figure_files
+@contextmanager
+def _analysis_files(args, settings: Settings):
+    """Build or load the command line's analysis and make ``--out``; yields (registry, manipulator id, out)."""
     from .registry import Registry
 
     create, canonical = _manipulator_request(args, settings, None)
@@ -348,13 +350,28 @@ def _cmd_figures(args, settings: Settings) -> None:
             out.mkdir(parents=True, exist_ok=True)
         except OSError as error:
             raise UsageError(f"cannot create {out}: {error}") from None
-        analysis = registry.ready_analysis(manipulator.id)
-        for file_name, name, params in figure_files(analysis, phi=args.phi):
-            path = out / file_name
-            path.write_bytes(registry.figure(manipulator.id, name, params))
-            print(path)
+        yield registry, manipulator.id, out
     finally:
         registry.close()
+
+
+def _cmd_figures(args, settings: Settings) -> None:
+    from .figures import figure_files
+
+    with _analysis_files(args, settings) as (registry, manipulator_id, out):
+        analysis = registry.ready_analysis(manipulator_id)
+        for file_name, name, params in figure_files(analysis, phi=args.phi):
+            path = out / file_name
+            path.write_bytes(registry.figure(manipulator_id, name, params))
+            print(path)
+
+
+def _cmd_meshes(args, settings: Settings) -> None:
+    with _analysis_files(args, settings) as (registry, manipulator_id, out):
+        for entry in registry.mesh_list(manipulator_id).meshes:
+            path = out / f"{entry.name}.{args.format}"
+            path.write_bytes(registry.mesh(manipulator_id, entry.name, args.format))
+            print(path)
 
 
 def _cmd_serve(args, settings: Settings) -> None:
@@ -470,18 +487,30 @@ def build_parser() -> argparse.ArgumentParser:
     compare.add_argument("--plot", metavar="FILE.png", help="also draw the comparison as a PNG")
     compare.set_defaults(handler=_cmd_compare)
 
-    figures = commands.add_parser("figures", epilog=_EPILOG,
-                                  help="write every figure of an analysis as PNG files (as served by GET "
-                                       "/v1/manipulators/{ref}/figures/{name}.png)")
-    figures.add_argument("--out", required=True, metavar="DIR", help="directory to write the PNG files into")
-    figures.add_argument("--geometry", metavar="FILE.json",
-                         help="a Geometry as JSON (default: the seed example wenger-chablat)")
-    figures.add_argument("--depth", type=int, default=None,
-                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    figures = _analysis_files_parser(commands, "figures", "write every figure of an analysis as PNG files (as "
+                                     "served by GET /v1/manipulators/{ref}/figures/{name}.png)", "the PNG files")
     figures.add_argument("--phi", type=_finite, default=0.0,
                          help="orientation (rad) of the (x, y) sections written beside the 3-D views (default 0)")
     figures.set_defaults(handler=_cmd_figures)
+
+    meshes = _analysis_files_parser(commands, "meshes", "write every mesh of an analysis (workspace, aspects, "
+                                    "singular surface, basic regions, uniqueness domains) as served by GET "
+                                    "/v1/manipulators/{ref}/meshes/{name}.{format}", "the mesh files")
+    meshes.add_argument("--format", choices=list(MESH_FORMATS), default="ply",
+                        help="file format (default ply; glb keeps the aspect id of each vertex, ply of each face)")
+    meshes.set_defaults(handler=_cmd_meshes)
     return parser
+
+
+def _analysis_files_parser(commands, name: str, help_text: str, what: str) -> argparse.ArgumentParser:
+    """A subcommand writing files of one analysis: --out, --geometry, --depth."""
+    command = commands.add_parser(name, epilog=_EPILOG, help=help_text)
+    command.add_argument("--out", required=True, metavar="DIR", help=f"directory to write {what} into")
+    command.add_argument("--geometry", metavar="FILE.json",
+                         help="a Geometry as JSON (default: the seed example wenger-chablat)")
+    command.add_argument("--depth", type=int, default=None,
+                         help="octree depth (default: ASSEMBLY_MODES_DEFAULT_DEPTH, as the API)")
+    return command
 
 
 def _finite(text: str) -> float:

@@ -55,6 +55,7 @@ import kinematics
 from .designs import plot_comparison
 from .errors import validation_errors
 from .schemas import (
+    MESH_FORMATS,
     ClassifyRequest,
     ClassifyResponse,
     CompareRequest,
@@ -69,6 +70,7 @@ from .schemas import (
     JointSliceResponse,
     Manipulator,
     ManipulatorCreate,
+    MeshList,
     PlanRequest,
     PlanResponse,
     Readiness,
@@ -280,6 +282,23 @@ class _Endpoints:
         return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/figures/"
                                        f"{quote(name, safe='')}.png", bytes, params=query, binary=True))
 
+
+    def meshes(self, ref: str) -> MeshList:
+        """``GET /v1/manipulators/{ref}/meshes``: the meshes of the analysis, their labels and paths."""
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/meshes", MeshList.model_validate))
+
+    def mesh(self, ref: str, name: str, format: str = "ply") -> bytes:
+        """``GET /v1/manipulators/{ref}/meshes/{name}.{format}``: the file's bytes.
+
+        ``name``: ``workspace``, ``aspects``, ``aspect-<i>``, ``singular-surface``,
+        ``basic-region-<id>`` or ``uniqueness-domain-<id>``; ``format``: ``ply``,
+        ``stl`` or ``glb`` (``trimesh.load(io.BytesIO(data), file_type=format)``
+        reads it).  Raises NotReady until the analysis is ready.
+        """
+        if format not in MESH_FORMATS:
+            raise ValueError(f"format must be one of {', '.join(MESH_FORMATS)}")
+        return self._call(_Call("GET", f"/v1/manipulators/{quote(ref, safe='')}/meshes/"
+                                       f"{quote(name, safe='')}.{format}", bytes, binary=True))
 
 def _compare_call(designs, base, sweep, depth, names) -> _Call:
     body = _validated(CompareRequest, {

@@ -11,7 +11,7 @@ from collections.abc import Sequence
 from typing import Any
 
 __all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "RequestTooLarge",
-           "ServiceError", "UnknownFigure", "UnknownManipulator", "validation_errors"]
+           "ServiceError", "UnknownFigure", "UnknownManipulator", "UnknownMesh", "validation_errors"]
 
 
 def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
@@ -108,6 +108,12 @@ class UnknownFigure(ServiceError):
 
     def __init__(self, name: str, known):
         super().__init__(f"no figure named {name!r} (figures: {', '.join(known)})")
+
+
+class UnknownMesh(ServiceError):
+    """404: no mesh of this analysis has this name, or no such format."""
+
+    status_code = 404
 
 
 class ManipulatorNotReady(ServiceError):

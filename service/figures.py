@@ -37,6 +37,8 @@ from kinematics import (forward_kinematics, inverse_kinematics, joint_slice, nor
 from octree_store.analysis import Analysis
 from octree_store.planning import direct_joint_motion, plan
 
+from .resampling import centred_axis, locate_grid, space_grid, workspace_extent, workspace_grid
+
 __all__ = ["FIGURES", "FigureParameterError", "FigureSpec", "default_path_poses", "figure_files",
            "isosurface", "parse_params", "render", "to_png"]
 
@@ -141,67 +143,10 @@ def _shade(triangles, colour, scale):
 
 
 # --------------------------------------------------------------------------
-# Resampling.
-
-@dataclass(frozen=True)
-class _Grid:
-    """Labels at the nodes of a regular grid over part of a space.
-
-    ``axes`` are the node coordinates, ``points`` the nodes, shape
-    (n, 3) in C order of ``shape``; ``leaf`` the octree leaf of each node.
-    """
-
-    axes: tuple[np.ndarray, ...]
-    shape: tuple[int, ...]
-    points: np.ndarray
-    leaf: np.ndarray
-
-    def volume(self, labels, valid=None):
-        """Per-node label, -1 outside the tree or where ``valid`` is False; shape ``shape``."""
-        out = np.where(self.leaf >= 0, labels[np.maximum(self.leaf, 0)], -1)
-        if valid is not None:
-            out = np.where(valid, out, -1)
-        return out.reshape(self.shape)
-
-
-def _centred_axis(lower, upper, n):
-    """n cell-centre nodes over [lower, upper]: a zero layer padded outside puts the 0.5 level on the bounds."""
-    step = (upper - lower) / n
-    return lower + step * (np.arange(n) + 0.5)
-
-
-def _grid(tree, axes):
-    mesh = np.meshgrid(*axes, indexing="ij")
-    points = np.stack([m.ravel() for m in mesh], axis=1)
-    return _Grid(tuple(axes), tuple(len(a) for a in axes), points, tree.locate(points))
-
-
-def _workspace_extent(analysis):
-    """(x, y) bounds of the leaves that may hold workspace poses, with a small margin; (2,), (2,)."""
-    tree = analysis.tree
-    maybe = analysis.labels["workspace"] != 0
-    centres, half = tree.centers()[maybe], tree.half_sizes()[maybe]
-    lower, upper = (centres - half).min(axis=0)[:2], (centres + half).max(axis=0)[:2]
-    margin = 0.03 * (upper - lower)
-    return np.maximum(lower - margin, tree.lower[:2]), np.minimum(upper + margin, tree.upper[:2])
-
-
-def _workspace_grid(analysis, n_xy, phis):
-    lower, upper = _workspace_extent(analysis)
-    axes = [_centred_axis(lower[0], upper[0], n_xy), _centred_axis(lower[1], upper[1], n_xy), np.asarray(phis)]
-    grid = _grid(analysis.tree, axes)
-    # Membership is the exact leg-limit test at the node: the octree's
-    # straddling leaves only say the boundary passes through them.
-    inside = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, grid.points))
-    return grid, inside & (grid.leaf >= 0)
-
-
-def _space_grid(analysis, n=GRID_3D):
-    return _workspace_grid(analysis, n, _centred_axis(-np.pi, np.pi, n))
-
+# Resampling (see service.resampling).
 
 def _slice_grid(analysis, phi):
-    return _workspace_grid(analysis, GRID_SLICE, [phi])
+    return workspace_grid(analysis, GRID_SLICE, [phi])
 
 
 def _solid(indicator, axes, periodic_axis=None):
@@ -365,7 +310,7 @@ def _workspace(analysis, name, *, phi=None):
             f"{'dextrous: every orientation' if summary.get('dextrous') else 'not dextrous'})")
     _titles(figure, name, analysis, what)
     if phi is None:
-        grid, inside = _space_grid(analysis)
+        grid, inside = space_grid(analysis, GRID_3D)
         ax = _workspace_axes_3d(figure, (1, 1, 1), grid, "the workspace solid, cut open at φ = ±π")
         _draw_solids(ax, [(_solid(inside.reshape(grid.shape), grid.axes, 2), WORKSPACE_COLOUR)], _scale(grid))
         _legend(ax, [_swatch(WORKSPACE_COLOUR, "workspace (all leg lengths within limits)")], loc="upper left")
@@ -384,7 +329,7 @@ def _singular_surface(analysis, name, *, phi=None):
     _titles(figure, name, analysis, "the singular surface det A = 0 (leg lines concurrent)")
     geometry = analysis.geometry
     if phi is None:
-        grid, inside = _space_grid(analysis)
+        grid, inside = space_grid(analysis, GRID_3D)
         ax = _workspace_axes_3d(figure, (1, 1, 1), grid, "singular surface inside the workspace")
         det = normalized_det_a(geometry, grid.points).reshape(grid.shape)
         surface = isosurface(det, grid.axes, 0.0)
@@ -432,7 +377,7 @@ def _aspects(analysis, name, *, phi=None):
         return f"aspect {a}: det A {'> 0' if signs[a] > 0 else '< 0'}, volume {volume:.4g}"
 
     if phi is None:
-        grid, inside = _space_grid(analysis)
+        grid, inside = space_grid(analysis, GRID_3D)
         aspect = grid.volume(analysis.labels["aspect"], inside)
         for a in range(len(signs)):
             ax = _workspace_axes_3d(figure, (1, len(signs), a + 1), grid, label(a))
@@ -472,7 +417,7 @@ def _basic_regions(analysis, name, *, aspect=0, phi=None):
                                    f"{int((region_component[mine] == c).sum())} region(s)")
                for c in components]
     if phi is None:
-        grid, inside = _space_grid(analysis)
+        grid, inside = space_grid(analysis, GRID_3D)
         ax = _workspace_axes_3d(figure, (1, 1, 1), grid,
                                 "regions over one basic component share a colour")
         _draw_solids(ax, _region_solids(analysis, grid, inside, mine), _scale(grid))
@@ -522,7 +467,7 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
     small = len(panels) > 4
     if phi is None:
         # Many small panels: a coarser grid keeps the rendering time down.
-        grid, inside = _space_grid(analysis, GRID_3D if not small else 28)
+        grid, inside = space_grid(analysis, GRID_3D if not small else 28)
         solids = dict(zip(mine.tolist(), _region_solids(analysis, grid, inside, mine)))
         if any(len(members) == 0 for _, members in panels):
             aspect_solid = (_solid(grid.volume(analysis.labels["aspect"], inside) == aspect, grid.axes, 2),
@@ -562,8 +507,8 @@ def _joint_space(analysis, name):
     counts = sorted(set(js.solutions.tolist()), reverse=True)
     _titles(figure, name, analysis, "the joint space by number of FK solutions (basic components)")
     geometry = analysis.geometry
-    axes = [_centred_axis(geometry.rho_min[i], geometry.rho_max[i], GRID_3D) for i in range(3)]
-    grid = _grid(js.tree, axes)
+    axes = [centred_axis(geometry.rho_min[i], geometry.rho_max[i], GRID_3D) for i in range(3)]
+    grid = locate_grid(js.tree, axes)
     component = grid.volume(js.component)
     colours = _cycle(_COMPONENT_COLOURS, js.n_components)
     for k, count in enumerate(counts):
@@ -641,7 +586,7 @@ def _path(analysis, name, *, start=None, goal=None):
     tracked = np.array(direct["tracked_path"]).reshape(-1, 3)
     straight = np.array(direct["joint_path"]).reshape(-1, 3)
     final = np.array(direct["final_pose"])
-    lower, upper = _workspace_extent(analysis)
+    lower, upper = workspace_extent(analysis)
     ws = _pose_axes_3d(figure, (1, 2, 1), [(lower[0], upper[0]), (lower[1], upper[1])], "workspace (x, y, φ)")
     geometry = analysis.geometry
     js = _joint_axes_3d(figure, (1, 2, 2), geometry, "joint space (ρ1, ρ2, ρ3)")

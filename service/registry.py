@@ -19,13 +19,13 @@ from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
-from . import figures
+from . import figures, meshes
 from .designs import Design, design_metrics, expand_designs
-from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator
+from .errors import InvalidRequest, ManipulatorNotReady, UnknownFigure, UnknownManipulator, UnknownMesh
 from .jobs import STATUSES, Builder, Job, JobQueue, NameTaken, default_owner
 from .operations import check_count
-from .schemas import (ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow, FigureList, Geometry,
-                      Manipulator, ManipulatorCreate, PlanRequest, PlanResponse)
+from .schemas import (MESH_FORMATS, ClassifyRequest, ClassifyResponse, CompareRequest, Comparison, DesignRow,
+                      FigureList, Geometry, Manipulator, ManipulatorCreate, MeshList, PlanRequest, PlanResponse)
 from .settings import Settings
 
 __all__ = ["AnalysisCache", "ClassifyBatcher", "LRU", "Registry"]
@@ -204,6 +204,9 @@ class Registry:
                               max_attempts=settings.max_attempts)
         self.cache = AnalysisCache(self.store.load, settings.cache_size)
         self.figures = LRU(settings.figure_cache_size)
+        # Meshes: the resampled labels per analysis, and the files, like the figures.
+        self.mesh_sources = LRU(settings.cache_size)
+        self.mesh_files = LRU(settings.figure_cache_size)
         self.batcher = ClassifyBatcher()
         # Large requests gain nothing from running many at once (the GIL and
         # the cores bound them) but each holds its arrays: bound them.
@@ -446,6 +449,42 @@ class Registry:
              "path": f"/v1/manipulators/{job.id}/figures/{spec.name}.png",
              "parameters": [{"name": k, "description": v} for k, v in spec.parameters.items()]}
             for spec in figures.FIGURES.values()]})
+
+    def _meshes(self, ref: str) -> tuple[Job, meshes.AnalysisMeshes]:
+        job = self._find(ref)
+        analysis = self.ready_analysis(job.id)
+        source = self.mesh_sources.get(analysis.key)
+        if source is None:
+            source = meshes.AnalysisMeshes(analysis)
+            self.mesh_sources.put(analysis.key, source)
+        return job, source
+
+    def mesh_list(self, ref: str) -> MeshList:
+        """``GET /v1/manipulators/{ref}/meshes``: every mesh the analysis has, and where to get it."""
+        job, source = self._meshes(ref)
+        return MeshList.model_validate({"grid": meshes.MESH_GRID, "meshes": [
+            {**entry, "paths": {f: f"/v1/manipulators/{job.id}/meshes/{entry['name']}.{f}" for f in MESH_FORMATS}}
+            for entry in source.available()]})
+
+    def mesh(self, ref: str, name: str, file_format: str) -> bytes:
+        """``GET /v1/manipulators/{ref}/meshes/{name}.{format}``: the file's bytes, cached per analysis.
+
+        Raises
+        ------
+        UnknownManipulator, UnknownMesh, ManipulatorNotReady
+        """
+        if file_format not in MESH_FORMATS:
+            raise UnknownMesh(f"no mesh format {file_format!r} (formats: {', '.join(MESH_FORMATS)})")
+        _, source = self._meshes(ref)
+        key = (source.analysis.key, name, file_format)
+        data = self.mesh_files.get(key)
+        if data is None:
+            try:
+                data = meshes.export(source.mesh(name), file_format)
+            except (meshes.UnknownMeshName, meshes.EmptyMesh) as error:
+                raise UnknownMesh(str(error)) from None
+            self.mesh_files.put(key, data)
+        return data
 
     def figure(self, ref: str, name: str, params: Mapping[str, Any]) -> bytes:
         """``GET /v1/manipulators/{ref}/figures/{name}.png``: PNG bytes, cached per analysis and parameters.

@@ -311,6 +311,25 @@ class FigureList(BaseModel):
     figures: list[FigureInfo]
 
 
+MESH_FORMATS = {"ply": "application/octet-stream", "stl": "model/stl", "glb": "model/gltf-binary"}
+"""Every mesh file format, with its media type (PLY has none registered)."""
+
+
+class MeshInfo(BaseModel):
+    name: str = Field(description="The mesh's name, as in its path.")
+    kind: Literal["workspace", "aspects", "aspect", "singular-surface", "basic-region", "uniqueness-domain"]
+    id: int | None = Field(None, description="The aspect, basic region or uniqueness domain id.")
+    aspect: int | None = Field(None, description="The aspect it lies in.")
+    basic_component: int | None = Field(None, description="A basic region's basic component (its association).")
+    volume: float | None = Field(None, description="The analysis's volume of the solid (none for a surface).")
+    paths: dict[str, str] = Field(description="Where to GET it, by format (ply, stl, glb).")
+
+
+class MeshList(BaseModel):
+    grid: int = Field(description="Grid nodes per axis of the resampled labels the meshes are extracted from.")
+    meshes: list[MeshInfo]
+
+
 class NotReadyBody(BaseModel):
     """The 409 answer to a query on an analysis that is not ready."""
 

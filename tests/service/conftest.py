@@ -158,13 +158,37 @@ def serve():
 
 
 @pytest.fixture
-def live_server(sqlite_url, seed_analysis):
-    """A real uvicorn server whose seed analysis is already stored."""
+def seed_stored_url(sqlite_url, seed_analysis):
+    """``sqlite_url``, its database holding the seed analysis already."""
     from octree_store.store import AnalysisStore
-    from service.app import create_app
 
     store = AnalysisStore(sqlite_url)
     store.save(seed_analysis)
     store.engine.dispose()
-    with LiveServer(create_app(_make_settings(sqlite_url))) as server:
+    return sqlite_url
+
+
+@pytest.fixture
+def ready_app(seed_stored_url):
+    """An app whose seed analysis is ready, caching at most 2 figures and 2 mesh files."""
+    from service.app import create_app
+
+    return create_app(_make_settings(seed_stored_url, figure_cache_size=2))
+
+
+@pytest.fixture
+def api(ready_app):
+    """A TestClient of ``ready_app``."""
+    from fastapi.testclient import TestClient
+
+    with TestClient(ready_app) as client:
+        yield client
+
+
+@pytest.fixture
+def live_server(seed_stored_url):
+    """A real uvicorn server whose seed analysis is already stored."""
+    from service.app import create_app
+
+    with LiveServer(create_app(_make_settings(seed_stored_url))) as server:
         yield server

@@ -15,7 +15,7 @@ from service.app import create_app
 from service.cli import build_parser, main
 from service.schemas import SEED_GEOMETRY
 
-COMMANDS = ["serve", "worker", "ik", "fk", "slice", "analyze", "plan", "compare", "figures"]
+COMMANDS = ["serve", "worker", "ik", "fk", "slice", "analyze", "plan", "compare", "figures", "meshes"]
 
 
 @pytest.fixture

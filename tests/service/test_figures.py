@@ -16,7 +16,6 @@ from matplotlib.image import imread
 
 from kinematics import (SEED_NAME, WENGER_CHABLAT, forward_kinematics, inverse_kinematics, joint_slice,
                         normalized_det_a, within_limits)
-from octree_store.store import AnalysisStore
 from service import figures
 from service.app import create_app
 from service.cli import main
@@ -223,20 +222,6 @@ def test_parameters_are_canonical(seed_analysis):
 
 
 # -- the route, the SDK and the CLI ------------------------------------------
-
-@pytest.fixture
-def ready_app(sqlite_url, make_settings, seed_analysis):
-    store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
-    store.engine.dispose()
-    return create_app(make_settings(sqlite_url, figure_cache_size=2))
-
-
-@pytest.fixture
-def api(ready_app):
-    with TestClient(ready_app) as client:
-        yield client
-
 
 URL = f"/v1/manipulators/{SEED_NAME}/figures"
 
