@@ -22,7 +22,7 @@ from octree_store.analysis import ALGORITHM_VERSION
 from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
 from .jobs import EmbeddedWorker
 from .registry import Registry
-from .routes import designs, figures, health, kinematics, manipulators, meshes
+from .routes import designs, explorer, figures, health, kinematics, manipulators, meshes
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -119,6 +119,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(designs.router)
     app.include_router(figures.router)
     app.include_router(meshes.router)
+    app.include_router(explorer.router)
     app.include_router(health.router)
     _add_docs(app)
     return app

@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 import uuid
+from html.parser import HTMLParser
 
 import pytest
 import sqlalchemy as sa
@@ -192,3 +193,24 @@ def live_server(seed_stored_url):
 
     with LiveServer(create_app(_make_settings(seed_stored_url))) as server:
         yield server
+
+
+class _References(HTMLParser):
+    """Every src/href of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.urls = []
+
+    def handle_starttag(self, tag, attrs):
+        self.urls += [value for name, value in attrs if name in ("src", "href") and value]
+
+
+@pytest.fixture
+def html_references():
+    """``html_references(text)``: every src and href of an HTML page, in order."""
+    def references(text: str) -> list[str]:
+        parser = _References()
+        parser.feed(text)
+        return parser.urls
+    return references

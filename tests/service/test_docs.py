@@ -4,7 +4,6 @@ from __future__ import annotations
 import re
 import shutil
 import subprocess
-from html.parser import HTMLParser
 from urllib.parse import urlparse
 
 import pytest
@@ -21,17 +20,6 @@ OPERATIONS = {
 }
 
 
-class _References(HTMLParser):
-    """Every src/href of a page."""
-
-    def __init__(self):
-        super().__init__()
-        self.urls = []
-
-    def handle_starttag(self, tag, attrs):
-        self.urls += [value for name, value in attrs if name in ("src", "href") and value]
-
-
 @pytest.fixture
 def http(sqlite_url, make_settings):
     with TestClient(create_app(make_settings(sqlite_url))) as client:
@@ -39,15 +27,14 @@ def http(sqlite_url, make_settings):
 
 
 @pytest.mark.parametrize("page", ["/docs", "/redoc"])
-def test_pages_reference_only_local_assets(http, page):
+def test_pages_reference_only_local_assets(http, page, html_references):
     response = http.get(page)
     assert response.status_code == 200 and response.headers["content-type"].startswith("text/html")
     # No absolute URL at all: not in attributes, not in the inline script.
     assert re.findall(r"https?://", response.text) == []
-    parser = _References()
-    parser.feed(response.text)
-    assert len(parser.urls) >= 2
-    for url in parser.urls:
+    urls = html_references(response.text)
+    assert len(urls) >= 2
+    for url in urls:
         assert not urlparse(url).netloc, url
         asset = http.get(url)
         assert asset.status_code == 200 and len(asset.content) > 100, url
