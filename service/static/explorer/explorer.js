@@ -382,7 +382,7 @@ async function drawSection() {
   }
   await Plotly.react("section", traces, {
     margin: {l: 50, r: 10, t: 10, b: 40}, showlegend: false, uirevision: "section",
-    xaxis: {title: {text: "x"}}, yaxis: {title: {text: "y"}, scaleanchor: "x"},
+    xaxis: {title: {text: "x"}, constrain: "domain"}, yaxis: {title: {text: "y"}, scaleanchor: "x"},
   }, PLOT_CONFIG);
   if (!state.sectionClicks) {
     state.sectionClicks = true;
@@ -439,7 +439,8 @@ async function drawJointSlice() {
   ];
   await Plotly.react("joint-slice", traces, {
     margin: {l: 50, r: 10, t: 30, b: 40}, legend: {orientation: "h", y: 1.08},
-    xaxis: {title: {text: `ρ${first}`}}, yaxis: {title: {text: `ρ${second}`}, scaleanchor: "x"},
+    xaxis: {title: {text: `ρ${first}`}, constrain: "domain"},
+    yaxis: {title: {text: `ρ${second}`}, scaleanchor: "x"},
     annotations: [{text: `ρ${leg} = ${value.toFixed(2)}`, xref: "paper", yref: "paper", x: 1, y: 1.08,
                    showarrow: false}],
   }, PLOT_CONFIG);
@@ -544,7 +545,7 @@ function robotLayout(title) {
     return [Math.min(lower[k] - reach, ...base), Math.max(upper[k] + reach, ...base)];
   };
   return {margin: {l: 40, r: 10, t: 40, b: 30}, showlegend: false, title: {text: title, font: {size: 13}},
-          xaxis: {range: range(0)}, yaxis: {range: range(1), scaleanchor: "x"}};
+          xaxis: {range: range(0), constrain: "domain"}, yaxis: {range: range(1), scaleanchor: "x"}};
 }
 
 // The manipulator at the animation's frame: along the planned path, and along the direct joint motion.
