@@ -194,6 +194,7 @@ def is_local(url: str) -> bool:
 
 @needs_browser
 def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analysis):
+    from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
     requested_urls(browser), console_errors(browser)  # empty the logs
@@ -230,6 +231,25 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
     region_count = int((seed_analysis.regions["aspect"] == 0).sum())
     assert len(regions) <= region_count
 
+    # A click on the section picks a pose there, at the slider's orientation.
+    section = browser.find_element(By.ID, "section")
+    target = START[:2]
+    offset = browser.execute_script(
+        "const layout = document.getElementById('section')._fullLayout, box = arguments[2].getBoundingClientRect();"
+        "return [layout.xaxis._offset + layout.xaxis.l2p(arguments[0]) - box.width / 2,"
+        "        layout.yaxis._offset + layout.yaxis.l2p(arguments[1]) - box.height / 2];", *target, section)
+    ActionChains(browser).move_to_element_with_offset(section, *offset).click().perform()
+    deadline = time.monotonic() + 30
+    while not browser.find_element(By.ID, "start").get_attribute("value"):
+        assert time.monotonic() < deadline, "a click on the section picked no pose"
+        time.sleep(0.1)
+    picked = [float(v) for v in browser.find_element(By.ID, "start").get_attribute("value").split(",")]
+    # The heatmap answers the centre of the clicked cell: within a cell of the click.
+    cell = max(browser.execute_script("return state.extent.upper.slice(0, 2).map((u, k) => "
+                                      "(u - state.extent.lower[k]) / SECTION_NODES)"))
+    np.testing.assert_allclose(picked[:2], target, atol=cell)
+    assert picked[2] == 0.0
+
     # Two poses entered: the case the API gives, a path in 3-D, and the joint paths.
     for field, pose in (("start", START), ("goal", GOAL)):
         element = browser.find_element(By.ID, field)
@@ -265,6 +285,12 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
                                atol=1e-6)
     assert direct["outcome"] in browser.find_element(By.ID, "robot-direct").text
 
+    # The picture for the README: one aspect, the section plane and the paths.
+    for layer in ("layer-singular", "layer-regions", "layer-domain"):
+        browser.find_element(By.ID, layer).click()
+    browser.execute_script("document.body.dataset.ready = ''")
+    browser.execute_script("drawSpace().then(() => { document.body.dataset.ready = 'shown'; })")
+    assert wait_for_attribute(browser, "ready") == "shown"
     image = browser.get_screenshot_as_png()
     assert_drawn(np.asarray(Image.open(io.BytesIO(image)).convert("RGB")).astype(float) / 255)
     if os.environ.get(SCREENSHOT_ENV):
