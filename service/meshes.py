@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import io
 import re
+
 import numpy as np
 import trimesh
 from skimage import measure
@@ -30,13 +31,13 @@ from octree_store.analysis import Analysis
 from .resampling import space_grid, workspace_extent
 from .schemas import MESH_FORMATS
 
-__all__ = ["MESH_GRID", "AnalysisMeshes", "EmptyMesh", "UnknownMeshName", "export",
-           "mesh_names"]
+__all__ = ["MESH_GRID", "AnalysisMeshes", "EmptyMesh", "UnknownMeshName", "export", "mesh_names"]
 
 MESH_GRID = 64
 """Grid nodes per axis of the resampled labels (and of det A for the singular surface)."""
 
-_NAME = re.compile(r"(workspace|aspects|singular-surface)|(aspect|basic-region|uniqueness-domain)-(\d{1,6})")
+# Ids without leading zeros: one name per mesh (and per cached file).
+_NAME = re.compile(r"(workspace|aspects|singular-surface)|(aspect|basic-region|uniqueness-domain)-(0|[1-9]\d{0,5})")
 
 
 class UnknownMeshName(ValueError):
@@ -70,8 +71,9 @@ def mesh_names(analysis: Analysis) -> list[dict]:
            entry("aspects", "aspects", volume=sum(a["volume"] for a in summary["aspects"]))]
     out += [entry(f"aspect-{a['id']}", "aspect", a["id"], a["id"], volume=a["volume"]) for a in summary["aspects"]]
     out.append(entry("singular-surface", "singular-surface"))
-    out += [entry(f"basic-region-{r}", "basic-region", r, int(regions["aspect"][r]), int(regions["basic_component"][r]),
-                  float(regions["volume"][r])) for r in range(len(regions["volume"]))]
+    out += [entry(f"basic-region-{r}", "basic-region", r, int(regions["aspect"][r]),
+                  int(regions["basic_component"][r]), float(regions["volume"][r]))
+            for r in range(len(regions["volume"]))]
     out += [entry(f"uniqueness-domain-{d['id']}", "uniqueness-domain", d["id"], d["aspect"], volume=d["volume"])
             for d in summary["uniqueness_domains"]]
     return out
@@ -88,8 +90,8 @@ def _parse(analysis: Analysis, name: str) -> tuple[str, int | None]:
     count = {"aspect": len(analysis.summary["aspects"]), "basic-region": len(analysis.regions["volume"]),
              "uniqueness-domain": len(analysis.membership)}[kind]
     if index >= count:
-        raise UnknownMeshName(f"no mesh named {name!r}: this analysis has {count} {kind.replace('-', ' ')}(s), "
-                              f"ids 0 to {count - 1}")
+        ids = f"ids 0 to {count - 1}" if count else "none"
+        raise UnknownMeshName(f"no mesh named {name!r}: this analysis's {kind.replace('-', ' ')} ids: {ids}")
     return kind, index
 
 

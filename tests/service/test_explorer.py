@@ -260,7 +260,8 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
     assert browser.find_element(By.ID, "plan-case").text.startswith(f"case {expected['case']}")
     assert browser.find_element(By.ID, "plan-reason").text == expected["reason"]
     path = browser.execute_script(
-        "return document.getElementById('space').data.find((t) => t.name === 'planned path').x.filter((v) => v !== null)")
+        "return document.getElementById('space').data.find((t) => t.name === 'planned path')"
+        ".x.filter((v) => v !== null)")
     assert len(path) == len(expected["workspace_path"]) > 1
     direct = expected.get("direct_joint_motion") or contract_direct_motion(seed_analysis, START, GOAL)
     joint_traces = browser.execute_script(

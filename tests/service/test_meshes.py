@@ -139,7 +139,7 @@ def test_names_and_errors(seed_analysis):
     meshes = AnalysisMeshes(seed_analysis)
     names = [e["name"] for e in mesh_names(seed_analysis)]
     assert names[:2] == ["workspace", "aspects"] and "singular-surface" in names
-    for bad in ("nope", "aspect-", "aspect-99", "basic-region-9999", "workspace.ply", "Aspects"):
+    for bad in ("nope", "aspect-", "aspect-99", "aspect-01", "basic-region-9999", "workspace.ply", "Aspects"):
         with pytest.raises(UnknownMeshName):
             meshes.mesh(bad)
     missing = [e["name"] for e in mesh_names(seed_analysis) if e not in meshes.available()]

@@ -141,7 +141,8 @@ async function main() {
   state.platform = platformPoints(manipulator.geometry);
   $("manipulator-title").textContent =
     `${manipulator.name || manipulator.id.slice(0, 12)} · depth ${manipulator.depth} · ` +
-    `${manipulator.summary.aspects.length} aspects · ${manipulator.summary.uniqueness_domains.length} uniqueness domains`;
+    `${manipulator.summary.aspects.length} aspects · ` +
+    `${manipulator.summary.uniqueness_domains.length} uniqueness domains`;
   const listing = await getJson(`/v1/manipulators/${state.ref}/meshes`);
   state.meshes = listing.meshes;
   state.meshPaths = new Map(listing.meshes.map((m) => [m.name, m.paths.glb]));
@@ -339,18 +340,26 @@ function axis(lower, upper, n) {
 async function classify(poses) {
   const chunks = [];
   for (let start = 0; start < poses.length; start += CLASSIFY_CHUNK) {
-    chunks.push(postJson(`/v1/manipulators/${state.ref}/classify`, {poses: poses.slice(start, start + CLASSIFY_CHUNK)}));
+    const chunk = poses.slice(start, start + CLASSIFY_CHUNK);
+    chunks.push(postJson(`/v1/manipulators/${state.ref}/classify`, {poses: chunk}));
   }
   return (await Promise.all(chunks)).flatMap((answer) => answer.results);
 }
 
+// The classified grid at phi: computed once per orientation (redrawing the picked poses reuses it).
+async function sectionAt(phi) {
+  if (!state.section || state.section.phi !== phi) {
+    const {lower, upper} = state.extent;
+    const xs = axis(lower[0], upper[0], SECTION_NODES);
+    const ys = axis(lower[1], upper[1], SECTION_NODES);
+    const results = await classify(ys.flatMap((y) => xs.map((x) => [x, y, phi])));
+    state.section = {phi, xs, ys, results};
+  }
+  return state.section;
+}
+
 async function drawSection() {
-  const phi = Number($("phi").value);
-  const {lower, upper} = state.extent;
-  const xs = axis(lower[0], upper[0], SECTION_NODES);
-  const ys = axis(lower[1], upper[1], SECTION_NODES);
-  const poses = ys.flatMap((y) => xs.map((x) => [x, y, phi]));
-  const results = await classify(poses);
+  const {xs, ys, results} = await sectionAt(Number($("phi").value));
   const nAspects = state.manipulator.summary.aspects.length;
   // z: the aspect id, -1 on a boundary leaf (no label at this resolution), null outside the workspace.
   const z = ys.map((_, row) => xs.map((_, col) => {
@@ -375,7 +384,8 @@ async function drawSection() {
   for (const [id, colour] of [["start", "#2ca02c"], ["goal", "#111"]]) {
     const pose = parsePose($(id).value);
     if (pose) {
-      traces.push({type: "scatter", mode: "markers", x: [pose[0]], y: [pose[1]], name: `${id} (φ ${pose[2].toFixed(2)})`,
+      traces.push({type: "scatter", mode: "markers", x: [pose[0]], y: [pose[1]],
+                   name: `${id} (φ ${pose[2].toFixed(2)})`,
                    marker: {color: colour, size: 11, symbol: id === "start" ? "circle" : "diamond",
                             line: {color: "white", width: 1}}});
     }
@@ -558,8 +568,8 @@ function drawRobots() {
                              robotLayout(`planned path, case ${plan.case}: ${Math.round(100 * s)}%`), PLOT_CONFIG);
   const direct = plan.direct_joint_motion;
   if (!direct) {
-    return Promise.all([drawn, Plotly.react("robot-direct", [], robotLayout("no direct joint motion in this plan answer"),
-                                            PLOT_CONFIG)]);
+    const layout = robotLayout("no direct joint motion in this plan answer");
+    return Promise.all([drawn, Plotly.react("robot-direct", [], layout, PLOT_CONFIG)]);
   }
   // The tracked poses follow the straight joint segment point by point, up to where the motion stops.
   const segment = Math.round(s * (direct.joint_path.length - 1));
