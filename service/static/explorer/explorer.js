@@ -142,7 +142,8 @@ async function main() {
   $("manipulator-title").textContent =
     `${manipulator.name || manipulator.id.slice(0, 12)} · depth ${manipulator.depth} · ` +
     `${manipulator.summary.aspects.length} aspects · ` +
-    `${manipulator.summary.uniqueness_domains.length} uniqueness domains`;
+    `${manipulator.summary.uniqueness_domains.length} uniqueness domains` +
+    (manipulator.summary.verified === false ? " · did not pass its verification" : "");
   const listing = await getJson(`/v1/manipulators/${state.ref}/meshes`);
   state.meshes = listing.meshes;
   state.meshPaths = new Map(listing.meshes.map((m) => [m.name, m.paths.glb]));
@@ -501,6 +502,9 @@ async function planBetween() {
   $("plan-case").textContent = `case ${plan.case}` + (plan.verified ? " (verified by FK continuation)" : "");
   $("plan-case").dataset.case = plan.case;
   $("plan-reason").textContent = plan.reason;
+  // Servers that verify their analyses say when this one failed its checks.
+  $("plan-warning").hidden = plan.analysis_verified !== false;
+  $("plan-warning").textContent = plan.analysis_warning || "";
   const direct = plan.direct_joint_motion;
   $("direct-reason").textContent = direct
     ? `Direct joint motion: ${direct.outcome}, stops at ${(100 * direct.stop_fraction).toFixed(0)}% of the ` +
