@@ -188,8 +188,10 @@ def test_the_drawn_check_rejects_a_blank_picture():
 
 
 def is_local(url: str) -> bool:
+    """A request to the test server, or one the browser answers itself (data:, blob:, and chrome:// pages
+    such as the first tab's, which Chromium sometimes loads while the test starts)."""
     parsed = urlparse(url)
-    return parsed.scheme in ("data", "blob") or parsed.hostname == "127.0.0.1"
+    return parsed.scheme in ("data", "blob", "chrome", "about") or parsed.hostname == "127.0.0.1"
 
 
 @needs_browser
