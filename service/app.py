@@ -20,9 +20,10 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from octree_store.analysis import ALGORITHM_VERSION
 
 from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
-from .jobs import EmbeddedWorker
+from .jobs import EmbeddedWorker, LeaseJanitor
 from .registry import Registry
 from .routes import designs, explorer, figures, health, kinematics, manipulators, meshes
+from .routes.deps import QueryToken, QueueToken
 from .settings import Settings
 
 __all__ = ["create_app"]
@@ -61,12 +62,15 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     @asynccontextmanager
     async def lifespan(app: FastAPI):
+        janitor = LeaseJanitor(registry.queue, settings.heartbeat_seconds).start()
         worker = EmbeddedWorker(settings).start() if settings.embedded_worker else None
+        app.state.embedded_worker = worker
         try:
             yield
         finally:
             if worker is not None:
                 worker.stop()
+            janitor.stop()
             registry.close()
 
     app = FastAPI(
@@ -81,6 +85,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     )
     app.state.settings = settings
     app.state.registry = registry
+    app.state.embedded_worker = None
 
     @app.exception_handler(ServiceError)
     async def _service_error(_request: Request, error: ServiceError):
@@ -95,8 +100,16 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return await _service_error(request, DatabaseUnavailable(error))
 
     @app.exception_handler(RequestValidationError)
-    async def _invalid(_request: Request, error: RequestValidationError):
-        return JSONResponse({"detail": validation_errors(error.errors())}, status_code=422)
+    async def _invalid(request: Request, error: RequestValidationError):
+        errors = validation_errors(error.errors())
+        content_type = request.headers.get("content-type", "")
+        if any(e["loc"][:1] == ["body"] for e in errors) and not _is_json(content_type):
+            # FastAPI reads any other content type as raw bytes and then says
+            # "Input should be a valid dictionary", which hides the cause.
+            errors = [{"loc": ["body"], "type": "content_type",
+                       "msg": f"the request body must be JSON sent with Content-Type: application/json, "
+                              f"not {content_type or 'no Content-Type'}"}]
+        return JSONResponse({"detail": errors}, status_code=422)
 
     @app.exception_handler(StarletteHTTPException)
     async def _http_error(request: Request, error: StarletteHTTPException):
@@ -114,15 +127,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         app.add_middleware(CORSMiddleware, allow_origins=settings.cors_origins,
                            allow_methods=["GET", "POST"], allow_headers=["*"])
 
-    app.include_router(kinematics.router)
-    app.include_router(manipulators.router)
-    app.include_router(designs.router)
-    app.include_router(figures.router)
-    app.include_router(meshes.router)
+    app.include_router(kinematics.router, dependencies=[QueryToken])
+    app.include_router(manipulators.router, dependencies=[QueryToken])
+    # Comparing designs queues their builds: the token guards it like a registration.
+    app.include_router(designs.router, dependencies=[QueueToken])
+    app.include_router(figures.router, dependencies=[QueryToken])
+    app.include_router(meshes.router, dependencies=[QueryToken])
+    # The page is static; its own requests to the API carry no token.
     app.include_router(explorer.router)
     app.include_router(health.router)
     _add_docs(app)
     return app
+
+
+def _is_json(content_type: str) -> bool:
+    media_type = content_type.split(";", 1)[0].strip().lower()
+    return media_type == "application/json" or (media_type.startswith("application/") and media_type.endswith("+json"))
 
 
 class BodySizeLimit:
