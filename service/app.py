@@ -22,7 +22,7 @@ from octree_store.analysis import ALGORITHM_VERSION
 from .errors import BodyTooLarge, DatabaseUnavailable, ServiceError, validation_errors
 from .jobs import EmbeddedWorker, LeaseJanitor
 from .registry import Registry
-from .routes import designs, figures, health, kinematics, manipulators
+from .routes import designs, explorer, figures, health, kinematics, manipulators, meshes
 from .routes.deps import QueryToken, QueueToken
 from .settings import Settings
 
@@ -42,6 +42,8 @@ _TAGS = [
                                        "one analysis per design, and a table of their figures of merit."},
     {"name": "figures", "description": "PNG figures of an analysis: workspace, singular surface, aspects, "
                                        "basic regions, uniqueness domains, joint space, paths."},
+    {"name": "meshes", "description": "Triangle meshes (PLY, STL, GLB) of the workspace, aspects, singular surface, "
+                                      "basic regions and uniqueness domains, for CAD and viewers."},
     {"name": "health", "description": "Probes for orchestrators."},
 ]
 
@@ -130,6 +132,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     # Comparing designs queues their builds: the token guards it like a registration.
     app.include_router(designs.router, dependencies=[QueueToken])
     app.include_router(figures.router, dependencies=[QueryToken])
+    app.include_router(meshes.router, dependencies=[QueryToken])
+    # The page is static; its own requests to the API carry no token.
+    app.include_router(explorer.router)
     app.include_router(health.router)
     _add_docs(app)
     return app

@@ -12,7 +12,7 @@ from typing import Any
 
 __all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "NameConflict",
            "QueueFull", "RequestTooLarge", "ServiceError", "Unauthorized", "UnknownFigure", "UnknownManipulator",
-           "validation_errors"]
+           "UnknownMesh", "validation_errors"]
 
 
 def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
@@ -109,6 +109,12 @@ class UnknownFigure(ServiceError):
 
     def __init__(self, name: str, known):
         super().__init__(f"no figure named {name!r} (figures: {', '.join(known)})")
+
+
+class UnknownMesh(ServiceError):
+    """404: no mesh of this analysis has this name, or no such format."""
+
+    status_code = 404
 
 
 class ManipulatorNotReady(ServiceError):

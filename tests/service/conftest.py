@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 import uuid
+from html.parser import HTMLParser
 
 import pytest
 import uvicorn
@@ -144,13 +145,58 @@ def serve():
 
 
 @pytest.fixture
-def live_server(sqlite_url, seed_analysis):
-    """A real uvicorn server whose seed analysis is already stored."""
+def seed_stored_url(sqlite_url, seed_analysis):
+    """``sqlite_url``, its database holding the seed analysis already."""
     from octree_store.store import AnalysisStore
-    from service.app import create_app
 
     store = AnalysisStore(sqlite_url)
     store.save(seed_analysis)
     store.engine.dispose()
-    with LiveServer(create_app(_make_settings(sqlite_url))) as server:
+    return sqlite_url
+
+
+@pytest.fixture
+def ready_app(seed_stored_url):
+    """An app whose seed analysis is ready, caching at most 2 figures and 2 mesh files."""
+    from service.app import create_app
+
+    return create_app(_make_settings(seed_stored_url, figure_cache_size=2))
+
+
+@pytest.fixture
+def api(ready_app):
+    """A TestClient of ``ready_app``."""
+    from fastapi.testclient import TestClient
+
+    with TestClient(ready_app) as client:
+        yield client
+
+
+@pytest.fixture
+def live_server(seed_stored_url):
+    """A real uvicorn server whose seed analysis is already stored."""
+    from service.app import create_app
+
+    with LiveServer(create_app(_make_settings(seed_stored_url))) as server:
         yield server
+
+
+class _References(HTMLParser):
+    """Every src/href of a page."""
+
+    def __init__(self):
+        super().__init__()
+        self.urls = []
+
+    def handle_starttag(self, tag, attrs):
+        self.urls += [value for name, value in attrs if name in ("src", "href") and value]
+
+
+@pytest.fixture
+def html_references():
+    """``html_references(text)``: every src and href of an HTML page, in order."""
+    def references(text: str) -> list[str]:
+        parser = _References()
+        parser.feed(text)
+        return parser.urls
+    return references
