@@ -60,7 +60,8 @@ def test_ci_runs_the_readme_test_command():
 
 
 def test_the_cli_examples_use_the_virtualenv_entry_point():
-    commands = re.findall(r"^\$ (\S+)", README, re.M)
+    # The command of each console line, after any pipe that feeds it (echo '…' | assembly-modes …).
+    commands = [line.split("|")[-1].split()[0] for line in re.findall(r"^\$ (.+)$", README, re.M)]
     assert commands and set(commands) == {ENTRY}
     assert ENTRY in block("figures-command") and ENTRY in block("run-command")
 

@@ -31,7 +31,7 @@ from service.jobs import JobQueue, worker_from_settings
 from service.registry import verification_fields
 
 OTHER = {"base": [[0, 0], [12, 0], [3, 9]], "platform_sides": [8, 7, 9], "rho_min": 5, "rho_max": 20}
-OTHER_DEPTH = 4  # the cheapest depth: under a second to build
+OTHER_DEPTH = 5  # the cheapest depth a registration accepts: seconds to build
 
 # Another process holding the database: SQLite's write lock (in WAL mode,
 # readers still read), or PostgreSQL's strongest table lock (reads wait too).

@@ -137,6 +137,8 @@ def test_openapi_operation_ids_and_tags(api):
         "compare_designs": ("post", "/v1/designs/compare", ["designs"]),
         "list_figures": ("get", "/v1/manipulators/{ref}/figures", ["figures"]),
         "get_figure": ("get", "/v1/manipulators/{ref}/figures/{name}.png", ["figures"]),
+        "list_meshes": ("get", "/v1/manipulators/{ref}/meshes", ["meshes"]),
+        "get_mesh": ("get", "/v1/manipulators/{ref}/meshes/{name}.{file_format}", ["meshes"]),
         "health": ("get", "/healthz", ["health"]),
         "readiness": ("get", "/readyz", ["health"]),
     }

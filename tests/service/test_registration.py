@@ -81,7 +81,9 @@ def test_a_depth_too_coarse_to_build_is_refused(api, depth):
 # -- names ---------------------------------------------------------------------
 def test_a_second_name_for_a_known_geometry_is_409_with_its_name(api):
     before = api.get(f"/v1/manipulators/{SEED_NAME}").json()
-    response = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": "seed-copy"})
+    # The seed is registered at an exact depth; the same geometry and depth is the same manipulator.
+    seed = {"geometry": SEED_GEOMETRY, "depth": before["depth"]}
+    response = api.post("/v1/manipulators", json={**seed, "name": "seed-copy"})
     assert response.status_code == 409
     body = response.json()
     assert (body["name"], body["id"], body["loc"]) == (SEED_NAME, before["id"], ["body", "name"])
@@ -90,8 +92,8 @@ def test_a_second_name_for_a_known_geometry_is_409_with_its_name(api):
     assert api.get(f"/v1/manipulators/{SEED_NAME}").json() == before
     assert api.get("/v1/manipulators/seed-copy").status_code == 404
     # The same name again, or none, is fine.
-    assert api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": SEED_NAME}).status_code == 200
-    assert api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY}).status_code == 200
+    assert api.post("/v1/manipulators", json={**seed, "name": SEED_NAME}).status_code == 200
+    assert api.post("/v1/manipulators", json=seed).status_code == 200
 
 
 def test_a_name_of_another_geometry_is_409(api):
