@@ -1,4 +1,4 @@
-"""Static checks over the packages' source: no pickle, SQL only through the ORM.
+"""Static checks over the packages' source: no pickle, SQL only through the ORM, imports one way.
 
 Read with ``ast``, so a comment or a docstring that mentions a name is not a
 hit, and an aliased import is.
@@ -109,3 +109,22 @@ def test_the_raw_sql_detector_sees_what_it_should():
         assert set(_raw_sql("service/_probe.py")) == {'f"DELETE FROM jobs WHERE name = \'{name}\'"', '"VACUUM"'}
     finally:
         del SOURCES["service/_probe.py"]
+
+
+# Each package may import only the packages below it: service -> octree_store -> kinematics.
+LAYERS = {"kinematics": set(), "octree_store": {"kinematics"}, "service": {"kinematics", "octree_store"}}
+
+
+def _imported_packages(tree):
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            yield from (alias.name.split(".")[0] for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            yield node.module.split(".")[0]
+
+
+@pytest.mark.parametrize("path", sorted(SOURCES))
+def test_imports_point_one_way(path):
+    package = path.split("/")[0]
+    upward = (set(_imported_packages(ast.parse(SOURCES[path]))) & set(LAYERS)) - LAYERS[package] - {package}
+    assert not upward, f"{path} imports {sorted(upward)}, above {package}"

@@ -12,6 +12,7 @@ from html.parser import HTMLParser
 
 import pytest
 import uvicorn
+from pydantic import SecretStr
 
 from kinematics import WENGER_CHABLAT
 from octree_store.analysis import build_analysis
@@ -72,8 +73,12 @@ def make_settings():
 def settings_environment(settings: Settings) -> dict[str, str]:
     """This process's environment plus ``settings`` as ``ASSEMBLY_MODES_*`` variables."""
     env = dict(os.environ)
-    env.update({f"ASSEMBLY_MODES_{name.upper()}": str(value)
-                for name, value in settings.model_dump().items() if not isinstance(value, list)})
+    for name, value in settings.model_dump().items():
+        if isinstance(value, SecretStr):
+            value = value.get_secret_value()
+        # An unset optional setting stays unset: "None" would be a value (a token, say).
+        if value is not None and not isinstance(value, list):
+            env[f"ASSEMBLY_MODES_{name.upper()}"] = str(value)
     return env
 
 
