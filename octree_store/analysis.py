@@ -510,7 +510,8 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
         if n_singular == known_singular:
             break
         known_singular = n_singular
-        joint_space = build_joint_space(geometry, depth, centres, half, rng=rng)
+        joint_space = build_joint_space(geometry, depth, centres, half,
+                                        functools.partial(_straddling_children, geometry), rng=rng)
         workspace.set_joint_space(joint_space)
         report(0.4, "basic regions")
         workspace.refine()
@@ -585,18 +586,11 @@ def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, as
     same_aspect = np.full(tree.n_leaves, -1)
     same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
                                                  tree.centers()[candidates], aspect[candidates])
-    # Where the FK counts of the joint voxel say which component the cell's
-    # centre lies over, growth must not bring another one (two components
-    # with equal counts meet the band from both sides).
-    over = np.full(tree.n_leaves, -1)
-    over[candidates] = joint_space.voxel_component_of(
-        inverse_kinematics(geometry, tree.centers()[candidates]))
 
     def accepts(nodes, labels):
         label_aspect, label_component = labels // n_components, labels % n_components
         return ((aspect[nodes] == label_aspect) & in_aspect[nodes]
-                & (same_aspect[nodes] == counts[label_component, label_aspect])
-                & ((over[nodes] < 0) | (over[nodes] == label_component)))
+                & (same_aspect[nodes] == counts[label_component, label_aspect]))
 
     grown = grow_labels(pairs, seeds, accepts)
     return np.where(grown >= 0, grown % n_components, -1)

@@ -13,20 +13,19 @@ the failure the design warns about (regions touching along a curve).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage, sparse
-from scipy.sparse import csgraph
+from scipy import ndimage
 
 from kinematics import Geometry, forward_kinematics, inverse_kinematics, track_assembly_mode, wrap_angle
 
-from .labels import label_components, union_find_components
+from .labels import label_components
 from .octree import LinearOctree
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["JointSpace", "CrossingRays", "SteadySets", "leg_variation", "mark_boxes", "marked_joint_space",
-           "build_joint_space", "band_merges", "crossing_rays"]
+__all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_boxes", "build_joint_space",
+           "crossing_rays"]
 
 _RAYS = 6000
 _RAYS_PER_PAIR = 24
@@ -36,10 +35,14 @@ STEPS_PER_VOXEL = 4
 # A workspace component below this share of the labelled volume is below the
 # octree's resolution and is left unlabelled.
 SPECK_SHARE = 1e-3
-# The same for the joint space, once the pieces that the marked image pinched
-# off have been merged back (the seed example has a true 4-solution region of
-# share 7e-4 at depth 7, and nothing else below 1e-2 but specks of 2e-5).
+# The same for the joint space, once the pinches are refined (the seed example
+# has a true 4-solution region of share 7e-4 at depth 7).
 JOINT_SPECK_SHARE = 1e-4
+# Levels of local refinement of the joint octree, below its base depth, where
+# the marked image pinches a component; and the window, in base voxels, in
+# which two components of one FK count are taken as pinched apart.
+PINCH_LEVELS = 2
+_PINCH_WINDOW = 7
 
 
 def leg_variation(geometry: Geometry, half_sizes):
@@ -117,11 +120,6 @@ class JointSpace:
     agreement : array, shape (c,)
         Share of the sampled joint vectors of the component whose FK count
         is ``solutions``.
-    voxel_component : array of int, shape (2**depth,) * 3, or None
-        The component of every voxel of the finest grid, including the
-        marked voxels deep inside one component by their FK counts (see
-        :meth:`SteadySets.component_map`).  Not rigorous, so it only ever
-        vetoes a label, never certifies one.  Build-time only: not stored.
     """
 
     geometry: Geometry
@@ -130,29 +128,6 @@ class JointSpace:
     component: np.ndarray
     solutions: np.ndarray
     agreement: np.ndarray
-    voxel_component: np.ndarray | None = None
-
-    def voxel_component_of(self, joints):
-        """Component of the finest voxel holding each joint vector, -1 if none or outside.
-
-        Parameters
-        ----------
-        joints : array, shape (k, 3)
-
-        Returns
-        -------
-        component : array of int, shape (k,)
-        """
-        if self.voxel_component is None:
-            return np.full(len(joints), -1)
-        n = self.voxel_component.shape[0]
-        size = (self.geometry.rho_max - self.geometry.rho_min) / n
-        index = np.floor((np.asarray(joints) - self.geometry.rho_min) / size).astype(np.int64)
-        inside = ((index >= 0) & (index < n)).all(axis=1)
-        found = np.full(len(index), -1)
-        found[inside] = self.voxel_component[tuple(index[inside].T)]
-        return found
-
     @property
     def n_components(self):
         return len(self.solutions)
@@ -173,8 +148,8 @@ class JointSpace:
         return cls(geometry, depth, tree, arrays["component"], arrays["solutions"], arrays["agreement"])
 
 
-def _tree_from_marked(geometry, marked, depth):
-    """Coarsest octree whose unmarked leaves contain no marked voxel."""
+def _tree_from_marked(geometry, marked, depth, max_depth):
+    """Coarsest octree whose unmarked leaves contain no marked voxel, leaves allowed down to ``max_depth``."""
     pyramid = [marked]
     for _ in range(depth):
         m = pyramid[-1]
@@ -199,75 +174,182 @@ def _tree_from_marked(geometry, marked, depth):
     coords.append(index)
     boundary.append(np.ones(len(index), bool))
     tree = LinearOctree(geometry.rho_min, geometry.rho_max, np.concatenate(levels),
-                        np.concatenate(coords), max_depth=depth)
+                        np.concatenate(coords), max_depth=max_depth)
     # The tree sorts its leaves by key; recover the boundary flag by location.
+    spacing = (geometry.rho_max - geometry.rho_min) / 2**depth
     flag = np.zeros(tree.n_leaves, bool)
-    flag[tree.locate(_VoxelGrid.of_joint_space(geometry, depth).centres(index))] = True
+    flag[tree.locate(geometry.rho_min + (index + 0.5) * spacing)] = True
     return tree, flag
 
 
-def marked_joint_space(geometry: Geometry, depth, singular_centres, singular_half_sizes, *,
-                       rng, samples_per_component=48):
-    """The joint space labelled before any merging, with the marked image.
+def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half_sizes, refine_singular, *,
+                      rng, samples_per_component=48):
+    """Mark the singular image, refine it where it pinches a component, label the basic components.
+
+    The image of every singular workspace cell, widened by the rigorous
+    bound :func:`leg_variation`, marks voxels of the grid of ``2**depth``
+    voxels per leg.  The marking is thicker than the true image, so where
+    two folds come close (near a cusp, where folds cross) it can cut one
+    region into pieces.  There, marked voxels within ``_PINCH_WINDOW``
+    voxels of two components of one FK count, the marked voxels are split
+    ``PINCH_LEVELS`` times, the workspace cells whose image touches them
+    are split alongside (so the bound shrinks with the voxels), and only
+    the sub-voxels the finer image touches stay marked.  Pieces of one
+    region then join through the cleared sub-voxels by face adjacency, and
+    regions that only meet along the image stay apart: the marking remains
+    conservative at every level.
 
     Parameters
     ----------
     geometry : Geometry
     depth : int
+        Base depth of the joint octree; the pinches go ``PINCH_LEVELS`` deeper.
     singular_centres, singular_half_sizes : array, shape (m, 3)
         Workspace cells that may hold singular poses.
+    refine_singular : callable(centres, half_sizes) -> (centres, half_sizes)
+        The children of workspace cells that may still hold singular poses.
     rng : numpy.random.Generator
     samples_per_component : int
-
-    Returns
-    -------
-    space : JointSpace
-    marked : array of bool, shape (2**depth,) * 3
-    pairs : array of int, shape (e, 2)
-        Face adjacency of the joint octree's leaves.
-    """
-    joints = inverse_kinematics(geometry, singular_centres)
-    delta = leg_variation(geometry, singular_half_sizes)
-    marked = mark_boxes(geometry, depth, joints - delta, joints + delta)
-    tree, boundary = _tree_from_marked(geometry, marked, depth)
-    pairs, _, _ = tree.face_adjacency()
-    component = label_components(tree.n_leaves, pairs, mask=~boundary)
-    solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
-    return JointSpace(geometry, depth, tree, component, solutions, agreement), marked, pairs
-
-
-def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half_sizes, *,
-                      rng, samples_per_component=48):
-    """Mark the singular image and label the basic components.
-
-    The marked image is thicker than the true one, so near a cusp, where
-    two folds meet at a vanishing angle, it can pinch a thin wedge of one
-    region into pieces.  Pieces that a joint path joins with a constant
-    FK count are one component and are merged.
-
-    The parameters are those of :func:`marked_joint_space`; ``rng`` also
-    picks the rays.
+        FK samples that give each component its solution count.
 
     Returns
     -------
     JointSpace
     """
-    space, marked, pairs = marked_joint_space(geometry, depth, singular_centres, singular_half_sizes,
-                                              rng=rng, samples_per_component=samples_per_component)
-    tree, component = space.tree, space.component
-    rays = crossing_rays(space, rng, pairs=pairs)
-    same = rays.constant_count & (rays.start_component != rays.end_component)
-    necks = band_merges(space, marked)
-    joins = np.concatenate([np.stack([rays.start_component[same], rays.end_component[same]], 1), necks.joins])
-    merged = union_find_components(space.n_components, joins)
-    first = component
-    component = np.where(first >= 0, merged[np.maximum(first, 0)], -1)
+    joints = inverse_kinematics(geometry, singular_centres)
+    delta = leg_variation(geometry, singular_half_sizes)
+    lower, upper = joints - delta, joints + delta
+    marked = mark_boxes(geometry, depth, lower, upper)
+    tree, boundary = _tree_from_marked(geometry, marked, depth, depth + PINCH_LEVELS)
+    pairs, _, _ = tree.face_adjacency()
+    component = label_components(tree.n_leaves, pairs, mask=~boundary)
+    solutions, _ = _count_solutions(geometry, tree, component, rng, samples_per_component)
+    pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked)
+    if pinched.any():
+        relevant = _boxes_touching(geometry, depth, pinched, lower, upper)
+        centres, half = singular_centres[relevant], singular_half_sizes[relevant]
+        split = boundary & _voxels_of(tree, depth, pinched)
+        for level in range(depth + 1, depth + PINCH_LEVELS + 1):
+            centres, half = refine_singular(centres, half)
+            joints = inverse_kinematics(geometry, centres)
+            delta = leg_variation(geometry, half)
+            tree, parent = tree.refine(split)
+            fresh = np.flatnonzero(split[parent])
+            box, key = _touched_voxels(geometry, level, joints - delta, joints + delta)
+            touched = np.unique(key)
+            boundary = boundary[parent]
+            boundary[fresh] = np.isin(_level_keys(tree.coords[fresh], level), touched)
+            # Only the boxes that touch a sub-voxel still marked can matter one level down.
+            keep = np.zeros(len(centres), bool)
+            keep[box[np.isin(key, _level_keys(tree.coords[fresh[boundary[fresh]]], level))]] = True
+            centres, half = centres[keep], half[keep]
+            split = np.zeros(tree.n_leaves, bool)
+            split[fresh] = boundary[fresh]
+        pairs, _, _ = tree.face_adjacency()
+        component = label_components(tree.n_leaves, pairs, mask=~boundary)
     component = _drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE)
-    final = np.full(space.n_components, -1, dtype=np.int64)
-    final[first[first >= 0]] = component[first >= 0]
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
-    return replace(space, component=component, solutions=solutions, agreement=agreement,
-                   voxel_component=necks.component_map(final))
+    return JointSpace(geometry, depth, tree, component, solutions, agreement)
+
+
+def _pinched_voxels(voxel_component, solutions, marked):
+    """Marked voxels within ``_PINCH_WINDOW`` of two components of one FK count.
+
+    Across a generic fold the FK count changes by two, so two components of
+    one count seen close together across the marked image are either one
+    region pinched apart by the thick marking, or two regions meeting where
+    folds cross or come close.  Refining there tells which.
+
+    Parameters
+    ----------
+    voxel_component : array of int, shape (n, n, n)
+        Component of each voxel, -1 on the marked image.
+    solutions : array of int, shape (c,)
+    marked : array of bool, shape (n, n, n)
+
+    Returns
+    -------
+    pinched : array of bool, shape (n, n, n)
+    """
+    pinched = np.zeros(marked.shape, bool)
+    absent = np.iinfo(np.int32).max
+    count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1)
+    for k in np.unique(solutions):
+        of_count = np.where(count == k, voxel_component, -1).astype(np.int32)
+        highest = ndimage.maximum_filter(of_count, size=_PINCH_WINDOW, mode="constant", cval=-1)
+        lowest = ndimage.minimum_filter(np.where(of_count >= 0, of_count, absent), size=_PINCH_WINDOW,
+                                        mode="constant", cval=absent)
+        pinched |= (highest >= 0) & (lowest != highest)
+    return pinched & marked
+
+
+def _boxes_touching(geometry, depth, voxels, lower, upper):
+    """Whether each joint box touches one of the given voxels of the grid at ``depth``.
+
+    A summed-volume table answers each box in constant time.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    depth : int
+    voxels : array of bool, shape (2**depth,) * 3
+    lower, upper : array, shape (m, 3)
+
+    Returns
+    -------
+    touches : array of bool, shape (m,)
+    """
+    n = 2**depth
+    table = np.zeros((n + 1,) * 3, dtype=np.int64)
+    table[1:, 1:, 1:] = voxels.cumsum(0).cumsum(1).cumsum(2)
+    first, last, hit = _voxel_range(geometry, depth, lower, upper)
+    last = last + 1
+    total = np.zeros(len(lower), dtype=np.int64)
+    for corner in range(8):
+        bits = [(corner >> axis) & 1 for axis in range(3)]
+        index = tuple(np.where(bit, last[:, axis], first[:, axis]) for axis, bit in enumerate(bits))
+        total += (-1) ** (3 - sum(bits)) * table[index]
+    return hit & (total > 0)
+
+
+def _voxels_of(tree, depth, voxels):
+    """Whether each leaf at level ``depth`` is one of the given voxels; False for other leaves."""
+    at_depth = tree.levels == depth
+    found = np.zeros(tree.n_leaves, bool)
+    found[at_depth] = voxels[tuple(tree.coords[at_depth].T)]
+    return found
+
+
+def _level_keys(coords, level):
+    """Row-major index of voxels of the grid at ``level``, coords shape (k, 3)."""
+    return np.ravel_multi_index(tuple(np.asarray(coords, dtype=np.int64).T), (2**level,) * 3)
+
+
+def _touched_voxels(geometry, level, lower, upper, chunk=2**20):
+    """The voxels of the grid at ``level`` that each joint box touches.
+
+    Returns
+    -------
+    box : array of int, shape (t,)
+    key : array of int, shape (t,)
+        Box index and row-major voxel index (:func:`_level_keys`) of every
+        (box, voxel) contact.
+    """
+    first, last, hit = _voxel_range(geometry, level, lower, upper)
+    boxes = np.flatnonzero(hit)
+    extent = last[boxes] - first[boxes] + 1
+    if not len(boxes):
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    offsets = np.stack(np.meshgrid(*[np.arange(e) for e in extent.max(axis=0)], indexing="ij"), -1).reshape(-1, 3)
+    per_chunk = max(chunk // len(offsets), 1)
+    found_box, found_key = [], []
+    for start in range(0, len(boxes), per_chunk):
+        rows = slice(start, start + per_chunk)
+        inside = np.all(offsets[None] < extent[rows, None, :], axis=2)
+        row, offset = np.nonzero(inside)
+        found_box.append(boxes[rows][row])
+        found_key.append(_level_keys(first[boxes[rows]][row] + offsets[offset], level))
+    return np.concatenate(found_box), np.concatenate(found_key)
 
 
 def _drop_specks(labels, volumes, share):
@@ -433,286 +515,6 @@ def _voxel_components(tree, component, depth):
         fine = coarse.repeat(scale, 0).repeat(scale, 1).repeat(scale, 2)
         np.copyto(painted, fine, where=fine >= 0)
     return painted
-
-
-def _fk_counts(geometry, joints, chunk=2**17):
-    """FK solution count of each joint vector, in chunks that bound memory."""
-    return np.concatenate([forward_kinematics(geometry, joints[i:i + chunk]).count
-                           for i in range(0, len(joints), chunk)] or [np.zeros(0, np.int64)])
-
-
-@dataclass(frozen=True)
-class _VoxelGrid:
-    """A regular grid of joint voxels: ``lower`` corner, edge ``spacing``, ``shape``."""
-
-    lower: np.ndarray
-    spacing: np.ndarray
-    shape: tuple
-
-    @classmethod
-    def of_joint_space(cls, geometry, depth):
-        """The finest grid of the joint octree: ``2**depth`` voxels per leg over the limits."""
-        n = 2**depth
-        return cls(geometry.rho_min, (geometry.rho_max - geometry.rho_min) / n, (n,) * 3)
-
-    def centres(self, index):
-        """Joint vector at the centre of each voxel, index shape (k, 3)."""
-        return self.lower + (np.asarray(index) + 0.5) * self.spacing
-
-    def all_centres(self):
-        return self.centres(np.stack(np.unravel_index(np.arange(np.prod(self.shape)), self.shape), 1))
-
-
-@dataclass(frozen=True)
-class SteadySets:
-    """The connected sets of steady voxels of a grid and the components they join.
-
-    Attributes
-    ----------
-    joins : array of int, shape (k, 2)
-        Pairs of components joined by a verified path.
-    paths : tuple of arrays, shape (s, 3)
-        The joint path of each join.
-    unresolved : list of (lower, upper) voxel index bounds
-        Where a candidate's paths lost a solution and no path was verified.
-    band_label : array of int, shape grid.shape
-        The steady set of each voxel, -1 for none.
-    touching : array of int, shape (t, 2)
-        Pairs ``(steady set, component)`` that share a rim voxel.
-    voxel_component : array of int, shape grid.shape
-        The component of each unmarked voxel, -1 on the marked image.
-    """
-
-    joins: np.ndarray
-    paths: tuple
-    unresolved: list
-    band_label: np.ndarray
-    touching: np.ndarray
-    voxel_component: np.ndarray
-
-    def component_map(self, final):
-        """Component of every voxel after merging, marked steady voxels included.
-
-        A steady voxel of the marked image takes the component of its
-        steady set when the set touches one component only.
-
-        Parameters
-        ----------
-        final : array of int, shape (c,)
-            The merged component of each component, -1 if dropped.
-
-        Returns
-        -------
-        voxel_component : array of int, shape grid.shape
-        """
-        touching = np.unique(np.stack([self.touching[:, 0], final[self.touching[:, 1]]], 1), axis=0)
-        touching = touching[touching[:, 1] >= 0]
-        n_sets = int(self.band_label.max()) + 1
-        reach = np.bincount(touching[:, 0], minlength=n_sets)
-        of_set = np.full(n_sets + 1, -1, dtype=np.int64)
-        single = reach[touching[:, 0]] == 1
-        of_set[touching[single, 0]] = touching[single, 1]
-        unmarked = self.voxel_component >= 0
-        return np.where(unmarked, final[np.maximum(self.voxel_component, 0)],
-                        of_set[self.band_label]).astype(np.int32)
-
-
-# Finer grids for the sets where a neck is narrower than a voxel.
-_REFINE = 4
-_MAX_LOCAL_VOXELS = 2**21
-
-
-def band_merges(space: JointSpace, marked):
-    """Components joined by a constant-count path through the marked image.
-
-    The conservative marking is thicker than the true image, so it can cut
-    a narrow neck of one region, leaving two pieces that no straight ray
-    joins.  On the finest voxel grid, a marked voxel whose FK count (at its
-    centre) equals that of its 26 neighbours lies inside one region; two
-    components whose rims meet one connected set of such voxels are
-    candidates.  A candidate is accepted only when every FK solution at one
-    end follows a voxel path through that set to a distinct solution at the
-    other end, the same test as for the rays: a path that touched a fold
-    would lose a solution there.  Regions that meet only along a curve stay
-    apart, because the voxels near the curve see both counts.  Where no
-    verified path is found, the search runs again on a grid ``_REFINE``
-    times finer around that set, since a neck near a cusp can be narrower
-    than a voxel.
-
-    Parameters
-    ----------
-    space : JointSpace
-        Labelled before any merging.
-    marked : array of bool, shape (2**depth,) * 3
-        The marked singular image.
-
-    Returns
-    -------
-    SteadySets
-        On the finest grid, with ``joins`` (the components to merge) and
-        their ``paths`` found on that grid or on a finer one.
-    """
-    geometry, depth = space.geometry, space.depth
-    grid = _VoxelGrid.of_joint_space(geometry, depth)
-    voxel_component = _voxel_components(space.tree, space.component, depth)
-    counts = np.where(voxel_component >= 0, space.solutions[np.maximum(voxel_component, 0)], -1)
-    counts[marked] = _fk_counts(geometry, grid.centres(np.argwhere(marked)))
-    found = _steady_joins(geometry, grid, counts, voxel_component, ndimage.binary_dilation(marked))
-    joins, paths = found.joins, list(found.paths)
-    for lower, upper in found.unresolved:
-        lower, upper = np.maximum(lower, 0), np.minimum(upper + 1, marked.shape)
-        local = _VoxelGrid(grid.centres(lower) - grid.spacing / 2, grid.spacing / _REFINE,
-                           tuple((upper - lower) * _REFINE))
-        if np.prod(local.shape) > _MAX_LOCAL_VOXELS:
-            continue
-        centres = local.all_centres()
-        local_counts = _fk_counts(geometry, centres).reshape(local.shape)
-        local_component = space.component_of(centres).reshape(local.shape)
-        local_found = _steady_joins(geometry, local, local_counts, local_component, np.ones(local.shape, bool))
-        joins = np.concatenate([joins, local_found.joins])
-        paths.extend(local_found.paths)
-    return replace(found, joins=joins, paths=tuple(paths))
-
-
-def _steady_joins(geometry, grid, counts, voxel_component, searched):
-    """Verified joins through the steady voxels of ``searched``.
-
-    Parameters
-    ----------
-    geometry : Geometry
-    grid : _VoxelGrid
-    counts, voxel_component : array of int, shape grid.shape
-        FK count of each voxel, and its component (-1 if none).
-    searched : array of bool, shape grid.shape
-        Where paths may run.
-
-    Returns
-    -------
-    SteadySets
-    """
-    counts = counts.astype(np.int8)
-    steady = (ndimage.minimum_filter(counts, size=3, mode="nearest")
-              == ndimage.maximum_filter(counts, size=3, mode="nearest"))
-    band = steady & searched
-    band_label = np.full(counts.shape, -1, dtype=np.int64)
-    offset = 0
-    for count in np.unique(counts[band]):
-        labels, n_labels = ndimage.label(band & (counts == count))
-        band_label[labels > 0] = labels[labels > 0] - 1 + offset
-        offset += n_labels
-    rim = np.flatnonzero(band & (voxel_component >= 0))
-    touching = np.unique(np.stack([band_label.ravel()[rim], voxel_component.ravel()[rim]], 1), axis=0)
-    # Consecutive components along each connected set of steady voxels.
-    chained = touching[:-1, 0] == touching[1:, 0]
-    candidates = np.stack([touching[:-1, 1][chained], touching[1:, 1][chained]], 1).astype(np.int64)
-    via = touching[:-1, 0][chained]
-    clearance = _clearance(counts)
-    accepted = np.zeros(len(candidates), bool)
-    paths, unresolved = [], []
-    for label in np.unique(via):
-        rows = np.flatnonzero(via == label)
-        member = band_label == label
-        steady_set = _SteadySet(geometry, grid, member, voxel_component, clearance)
-        accepted[rows] = steady_set.joins(candidates[rows])
-        paths.extend(steady_set.paths)
-        unresolved.extend(steady_set.lost_boxes)
-    return SteadySets(candidates[accepted].reshape(-1, 2), tuple(paths), unresolved, band_label, touching,
-                      voxel_component)
-
-
-def _clearance(counts):
-    """Distance, in voxels, from each voxel to the nearest voxel of another FK count."""
-    clearance = np.zeros(counts.shape)
-    for count in np.unique(counts):
-        same = counts == count
-        clearance[same] = ndimage.distance_transform_edt(same)[same]
-    return clearance
-
-
-class _SteadySet:
-    """Shortest voxel paths inside one connected set of steady voxels.
-
-    A step costs more the closer it runs to a voxel of another count, so a
-    path keeps to the middle of a narrow neck.  A fold thinner than a voxel
-    is invisible to the voxel counts; where FK continuation loses a
-    solution, the voxels around that point are closed and the search runs
-    again.
-    """
-
-    ATTEMPTS = 6
-    CLOSED_RADIUS = 2.5  # voxels
-    LOST_MARGIN = 8  # voxels
-
-    def __init__(self, geometry, grid, member, voxel_component, clearance):
-        self.geometry, self.grid, self.shape = geometry, grid, member.shape
-        self.nodes = np.flatnonzero(member.ravel())
-        node_of = np.full(member.size, -1, dtype=np.int64)
-        node_of[self.nodes] = np.arange(len(self.nodes))
-        self.index = np.stack(np.unravel_index(self.nodes, self.shape), 1)
-        heads, tails = [], []
-        for axis in range(3):
-            inside = self.index[:, axis] + 1 < self.shape[axis]
-            neighbour = self.index[inside].copy()
-            neighbour[:, axis] += 1
-            tail = node_of[np.ravel_multi_index(tuple(neighbour.T), self.shape)]
-            heads.append(np.flatnonzero(inside)[tail >= 0])
-            tails.append(tail[tail >= 0])
-        self.heads, self.tails = np.concatenate(heads), np.concatenate(tails)
-        flat_clearance = clearance.ravel()[self.nodes]
-        self.cost = 1.0 + 4.0 / np.minimum(flat_clearance[self.heads], flat_clearance[self.tails]) ** 2
-        self.component = voxel_component.ravel()[self.nodes]
-
-    def _path(self, first, second, closed):
-        open_edge = ~(closed[self.heads] | closed[self.tails])
-        graph = sparse.coo_matrix((self.cost[open_edge], (self.heads[open_edge], self.tails[open_edge])),
-                                  shape=(len(self.nodes),) * 2).tocsr()
-        sources = np.flatnonzero((self.component == first) & ~closed)
-        targets = np.flatnonzero((self.component == second) & ~closed)
-        if not len(sources) or not len(targets):
-            return None
-        distance, predecessor = csgraph.dijkstra(graph, directed=False, indices=sources,
-                                                 min_only=True, return_predecessors=True)[:2]
-        node = targets[np.argmin(distance[targets])]
-        if not np.isfinite(distance[node]):
-            return None
-        path = [node]
-        while predecessor[path[-1]] >= 0:
-            path.append(predecessor[path[-1]])
-        return np.array(path[::-1])
-
-    def joins(self, candidates):
-        """Whether each pair of components, shape (k, 2), is joined by a verified path.
-
-        ``paths`` then holds the joint path of each joined pair, in order,
-        and ``lost_boxes``, for each pair left unjoined, the voxel bounds of
-        where its paths lost a solution, widened by ``LOST_MARGIN`` voxels.
-        """
-        joined = np.zeros(len(candidates), bool)
-        self.paths, self.lost_boxes = [], []
-        for row, (first, second) in enumerate(candidates):
-            closed = np.zeros(len(self.nodes), bool)
-            lost = []
-            for _ in range(self.ATTEMPTS):
-                path = self._path(first, second, closed)
-                if path is None:
-                    break
-                voxels = self.grid.centres(self.index[path])
-                fraction = np.linspace(0.0, len(voxels) - 1, (len(voxels) - 1) * STEPS_PER_VOXEL + 1)
-                joint_path = np.stack([np.interp(fraction, np.arange(len(voxels)), voxels[:, axis])
-                                       for axis in range(3)], 1)
-                follows, lost_at = _solutions_follow(self.geometry, joint_path[None])
-                if follows[0]:
-                    joined[row] = True
-                    self.paths.append(joint_path)
-                    break
-                if lost_at[0] >= len(joint_path):
-                    break  # two tracks met: no voxel to close
-                lost.append(self.index[path[min(lost_at[0] // STEPS_PER_VOXEL, len(path) - 1)]])
-                closed |= np.linalg.norm(self.index - lost[-1], axis=1) <= self.CLOSED_RADIUS
-            if lost and not joined[row]:
-                self.lost_boxes.append((np.min(lost, axis=0) - self.LOST_MARGIN,
-                                        np.max(lost, axis=0) + self.LOST_MARGIN))
-        return joined
 
 
 def _count_solutions(geometry, tree, component, rng, per_component):

@@ -1,11 +1,16 @@
-"""The joint-space labelling against a dense grid, and the joins through the marked image."""
+"""The joint-space labelling against a dense grid, and the local refinement of the marked image."""
+import functools
+
 import numpy as np
 import pytest
 from scipy import ndimage
 
-from kinematics import WENGER_CHABLAT, forward_kinematics, track_assembly_mode, wrap_angle
-from octree_store.analysis import _Workspace
-from octree_store.joint_space import STEPS_PER_VOXEL, band_merges, marked_joint_space
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
+                        within_limits)
+from octree_store.analysis import _straddling_children, _Workspace
+from octree_store.joint_space import _boxes_touching, _touched_voxels, build_joint_space, mark_boxes
+
+from other_geometries import SECOND
 
 DENSE = 128
 
@@ -57,65 +62,67 @@ def test_paper_joint_space_on_the_dense_grid(dense_regions):
     assert by_count[6] == 1 and by_count[4] == 4 and by_count[2] == 1
 
 
-@pytest.fixture(scope="module")
-def unmerged_space():
-    """The seed's joint space at depth 6 before any merging, and its marked image."""
-    geometry, depth = WENGER_CHABLAT, 6
+def test_boxes_touching_against_brute_force():
+    g = WENGER_CHABLAT
+    rng = np.random.default_rng(5)
+    depth = 4
+    voxels = rng.random((2**depth,) * 3) < 0.02
+    lower = g.rho_min + rng.random((300, 3)) * (g.rho_max - g.rho_min)
+    upper = lower + rng.random((300, 3)) * 3.0
+    size = (g.rho_max - g.rho_min) / 2**depth
+    centres = g.rho_min + (np.argwhere(voxels) + 0.5) * size
+    # A closed box touches a voxel when their intervals overlap on every axis.
+    overlap = np.all((lower[:, None, :] <= centres[None] + size / 2)
+                     & (upper[:, None, :] >= centres[None] - size / 2), axis=2)
+    np.testing.assert_array_equal(_boxes_touching(g, depth, voxels, lower, upper), overlap.any(axis=1))
+
+
+def test_touched_voxels_are_the_marked_grid():
+    g = WENGER_CHABLAT
+    rng = np.random.default_rng(6)
+    lower = g.rho_min - 1 + rng.random((500, 3)) * (g.rho_max - g.rho_min + 2)
+    upper = lower + rng.random((500, 3)) * 2.0
+    level = 5
+    box, key = _touched_voxels(g, level, lower, upper, chunk=1000)
+    marked = mark_boxes(g, level, lower, upper)
+    np.testing.assert_array_equal(np.unique(key), np.flatnonzero(marked.ravel()))
+    one = mark_boxes(g, level, lower[box[:1]], upper[box[:1]])
+    assert set(key[box == box[0]].tolist()) == set(np.flatnonzero(one.ravel()).tolist())
+
+
+def _singular_poses(geometry, count, rng):
+    """Poses on det A = 0 inside the workspace: bisection along x between poses of opposite sign."""
+    poses = sample_poses(geometry, 40 * count, rng)
+    other = poses + np.array([2.0, 0.0, 0.0])
+    a, b = normalized_det_a(geometry, poses), normalized_det_a(geometry, other)
+    change = np.sign(a) != np.sign(b)
+    low, high = poses[change], other[change]
+    sign_low = np.sign(a[change])
+    for _ in range(50):
+        middle = (low + high) / 2
+        same = np.sign(normalized_det_a(geometry, middle)) == sign_low
+        low[same], high[~same] = middle[same], middle[~same]
+    found = (low + high) / 2
+    return found[within_limits(geometry, inverse_kinematics(geometry, found))][:count]
+
+
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND])
+def test_refined_marking_stays_conservative(geometry):
+    # Every joint vector of a singular pose lies on the marked image, at the
+    # base depth and in the locally refined sub-voxels alike.
+    depth = 6
     workspace = _Workspace(geometry, depth)
     workspace.refine()
     centres, half, _ = workspace.singular_cells()
-    space, marked, _ = marked_joint_space(geometry, depth, centres, half, rng=np.random.default_rng(3))
-    return space, marked
-
-
-def test_band_joins_are_constant_count_paths(unmerged_space):
-    space, marked = unmerged_space
-    found = band_merges(space, marked)
-    assert len(found.joins) == len(found.paths) > 0
-    geometry = space.geometry
-    for (first, second), path in zip(found.joins, found.paths):
-        assert space.solutions[first] == space.solutions[second]
-        ends = space.component_of(path[[0, -1]])
-        assert sorted(ends.tolist()) == sorted([first, second])
-        # Re-checked at twice the continuation resolution, with FK counts
-        # between the steps: no fold is met, every solution survives.
-        fine = np.stack([np.interp(np.linspace(0, len(path) - 1, 2 * len(path) - 1), np.arange(len(path)),
-                                   path[:, axis]) for axis in range(3)], 1)
-        assert np.all(forward_kinematics(geometry, fine).count == space.solutions[first])
-        fk = forward_kinematics(geometry, fine[:1])
-        poses = fk.poses[0][fk.valid[0]]
-        tracking = track_assembly_mode(geometry, poses, np.repeat(fine[None], len(poses), 0))
-        assert tracking.ok.all()
-        final = tracking.final
-        gap = final[:, None, :] - final[None, :, :]
-        gap[..., 2] = wrap_angle(gap[..., 2])
-        distance = np.linalg.norm(gap, axis=2) + np.eye(len(final))
-        assert distance.min() > 1e-6
-
-
-def test_steady_voxels_take_a_component_only_when_unambiguous(unmerged_space):
-    space, marked = unmerged_space
-    found = band_merges(space, marked)
-    identity = np.arange(space.n_components)
-    voxel = found.component_map(identity)
-    unmarked = ~marked
-    np.testing.assert_array_equal(voxel[unmarked], found.voxel_component[unmarked])
-    # A marked voxel given a component is steady, and its FK count is that component's.
-    given = marked & (voxel >= 0)
-    assert given.any()
-    index = np.argwhere(given)
-    rng = np.random.default_rng(0)
-    index = index[rng.choice(len(index), min(2000, len(index)), replace=False)]
-    size = (space.geometry.rho_max - space.geometry.rho_min) / marked.shape[0]
-    centres = space.geometry.rho_min + (index + 0.5) * size
-    counts = forward_kinematics(space.geometry, centres).count
-    assert np.all(counts == space.solutions[voxel[tuple(index.T)]])
-
-
-def test_steps_per_voxel_is_what_the_paths_use(unmerged_space):
-    space, marked = unmerged_space
-    found = band_merges(space, marked)
-    voxel = float(np.min((space.geometry.rho_max - space.geometry.rho_min) / marked.shape[0]))
-    for path in found.paths:
-        step = np.linalg.norm(np.diff(path, axis=0), axis=1)
-        assert step.max() <= voxel / STEPS_PER_VOXEL * (1 + 1e-9)
+    rng = np.random.default_rng(7)
+    space = build_joint_space(geometry, depth, centres, half, functools.partial(_straddling_children, geometry),
+                              rng=rng)
+    assert (space.tree.levels > depth).any()
+    joints = inverse_kinematics(geometry, _singular_poses(geometry, 4000, rng))
+    assert len(joints) > 1000
+    assert np.all(space.component_of(joints) < 0)
+    # Off the image, the FK count is the component's.
+    inside = space.tree.centers()[space.component >= 0]
+    pick = inside[rng.choice(len(inside), 2000, replace=False)]
+    counts = forward_kinematics(geometry, pick).count
+    assert np.mean(counts == space.solutions[space.component_of(pick)]) > 0.995
