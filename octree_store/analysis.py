@@ -32,6 +32,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
@@ -40,7 +41,7 @@ from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
-from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
+from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
 from .labels import label_components, union_find_components
 from .octree import LinearOctree
 from .sheets import fragment_merges
@@ -56,6 +57,8 @@ MAX_DEPTH = 8
 _START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
+# Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
+_PINCH_HOPS = 8
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -132,7 +135,7 @@ class _Workspace:
         self.depth = depth
         lower, upper = workspace_box(geometry)
         self.tree = LinearOctree.uniform(lower, upper, _START_DEPTH, periodic=(False, False, True),
-                                         max_depth=depth)
+                                         max_depth=depth + PINCH_LEVELS)
         self.joint_space: JointSpace | None = None
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
 
@@ -173,12 +176,61 @@ class _Workspace:
         while True:
             split = self._wants_split()
             if not split.any():
-                return
-            self.tree, parent = self.tree.refine(split)
-            fresh = np.nonzero(split[parent])[0]
-            self.state = {k: v[parent] for k, v in self.state.items()}
-            for k, v in self._evaluate(fresh).items():
-                self.state[k][fresh] = v
+                break
+            self._split(split)
+        for _ in range(PINCH_LEVELS):
+            split = self._aspect_pinches()
+            if not split.any():
+                break
+            self._split(split)
+
+    def _split(self, split):
+        self.tree, parent = self.tree.refine(split)
+        fresh = np.nonzero(split[parent])[0]
+        self.state = {k: v[parent] for k, v in self.state.items()}
+        for k, v in self._evaluate(fresh).items():
+            self.state[k][fresh] = v
+
+    def aspects(self, pairs):
+        """Aspect of each leaf (sign-definite inside leaves, face-connected, specks dropped), -1 elsewhere."""
+        s = self.state
+        in_aspect = (s["workspace"] == INSIDE) & (s["sign"] != 0)
+        aspect = label_components(self.tree.n_leaves, pairs, mask=in_aspect, values=s["sign"])
+        return _drop_specks(aspect, self.tree.volumes(), SPECK_SHARE)
+
+    def _aspect_pinches(self):
+        """Leaves at the depth limit that may cut one sign region of det A into several aspects.
+
+        A leaf over which det A changes sign, or that straddles the
+        workspace boundary, belongs to no aspect; at the depth limit a band
+        of such leaves can cut a thin neck of one sign region (where the
+        singular surface runs close to the workspace boundary).  The leaves
+        of that band within ``_PINCH_HOPS`` face steps of two aspects of one
+        sign are split, up to ``PINCH_LEVELS`` more times: the pieces then
+        join through the decided children, or stay apart because the sign
+        really changes between them.
+        """
+        pairs, _, _ = self.tree.face_adjacency()
+        aspect = self.aspects(pairs)
+        sign = _first_of(aspect, self.state["sign"].astype(np.int64))
+        gap = (self.state["workspace"] != OUTSIDE) & (aspect < 0)
+        pinched = np.zeros(self.tree.n_leaves, bool)
+        # Steps into or within the gap only: reach spreads from an aspect through gap leaves.
+        into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
+        step = sparse.coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
+                                                                  np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
+                                 shape=(self.tree.n_leaves,) * 2).tocsr()
+        for s in (-1, 1):
+            pieces = np.flatnonzero(sign == s)
+            if len(pieces) < 2:
+                continue
+            reach = (aspect[:, None] == pieces[None, :]).astype(float)
+            for _ in range(_PINCH_HOPS):
+                reach = np.maximum(reach, (step @ reach > 0) * gap[:, None])
+            pinched |= gap & ((reach > 0).sum(axis=1) >= 2)
+        # Splitting a sign-definite inside leaf (a speck of an aspect) changes nothing.
+        undecided = (self.state["workspace"] == STRADDLE) | (self.state["sign"] == 0)
+        return pinched & undecided & (self.tree.levels < self.tree.max_depth)
 
     def singular_cells(self, extra_levels=2):
         """Finest cells that may hold singular poses, split ``extra_levels`` more times.
@@ -523,10 +575,8 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     inside = state["workspace"] == INSIDE
     component = _drop_specks(label_components(tree.n_leaves, pairs, mask=inside), volumes, SPECK_SHARE)
     component, component_volume = _renumber(component, volumes)
-    in_aspect = inside & (state["sign"] != 0)
-    aspect = label_components(tree.n_leaves, pairs, mask=in_aspect, values=state["sign"])
-    aspect, aspect_volume = _renumber(_drop_specks(aspect, volumes, SPECK_SHARE), volumes)
-    in_aspect &= aspect >= 0
+    aspect, aspect_volume = _renumber(workspace.aspects(pairs), volumes)
+    in_aspect = aspect >= 0
     aspect_sign = _first_of(aspect, state["sign"].astype(np.int64))
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")

@@ -135,11 +135,16 @@ def _connected(chosen, adjacency):
 
 
 def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partial=None):
-    """Connected transversals of the gluing graph (DESIGN.md section 2, step 3).
+    """Maximal connected transversals of the gluing graph (DESIGN.md section 2, step 3).
 
-    A uniqueness domain takes one basic region over every basic component
-    reachable from its aspect, such that the chosen regions are connected
-    through glued pairs.
+    A uniqueness domain takes at most one basic region over each basic
+    component of its aspect, such that the chosen regions are connected
+    through glued pairs, and is maximal: no region over a further component
+    can join it and stay connected.  Where every sheet continues across
+    every fold this is one region per reachable component; where a sheet
+    dies at every fold around it (the other sheet over its component
+    continues instead), the domains through it leave out the components it
+    cannot reach, and IK maps them one-to-one onto the rest.
 
     Parameters
     ----------
@@ -151,9 +156,8 @@ def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partia
         only part of its component, so it must not.
     partial : array of bool, shape (r,), optional
         Regions over a component whose sheets the labelling did not tell
-        apart in their aspect (fewer regions than FK solutions there).  The
-        component is not required in a domain; each such region joins the
-        domains it is glued to.
+        apart in their aspect (fewer regions than FK solutions there).  They
+        are not chosen; each joins the domains it is glued to.
 
     Returns
     -------
@@ -171,20 +175,27 @@ def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partia
     report = {"transversals": 0, "domains": 0, "capped": False}
     for aspect in np.unique(region_aspect[region_aspect >= 0]).tolist():
         mine = np.nonzero(region_aspect == aspect)[0]
-        groups = [mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
+        groups = [[None] + mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
         if float(np.prod([len(g) for g in groups])) > _MAX_TRANSVERSALS:
             report["capped"] = True
             continue
         for choice in itertools.product(*groups):
+            chosen = {r for r in choice if r is not None}
+            if not chosen:
+                continue
             report["transversals"] += 1
-            if _connected(choice, adjacency):
-                row = np.zeros(len(region_aspect), bool)
-                row[list(choice)] = True
-                attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist()
-                            if adjacency.get(r, set()) & set(choice)]
-                row[attached] = True
-                rows.append(row)
-                aspects.append(int(aspect))
+            if not _connected(chosen, adjacency):
+                continue
+            # Maximal: no region over a component left out is glued to the choice.
+            left_out = [g[1:] for g, r in zip(groups, choice) if r is None]
+            if any(adjacency.get(r, set()) & chosen for g in left_out for r in g):
+                continue
+            row = np.zeros(len(region_aspect), bool)
+            row[list(chosen)] = True
+            attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist() if adjacency.get(r, set()) & chosen]
+            row[attached] = True
+            rows.append(row)
+            aspects.append(int(aspect))
     report["domains"] = len(rows)
     membership = np.array(rows, dtype=bool).reshape(len(rows), len(region_aspect))
     return Domains(membership=membership, aspect=np.array(aspects, dtype=np.int64), report=report)

@@ -1,4 +1,4 @@
-"""Uniqueness domains as connected transversals, against a brute-force oracle."""
+"""Uniqueness domains as maximal connected transversals, against a brute-force oracle."""
 import itertools
 
 import numpy as np
@@ -21,18 +21,20 @@ def _connected(nodes, glue):
 
 
 def _oracle(aspect, component, glue, sheet, partial):
-    """Every subset of the eligible regions of an aspect, kept if it is a connected transversal."""
+    """Every subset of the eligible regions of an aspect with distinct components, connected, and
+    contained in no larger such subset."""
     found = set()
     for a in np.unique(aspect):
-        required = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and not partial[r]]
+        eligible = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and not partial[r]]
         optional = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and partial[r]]
-        needed = {component[r] for r in required}
-        for size in range(1, len(required) + 1):
-            for choice in itertools.combinations(required, size):
-                if sorted(component[r] for r in choice) != sorted(needed) or not _connected(choice, glue):
-                    continue
-                attached = {r for r in optional if any({r, c} == set(e) for e in glue for c in choice)}
-                found.add(frozenset(choice) | attached)
+        candidates = [frozenset(choice) for size in range(1, len(eligible) + 1)
+                      for choice in itertools.combinations(eligible, size)
+                      if len({component[r] for r in choice}) == size and _connected(choice, glue)]
+        for choice in candidates:
+            if any(choice < other for other in candidates):
+                continue
+            attached = {r for r in optional if any({r, c} == set(e) for e in glue for c in choice)}
+            found.add(choice | attached)
     return found
 
 
@@ -62,3 +64,14 @@ def test_a_fragment_never_stands_for_its_component():
     glue = np.array([[0, 1], [0, 2]])
     domains = uniqueness_domains(aspect, component, glue, sheet=np.array([True, True, False]))
     assert [np.nonzero(r)[0].tolist() for r in domains.membership] == [[0, 1]]
+
+
+def test_a_sheet_that_dies_at_every_fold_has_its_own_domain():
+    # Issue 11's second geometry: over component 1 (two sheets, regions 1
+    # and 2) only region 1 continues into component 2's region 3.  Region 2
+    # still makes a domain with region 0, one-to-one onto components 0 and 1.
+    aspect = np.zeros(4, np.int64)
+    component = np.array([0, 1, 1, 2])
+    glue = np.array([[0, 1], [0, 2], [1, 3]])
+    domains = uniqueness_domains(aspect, component, glue)
+    assert sorted(np.nonzero(r)[0].tolist() for r in domains.membership) == [[0, 1, 3], [0, 2]]
