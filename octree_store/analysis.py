@@ -42,21 +42,23 @@ from kinematics.inverse import as_poses
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
-from .labels import label_components, union_find_components
+from .labels import label_components, row_mode, union_find_components
 from .octree import LinearOctree
-from .sheets import fragment_merges
+from .sheets import adjacent_merges, fragment_merges
 from .verify import verify_domains
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "2"
+ALGORITHM_VERSION = "3"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
-# Nearest inside leaves searched for a point label on a boundary leaf.
+# Nearest inside leaves searched for a point label on a boundary leaf, and
+# for the few poses none of those fits.
 _NEIGHBOURS = 64
+_FAR_NEIGHBOURS = 2048
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
 _PINCH_HOPS = 8
 
@@ -147,29 +149,38 @@ class _Workspace:
         workspace = _workspace_status(self.geometry, joints, delta)
         sign = det_sign_over_cells(self.geometry, centres, half)
         component = np.full(len(index), -1, dtype=np.int64)
+        limit = np.full(len(index), self.depth, dtype=np.int64)
         if self.joint_space is not None:
             candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            component[candidate] = self._basic_component(centres[candidate], half[candidate])
-        return {"workspace": workspace, "sign": sign, "component": component}
+            component[candidate], limit[candidate] = self._basic_component(centres[candidate], half[candidate])
+        return {"workspace": workspace, "sign": sign, "component": component, "limit": limit}
 
     def _basic_component(self, centres, half):
-        """Basic component that a cell's centre and corners all map to, else -1.
+        """Basic component that a cell's centre and corners all map to (else -1), and the cell's depth limit.
 
         Sampling the corners, not a rigorous box, keeps the bands around the
         characteristic surfaces thin; the marked image itself is rigorous.
+        Where the joint octree cleared sub-voxels below its base depth (the
+        neck of a pinch of the marked image), the workspace cells that map
+        there may be refined as many levels more, so that the neck has cells
+        of its own in the workspace too.
         """
         points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]],
                                 axis=1)
-        joints = inverse_kinematics(self.geometry, points.reshape(-1, 3))
-        labels = self.joint_space.component_of(joints).reshape(len(centres), 9)
+        space = self.joint_space
+        leaf = space.tree.locate(inverse_kinematics(self.geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
+        labels = np.where(leaf >= 0, space.component[np.maximum(leaf, 0)], -1)
         agree = np.all(labels == labels[:, :1], axis=1)
-        return np.where(agree, labels[:, 0], -1)
+        # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
+        deepest = np.where(labels >= 0, space.tree.levels[np.maximum(leaf, 0)], 0).max(axis=1)
+        return np.where(agree, labels[:, 0], -1), self.depth + np.maximum(deepest.astype(np.int64) - space.depth, 0)
 
     def _wants_split(self):
         s = self.state
         split = (s["workspace"] == STRADDLE) | ((s["workspace"] == INSIDE) & (s["sign"] == 0))
         if self.joint_space is not None:
-            split |= (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
+            undecided = (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
+            return (split & (self.tree.levels < self.depth)) | (undecided & (self.tree.levels < s["limit"]))
         return split & (self.tree.levels < self.depth)
 
     def refine(self):
@@ -300,6 +311,14 @@ class Analysis:
         """Sign of det A on each aspect, shape (a,)."""
         return _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
 
+    @functools.cached_property
+    def _holds_several_sheets(self):
+        """Whether each basic region stands for several sheets: fewer regions than FK solutions over its component."""
+        aspect, component = self.regions["aspect"], self.regions["basic_component"]
+        group = aspect * (len(self.aspect_counts) + 1) + component
+        _, inverse, size = np.unique(group, return_inverse=True, return_counts=True)
+        return size[inverse] < self.aspect_counts[component, aspect]
+
     def locate(self, poses):
         """Workspace leaf of each pose, shape (n,)."""
         return self.tree.locate(as_poses(poses))
@@ -408,9 +427,8 @@ class Analysis:
         possible[possible] = (self.aspect_counts[sibling_component[possible],
                                                  np.broadcast_to(aspect[:, None], possible.shape)[possible]]
                               == np.broadcast_to(n[:, None], possible.shape)[possible])
-        component = _row_mode(np.where(possible, sibling_component, -1))
-        joint_component = self.joint_space.component_of(joints)
-        component = np.where(component >= 0, component, joint_component)
+        component = row_mode(np.where(possible, sibling_component, -1))
+        component = np.where(component >= 0, component, self.joint_space.component_near(joints, fk.count))
 
         region = labels["basic_region"][index]
         has = region >= 0
@@ -425,21 +443,52 @@ class Analysis:
                  & ((component < 0) | (region_component == component)))
         certified[index] &= agree
 
+        # Same-aspect solutions of one joint vector lie in distinct sheets: a
+        # point label is never the region of a labelled same-aspect sibling,
+        # unless that region holds several sheets the octree did not resolve.
+        exclusive = same_aspect & others & (sibling_region >= 0)
+        exclusive[exclusive] = ~self._holds_several_sheets[sibling_region[exclusive]]
+        excluded = np.where(exclusive, sibling_region, -1)
+        fit = np.where(aspect >= 0, self._point_label(near, aspect, n, component, excluded, sheet), -1)
+        # Near a thin sheet the nearest leaves can all belong to its neighbours:
+        # where the pose's component is known, look further.
+        again = np.flatnonzero((fit < 0) & (aspect >= 0) & (component >= 0) & ~agree)
+        if len(again):
+            fit[again] = self._point_label(self._nearest(poses[again], _FAR_NEIGHBOURS), aspect[again], n[again],
+                                           component[again], excluded[again], sheet)
+        labels["basic_region"][index] = np.where(agree, region, fit)
+
+    def _point_label(self, near, aspect, n, component, excluded, sheet):
+        """The first of the ``near`` leaves whose region fits the pose, -1 where none does.
+
+        Parameters
+        ----------
+        near : array of int, shape (k, q)
+            Leaves, nearest first.
+        aspect, n, component : array of int, shape (k,)
+            The pose's aspect, same-aspect FK count and basic component (-1 if unknown).
+        excluded : array of int, shape (k, s)
+            Regions the pose cannot be in (its siblings'), -1 for none.
+        sheet : array of bool, shape (r,)
+
+        Returns
+        -------
+        region : array of int, shape (k,)
+        """
         candidate = self.labels["basic_region"][near]
-        valid = candidate >= 0
         safe = np.maximum(candidate, 0)
         cand_aspect = self.regions["aspect"][safe]
         cand_component = self.regions["basic_component"][safe]
         cand_count = self.aspect_counts[cand_component, cand_aspect]
-        fits = (valid & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
-                & ((component[:, None] < 0) | (cand_component == component[:, None])))
-        fit = np.where(aspect >= 0, _first_match(candidate, fits), -1)
-        labels["basic_region"][index] = np.where(agree, region, fit)
+        fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
+                & ((component[:, None] < 0) | (cand_component == component[:, None]))
+                & ~(candidate[:, :, None] == excluded[:, None, :]).any(axis=2))
+        return _first_match(candidate, fits)
 
-    def _nearest(self, poses):
-        """The nearest inside leaves of each pose, shape (n, k), nearest first."""
+    def _nearest(self, poses, count=_NEIGHBOURS):
+        """The ``count`` nearest inside leaves of each pose, shape (n, count), nearest first."""
         tree, inside, scale, lower = self._nearest_leaves()
-        _, near = tree.query((poses - lower) * scale, k=min(_NEIGHBOURS, len(inside)))
+        _, near = tree.query((poses - lower) * scale, k=min(count, len(inside)))
         return inside[near.reshape(len(poses), -1)]
 
     def to_arrays(self):
@@ -464,15 +513,6 @@ class Analysis:
             regions=part("region_"), membership=np.asarray(arrays["membership"], bool),
             glue=np.asarray(arrays["glue"]), aspect_counts=np.asarray(arrays["aspect_counts"]),
         )
-
-
-def _row_mode(values):
-    """Most frequent non-negative value of each row, -1 where there is none."""
-    valid = values >= 0
-    agree = (values[:, :, None] == values[:, None, :]) & valid[:, :, None] & valid[:, None, :]
-    votes = agree.sum(axis=2)
-    best = np.argmax(votes, axis=1)
-    return np.where(valid.any(axis=1), values[np.arange(len(values)), best], -1)
 
 
 def _first_match(values, mask):
@@ -581,14 +621,12 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
-    basic_component = _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect,
-                                             aspect_sign, counts, regular, in_aspect)
+    region, basic_component = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regular,
+                                           in_aspect)
     labelled = basic_component >= 0
     if not labelled.any():
         raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
                          f"basic region; use depth {depth + 1} or more")
-    region = label_components(tree.n_leaves, pairs, mask=labelled,
-                              values=np.stack([aspect, basic_component], axis=1))
     region_aspect = _first_of(region, aspect)
     region_component = _first_of(region, basic_component)
     region, region_volume = _renumber(region, volumes, groups=region_aspect * 10**6 + region_component)
@@ -604,6 +642,9 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                         membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64),
                         aspect_counts=counts)
 
+    pieces = adjacent_merges(analysis, pairs, rng)
+    if len(pieces):
+        _merge_regions(analysis, pieces, np.zeros((0, 2), np.int64))
     fragments, fragment_report = fragment_merges(analysis, counts, rng)
     if len(fragments):
         _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
@@ -627,23 +668,32 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     return analysis
 
 
-def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, aspect_sign, counts,
-                           regular, in_aspect):
-    """Basic component of every aspect cell: regular cells, then grown through the bands."""
-    n_components = joint_space.n_components
-    seeds = np.where(regular, aspect * n_components + state["component"], -1)
+def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regular, in_aspect):
+    """Labelled piece and basic component of every aspect cell: regular cells, then grown through the bands.
+
+    The seeds are the connected pieces of regular cells of one aspect over
+    one component, and each grown cell keeps its seed's piece: two sheets
+    over one component that meet in a band stay apart here, and
+    :func:`octree_store.sheets.adjacent_merges` joins the pieces of one sheet.
+
+    Returns
+    -------
+    piece, basic_component : array of int, shape (m,)
+        -1 where no piece reached.
+    """
+    seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
+    seed_aspect, seed_component = _first_of(seeds, aspect), _first_of(seeds, state["component"])
     candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
     same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
                                                  tree.centers()[candidates], aspect[candidates])
 
     def accepts(nodes, labels):
-        label_aspect, label_component = labels // n_components, labels % n_components
-        return ((aspect[nodes] == label_aspect) & in_aspect[nodes]
-                & (same_aspect[nodes] == counts[label_component, label_aspect]))
+        return ((aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
+                & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]]))
 
-    grown = grow_labels(pairs, seeds, accepts)
-    return np.where(grown >= 0, grown % n_components, -1)
+    piece = grow_labels(pairs, seeds, accepts)
+    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1)
 
 
 def _sheets(regions, counts):

@@ -20,7 +20,7 @@ from scipy import ndimage
 
 from kinematics import Geometry, forward_kinematics, inverse_kinematics, track_assembly_mode, wrap_angle
 
-from .labels import label_components
+from .labels import label_components, row_mode
 from .octree import LinearOctree
 from .sampling import points_in_leaves, sample_per_group
 
@@ -43,6 +43,10 @@ JOINT_SPECK_SHARE = 1e-4
 # which two components of one FK count are taken as pinched apart.
 PINCH_LEVELS = 2
 _PINCH_WINDOW = 7
+# How far, in voxels, a joint vector on the marked image looks for its component.
+_NEAR_VOXELS = 4
+_DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
+                        if (i, j, k) != (0, 0, 0)], dtype=float)
 
 
 def leg_variation(geometry: Geometry, half_sizes):
@@ -136,6 +140,39 @@ class JointSpace:
         """Basic component of each joint vector, -1 on the image or outside."""
         leaf = self.tree.locate(joints)
         return np.where(leaf >= 0, self.component[np.maximum(leaf, 0)], -1)
+
+    def component_near(self, joints, counts):
+        """Basic component of each joint vector, on the marked image the nearest one of its FK count.
+
+        The marked image is thicker than the true one, so a joint vector on
+        it usually lies inside a component that the marking covers there.
+        Probes at 1 to ``_NEAR_VOXELS`` voxels in the 26 grid directions find
+        the nearest components; the most frequent one with the joint
+        vector's own FK count is taken.
+
+        Parameters
+        ----------
+        joints : array, shape (k, 3)
+        counts : array of int, shape (k,)
+            FK solution count of each joint vector.
+
+        Returns
+        -------
+        component : array of int, shape (k,)
+            -1 where no probe finds a component of that count.
+        """
+        joints = np.asarray(joints, dtype=float)
+        found = self.component_of(joints)
+        voxel = (self.geometry.rho_max - self.geometry.rho_min) / 2**self.depth
+        for radius in range(1, _NEAR_VOXELS + 1):
+            todo = np.flatnonzero(found < 0)
+            if not len(todo):
+                break
+            probes = joints[todo, None, :] + radius * voxel * _DIRECTIONS[None]
+            probed = self.component_of(probes.reshape(-1, 3)).reshape(len(todo), len(_DIRECTIONS))
+            match = (probed >= 0) & (self.solutions[np.maximum(probed, 0)] == np.asarray(counts)[todo, None])
+            found[todo] = row_mode(np.where(match, probed, -1))
+        return found
 
     def to_arrays(self):
         arrays = {f"tree_{k}": v for k, v in self.tree.to_arrays().items()}

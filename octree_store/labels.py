@@ -154,3 +154,22 @@ def component_sizes(labels, weights=None):
         raise ValueError("weights must have the shape of labels")
     return np.bincount(labels[counted], weights=weights[counted],
                        minlength=n_components)
+
+
+def row_mode(values):
+    """Most frequent non-negative value of each row, -1 where there is none.
+
+    Parameters
+    ----------
+    values : array of int, shape (n, k)
+
+    Returns
+    -------
+    mode : array of int, shape (n,)
+        Ties go to the value met first in the row.
+    """
+    valid = values >= 0
+    agree = (values[:, :, None] == values[:, None, :]) & valid[:, :, None] & valid[:, None, :]
+    votes = agree.sum(axis=2)
+    best = np.argmax(votes, axis=1)
+    return np.where(valid.any(axis=1), values[np.arange(len(values)), best], -1)

@@ -16,7 +16,7 @@ from kinematics import forward_kinematics, inverse_kinematics
 
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["fragment_merges"]
+__all__ = ["adjacent_merges", "fragment_merges"]
 
 _SAMPLES_PER_COMPONENT = 400
 _SAMPLES_PER_REGION = 64
@@ -44,22 +44,13 @@ def _probe_joints(analysis, rng):
                            inverse_kinematics(analysis.geometry, points_in_leaves(analysis.tree, in_region, rng))])
 
 
-def fragment_merges(analysis, counts, rng):
-    """Pairs of region ids that are fragments of one sheet.
-
-    Parameters
-    ----------
-    analysis : Analysis
-        With ``labels["basic_region"]`` and ``regions``.
-    counts : array of int, shape (c, a)
-        FK solutions of each basic component in each aspect.
-    rng : numpy.random.Generator
+def _together(analysis, rng):
+    """Which pairs of labelled pieces hold FK solutions of one joint vector (so are distinct sheets).
 
     Returns
     -------
-    merges : array of int, shape (f, 2)
-    report : dict
-        How many fragments were joined and how many stayed ambiguous.
+    together : array of bool, shape (r, r)
+        Symmetric, over the region ids of ``analysis.regions``.
     """
     regions = analysis.regions
     joints = _probe_joints(analysis, rng)
@@ -88,6 +79,28 @@ def fragment_merges(analysis, counts, rng):
         together[region[valid], region[partner[valid]]] = True
     together |= together.T
 
+    return together
+
+
+def fragment_merges(analysis, counts, rng):
+    """Pairs of region ids that are fragments of one sheet.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        With ``labels["basic_region"]`` and ``regions``.
+    counts : array of int, shape (c, a)
+        FK solutions of each basic component in each aspect.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    merges : array of int, shape (f, 2)
+    report : dict
+        How many fragments were joined and how many stayed ambiguous.
+    """
+    regions = analysis.regions
+    together = _together(analysis, rng)
     merges, joined, ambiguous = [], 0, 0
     for aspect in np.unique(regions["aspect"]):
         for comp in np.unique(regions["basic_component"][regions["aspect"] == aspect]):
@@ -106,3 +119,52 @@ def fragment_merges(analysis, counts, rng):
                     ambiguous += 1
     return (np.array(merges, dtype=np.int64).reshape(-1, 2),
             {"fragments_joined": joined, "fragments_ambiguous": ambiguous})
+
+
+def adjacent_merges(analysis, pairs, rng):
+    """Pairs of adjacent labelled pieces of one sheet.
+
+    Growth keeps the piece each labelled cell grew from, so two sheets over
+    one component that come close (near a cusp of the singular surface) are
+    not merged by meeting in a band.  Two face-adjacent pieces of one aspect
+    over one component are pieces of one sheet unless they hold solutions
+    of one joint vector; groups are joined greedily, largest contact first,
+    and never when any two of their pieces are distinct sheets.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        With ``labels["basic_region"]`` the grown pieces and ``regions``.
+    pairs : array of int, shape (e, 2)
+        Face adjacency of the workspace leaves.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    merges : array of int, shape (f, 2)
+    """
+    piece = analysis.labels["basic_region"]
+    regions = analysis.regions
+    first, second = piece[pairs[:, 0]], piece[pairs[:, 1]]
+    touching = (first >= 0) & (second >= 0) & (first != second)
+    first, second = first[touching], second[touching]
+    same = ((regions["aspect"][first] == regions["aspect"][second])
+            & (regions["basic_component"][first] == regions["basic_component"][second]))
+    if not same.any():
+        return np.zeros((0, 2), np.int64)
+    contact, count = np.unique(np.sort(np.stack([first[same], second[same]], 1), axis=1), axis=0,
+                               return_counts=True)
+    together = _together(analysis, rng)
+    group = {r: {r} for r in np.unique(contact).tolist()}
+    merges = []
+    for a, b in contact[np.argsort(-count, kind="stable")].tolist():
+        if group[a] is group[b]:
+            continue
+        members_a, members_b = sorted(group[a]), sorted(group[b])
+        if together[np.ix_(members_a, members_b)].any():
+            continue
+        merges.append((a, b))
+        joined = group[a] | group[b]
+        for r in joined:
+            group[r] = joined
+    return np.array(merges, dtype=np.int64).reshape(-1, 2)

@@ -1,0 +1,142 @@
+"""Issue 11's correctness targets, on the seed and on geometries nobody tuned the analysis for.
+
+Each figure is checked against FK and the sign of det A directly, not against the construction:
+- a pose and a same-aspect FK solution of its own joint vector (its sibling) never share a
+  uniqueness domain off boundary leaves, and rarely at all;
+- almost every workspace pose lies in some uniqueness domain;
+- the aspects are the sign regions of det A that a dense grid finds.
+"""
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
+                        within_limits, wrap_angle)
+from octree_store import DEFAULT_DEPTH, build_analysis
+from octree_store.analysis import workspace_box
+from octree_store.labels import union_find_components
+
+from other_geometries import SECOND, THIRD
+
+POSES = 5000
+GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD}
+
+
+@pytest.fixture(scope="module")
+def analyses(request):
+    """The analysis of a geometry at the default depth, built once per module (the seed's once per session)."""
+    built = {}
+
+    def analysis(name):
+        if name not in built:
+            built[name] = (request.getfixturevalue("seed_analysis") if name == "seed"
+                           else build_analysis(GEOMETRIES[name], DEFAULT_DEPTH))
+        return built[name]
+    return analysis
+
+
+def sibling_pairs(analysis, poses):
+    """Each pose with each of its same-aspect FK siblings, classified.
+
+    Returns
+    -------
+    pose : array of int, shape (p,)
+        Index of the pose of each pair.
+    common : array of bool, shape (p,)
+        Pose and sibling share a uniqueness domain.
+    off_boundary : array of bool, shape (p,)
+        Neither lies on a boundary leaf.
+    """
+    geometry = analysis.geometry
+    own = analysis.classify_arrays(poses)
+    fk = forward_kinematics(geometry, own["joints"])
+    gap = fk.poses - poses[:, None, :]
+    gap[..., 2] = wrap_angle(gap[..., 2]) * geometry.characteristic_length
+    distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(gap, nan=1e9), axis=2), np.inf)
+    itself = np.argmin(distance, axis=1)
+    assert np.all(distance[np.arange(len(poses)), itself] < 1e-6)
+    sibling = fk.valid.copy()
+    sibling[np.arange(len(poses)), itself] = False
+    sibling &= np.sign(np.nan_to_num(fk.det_a)) == np.sign(own["det_a"])[:, None]
+    pose, slot = np.nonzero(sibling)
+    other = analysis.classify_arrays(fk.poses[pose, slot])
+    common = (own["domains"][pose] & other["domains"]).any(axis=1)
+    return pose, common, ~own["on_boundary"][pose] & ~other["on_boundary"]
+
+
+@pytest.mark.parametrize("name", list(GEOMETRIES))
+def test_no_pose_shares_a_domain_with_its_sibling(analyses, name):
+    analysis = analyses(name)
+    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(11))
+    pose, common, off_boundary = sibling_pairs(analysis, poses)
+    assert len(pose) > POSES // 4
+    assert not np.any(common & off_boundary), poses[pose[common & off_boundary]][:3]
+    assert len(np.unique(pose[common])) <= 0.002 * POSES
+
+
+@pytest.mark.parametrize("name", list(GEOMETRIES))
+def test_almost_every_pose_is_in_a_domain(analyses, name):
+    analysis = analyses(name)
+    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(12))
+    in_none = ~analysis.classify_arrays(poses)["domains"].any(axis=1)
+    assert in_none.mean() <= 0.01
+
+
+def sign_regions(geometry, n):
+    """Volumes of the face-connected regions of one det A sign on an n^3 grid of the workspace, phi wrapped.
+
+    Returns
+    -------
+    dict sign -> list of region sizes in grid points, largest first
+    """
+    lower, upper = workspace_box(geometry)
+    axes = [lower[i] + (np.arange(n) + 0.5) * (upper[i] - lower[i]) / n for i in range(3)]
+    points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
+    inside = within_limits(geometry, inverse_kinematics(geometry, points)).reshape((n,) * 3)
+    sign = np.sign(normalized_det_a(geometry, points)).reshape((n,) * 3)
+    sizes = {}
+    for s in (-1, 1):
+        labels, count = ndimage.label(inside & (sign == s))
+        first, last = labels[:, :, 0].ravel(), labels[:, :, -1].ravel()
+        seam = (first > 0) & (last > 0)
+        merged = union_find_components(count + 1, np.stack([first[seam], last[seam]], 1))
+        size = np.bincount(merged[labels[labels > 0]])
+        sizes[s] = sorted(size[size > 0].tolist(), reverse=True)
+    return sizes
+
+
+def large_sign_regions(geometry, n=128, share=1e-3):
+    """Signs of the dense grid's regions above ``share`` of the grid's workspace points."""
+    sizes = sign_regions(geometry, n)
+    total = sum(sum(v) for v in sizes.values())
+    return sorted(s for s, v in sizes.items() for size in v if size >= share * total)
+
+
+@pytest.mark.parametrize("name", list(GEOMETRIES))
+def test_aspects_are_the_sign_regions_of_a_dense_grid(analyses, name):
+    analysis = analyses(name)
+    assert sorted(a["det_sign"] for a in analysis.summary["aspects"]) == large_sign_regions(analysis.geometry)
+
+
+def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified():
+    analysis = build_analysis(SECOND, 6)
+    assert large_sign_regions(SECOND) == [-1, 1]
+    if analysis.summary.get("verified", True):
+        assert sorted(a["det_sign"] for a in analysis.summary["aspects"]) == [-1, 1]
+
+
+@pytest.mark.slow
+def test_seed_at_depth_8_has_every_sheet():
+    analysis = build_analysis(WENGER_CHABLAT, 8)
+    assert all(a["fragments"] == 0 for a in analysis.summary["aspects"])
+    space, regions = analysis.joint_space, analysis.regions
+    labelled = space.component >= 0
+    volume = np.bincount(space.component[labelled], weights=space.tree.volumes()[labelled],
+                         minlength=space.n_components)
+    resolved = np.nonzero((volume >= 1e-4 * volume.sum()) & (space.solutions > 0))[0]
+    assert len(resolved) == 6
+    for component in resolved:
+        for aspect in range(len(analysis.summary["aspects"])):
+            mine = (regions["aspect"] == aspect) & (regions["basic_component"] == component)
+            assert (mine & regions["sheet"]).sum() == space.solutions[component] // 2
+            assert mine.sum() == space.solutions[component] // 2
