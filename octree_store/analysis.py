@@ -40,7 +40,7 @@ from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
-from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
+from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space, leg_variation
 from .labels import label_components, row_mode, union_find_components
 from .octree import LinearOctree
@@ -621,8 +621,8 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
-    region, basic_component = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regular,
-                                           in_aspect)
+    region, basic_component, grown, siblings = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign,
+                                                            counts, regular, in_aspect)
     labelled = basic_component >= 0
     if not labelled.any():
         raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
@@ -648,6 +648,8 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     fragments, fragment_report = fragment_merges(analysis, counts, rng)
     if len(fragments):
         _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
+    fragment_report["contested_cells"] = _unlabel_contested(analysis, grown, siblings)
+    _merge_regions(analysis, np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))  # refresh the volumes
 
     report(0.65, "gluing basic regions")
     glue, same, glue_report = glue_sheets(analysis, rng=rng)
@@ -680,20 +682,44 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
     -------
     piece, basic_component : array of int, shape (m,)
         -1 where no piece reached.
+    grown : array of int, shape (g,)
+        The band cells growth may have labelled.
+    siblings : array, shape (g, 6, 3) and array of bool, shape (g, 6)
+        The FK solutions at their centres, and which are same-aspect siblings.
     """
     seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
     seed_aspect, seed_component = _first_of(seeds, aspect), _first_of(seeds, state["component"])
     candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
-    same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
-                                                 tree.centers()[candidates], aspect[candidates])
+    same_aspect[candidates], solutions, sibling = same_aspect_siblings(
+        geometry, tree, aspect, aspect_sign, tree.centers()[candidates], aspect[candidates])
 
     def accepts(nodes, labels):
         return ((aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
                 & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]]))
 
     piece = grow_labels(pairs, seeds, accepts)
-    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1)
+    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), candidates, (solutions, sibling)
+
+
+def _unlabel_contested(analysis, grown, siblings):
+    """Unlabel the grown cells whose centre has a same-aspect FK sibling in its own basic region.
+
+    A sheet holds one solution of each joint vector, so such a cell was
+    reached by growth from the wrong sheet (two sheets of one count meet in
+    a band near a fold).  It becomes a boundary leaf; classification then
+    gives its poses a point label that avoids their siblings' regions.
+    """
+    solutions, sibling = siblings
+    region = analysis.labels["basic_region"]
+    own = region[grown]
+    row, slot = np.nonzero(sibling & (own[:, None] >= 0))
+    leaf = analysis.tree.locate(solutions[row, slot])
+    clash = (leaf >= 0) & (region[np.maximum(leaf, 0)] == own[row])
+    contested = grown[np.unique(row[clash])]
+    region[contested] = -1
+    analysis.labels["basic_component"][contested] = -1
+    return len(contested)
 
 
 def _sheets(regions, counts):

@@ -16,11 +16,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import forward_kinematics, inverse_kinematics
+from kinematics import forward_kinematics, inverse_kinematics, wrap_angle
 
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["aspect_of_solutions", "same_aspect_counts", "grow_labels", "aspect_counts_per_component"]
+__all__ = ["aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
 
 
 def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values):
@@ -39,8 +39,8 @@ def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_v
     return aspect
 
 
-def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect):
-    """``n(X)``: the FK solutions of ``IK(X)`` that lie in X's own aspect.
+def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect):
+    """``n(X)`` and the same-aspect FK siblings of each pose.
 
     Parameters
     ----------
@@ -50,12 +50,23 @@ def same_aspect_counts(geometry, tree, aspect_labels, aspect_signs, poses, pose_
     Returns
     -------
     counts : array of int, shape (k,)
+        The FK solutions of ``IK(X)`` in X's own aspect, X included.
+    solutions : array, shape (k, 6, 3)
+        The FK solutions.
+    sibling : array of bool, shape (k, 6)
+        The same-aspect solutions other than X itself.
     """
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
-    return (aspect == pose_aspect[:, None]).sum(axis=1)
+    same = aspect == pose_aspect[:, None]
+    gap = np.nan_to_num(fk.poses - poses[:, None, :], nan=1e9)
+    gap[..., 2] = wrap_angle(gap[..., 2])
+    itself = np.argmin(np.where(valid, np.linalg.norm(gap, axis=2), np.inf), axis=1)
+    sibling = same.copy()
+    sibling[np.arange(len(poses)), itself] = False
+    return same.sum(axis=1), fk.poses, sibling
 
 
 def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, rng,

@@ -126,3 +126,17 @@ def test_refined_marking_stays_conservative(geometry):
     pick = inside[rng.choice(len(inside), 2000, replace=False)]
     counts = forward_kinematics(geometry, pick).count
     assert np.mean(counts == space.solutions[space.component_of(pick)]) > 0.995
+
+
+def test_component_near_names_a_component_of_the_joint_vectors_own_count(seed_analysis):
+    space = seed_analysis.joint_space
+    geometry = space.geometry
+    rng = np.random.default_rng(8)
+    joints = geometry.rho_min + rng.random((4000, 3)) * (geometry.rho_max - geometry.rho_min)
+    counts = forward_kinematics(geometry, joints).count
+    near = space.component_near(joints, counts)
+    inside = space.component_of(joints) >= 0
+    np.testing.assert_array_equal(near[inside], space.component_of(joints)[inside])
+    on_image = ~inside & (near >= 0)
+    assert on_image.sum() > 100
+    assert np.all(space.solutions[near[on_image]] == counts[on_image])
