@@ -166,9 +166,18 @@ def test_bad_depth(depth):
         check_depth(depth)
 
 
-def test_too_coarse_a_depth_is_a_clear_error():
-    # At the minimum depth no workspace cell of the seed example is certified
-    # inside one basic region: the build says so instead of failing on
-    # empty arrays.
+def test_a_build_with_no_certified_cell_is_a_clear_error(monkeypatch):
+    # When no workspace cell is certified inside one basic region (too
+    # coarse a depth for the geometry), the build says so instead of
+    # failing on empty arrays.  Since the pinch refinements certify cells
+    # of the seed example even at the minimum depth, growth is made to
+    # label nothing here.
+    from octree_store import analysis as module
+
+    def nothing(geometry, tree, *args):
+        none = np.full(tree.n_leaves, -1)
+        return none, none, np.zeros(0, np.int64), (np.zeros((0, 6, 3)), np.zeros((0, 6), bool))
+
+    monkeypatch.setattr(module, "_grow_pieces", nothing)
     with pytest.raises(ValueError, match="too coarse"):
         build_analysis(WENGER_CHABLAT, MIN_DEPTH)
