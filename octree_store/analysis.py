@@ -6,20 +6,24 @@ The construction follows DESIGN.md section 2:
    where a cell may straddle the workspace boundary (a rigorous bound on
    the leg lengths over the cell) or the singular surface (``det A``
    changes sign over the cell's centre and corners).
+   Where the band of undecided leaves at the depth limit cuts one sign
+   region of ``det A`` into several aspects, it is refined further.
 2. The image of the singular cells marks the singular image in the joint
-   space; its complement splits into basic components
-   (:mod:`octree_store.joint_space`).
+   space; where the marking pinches a component it is refined locally, in
+   the joint space and in the singular workspace cells alike; its
+   complement splits into basic components (:mod:`octree_store.joint_space`).
 3. The workspace is refined again until every cell maps, with the same
    rigorous bound, into one basic component, or reaches the maximum depth
    (a boundary leaf).  Boundary leaves belong to a surface and carry no
    region label.
 4. Face adjacency and union-find give the workspace components, the
    aspects and the sheets: connected regions of one aspect over one basic
-   component.  These are the basic regions; sheets over one component
-   are associated.
+   component, grown through the bands by ``n(X)`` piece by piece and
+   joined where the sheet property allows (:mod:`octree_store.sheets`).
+   These are the basic regions; sheets over one component are associated.
 5. Sheets are glued across the singular image by following FK solutions
    along short joint paths (:mod:`octree_store.domains`); uniqueness
-   domains are the connected transversals of the gluing graph.
+   domains are the maximal connected transversals of the gluing graph.
 6. Every domain is verified by sampling (:mod:`octree_store.verify`).
 """
 from __future__ import annotations

@@ -10,6 +10,8 @@ marked voxel is a boundary leaf of the joint octree; the unmarked region
 coarsens into large leaves.  Conservative marking matters: a single
 missed voxel on the singular image would join two components, which is
 the failure the design warns about (regions touching along a curve).
+Where the thick marking pinches a component, the marked voxels are refined
+locally (:func:`build_joint_space`), conservatively at every level.
 """
 from __future__ import annotations
 
