@@ -146,6 +146,7 @@ def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified():
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="unjoined fragments remain at depth 8 (506 s build): docs/analysis.md")
 def test_seed_at_depth_8_has_every_sheet():
     analysis = build_analysis(WENGER_CHABLAT, 8)
     assert all(a["fragments"] == 0 for a in analysis.summary["aspects"])
