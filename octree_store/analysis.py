@@ -65,8 +65,6 @@ _NEIGHBOURS = 64
 _FAR_NEIGHBOURS = 2048
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
 _PINCH_HOPS = 8
-# Levels below the depth that workspace cells over the cleared sub-voxels of a joint pinch may go.
-_WORKSPACE_PINCH_LEVELS = 1
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -179,8 +177,7 @@ class _Workspace:
         agree = np.all(labels == labels[:, :1], axis=1)
         # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
         deepest = np.where(labels >= 0, space.tree.levels[np.maximum(leaf, 0)], 0).max(axis=1)
-        below = np.clip(deepest.astype(np.int64) - space.depth, 0, _WORKSPACE_PINCH_LEVELS)
-        return np.where(agree, labels[:, 0], -1), self.depth + below
+        return np.where(agree, labels[:, 0], -1), self.depth + np.maximum(deepest.astype(np.int64) - space.depth, 0)
 
     def _wants_split(self):
         s = self.state
@@ -235,9 +232,9 @@ class _Workspace:
         pinched = np.zeros(self.tree.n_leaves, bool)
         # Steps into or within the gap only: reach spreads from an aspect through gap leaves.
         into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
-        heads = np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]])
-        tails = np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]])
-        step = sparse.coo_matrix((np.ones(len(heads)), (heads, tails)), shape=(self.tree.n_leaves,) * 2).tocsr()
+        step = sparse.coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
+                                                                  np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
+                                 shape=(self.tree.n_leaves,) * 2).tocsr()
         for s in (-1, 1):
             pieces = np.flatnonzero(sign == s)
             if len(pieces) < 2:
