@@ -6,20 +6,24 @@ The construction follows DESIGN.md section 2:
    where a cell may straddle the workspace boundary (a rigorous bound on
    the leg lengths over the cell) or the singular surface (``det A``
    changes sign over the cell's centre and corners).
+   Where the band of undecided leaves at the depth limit cuts one sign
+   region of ``det A`` into several aspects, it is refined further.
 2. The image of the singular cells marks the singular image in the joint
-   space; its complement splits into basic components
-   (:mod:`octree_store.joint_space`).
+   space; where the marking pinches a component it is refined locally, in
+   the joint space and in the singular workspace cells alike; its
+   complement splits into basic components (:mod:`octree_store.joint_space`).
 3. The workspace is refined again until every cell maps, with the same
    rigorous bound, into one basic component, or reaches the maximum depth
    (a boundary leaf).  Boundary leaves belong to a surface and carry no
    region label.
 4. Face adjacency and union-find give the workspace components, the
    aspects and the sheets: connected regions of one aspect over one basic
-   component.  These are the basic regions; sheets over one component
-   are associated.
+   component, grown through the bands by ``n(X)`` piece by piece and
+   joined where the sheet property allows (:mod:`octree_store.sheets`).
+   These are the basic regions; sheets over one component are associated.
 5. Sheets are glued across the singular image by following FK solutions
    along short joint paths (:mod:`octree_store.domains`); uniqueness
-   domains are the connected transversals of the gluing graph.
+   domains are the maximal connected transversals of the gluing graph.
 6. The analysis is checked against the kinematics (:mod:`octree_store.verify`):
    its aspects against a dense labelling of the sign of det A, every domain's
    injectivity and covering, the share of the workspace in no domain and the
@@ -36,6 +40,7 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
+from scipy import sparse
 from scipy.spatial import cKDTree
 
 from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
@@ -44,12 +49,12 @@ from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
-from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_counts
-from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
-from .labels import label_components, union_find_components
+from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
+from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
+from .labels import label_components, row_mode, union_find_components
 from .octree import LinearOctree
 from .safe_regions import SafeRegions, safe_regions
-from .sheets import fragment_merges
+from .sheets import adjacent_merges, fragment_merges
 from .verify import verify_analysis
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
@@ -60,8 +65,12 @@ DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
-# Nearest inside leaves searched for a point label on a boundary leaf.
+# Nearest inside leaves searched for a point label on a boundary leaf, and
+# for the few poses none of those fits.
 _NEIGHBOURS = 64
+_FAR_NEIGHBOURS = 2048
+# Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
+_PINCH_HOPS = 8
 # Cells whose basic component is looked up at once.
 _EVALUATE_BLOCK = 2**16
 
@@ -140,7 +149,7 @@ class _Workspace:
         self.depth = depth
         lower, upper = workspace_box(geometry)
         self.tree = LinearOctree.uniform(lower, upper, _START_DEPTH, periodic=(False, False, True),
-                                         max_depth=depth)
+                                         max_depth=depth + PINCH_LEVELS)
         self.joint_space: JointSpace | None = None
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
 
@@ -150,45 +159,103 @@ class _Workspace:
         workspace = _workspace_status(self.geometry, centres, half)
         sign = det_sign_over_cells(self.geometry, centres, half)
         component = np.full(len(index), -1, dtype=np.int64)
+        limit = np.full(len(index), self.depth, dtype=np.int64)
         if self.joint_space is not None:
             candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
             # In blocks: the nine joint vectors per cell would otherwise take
             # about 2 KiB per cell at once (gigabytes at depth 8).
             for block in range(0, len(candidate), _EVALUATE_BLOCK):
                 cells = candidate[block:block + _EVALUATE_BLOCK]
-                component[cells] = self._basic_component(centres[cells], half[cells])
-        return {"workspace": workspace, "sign": sign, "component": component}
+                component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
+        return {"workspace": workspace, "sign": sign, "component": component, "limit": limit}
 
     def _basic_component(self, centres, half):
-        """Basic component that a cell's centre and corners all map to, else -1.
+        """Basic component that a cell's centre and corners all map to (else -1), and the cell's depth limit.
 
         Sampling the corners, not a rigorous box, keeps the bands around the
         characteristic surfaces thin; the marked image itself is rigorous.
+        Where the joint octree cleared sub-voxels below its base depth (the
+        neck of a pinch of the marked image), the workspace cells that map
+        there may be refined as many levels more, so that the neck has cells
+        of its own in the workspace too.
         """
         points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]],
                                 axis=1)
-        joints = inverse_kinematics(self.geometry, points.reshape(-1, 3))
-        labels = self.joint_space.component_of(joints).reshape(len(centres), 9)
+        space = self.joint_space
+        leaf = space.tree.locate(inverse_kinematics(self.geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
+        labels = np.where(leaf >= 0, space.component[np.maximum(leaf, 0)], -1)
         agree = np.all(labels == labels[:, :1], axis=1)
-        return np.where(agree, labels[:, 0], -1)
+        # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
+        deepest = np.where(labels >= 0, space.tree.levels[np.maximum(leaf, 0)], 0).max(axis=1)
+        return np.where(agree, labels[:, 0], -1), self.depth + np.maximum(deepest.astype(np.int64) - space.depth, 0)
 
     def _wants_split(self):
         s = self.state
         split = (s["workspace"] == STRADDLE) | ((s["workspace"] == INSIDE) & (s["sign"] == 0))
         if self.joint_space is not None:
-            split |= (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
+            undecided = (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
+            return (split & (self.tree.levels < self.depth)) | (undecided & (self.tree.levels < s["limit"]))
         return split & (self.tree.levels < self.depth)
 
     def refine(self):
         while True:
             split = self._wants_split()
             if not split.any():
-                return
-            self.tree, parent = self.tree.refine(split)
-            fresh = np.nonzero(split[parent])[0]
-            self.state = {k: v[parent] for k, v in self.state.items()}
-            for k, v in self._evaluate(fresh).items():
-                self.state[k][fresh] = v
+                break
+            self._split(split)
+        for _ in range(PINCH_LEVELS):
+            split = self._aspect_pinches()
+            if not split.any():
+                break
+            self._split(split)
+
+    def _split(self, split):
+        self.tree, parent = self.tree.refine(split)
+        fresh = np.nonzero(split[parent])[0]
+        self.state = {k: v[parent] for k, v in self.state.items()}
+        for k, v in self._evaluate(fresh).items():
+            self.state[k][fresh] = v
+
+    def aspects(self, pairs):
+        """Aspect of each leaf (sign-definite inside leaves, face-connected, specks dropped), -1 elsewhere."""
+        s = self.state
+        in_aspect = (s["workspace"] == INSIDE) & (s["sign"] != 0)
+        aspect = label_components(self.tree.n_leaves, pairs, mask=in_aspect, values=s["sign"])
+        return _drop_specks(aspect, self.tree.volumes(), SPECK_SHARE)
+
+    def _aspect_pinches(self):
+        """Leaves at the depth limit that may cut one sign region of det A into several aspects.
+
+        A leaf over which det A changes sign, or that straddles the
+        workspace boundary, belongs to no aspect; at the depth limit a band
+        of such leaves can cut a thin neck of one sign region (where the
+        singular surface runs close to the workspace boundary).  The leaves
+        of that band within ``_PINCH_HOPS`` face steps of two aspects of one
+        sign are split, up to ``PINCH_LEVELS`` more times: the pieces then
+        join through the decided children, or stay apart because the sign
+        really changes between them.
+        """
+        pairs, _, _ = self.tree.face_adjacency()
+        aspect = self.aspects(pairs)
+        sign = _first_of(aspect, self.state["sign"].astype(np.int64))
+        gap = (self.state["workspace"] != OUTSIDE) & (aspect < 0)
+        pinched = np.zeros(self.tree.n_leaves, bool)
+        # Steps into or within the gap only: reach spreads from an aspect through gap leaves.
+        into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
+        step = sparse.coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
+                                                                  np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
+                                 shape=(self.tree.n_leaves,) * 2).tocsr()
+        for s in (-1, 1):
+            pieces = np.flatnonzero(sign == s)
+            if len(pieces) < 2:
+                continue
+            reach = (aspect[:, None] == pieces[None, :]).astype(float)
+            for _ in range(_PINCH_HOPS):
+                reach = np.maximum(reach, (step @ reach > 0) * gap[:, None])
+            pinched |= gap & ((reach > 0).sum(axis=1) >= 2)
+        # Splitting a sign-definite inside leaf (a speck of an aspect) changes nothing.
+        undecided = (self.state["workspace"] == STRADDLE) | (self.state["sign"] == 0)
+        return pinched & undecided & (self.tree.levels < self.tree.max_depth)
 
     def singular_cells(self, extra_levels=2):
         """Finest cells that may hold singular poses, split ``extra_levels`` more times.
@@ -272,6 +339,14 @@ class Analysis:
         sheet, partial = _sheets(self.regions, self.aspect_counts)
         return safe_regions(self.regions["aspect"], self.regions["basic_component"], self.glue,
                             self.regions["volume"], component_volume, eligible=sheet & ~partial)
+
+    @functools.cached_property
+    def _holds_several_sheets(self):
+        """Whether each basic region stands for several sheets: fewer regions than FK solutions over its component."""
+        aspect, component = self.regions["aspect"], self.regions["basic_component"]
+        group = aspect * (len(self.aspect_counts) + 1) + component
+        _, inverse, size = np.unique(group, return_inverse=True, return_counts=True)
+        return size[inverse] < self.aspect_counts[component, aspect]
 
     def locate(self, poses):
         """Workspace leaf of each pose, shape (n,)."""
@@ -399,9 +474,8 @@ class Analysis:
         possible[possible] = (self.aspect_counts[sibling_component[possible],
                                                  np.broadcast_to(aspect[:, None], possible.shape)[possible]]
                               == np.broadcast_to(n[:, None], possible.shape)[possible])
-        component = _row_mode(np.where(possible, sibling_component, -1))
-        joint_component = self.joint_space.component_of(joints)
-        component = np.where(component >= 0, component, joint_component)
+        component = row_mode(np.where(possible, sibling_component, -1))
+        component = np.where(component >= 0, component, self.joint_space.component_near(joints, fk.count))
 
         region = labels["basic_region"][index]
         has = region >= 0
@@ -416,23 +490,54 @@ class Analysis:
                  & ((component < 0) | (region_component == component)))
         certified[index] &= agree
 
-        rows = np.nonzero(~agree)[0]
-        candidate = self.labels["basic_region"][near.of(rows)]
-        valid = candidate >= 0
+        # Same-aspect solutions of one joint vector lie in distinct sheets: a
+        # point label is never the region of a labelled same-aspect sibling,
+        # unless that region holds several sheets the octree did not resolve.
+        exclusive = same_aspect & others & (sibling_region >= 0)
+        exclusive[exclusive] = ~self._holds_several_sheets[sibling_region[exclusive]]
+        excluded = np.where(exclusive, sibling_region, -1)
+        fit = np.full(len(poses), -1, dtype=np.int64)
+        rows = np.nonzero(~agree & (aspect >= 0))[0]
+        fit[rows] = self._point_label(near.of(rows), aspect[rows], n[rows], component[rows], excluded[rows], sheet)
+        # Near a thin sheet the nearest leaves can all belong to its neighbours:
+        # where the pose's component is known, look further.
+        again = np.flatnonzero((fit < 0) & (aspect >= 0) & (component >= 0) & ~agree)
+        if len(again):
+            fit[again] = self._point_label(self._nearest(poses[again], _FAR_NEIGHBOURS), aspect[again], n[again],
+                                           component[again], excluded[again], sheet)
+        labels["basic_region"][index] = np.where(agree, region, fit)
+
+    def _point_label(self, near, aspect, n, component, excluded, sheet):
+        """The first of the ``near`` leaves whose region fits the pose, -1 where none does.
+
+        Parameters
+        ----------
+        near : array of int, shape (k, q)
+            Leaves, nearest first.
+        aspect, n, component : array of int, shape (k,)
+            The pose's aspect, same-aspect FK count and basic component (-1 if unknown).
+        excluded : array of int, shape (k, s)
+            Regions the pose cannot be in (its siblings'), -1 for none.
+        sheet : array of bool, shape (r,)
+
+        Returns
+        -------
+        region : array of int, shape (k,)
+        """
+        candidate = self.labels["basic_region"][near]
         safe = np.maximum(candidate, 0)
         cand_aspect = self.regions["aspect"][safe]
         cand_component = self.regions["basic_component"][safe]
         cand_count = self.aspect_counts[cand_component, cand_aspect]
-        aspect, n, component = aspect[rows, None], n[rows, None], component[rows, None]
-        fits = (valid & sheet[safe] & (cand_aspect == aspect) & (cand_count == n)
-                & ((component < 0) | (cand_component == component)))
-        region[rows] = np.where(aspect[:, 0] >= 0, _first_match(candidate, fits), -1)
-        labels["basic_region"][index] = region
+        fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
+                & ((component[:, None] < 0) | (cand_component == component[:, None]))
+                & ~(candidate[:, :, None] == excluded[:, None, :]).any(axis=2))
+        return _first_match(candidate, fits)
 
-    def _nearest(self, poses):
-        """The nearest inside leaves of each pose, shape (n, k), nearest first."""
+    def _nearest(self, poses, count=_NEIGHBOURS):
+        """The ``count`` nearest inside leaves of each pose, shape (n, count), nearest first."""
         tree, inside, scale, lower = self._nearest_leaves()
-        _, near = tree.query((poses - lower) * scale, k=min(_NEIGHBOURS, len(inside)))
+        _, near = tree.query((poses - lower) * scale, k=min(count, len(inside)))
         return inside[near.reshape(len(poses), -1)]
 
     def to_arrays(self):
@@ -475,15 +580,6 @@ class _NearestLeaves:
             self.near[missing] = self.analysis._nearest(self.poses[missing])
             self.known[missing] = True
         return self.near[rows]
-
-
-def _row_mode(values):
-    """Most frequent non-negative value of each row, -1 where there is none."""
-    valid = values >= 0
-    agree = (values[:, :, None] == values[:, None, :]) & valid[:, :, None] & valid[:, None, :]
-    votes = agree.sum(axis=2)
-    best = np.argmax(votes, axis=1)
-    return np.where(valid.any(axis=1), values[np.arange(len(values)), best], -1)
 
 
 def _first_match(values, mask):
@@ -574,7 +670,8 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
         if n_singular == known_singular:
             break
         known_singular = n_singular
-        joint_space = build_joint_space(geometry, depth, centres, half, rng=rng)
+        joint_space = build_joint_space(geometry, depth, centres, half,
+                                        functools.partial(_straddling_children, geometry), rng=rng)
         workspace.set_joint_space(joint_space)
         report(0.4, "basic regions")
         workspace.refine()
@@ -586,22 +683,18 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     inside = state["workspace"] == INSIDE
     component = _drop_specks(label_components(tree.n_leaves, pairs, mask=inside), volumes, SPECK_SHARE)
     component, component_volume = _renumber(component, volumes)
-    in_aspect = inside & (state["sign"] != 0)
-    aspect = label_components(tree.n_leaves, pairs, mask=in_aspect, values=state["sign"])
-    aspect, aspect_volume = _renumber(_drop_specks(aspect, volumes, SPECK_SHARE), volumes)
-    in_aspect &= aspect >= 0
+    aspect, aspect_volume = _renumber(workspace.aspects(pairs), volumes)
+    in_aspect = aspect >= 0
     aspect_sign = _first_of(aspect, state["sign"].astype(np.int64))
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
-    basic_component = _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect,
-                                             aspect_sign, counts, regular, in_aspect)
+    region, basic_component, grown, siblings = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign,
+                                                            counts, regular, in_aspect)
     labelled = basic_component >= 0
     if not labelled.any():
         raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
                          f"basic region; use depth {depth + 1} or more")
-    region = label_components(tree.n_leaves, pairs, mask=labelled,
-                              values=np.stack([aspect, basic_component], axis=1))
     region_aspect = _first_of(region, aspect)
     region_component = _first_of(region, basic_component)
     region, region_volume = _renumber(region, volumes, groups=region_aspect * 10**6 + region_component)
@@ -617,9 +710,14 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                         membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64),
                         aspect_counts=counts)
 
+    pieces = adjacent_merges(analysis, pairs, rng)
+    if len(pieces):
+        _merge_regions(analysis, pieces, np.zeros((0, 2), np.int64))
     fragments, fragment_report = fragment_merges(analysis, counts, rng)
     if len(fragments):
         _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
+    fragment_report["contested_cells"] = _unlabel_contested(analysis, grown, siblings)
+    _merge_regions(analysis, np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))  # refresh the volumes
 
     report(0.65, "gluing basic regions")
     glue, same, glue_report = glue_sheets(analysis, rng=rng)
@@ -640,30 +738,56 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     return analysis
 
 
-def _grow_basic_components(geometry, tree, pairs, joint_space, state, aspect, aspect_sign, counts,
-                           regular, in_aspect):
-    """Basic component of every aspect cell: regular cells, then grown through the bands."""
-    n_components = joint_space.n_components
-    seeds = np.where(regular, aspect * n_components + state["component"], -1)
+def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regular, in_aspect):
+    """Labelled piece and basic component of every aspect cell: regular cells, then grown through the bands.
+
+    The seeds are the connected pieces of regular cells of one aspect over
+    one component, and each grown cell keeps its seed's piece: two sheets
+    over one component that meet in a band stay apart here, and
+    :func:`octree_store.sheets.adjacent_merges` joins the pieces of one sheet.
+
+    Returns
+    -------
+    piece, basic_component : array of int, shape (m,)
+        -1 where no piece reached.
+    grown : array of int, shape (g,)
+        The band cells growth may have labelled.
+    siblings : array, shape (g, 6, 3) and array of bool, shape (g, 6)
+        The FK solutions at their centres, and which are same-aspect siblings.
+    """
+    seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
+    seed_aspect, seed_component = _first_of(seeds, aspect), _first_of(seeds, state["component"])
     candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
-    same_aspect[candidates] = same_aspect_counts(geometry, tree, aspect, aspect_sign,
-                                                 tree.centers()[candidates], aspect[candidates])
-    # Where the FK counts of the joint voxel say which component the cell's
-    # centre lies over, growth must not bring another one (two components
-    # with equal counts meet the band from both sides).
-    over = np.full(tree.n_leaves, -1)
-    over[candidates] = joint_space.voxel_component_of(
-        inverse_kinematics(geometry, tree.centers()[candidates]))
+    same_aspect[candidates], solutions, sibling = same_aspect_siblings(
+        geometry, tree, aspect, aspect_sign, tree.centers()[candidates], aspect[candidates])
 
     def accepts(nodes, labels):
-        label_aspect, label_component = labels // n_components, labels % n_components
-        return ((aspect[nodes] == label_aspect) & in_aspect[nodes]
-                & (same_aspect[nodes] == counts[label_component, label_aspect])
-                & ((over[nodes] < 0) | (over[nodes] == label_component)))
+        return ((aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
+                & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]]))
 
-    grown = grow_labels(pairs, seeds, accepts)
-    return np.where(grown >= 0, grown % n_components, -1)
+    piece = grow_labels(pairs, seeds, accepts)
+    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), candidates, (solutions, sibling)
+
+
+def _unlabel_contested(analysis, grown, siblings):
+    """Unlabel the grown cells whose centre has a same-aspect FK sibling in its own basic region.
+
+    A sheet holds one solution of each joint vector, so such a cell was
+    reached by growth from the wrong sheet (two sheets of one count meet in
+    a band near a fold).  It becomes a boundary leaf; classification then
+    gives its poses a point label that avoids their siblings' regions.
+    """
+    solutions, sibling = siblings
+    region = analysis.labels["basic_region"]
+    own = region[grown]
+    row, slot = np.nonzero(sibling & (own[:, None] >= 0))
+    leaf = analysis.tree.locate(solutions[row, slot])
+    clash = (leaf >= 0) & (region[np.maximum(leaf, 0)] == own[row])
+    contested = grown[np.unique(row[clash])]
+    region[contested] = -1
+    analysis.labels["basic_component"][contested] = -1
+    return len(contested)
 
 
 def _sheets(regions, counts):
