@@ -315,6 +315,9 @@ def octree_run(geometry, depth, memory="rss"):
         "aspect_signs": [a["det_sign"] for a in summary["aspects"]],
         "sheets_per_aspect": sorted((a["basic_regions"] for a in summary["aspects"]), reverse=True),
         "uniqueness_domains": len(summary["uniqueness_domains"]),
+        "unjoined_fragments": [a["fragments"] for a in summary["aspects"]],
+        "verified": summary["verified"],
+        "failed_checks": [check["name"] for check in summary["checks"] if not check["passed"]],
     }
     return analysis, figures
 
@@ -454,6 +457,12 @@ def print_report(figures):
               f"{o['joint_leaves']:>9} {o['fk_vectors']:>9} {o['peak_mib']:>8.0f}"
               f" | {d['seconds']:7.2f} ({d['cpu_seconds']:6.1f}) {d['cells']:>9} {d['peak_mib']:>8.0f}"
               f" | {q['time']:>9.3f} {q['cells']:>12.4f}")
+    print()
+    for r in rows:
+        o = r["octree"]
+        print(f"  d={r['depth']}: unjoined fragments per aspect {o['unjoined_fragments']}, sheets per aspect "
+              f"{o['sheets_per_aspect']}, verified {o['verified']}"
+              + (f" (failed: {', '.join(o['failed_checks'])})" if o["failed_checks"] else ""))
     print()
     print("labels, octree vs dense (dense: tiny components < 0.1% of the workspace dropped; raw in brackets)")
     for r in rows:

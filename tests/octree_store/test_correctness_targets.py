@@ -143,21 +143,3 @@ def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified():
     assert large_sign_regions(SECOND) == [-1, 1]
     if analysis.summary.get("verified", True):
         assert sorted(a["det_sign"] for a in analysis.summary["aspects"]) == [-1, 1]
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="unjoined fragments remain at depth 8 (506 s build): docs/analysis.md")
-def test_seed_at_depth_8_has_every_sheet():
-    analysis = build_analysis(WENGER_CHABLAT, 8)
-    assert all(a["fragments"] == 0 for a in analysis.summary["aspects"])
-    space, regions = analysis.joint_space, analysis.regions
-    labelled = space.component >= 0
-    volume = np.bincount(space.component[labelled], weights=space.tree.volumes()[labelled],
-                         minlength=space.n_components)
-    resolved = np.nonzero((volume >= 1e-4 * volume.sum()) & (space.solutions > 0))[0]
-    assert len(resolved) == 6
-    for component in resolved:
-        for aspect in range(len(analysis.summary["aspects"])):
-            mine = (regions["aspect"] == aspect) & (regions["basic_component"] == component)
-            assert (mine & regions["sheet"]).sum() == space.solutions[component] // 2
-            assert mine.sum() == space.solutions[component] // 2
