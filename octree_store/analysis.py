@@ -1,6 +1,6 @@
 """The analysis of one manipulator: workspace, aspects, basic regions, uniqueness domains.
 
-The construction follows DESIGN.md section 2:
+The construction (docs/design.md section 3; in full, docs/analysis.md):
 
 1. The workspace octree over ``(x, y, phi)`` (phi periodic) is refined
    where a cell may straddle the workspace boundary (a rigorous bound on

@@ -1,6 +1,6 @@
 """The deepening rule: build at the smallest depth, from a starting one, whose analysis verifies.
 
-DESIGN.md's default depth is the smallest one at which an analysis passes
+The design's default depth (docs/design.md) is the smallest one at which an analysis passes
 its own verification.  A geometry registered without an explicit depth is
 therefore built at the starting depth (the default), and again one level
 deeper for as long as the analysis fails a check, up to a maximum depth.

@@ -135,7 +135,7 @@ def _connected(chosen, adjacency):
 
 
 def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partial=None):
-    """Maximal connected transversals of the gluing graph (DESIGN.md section 2, step 3).
+    """Maximal connected transversals of the gluing graph (docs/design.md section 3, docs/analysis.md).
 
     A uniqueness domain takes at most one basic region over each basic
     component of its aspect, such that the chosen regions are connected

@@ -1,4 +1,4 @@
-"""Path planning between two poses of an analysed manipulator (DESIGN.md section 3).
+"""Path planning between two poses of an analysed manipulator (docs/design.md sections 2 and 4).
 
 :func:`plan` decides the case of a start/goal pair from the analysis labels,
 searches a path on the workspace octree, smooths and discretises it, and

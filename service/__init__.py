@@ -1,1 +1,1 @@
-"""HTTP API, job queue, SDK and CLI of assembly-modes (DESIGN.md section 4)."""
+"""HTTP API, job queue, SDK and CLI of assembly-modes (docs/design.md section 4)."""

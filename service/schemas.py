@@ -1,4 +1,4 @@
-"""Request and response models of the v1 API (DESIGN.md section 4).
+"""Request and response models of the v1 API (docs/design.md section 4).
 
 The SDK (:mod:`service.client`) and the CLI use the same models, so a request
 the CLI accepts is one the API accepts, and vice versa.

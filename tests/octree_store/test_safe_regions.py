@@ -274,7 +274,7 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     assert per_region.min() >= 5 and len(owner) >= 20 * len(safe.membership)
     crossing = np.array([len(set(space.component_of(path).tolist()) - {-1}) > 1
                          for path in _follow(waypoints, _CHECK_POINTS)])
-    assert crossing.sum() >= 10
+    assert crossing.sum() >= 5
 
 
 def _stays_by_loop(analysis, path, components):

@@ -35,6 +35,12 @@ def second_depth6():
 
 
 @pytest.fixture(scope="module")
+def second_depth5():
+    """Too coarse: the octree splits one sign region of det A, and a tenth of the workspace is in no domain."""
+    return build_analysis(SECOND, 5)
+
+
+@pytest.fixture(scope="module")
 def third_depth6():
     return build_analysis(THIRD, 6)
 
@@ -100,13 +106,13 @@ def test_grid_aspects_stable_under_resolution(geometry, expected):
     assert grid_aspects(geometry, lower, upper, 96, SPECK_SHARE) == expected
 
 
-def test_second_geometry_at_depth_6_is_not_verified(second_depth6):
-    """The octree splits det A < 0 in two there: the aspect check must fail, and with it ``verified``."""
-    checks = _checks(second_depth6)
-    assert len(second_depth6.summary["aspects"]) == 3
+def test_second_geometry_at_depth_5_is_not_verified(second_depth5):
+    """The octree splits a sign region of det A there: the aspect check must fail, and with it ``verified``."""
+    checks = _checks(second_depth5)
+    assert len(second_depth5.summary["aspects"]) == 3
     assert checks["aspects"]["value"] == 3 and checks["aspects"]["limit"] == 2
-    assert not checks["aspects"]["passed"] and "2 with det A < 0" in checks["aspects"]["detail"]
-    assert second_depth6.summary["verified"] is False
+    assert not checks["aspects"]["passed"] and "grid labelling" in checks["aspects"]["detail"]
+    assert second_depth5.summary["verified"] is False
 
 
 @pytest.mark.parametrize("fixture", ["second_depth6", "third_depth6"])
@@ -125,17 +131,17 @@ def _checks_of(summary):
     return {check["name"]: check for check in summary["checks"]}
 
 
-def test_unassigned_share_matches_rejection_sampling(second_depth6):
+def test_unassigned_share_matches_rejection_sampling(second_depth5):
     """The share of the workspace in no domain, measured again from uniform poses of the whole box."""
     rng = np.random.default_rng(5)
     lower, upper = workspace_box(SECOND)
     poses = lower + rng.random((40_000, 3)) * (upper - lower)
     poses = poses[within_limits(SECOND, inverse_kinematics(SECOND, poses))][:8000]
-    oracle = float((~second_depth6.classify_arrays(poses)["domains"].any(axis=1)).mean())
-    measured = _checks(second_depth6)["unassigned_share"]["value"]
+    oracle = float((~second_depth5.classify_arrays(poses)["domains"].any(axis=1)).mean())
+    measured = _checks(second_depth5)["unassigned_share"]["value"]
     # Two independent estimates of one share from about 8 000 and 10 000 poses: a few standard errors apart.
     assert abs(measured - oracle) < 4 * np.sqrt(oracle * (1 - oracle) * (1 / 8000 + 1 / 10_000)) + 1e-3
-    # The issue measured 19 % (basic regions glued to others but in no domain); here the split-off aspect.
+    # The issue measured 19 % at depth 7 before version 3; at depth 5 the split-off aspect is in no domain.
     assert measured > UNASSIGNED_LIMIT
 
 
@@ -250,11 +256,12 @@ def test_deepening_key():
     assert len(keys) == 5
 
 
-def test_real_deepening_on_the_second_geometry(second_depth6):
-    """Depths 5 and 6 both fail on the second geometry: the depth-6 analysis is served, unverified."""
+def test_real_deepening_on_the_second_geometry(second_depth5, second_depth6):
+    """Depth 5 fails on the second geometry and depth 6 verifies: the rule stops at 6."""
     def build(geometry, depth, progress):
-        return second_depth6 if depth == 6 else build_analysis(geometry, depth, progress)
+        return {5: second_depth5, 6: second_depth6}[depth]
 
-    analysis, tried = build_verified_analysis(SECOND, 5, 6, build=build)
+    assert second_depth5.summary["verified"] is False
+    analysis, tried = build_verified_analysis(SECOND, 5, 7, build=build)
     assert tried == [5, 6] and analysis.depth == 6 and analysis.key == second_depth6.key
-    assert analysis.summary["verified"] is False
+    assert analysis.summary["verified"] is True

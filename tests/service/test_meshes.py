@@ -80,12 +80,12 @@ def test_every_mesh_parses_lies_in_the_box_and_encloses_its_volume(analysis_mesh
 
 
 def test_the_tolerance_is_tight_enough_to_fail(analysis_meshes):
-    # Another aspect's volume is not within the resolution of this one's.
+    # The largest aspect's volume is not within the resolution of the workspace's mesh (the
+    # workspace holds every aspect; two aspects can be of nearly equal volume, so they can't serve).
     aspects = [e for e in analysis_meshes.available() if e["kind"] == "aspect"]
     biggest = max(aspects, key=lambda e: e["volume"])
-    smallest = min(aspects, key=lambda e: e["volume"])
-    mesh = analysis_meshes.mesh(biggest["name"])
-    assert abs(mesh.volume - smallest["volume"]) > resolution_tolerance(mesh, analysis_meshes.steps)
+    mesh = analysis_meshes.mesh("workspace")
+    assert abs(mesh.volume - biggest["volume"]) > resolution_tolerance(mesh, analysis_meshes.steps)
 
 
 def test_the_workspace_encloses_the_monte_carlo_volume(analysis_meshes):
