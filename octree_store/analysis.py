@@ -405,17 +405,30 @@ class Analysis:
         """Basic region of each pose, shape (n,): its leaf's, or a point label on boundary leaves."""
         return self.classify_arrays(poses)["basic_region"]
 
+    @functools.cached_property
     def _nearest_leaves(self):
-        """KD-tree over the centres of the inside leaves, in the planning metric, phi periodic."""
-        if getattr(self, "_kdtree", None) is None:
-            inside = np.nonzero(self.labels["workspace"] == INSIDE)[0]
-            scale = np.array([1.0, 1.0, self.geometry.characteristic_length])
-            lower, upper = self.tree.lower, self.tree.upper
-            points = (self.tree.centers()[inside] - lower) * scale
-            # x and y are not periodic: a box twice their extent never wraps a neighbour.
-            box = (upper - lower) * scale * np.array([2.0, 2.0, 1.0])
-            self._kdtree = (cKDTree(points, boxsize=box), inside, scale, lower)
-        return self._kdtree
+        """KD-tree over the centres of the inside leaves, in the planning metric, phi periodic.
+
+        (tree, inside leaf ids, metric scale, lower corner of the octree)
+        """
+        inside = np.nonzero(self.labels["workspace"] == INSIDE)[0]
+        scale = np.array([1.0, 1.0, self.geometry.characteristic_length])
+        lower, upper = self.tree.lower, self.tree.upper
+        points = (self.tree.centers()[inside] - lower) * scale
+        # x and y are not periodic: a box twice their extent never wraps a neighbour.
+        box = (upper - lower) * scale * np.array([2.0, 2.0, 1.0])
+        return cKDTree(points, boxsize=box), inside, scale, lower
+
+    @functools.cached_property
+    def planning_graph(self):
+        """The planning graph (:class:`octree_store.planning.graph.PlanningGraph`), built on first use.
+
+        It lives as long as the analysis, so whatever bounds the loaded
+        analyses (the service's analysis cache, ``cache_size``) bounds the
+        graphs.
+        """
+        from .planning.graph import PlanningGraph  # the planner reads analyses, not the reverse
+        return PlanningGraph(self)
 
     def _check_with_siblings(self, poses, joints, index, labels, certified, fk=None):
         """Check leaf labels against the pose's FK siblings; label the rest point by point.
@@ -536,7 +549,7 @@ class Analysis:
 
     def _nearest(self, poses, count=_NEIGHBOURS):
         """The ``count`` nearest inside leaves of each pose, shape (n, count), nearest first."""
-        tree, inside, scale, lower = self._nearest_leaves()
+        tree, inside, scale, lower = self._nearest_leaves
         _, near = tree.query((poses - lower) * scale, k=min(count, len(inside)))
         return inside[near.reshape(len(poses), -1)]
 
@@ -569,7 +582,7 @@ class _NearestLeaves:
 
     def __init__(self, analysis, poses):
         self.analysis, self.poses = analysis, poses
-        k = min(_NEIGHBOURS, len(analysis._nearest_leaves()[1]))
+        k = min(_NEIGHBOURS, len(analysis._nearest_leaves[1]))
         self.near = np.empty((len(poses), k), dtype=np.int64)
         self.known = np.zeros(len(poses), bool)
 

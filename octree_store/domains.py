@@ -16,9 +16,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics import forward_kinematics, track_assembly_mode
+from kinematics import forward_kinematics, straight_joint_paths, track_assembly_mode
 
-from .joint_space import STEPS_PER_VOXEL, crossing_rays
+from .joint_space import crossing_rays, straight_path_steps, voxel_edge
 
 __all__ = ["glue_sheets", "uniqueness_domains", "Domains"]
 
@@ -73,11 +73,8 @@ def glue_sheets(analysis, *, rng):
     region = _region_of(analysis, poses)
     usable = region >= 0
     ray, poses, region = ray[usable], poses[usable], region[usable]
-    length = np.linalg.norm(end - start, axis=1)
-    voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2**space.depth))
-    steps = max(int(np.ceil(length.max() / voxel * STEPS_PER_VOXEL)) if len(length) else 2, 2)
-    fraction = np.linspace(0.0, 1.0, steps)
-    paths = start[ray, None, :] + fraction[None, :, None] * (end - start)[ray, None, :]
+    steps = straight_path_steps(start, end, voxel_edge(geometry, space.depth))
+    paths = straight_joint_paths(start[ray], end[ray], steps)
     tracking = track_assembly_mode(geometry, poses, paths)
     arrived = tracking.ok
     final_region = np.full(len(ray), -1)

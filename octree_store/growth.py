@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import forward_kinematics, inverse_kinematics, wrap_angle
+from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics, wrap_angle
 
 from .sampling import points_in_leaves, sample_per_group
 
@@ -90,7 +90,7 @@ def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspe
     per_sample = np.stack([(aspect == a).sum(axis=1) for a in range(n_aspects)], axis=1)
     sample_component = space.component[chosen]
     for a in range(n_aspects):
-        votes = np.zeros((space.n_components, 7), dtype=np.int64)
+        votes = np.zeros((space.n_components, MAX_SOLUTIONS + 1), dtype=np.int64)
         np.add.at(votes, (sample_component, per_sample[:, a]), 1)
         table[:, a] = votes.argmax(axis=1)
     return table

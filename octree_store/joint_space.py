@@ -22,15 +22,15 @@ import numpy as np
 from numba import njit
 from scipy import ndimage
 
-from kinematics import (Geometry, forward_kinematics, inverse_kinematics, solution_counts, track_assembly_mode,
-                        wrap_angle)
+from kinematics import (MAX_SOLUTIONS, Geometry, forward_kinematics, inverse_kinematics, solution_counts,
+                        straight_joint_paths, track_assembly_mode, wrap_angle)
 
 from .labels import label_components, row_mode
 from .octree import LinearOctree
 from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_boxes", "build_joint_space",
-           "crossing_rays"]
+           "crossing_rays", "straight_path_steps", "voxel_edge"]
 
 _RAYS = 6000
 _RAYS_PER_PAIR = 24
@@ -530,13 +530,20 @@ def crossing_rays(space: JointSpace, rng, *, pairs=None, axis=None):
     return CrossingRays(start, end, start_component, end_component, constant)
 
 
+def voxel_edge(geometry, depth):
+    """Smallest edge of a joint-space voxel at ``depth``."""
+    return float(np.min((geometry.rho_max - geometry.rho_min) / 2**depth))
+
+
+def straight_path_steps(start, end, voxel):
+    """Points per straight joint path from start to end (shape (k, 3)): the longest at STEPS_PER_VOXEL a voxel."""
+    length = np.linalg.norm(end - start, axis=1)
+    return max(int(np.ceil(length.max(initial=0.0) / voxel * STEPS_PER_VOXEL)), 2)
+
+
 def _straight_paths(geometry, start, end, depth):
     """Straight joint paths, a quarter voxel per step, shape (k, s, 3)."""
-    voxel = float(np.min((geometry.rho_max - geometry.rho_min) / 2**depth))
-    length = np.linalg.norm(end - start, axis=1)
-    steps = max(int(np.ceil(length.max(initial=0.0) / voxel * STEPS_PER_VOXEL)), 2)
-    fraction = np.linspace(0.0, 1.0, steps)
-    return start[:, None, :] + fraction[None, :, None] * (end - start)[:, None, :]
+    return straight_joint_paths(start, end, straight_path_steps(start, end, voxel_edge(geometry, depth)))
 
 
 def _solutions_follow(geometry, paths):
@@ -607,7 +614,7 @@ def _count_solutions(geometry, tree, component, rng, per_component):
     points = points_in_leaves(tree, chosen, rng)
     counts = solution_counts(geometry, points)
     comp = component[chosen]
-    table = np.zeros((n_components, 7), dtype=np.int64)
+    table = np.zeros((n_components, MAX_SOLUTIONS + 1), dtype=np.int64)
     np.add.at(table, (comp, counts), 1)
     solutions = table.argmax(axis=1)
     agreement = table.max(axis=1) / np.maximum(table.sum(axis=1), 1)
