@@ -89,7 +89,7 @@ def main(argv=None):
     graph = planning_graph(analysis)
     graph_seconds = time.perf_counter() - started
     print(f"planning graph: {graph_seconds:.2f} s once per analysis "
-          f"({graph.n_coarse} coarse nodes), default max_step {graph.default_step:.3g}")
+          f"({graph.coarse.size} coarse nodes), default max_step {graph.default_step:.3g}")
     figures = {"depth": depth, "pairs": pairs, "leaves": int(analysis.tree.n_leaves),
                "graph_seconds": graph_seconds, "cases": {}}
 
@@ -101,8 +101,8 @@ def main(argv=None):
         t0 = time.perf_counter()
         result = plan(analysis, start, goal)
         times.append(time.perf_counter() - t0)
-        cases.append(result["case"])
-        verified.append(result["verified"])
+        cases.append(result.case)
+        verified.append(result.verified)
     times, cases, verified = np.array(times), np.array(cases), np.array(verified)
     print(f"plan, {pairs} random pairs, verification included: {percentiles(times)}")
     figures.update(p50_ms=float(np.percentile(times, 50) * 1e3), p99_ms=float(np.percentile(times, 99) * 1e3),

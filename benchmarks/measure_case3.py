@@ -37,7 +37,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics,  # noqa: E402
-                        sample_poses, track_assembly_mode)
+                        sample_poses, straight_joint_paths, track_assembly_mode)
 from octree_store import build_analysis  # noqa: E402
 from octree_store.safe_regions import compatible_pairs, stays_in_joint_image  # noqa: E402
 
@@ -51,15 +51,10 @@ _POINTS = 1000
 _CLASSIFY_EVERY = 5
 
 
-def _straight(joints_start, joints_goal, points):
-    fraction = np.linspace(0.0, 1.0, points)[None, :, None]
-    return joints_start[:, None] + fraction * (joints_goal - joints_start)[:, None]
-
-
 def _outcomes(analysis, starts, goals, points):
     """Outcome index (into OUTCOMES) of the straight joint motion of each pair, and the tracking."""
     geometry = analysis.geometry
-    paths = _straight(inverse_kinematics(geometry, starts), inverse_kinematics(geometry, goals), points)
+    paths = straight_joint_paths(inverse_kinematics(geometry, starts), inverse_kinematics(geometry, goals), points)
     tracking = track_assembly_mode(geometry, starts, paths)
     # Arrived when the final pose is nearest the goal among the FK solutions of
     # the goal's joints: near the singular surface Newton's method leaves a pose
@@ -141,7 +136,7 @@ def measure(name, depth, pairs, seed):
     chosen = np.zeros((len(safe.membership), analysis.joint_space.n_components), bool)
     rows, columns = np.nonzero(safe.membership)
     chosen[rows, analysis.regions["basic_component"][columns]] = True
-    paths = _straight(first["joints"][index], second["joints"][index], _POINTS)
+    paths = straight_joint_paths(first["joints"][index], second["joints"][index], _POINTS)
     inside = stays_in_joint_image(geometry, analysis.joint_space, paths, chosen[region_of])
     index = index[inside]
     safe_outcome, _, _ = _outcomes(analysis, poses[0][index], poses[1][index], _POINTS)

@@ -11,7 +11,7 @@ from .geometry import SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides, 
 from .inverse import as_joints, as_poses, inverse_kinematics, platform_points, sample_poses, within_limits
 from .joint_slice import DEFAULT_SLICE_RESOLUTION, MAX_SLICE_RESOLUTION, JointSlice, joint_slice
 from .jacobian import concurrency_point, det_a, is_singular, jacobian_matrices, normalized_det_a
-from .tracking import JointPathTracking, TrackEvent, same_aspect_counts, track_joint_path
+from .tracking import JointPathTracking, TrackEvent, same_aspect_counts, straight_joint_paths, track_joint_path
 
 __all__ = [
     "ArchitectureSingularityError", "DEFAULT_SLICE_RESOLUTION", "ForwardSolutions", "Geometry",
@@ -19,6 +19,7 @@ __all__ = [
     "SEED_NAME", "Tracking", "WENGER_CHABLAT", "as_joints", "as_poses", "concurrency_point", "det_a",
     "fk_polynomial", "forward_kinematics", "inverse_kinematics", "is_singular",
     "jacobian_matrices", "joint_slice", "newton_polish", "normalized_det_a", "platform_from_sides",
-    "platform_points", "same_aspect_counts", "sample_poses", "solution_counts", "TrackEvent", "track_assembly_mode",
+    "platform_points", "same_aspect_counts", "sample_poses", "solution_counts", "straight_joint_paths", "TrackEvent",
+    "track_assembly_mode",
     "track_joint_path", "within_limits", "wrap_angle",
 ]

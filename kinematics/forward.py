@@ -207,24 +207,8 @@ class _Model:
     length_scale: float
 
 
-_MODELS: dict = {}  # id(geometry) -> (geometry, model); geometries are immutable
-_MODEL_CACHE_SIZE = 16
-
-
-def _model(geometry: Geometry) -> _Model:
-    """The solver's model of a geometry, cached by identity."""
-    entry = _MODELS.get(id(geometry))
-    if entry is not None and entry[0] is geometry:
-        return entry[1]
-    model = _build_model(geometry)
-    if len(_MODELS) >= _MODEL_CACHE_SIZE:
-        _MODELS.pop(next(iter(_MODELS)))
-    # The entry holds the geometry, so its id cannot be reused meanwhile.
-    _MODELS[id(geometry)] = (geometry, model)
-    return model
-
-
-def _build_model(geometry: Geometry) -> _Model:
+def build_model(geometry: Geometry) -> _Model:
+    """The solver's model of a geometry; read it as ``geometry.solver_model``, which keeps it."""
     base = np.asarray(geometry.base, dtype=float)
     platform = np.asarray(geometry.platform, dtype=float)
     a = base[1:] - base[0]
@@ -295,7 +279,7 @@ def fk_polynomial(geometry: Geometry, joints):
         Natural magnitude of the terms of E, for relative tolerances.
     """
     joints = as_joints(joints)
-    model = _model(geometry)
+    model = geometry.solver_model
     monomials = _monomials(joints)
     return monomials @ model.table, _scale(model, monomials)
 
@@ -732,7 +716,7 @@ def newton_polish(geometry: Geometry, poses, joints, iterations=_NEWTON_ITERATIO
     state = np.stack([poses[:, 0], poses[:, 1], poses[:, 2],
                       np.cos(poses[:, 2]), np.sin(poses[:, 2])])
     target = _POLISH_TARGET * np.maximum(joints.max(axis=1), 1.0)
-    residual, _, _ = _newton(_model(geometry), state, np.ascontiguousarray(joints.T),
+    residual, _, _ = _newton(geometry.solver_model, state, np.ascontiguousarray(joints.T),
                              int(iterations), target)
     return np.column_stack([state[0], state[1], wrap_angle(state[2])]), residual
 
@@ -868,7 +852,7 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
     n = len(joints)
     if tol is None:
         tol = 1e-9 * max(float(joints.max()) if n else 1.0, 1.0)
-    model = _model(geometry)
+    model = geometry.solver_model
     real, scale = _coefficients(model, joints, tol)
     if not n:
         return _table(model, 0, np.zeros(0, int), np.zeros((4, 0)), np.zeros(0))
@@ -908,7 +892,7 @@ def solution_counts(geometry: Geometry, joints, *, tol=None):
     joints = as_joints(joints)
     if tol is None:
         tol = 1e-9 * max(float(joints.max()) if len(joints) else 1.0, 1.0)
-    model = _model(geometry)
+    model = geometry.solver_model
     real, scale = _coefficients(model, joints, tol)
     count, undecided = _kernels.root_counts(np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale,
                                             _TO_BERNSTEIN, _CHARTS, MAX_SOLUTIONS)

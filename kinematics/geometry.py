@@ -8,9 +8,11 @@ so the platform point lands at ``B_i = (x, y) + R(phi) p_i``.
 """
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 from dataclasses import dataclass
+from types import MappingProxyType
 from typing import Any, Mapping
 
 import numpy as np
@@ -18,6 +20,7 @@ import numpy as np
 __all__ = [
     "Geometry",
     "WENGER_CHABLAT",
+    "WENGER_CHABLAT_SPEC",
     "SEED_NAME",
     "wrap_angle",
     "platform_from_sides",
@@ -206,6 +209,16 @@ class Geometry:
     def __hash__(self):
         return hash(self.fingerprint())
 
+    @functools.cached_property
+    def solver_model(self):
+        """The FK solver's model of this geometry (:func:`kinematics.forward.build_model`).
+
+        Built on first use and kept with the geometry, which is immutable: it
+        lives and dies with it, so no cache bound is needed.
+        """
+        from .forward import build_model  # forward reads geometries, so it is imported when first needed
+        return build_model(self)
+
     @property
     def characteristic_length(self) -> float:
         """Mean distance of the platform points from their centroid.
@@ -238,12 +251,13 @@ class Geometry:
         return lower, upper
 
 
-WENGER_CHABLAT = Geometry.from_dict(
-    {
-        "base": [[0.0, 0.0], [15.91, 0.0], [0.0, 10.0]],
-        "platform_sides": [17.04, 16.54, 20.84],
-        "rho_min": 10.0,
-        "rho_max": 32.0,
-    }
-)
+WENGER_CHABLAT_SPEC = MappingProxyType({
+    "base": ((0.0, 0.0), (15.91, 0.0), (0.0, 10.0)),
+    "platform_sides": (17.04, 16.54, 20.84),
+    "rho_min": 10.0,
+    "rho_max": 32.0,
+})
+"""The seed example as the paper gives it (side lengths, common limits), in the API's Geometry form; read-only."""
+
+WENGER_CHABLAT = Geometry.from_dict(WENGER_CHABLAT_SPEC)
 """The seed example of Wenger & Chablat (1998), named ``wenger-chablat``."""

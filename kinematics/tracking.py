@@ -28,7 +28,7 @@ from .geometry import Geometry, finite_array, wrap_angle
 from .inverse import inverse_kinematics, within_limits
 from .jacobian import normalized_det_a
 
-__all__ = ["JointPathTracking", "TrackEvent", "track_joint_path", "same_aspect_counts",
+__all__ = ["JointPathTracking", "TrackEvent", "track_joint_path", "same_aspect_counts", "straight_joint_paths",
            "DEFAULT_TRACK_STEP", "ARRIVAL_TOLERANCE", "START_TOLERANCE", "MAX_TRACK_POINTS"]
 
 DEFAULT_TRACK_STEP = 0.01
@@ -223,6 +223,23 @@ def _first_limit_violation(geometry, knots):
     exits = np.minimum(upper, lower)
     leg = int(np.argmin(exits))
     return segment, float(np.clip(exits[leg], 0.0, 1.0)), leg, "rho_max" if upper[leg] <= lower[leg] else "rho_min"
+
+
+def straight_joint_paths(start, end, steps):
+    """Straight joint paths from each start to its end, ``steps`` evenly spaced points each, ends included.
+
+    Parameters
+    ----------
+    start, end : array, shape (k, 3)
+    steps : int
+        At least 2.
+
+    Returns
+    -------
+    paths : array, shape (k, steps, 3)
+    """
+    fraction = np.linspace(0.0, 1.0, steps)
+    return start[:, None, :] + fraction[None, :, None] * (end - start)[:, None, :]
 
 
 def _discretise(knots, max_step):

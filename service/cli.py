@@ -380,7 +380,7 @@ def _plan_text(response) -> str:
     if response.analysis_warning:
         lines.append(f"WARNING: {response.analysis_warning}")
     if response.singularity:
-        lines.append(f"singularity: {response.singularity.get('note', '')}")
+        lines.append(f"singularity: {response.singularity.note}")
     return "\n".join(lines)
 
 

@@ -576,17 +576,15 @@ def _path(analysis, name, *, start=None, goal=None):
     if start is None:
         start, goal = default_path_poses(analysis)
     planned = plan(analysis, start, goal)
-    direct = planned["direct_joint_motion"]
-    verdict = "verified by FK continuation" if planned["verified"] else "NOT verified"
-    _titles(figure, name, analysis, f"planned path (case {planned['case']}, {verdict}) "
+    direct = planned.direct_joint_motion
+    verdict = "verified by FK continuation" if planned.verified else "NOT verified"
+    _titles(figure, name, analysis, f"planned path (case {planned.case}, {verdict}) "
                                     "and the direct joint motion")
-    start, goal = np.array(planned["start"]["pose"]), np.array(planned["goal"]["pose"])
-    path = np.array(planned["workspace_path"]).reshape(-1, 3)
-    joints = np.array(planned["joint_path"]).reshape(-1, 3)
-    tracked = np.array(direct["tracked_poses"]).reshape(-1, 3)
-    straight = np.array(direct["joint_path"]).reshape(-1, 3)
+    start, goal = np.array(planned.start["pose"]), np.array(planned.goal["pose"])
+    path, joints = planned.workspace_path, planned.joint_path
+    tracked, straight = direct.tracked_poses, direct.joint_path
     # Where the motion completes, or where it stops on the way.
-    final = np.array(direct["final_pose"] if direct["final_pose"] is not None else direct["stop_pose"])
+    final = direct.final_pose if direct.final_pose is not None else direct.stop_pose
     lower, upper = workspace_extent(analysis)
     ws = _pose_axes_3d(figure, (1, 2, 1), [(lower[0], upper[0]), (lower[1], upper[1])], "workspace (x, y, φ)")
     geometry = analysis.geometry
@@ -605,18 +603,18 @@ def _path(analysis, name, *, start=None, goal=None):
         js.scatter(*joint, marker=marker, s=110, color=colour, depthshade=False, zorder=5)
     for kind, marker, colour, label in (("characteristic_surface", "D", "#ff7f0e", "characteristic surface crossed"),
                                         ("singularity", "P", "#9467bd", "singular surface crossed")):
-        index = [e["index"] for e in planned["events"] if e["kind"] == kind]
+        index = [event.index for event in planned.events if event.kind == kind]
         if index:
             ws.scatter(*path[index].T, marker=marker, s=40, color=colour, depthshade=False, label=label, zorder=6)
             js.scatter(*joints[index].T, marker=marker, s=40, color=colour, depthshade=False, zorder=6)
     ws.legend(fontsize=8, loc="upper left")
     outcome = {"arrives": "arrives at the goal",
                "other_assembly_mode": "ends in another assembly mode",
-               "singularity": f"stops at the singular surface ({direct['stop_fraction']:.0%} of the way)",
-               "joint_limits": f"leaves the joint limits ({direct['stop_fraction']:.0%} of the way)"}[direct["outcome"]]
-    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()}: aspect {planned['start']['aspect']}, domains "
-                f"{planned['start']['uniqueness_domains']}\ngoal {np.round(goal, 3).tolist()}: aspect "
-                f"{planned['goal']['aspect']}, domains {planned['goal']['uniqueness_domains']}\n"
+               "singularity": f"stops at the singular surface ({direct.stop_fraction:.0%} of the way)",
+               "joint_limits": f"leaves the joint limits ({direct.stop_fraction:.0%} of the way)"}[direct.outcome]
+    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()}: aspect {planned.start['aspect']}, domains "
+                f"{planned.start['uniqueness_domains']}\ngoal {np.round(goal, 3).tolist()}: aspect "
+                f"{planned.goal['aspect']}, domains {planned.goal['uniqueness_domains']}\n"
                 f"the direct joint motion {outcome}", ha="center", fontsize=8.5)
     return figure
 

@@ -496,7 +496,7 @@ class Registry:
         except ValueError as error:
             field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
             raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None
-        return PlanResponse.model_validate({**result, **verification_fields(analysis.summary)})
+        return PlanResponse.from_plan(result, **verification_fields(analysis.summary))
 
     def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:
         """``POST /v1/manipulators/{ref}/classify``."""

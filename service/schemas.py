@@ -9,6 +9,7 @@ cannot carry back.
 """
 from __future__ import annotations
 
+import dataclasses
 import re
 from typing import Annotated, Any, Literal
 
@@ -27,6 +28,7 @@ from pydantic import (
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import kinematics
+from kinematics.geometry import WENGER_CHABLAT_SPEC
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, analysis_key
 
 __all__ = [
@@ -35,7 +37,8 @@ __all__ = [
     "SweepAxis", "PlanEvent", "PlanRequest", "PlanResponse", "ForwardRequest", "ForwardResponse", "ForwardResult",
     "Geometry", "Health", "InverseRequest", "InverseResponse", "InverseResult", "Manipulator",
     "EmbeddedWorkerStatus", "ErrorItem", "InvalidBody", "LiveWorker", "NameConflictBody", "ManipulatorCreate", "Message", "NotReadyBody", "PoseInfo", "Readiness",
-    "SliceRegions", "Solution", "Status", "MIN_BUILDABLE_DEPTH", "DirectJointMotion", "TrackEvent", "TrackRequest",
+    "SliceRegions", "Solution", "Status", "MIN_BUILDABLE_DEPTH", "DirectJointMotion", "SingularCrossing",
+    "CrossingCondition", "TrackEvent", "TrackRequest",
     "TrackResponse", "TrackStop",
     "SEED_GEOMETRY",
 ]
@@ -74,18 +77,27 @@ Limits = Annotated[
 ]
 Status = Literal["queued", "running", "ready", "failed"]
 
-SEED_GEOMETRY: dict[str, Any] = {
-    "base": [[0.0, 0.0], [15.91, 0.0], [0.0, 10.0]],
-    "platform_sides": [17.04, 16.54, 20.84],
-    "rho_min": 10.0,
-    "rho_max": 32.0,
-}
-"""The seed example of Wenger & Chablat as an API Geometry."""
+SEED_GEOMETRY = {key: np.asarray(value).tolist() for key, value in WENGER_CHABLAT_SPEC.items()}
+"""The seed example of Wenger & Chablat as an API Geometry (JSON lists), from ``kinematics.WENGER_CHABLAT_SPEC``."""
 
 _EXAMPLE_POSE = [10.0, 12.0, 0.5]
 _EXAMPLE_JOINTS = [20.0, 22.0, 18.0]
 _GEOMETRY_FIELDS = re.compile(r"\b(platform_sides|platform|base|rho_min|rho_max)\b")
 _ID = re.compile(r"^[0-9a-f]{64}$")
+
+
+def plain(value):
+    """A library answer as JSON-ready values: frozen dataclasses as dicts, numpy arrays and scalars as lists
+    and Python numbers, tuples as lists (the response models validate them)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return {field.name: plain(getattr(value, field.name)) for field in dataclasses.fields(value)}
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    if isinstance(value, (list, tuple)):
+        return [plain(item) for item in value]
+    if isinstance(value, dict):
+        return {key: plain(item) for key, item in value.items()}
+    return value
 
 
 def _field_error(field: str | tuple[str | int, ...], message: str, value: Any,
@@ -319,6 +331,32 @@ class PlanEvent(BaseModel):
     pose: tuple[float, float, float]
 
 
+class SingularCrossing(BaseModel):
+    """Where a case-1 path crosses det A = 0 (``octree_store.planning.SingularCrossing``)."""
+
+    index: int = Field(description="Index of the crossing pose in workspace_path.")
+    pose: tuple[float, float, float] = Field(description="The singular pose [x, y, phi], phi wrapped.")
+    joints: tuple[float, float, float] = Field(description="Its joint vector [rho1, rho2, rho3].")
+    det_a: float = Field(description="det A there (0 up to 1e-6 of its normalised scale).")
+    det_sign_before: int = Field(description="Sign of det A before the crossing (-1 or 1).")
+    det_sign_after: int = Field(description="Sign of det A after the crossing (-1 or 1).")
+    kernel: tuple[float, float, float] = Field(
+        description="Kernel direction of A at the crossing (dx, dy, dphi), unit in the metric.")
+    along_kernel: bool = Field(description="Whether the path crosses along the kernel (Nenchev et al.'s "
+                                           "singularity-consistent condition).")
+    kernel_alignment: float = Field(description="|cos| of the angle between the path and the kernel at the "
+                                                "crossing (1.0 when along it).")
+    note: str = Field(description="The crossing condition, and whether this path meets it.")
+
+
+class CrossingCondition(BaseModel):
+    """A case-1 answer without a crossing path: the condition a crossing must meet."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    note: str
+
+
 class DirectJointMotion(BaseModel):
     """What the straight joint segment IK(start) -> IK(goal) does under FK continuation from the start."""
 
@@ -369,14 +407,20 @@ class PlanResponse(BaseModel):
         "keeping its sign (case 1: on each side of the one crossing). True is a guarantee for this path only; "
         "false means the check failed (the reason says where), not that no path exists."))
     max_step: float
-    singularity: dict[str, Any] | None = Field(
-        default=None, description="Case 1: where det A changes sign, and the condition for crossing it.")
+    singularity: SingularCrossing | CrossingCondition | None = Field(
+        default=None, description="Case 1: where det A changes sign, and the condition for crossing it (the "
+                                  "condition alone when no crossing path was found); null otherwise.")
     direct_joint_motion: DirectJointMotion = Field(description=(
         "What the straight joint motion IK(start) -> IK(goal) does, by FK continuation from the start: "
         "independent of the case, and the honest answer to 'if I command this joint motion, where does the "
         "robot end up?'."))
     analysis_verified: bool = Field(description=_ANALYSIS_VERIFIED)
     analysis_warning: str | None = Field(None, description=_ANALYSIS_WARNING)
+
+    @classmethod
+    def from_plan(cls, plan, **verification) -> "PlanResponse":
+        """The response of a library :class:`octree_store.planning.Plan`, with the analysis verification fields."""
+        return cls.model_validate({**plain(plan), **verification})
 
 
 class TrackRequest(BaseModel):

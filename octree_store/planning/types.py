@@ -2,7 +2,8 @@
 
 Arrays are numpy arrays of the documented shapes; the service turns them
 into JSON lists (``service.schemas.PlanResponse`` mirrors these types field
-by field).
+by field).  The types holding arrays compare by identity (``eq=False``):
+compare their fields with numpy.
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ MotionOutcome = Literal["arrives", "other_assembly_mode", "singularity", "joint_
 EventKind = Literal["characteristic_surface", "singularity"]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PlanEvent:
     """A crossing on the planned path: ``pose`` (shape (3,)) is ``workspace_path[index]``."""
 
@@ -31,7 +32,7 @@ class PlanEvent:
     pose: np.ndarray
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class SingularCrossing:
     """Where a case-1 path crosses ``det A = 0``.
 
@@ -62,7 +63,7 @@ class CrossingCondition:
     note: str = NENCHEV
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class DirectMotion:
     """What the straight joint motion IK(start) -> IK(goal) does, by FK continuation from the start.
 
@@ -83,7 +84,7 @@ class DirectMotion:
     reason: str
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class Plan:
     """A planned path and its verification (see :func:`octree_store.planning.plan`).
 

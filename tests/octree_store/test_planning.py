@@ -15,7 +15,8 @@ from independent_tracking import SECOND, THIRD, agreement, same_sign_pairs
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
                         normalized_det_a, sample_poses, track_assembly_mode, track_joint_path, within_limits)
-from octree_store.planning import _track_segments, direct_joint_motion, plan, planning_graph, pose_distance
+from octree_store.planning import direct_joint_motion, plan, planning_graph, pose_distance
+from octree_store.planning.verify import track_segments
 
 PAIRS = 200
 SUBSTEPS = 4
@@ -69,9 +70,9 @@ def independent_check(results):
     failures = []
     rows, owners = [], []
     for r in results:
-        if not r["verified"]:
+        if not r.verified:
             continue
-        wp, jp = np.array(r["workspace_path"]), np.array(r["joint_path"])
+        wp, jp = np.array(r.workspace_path), np.array(r.joint_path)
         if len(wp) < 2 or wp.shape != jp.shape:
             failures.append((r, "path shape"))
             continue
@@ -81,19 +82,19 @@ def independent_check(results):
         if not within_limits(WENGER_CHABLAT, jp).all():
             failures.append((r, "joint limits"))
             continue
-        if pose_distance(WENGER_CHABLAT, wp[0], r["start"]["pose"]) > TOL or \
-                pose_distance(WENGER_CHABLAT, wp[-1], r["goal"]["pose"]) > TOL:
+        if pose_distance(WENGER_CHABLAT, wp[0], r.start["pose"]) > TOL or \
+                pose_distance(WENGER_CHABLAT, wp[-1], r.goal["pose"]) > TOL:
             failures.append((r, "path does not join start and goal"))
             continue
         signs = np.sign(normalized_det_a(WENGER_CHABLAT, wp))
-        if r["case"] in (2, 3):
+        if r.case in (2, 3):
             if not np.all(signs == signs[0]):
                 failures.append((r, "det A changes sign"))
                 continue
             rows.append((wp[0], jp, wp[-1]))
             owners.append(r)
-        elif r["case"] == 1:
-            c = r["singularity"]["index"]
+        elif r.case == 1:
+            c = r.singularity.index
             nonzero = signs[signs != 0]
             if np.count_nonzero(np.diff(nonzero) != 0) != 1 or abs(normalized_det_a(
                     WENGER_CHABLAT, wp[c:c + 1])[0]) > 1e-6:
@@ -116,10 +117,10 @@ def independent_check(results):
 def test_same_pose_is_case_3_and_verified(analysis):
     pose = labelled_poses(analysis, np.random.default_rng(1), 1)[0]
     result = plan(analysis, pose, pose)
-    assert result["case"] == 3
-    assert result["connected"] is True
-    assert result["verified"] is True
-    assert len(result["workspace_path"]) == len(result["joint_path"]) >= 2
+    assert result.case == 3
+    assert result.connected is True
+    assert result.verified is True
+    assert len(result.workspace_path) == len(result.joint_path) >= 2
     assert not independent_check([result])
 
 
@@ -133,9 +134,9 @@ def test_small_step_inside_a_region_is_case_3_and_verified(analysis):
     else:
         pytest.skip("no small step stays in one region")
     result = plan(analysis, pose, other)
-    assert result["case"] == 3
-    assert result["verified"] is True
-    assert not [e for e in result["events"] if e["kind"] == "singularity"]
+    assert result.case == 3
+    assert result.verified is True
+    assert not [e for e in result.events if e.kind == "singularity"]
     assert not independent_check([result])
 
 
@@ -144,11 +145,11 @@ def test_pose_outside_the_workspace_is_case_0(analysis):
     outside = np.array([60.0, 60.0, 0.0])
     for start, goal in ((outside, inside), (inside, outside)):
         result = plan(analysis, start, goal)
-        assert result["case"] == 0
-        assert result["connected"] is False
-        assert result["verified"] is False
-        assert "outside the workspace" in result["reason"]
-        assert result["workspace_path"] == [] and result["joint_path"] == []
+        assert result.case == 0
+        assert result.connected is False
+        assert result.verified is False
+        assert "outside the workspace" in result.reason
+        assert result.workspace_path.shape == result.joint_path.shape == (0, 3)
 
 
 def _sibling_pair(analysis, rng, same_sign):
@@ -170,27 +171,27 @@ def test_same_aspect_sibling_is_case_2_and_never_lies(analysis):
     # Whatever the labels say, a verified path must pass the independent check.
     assert not independent_check([result])
     # No uniqueness domain may hold a pose with its same-aspect FK sibling.
-    assert result["case"] == 2, result["reason"]
-    assert result["verified"] is True
-    characteristic = [e for e in result["events"] if e["kind"] == "characteristic_surface"]
+    assert result.case == 2, result.reason
+    assert result.verified is True
+    characteristic = [e for e in result.events if e.kind == "characteristic_surface"]
     assert len(characteristic) >= 2
 
 
 def test_other_aspect_sibling_is_case_1_with_one_singularity(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(5), same_sign=False)
     result = plan(analysis, start, goal)
-    assert result["case"] == 1
-    singular = [e for e in result["events"] if e["kind"] == "singularity"]
+    assert result.case == 1
+    singular = [e for e in result.events if e.kind == "singularity"]
     assert len(singular) == 1
-    assert result["singularity"]["index"] == singular[0]["index"]
-    assert "kernel of A" in result["singularity"]["note"]
-    assert "Nenchev" in result["singularity"]["note"]
-    assert result["verified"] is True
+    assert result.singularity.index == singular[0].index
+    assert "kernel of A" in result.singularity.note
+    assert "Nenchev" in result.singularity.note
+    assert result.verified is True
     assert not independent_check([result])
     # The crossing moves along the kernel of A: A times the crossing velocity vanishes.
-    assert result["singularity"]["along_kernel"] is True
-    wp = np.array(result["workspace_path"])
-    c = result["singularity"]["index"]
+    assert result.singularity.along_kernel is True
+    wp = np.array(result.workspace_path)
+    c = result.singularity.index
     velocity = wp[c + 1] - wp[c - 1]
     velocity[2] = (velocity[2] + np.pi) % (2 * np.pi) - np.pi
     a, _ = jacobian_matrices(WENGER_CHABLAT, wp[c:c + 1])
@@ -207,11 +208,11 @@ def random_plans(analysis):
 
 def test_random_pairs_verified_paths_pass_independent_checks(random_plans):
     failures = independent_check(random_plans)
-    assert not failures, [(f[1], f[0]["case"], f[0]["reason"]) for f in failures[:5]]
+    assert not failures, [(f[1], f[0].case, f[0].reason) for f in failures[:5]]
     by_case = {}
     for r in random_plans:
-        total, verified = by_case.get(r["case"], (0, 0))
-        by_case[r["case"]] = (total + 1, verified + r["verified"])
+        total, verified = by_case.get(r.case, (0, 0))
+        by_case[r.case] = (total + 1, verified + r.verified)
     print("\nverified share per case:",
           {c: f"{v}/{t} ({v / t:.0%})" for c, (t, v) in sorted(by_case.items())})
     # Random pairs of the seed workspace: both pose sets fill one dextrous component.
@@ -220,39 +221,39 @@ def test_random_pairs_verified_paths_pass_independent_checks(random_plans):
 
 def test_random_pairs_paths_are_well_formed(random_plans):
     for r in random_plans:
-        wp, jp = np.array(r["workspace_path"]), np.array(r["joint_path"])
+        wp, jp = np.array(r.workspace_path), np.array(r.joint_path)
         assert len(wp) == len(jp)
-        assert r["case"] in (0, 1, 2, 3)
-        assert isinstance(r["reason"], str) and r["reason"]
+        assert r.case in (0, 1, 2, 3)
+        assert isinstance(r.reason, str) and r.reason
         if not len(wp):
-            assert r["verified"] is False
+            assert r.verified is False
             continue
         assert within_limits(WENGER_CHABLAT, jp).all()
         gaps = pose_distance(WENGER_CHABLAT, wp[:-1], wp[1:])
-        assert np.all(gaps <= r["max_step"] * (1 + 1e-9))
-        for event in r["events"]:
-            assert event["kind"] in ("characteristic_surface", "singularity")
-            assert np.allclose(event["pose"], wp[event["index"]])
-        assert sum(e["kind"] == "singularity" for e in r["events"]) == (1 if r["case"] == 1 else 0)
+        assert np.all(gaps <= r.max_step * (1 + 1e-9))
+        for event in r.events:
+            assert event.kind in ("characteristic_surface", "singularity")
+            assert np.allclose(event.pose, wp[event.index])
+        assert sum(e.kind == "singularity" for e in r.events) == (1 if r.case == 1 else 0)
 
 
 def test_random_pairs_are_verified_or_say_so(random_plans):
-    plans = [r for r in random_plans if r["case"] > 0]
-    unverified = [r for r in plans if not r["verified"]]
+    plans = [r for r in random_plans if r.case > 0]
+    unverified = [r for r in plans if not r.verified]
     # The planner may fail to verify a path it found (one case-1 crossing of the seed's sample at
     # algorithm version 3); it must then say so, and it must stay rare.
-    assert len(unverified) <= 0.02 * len(plans), [r["reason"] for r in unverified][:3]
-    assert all("failed verification" in r["reason"] for r in unverified)
+    assert len(unverified) <= 0.02 * len(plans), [r.reason for r in unverified][:3]
+    assert all("failed verification" in r.reason for r in unverified)
 
 
 def _characteristic(r):
-    return sum(e["kind"] == "characteristic_surface" for e in r["events"])
+    return sum(e.kind == "characteristic_surface" for e in r.events)
 
 
 @pytest.fixture(scope="module")
 def case_2_plans(random_plans):
     """Verified case-2 plans."""
-    out = [r for r in random_plans if r["case"] == 2 and r["verified"]]
+    out = [r for r in random_plans if r.case == 2 and r.verified]
     if not out:
         pytest.skip("no verified case-2 pair among the random pairs")
     return out
@@ -268,31 +269,31 @@ def test_every_verified_case_2_path_crosses_two_characteristic_surfaces(case_2_p
 def test_every_plan_carries_the_direct_joint_motion(random_plans):
     outcomes = {}
     for r in random_plans:
-        motion = r["direct_joint_motion"]
-        outcomes[motion["outcome"]] = outcomes.get(motion["outcome"], 0) + 1
-        again = direct_joint_motion(WENGER_CHABLAT, r["start"]["pose"], r["goal"]["pose"])
-        assert again == motion
-        joints = np.array(motion["joint_path"])
-        assert np.allclose(joints[0], r["start"]["joints"]) and np.allclose(joints[-1], r["goal"]["joints"])
-        tracked = np.array(motion["tracked_poses"])
+        motion = r.direct_joint_motion
+        outcomes[motion.outcome] = outcomes.get(motion.outcome, 0) + 1
+        again = direct_joint_motion(WENGER_CHABLAT, r.start["pose"], r.goal["pose"])
+        np.testing.assert_equal(vars(again), vars(motion))
+        joints = np.array(motion.joint_path)
+        assert np.allclose(joints[0], r.start["joints"]) and np.allclose(joints[-1], r.goal["joints"])
+        tracked = np.array(motion.tracked_poses)
         assert np.allclose(inverse_kinematics(WENGER_CHABLAT, tracked), joints[:len(tracked)], atol=1e-6)
-        assert (motion["final_pose"] is None) == (motion["outcome"] in ("singularity", "joint_limits"))
-        if motion["final_pose"] is not None:
-            assert motion["stop_fraction"] == 1.0
-            arrived = pose_distance(WENGER_CHABLAT, motion["final_pose"], r["goal"]["pose"]) <= TOL
-            assert arrived == (motion["outcome"] == "arrives")
+        assert (motion.final_pose is None) == (motion.outcome in ("singularity", "joint_limits"))
+        if motion.final_pose is not None:
+            assert motion.stop_fraction == 1.0
+            arrived = pose_distance(WENGER_CHABLAT, motion.final_pose, r.goal["pose"]) <= TOL
+            assert arrived == (motion.outcome == "arrives")
         # A label case that the straight motion contradicts is said so.
-        if r["case"] == 3 and motion["outcome"] != "arrives":
-            assert "does not arrive" in r["reason"]
-        if r["case"] == 2 and motion["outcome"] == "arrives":
-            assert "nevertheless arrives" in r["reason"]
+        if r.case == 3 and motion.outcome != "arrives":
+            assert "does not arrive" in r.reason
+        if r.case == 2 and motion.outcome == "arrives":
+            assert "nevertheless arrives" in r.reason
     print("\ndirect joint motion outcomes of the random pairs:", outcomes)
     assert {"arrives", "singularity"} <= set(outcomes)
 
 
 def _direct(geometry, start, knots, goal):
     motion = direct_joint_motion(geometry, start, goal)
-    return motion["outcome"], motion["final_pose"]
+    return motion.outcome, motion.final_pose
 
 
 @pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (THIRD, 60, 3)],
@@ -313,25 +314,25 @@ def test_direct_joint_motion_to_a_sibling_does_not_move(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
     motion = direct_joint_motion(WENGER_CHABLAT, start, goal)
     # The sibling has the same joint vector: the robot does not move, and is not at the goal.
-    assert motion["outcome"] == "other_assembly_mode"
-    assert pose_distance(WENGER_CHABLAT, motion["final_pose"], start) < TOL
-    assert pose_distance(WENGER_CHABLAT, motion["final_pose"], goal) > 1e-3
+    assert motion.outcome == "other_assembly_mode"
+    assert pose_distance(WENGER_CHABLAT, motion.final_pose, start) < TOL
+    assert pose_distance(WENGER_CHABLAT, motion.final_pose, goal) > 1e-3
 
 
 def test_direct_joint_motion_within_a_region_arrives(analysis):
     pose = labelled_poses(analysis, np.random.default_rng(7), 1)[0]
     motion = direct_joint_motion(WENGER_CHABLAT, pose, pose + np.array([0.02, 0.02, 0.002]))
-    assert motion["outcome"] == "arrives"
-    assert motion["stop_fraction"] == 1.0
-    assert motion["min_normalized_abs_det"] > 0
+    assert motion.outcome == "arrives"
+    assert motion.stop_fraction == 1.0
+    assert motion.min_normalized_abs_det > 0
 
 
 def test_direct_joint_motion_from_outside_the_workspace_meets_the_limits():
     outside, inside = np.array([60.0, 60.0, 0.0]), np.array([8.0, 6.0, 0.3])
     motion = direct_joint_motion(WENGER_CHABLAT, outside, inside)
-    assert motion["outcome"] == "joint_limits"
-    assert motion["stop_fraction"] == 0.0 and motion["final_pose"] is None
-    assert "leaves the actuator limits" in motion["reason"]
+    assert motion.outcome == "joint_limits"
+    assert motion.stop_fraction == 0.0 and motion.final_pose is None
+    assert "leaves the actuator limits" in motion.reason
 
 
 def _sibling_pairs(count, rng):
@@ -352,19 +353,19 @@ def test_no_pose_and_same_aspect_sibling_is_case_3(analysis):
     results = [plan(analysis, start, goal) for start, goal in pairs]
     arrays = [analysis.classify_arrays(np.stack(pair)) for pair in pairs]
     labelled_together = sum(bool((a["domains"][0] & a["domains"][1]).any()) for a in arrays)
-    cases = [r["case"] for r in results]
+    cases = [r.case for r in results]
     print(f"\n{len(pairs)} sibling pairs: cases {dict(zip(*np.unique(cases, return_counts=True)))}, "
-          f"{labelled_together} in a common domain by their labels, {sum(r['verified'] for r in results)} verified")
+          f"{labelled_together} in a common domain by their labels, {sum(r.verified for r in results)} verified")
     assert cases.count(3) == 0
     assert set(cases) == {2}
     # The planner still finds the loop around a cusp, and it passes the independent check.
     assert not independent_check(results)
     # All of them: one pair, whose path runs along the singular surface at |det A| ~ 5e-4, was unverified
     # while the near-singular refinement stopped at 1e-3 L (its joint chords left the branch).
-    assert all(r["verified"] for r in results), [r["reason"] for r in results if not r["verified"]][:2]
+    assert all(r.verified for r in results), [r.reason for r in results if not r.verified][:2]
     for r, a in zip(results, arrays):
         if (a["domains"][0] & a["domains"][1]).any():
-            assert "which this overrides" in r["reason"]
+            assert "which this overrides" in r.reason
 
 
 def test_verification_polishes_a_track_near_the_singular_surface():
@@ -377,7 +378,7 @@ def test_verification_polishes_a_track_near_the_singular_surface():
                        [18.0859375, 21.425514705882353, -2.535276821419954]])
     joints = inverse_kinematics(SECOND, points)
     voxel = float(np.min((SECOND.rho_max - SECOND.rho_min) / 2 ** 7))
-    assert _track_segments(SECOND, points, joints, [0], voxel, 2 * np.pi).tolist() == [True]
+    assert track_segments(SECOND, points, joints, [0], voxel, 2 * np.pi).tolist() == [True]
     # An independent check: a track 1024 times finer ends on the same pose.
     fine = joints[0] + np.linspace(0, 1, 1025)[:, None] * (joints[1] - joints[0])
     tracked = track_joint_path(SECOND, points[0], fine, goal=points[1])
@@ -386,7 +387,7 @@ def test_verification_polishes_a_track_near_the_singular_surface():
     fk = forward_kinematics(SECOND, joints[1:])
     others = [p for p in fk.poses[0, :fk.count[0]] if pose_distance(SECOND, p, points[1]) > 1e-3]
     for other in others:
-        assert _track_segments(SECOND, np.stack([points[0], other]), joints, [0], voxel,
+        assert track_segments(SECOND, np.stack([points[0], other]), joints, [0], voxel,
                                2 * np.pi).tolist() == [False]
 
 
@@ -426,8 +427,8 @@ def test_explicit_max_step_is_honoured(analysis):
     rng = np.random.default_rng(8)
     start, goal = labelled_poses(analysis, rng, 2)
     result = plan(analysis, start, goal, max_step=1.0)
-    assert result["max_step"] == 1.0
-    wp = np.array(result["workspace_path"])
+    assert result.max_step == 1.0
+    wp = np.array(result.workspace_path)
     assert np.all(pose_distance(WENGER_CHABLAT, wp[:-1], wp[1:]) <= 1.0 + 1e-9)
 
 

@@ -30,10 +30,10 @@ def test_a_larger_max_step_gives_no_more_points(analysis):
         counts = {}
         for step in (default, 1e6):
             result = plan(analysis, start, goal, max_step=step)
-            path = np.array(result["workspace_path"])
+            path = np.array(result.workspace_path)
             counts[step] = len(path)
             if len(path) > 1:
-                assert result["max_step"] == step
+                assert result.max_step == step
                 assert pose_distance(geometry, path[:-1], path[1:]).max() <= step * (1 + 1e-9)
         if counts[default]:
             planned += 1

@@ -161,4 +161,4 @@ def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis, mo
         answers = list(pool.map(lambda pair: seed_registry.plan(
             SEED_NAME, PlanRequest(start=pair[0].tolist(), goal=pair[1].tolist())), pairs))
     assert counting.most == 2
-    assert [answer.case for answer in answers] == [plan(seed_analysis, *pair)["case"] for pair in pairs]
+    assert [answer.case for answer in answers] == [plan(seed_analysis, *pair).case for pair in pairs]
