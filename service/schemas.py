@@ -337,7 +337,8 @@ class SingularCrossing(BaseModel):
     index: int = Field(description="Index of the crossing pose in workspace_path.")
     pose: tuple[float, float, float] = Field(description="The singular pose [x, y, phi], phi wrapped.")
     joints: tuple[float, float, float] = Field(description="Its joint vector [rho1, rho2, rho3].")
-    det_a: float = Field(description="det A there (0 up to 1e-6 of its normalised scale).")
+    det_a: float = Field(description=(
+        "det A at the crossing pose (a verified path has |normalised det A| <= 1e-6 there)."))
     det_sign_before: int = Field(description="Sign of det A before the crossing (-1 or 1).")
     det_sign_after: int = Field(description="Sign of det A after the crossing (-1 or 1).")
     kernel: tuple[float, float, float] = Field(
