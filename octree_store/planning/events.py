@@ -56,10 +56,9 @@ def characteristic_events(graph, points, protect):
         usable[max(protect[0], 0):protect[1]] = False
     component = graph.joint_space.component_of(inverse_kinematics(geometry, points))
     counts = np.full(len(points), -1, np.int64)
-    if graph.aspect_counts is not None:
-        aspect = graph.aspect_of_sign(np.sign(normalized_det_a(geometry, points)))
-        known = (component >= 0) & (aspect >= 0) & (component < graph.aspect_counts.shape[0])
-        counts[known] = graph.aspect_counts[component[known], aspect[known]]
+    aspect = graph.aspect_of_sign(np.sign(normalized_det_a(geometry, points)))
+    known = (component >= 0) & (aspect >= 0) & (component < graph.aspect_counts.shape[0])
+    counts[known] = graph.aspect_counts[component[known], aspect[known]]
     unknown = np.nonzero(counts < 0)[0]
     # Steps where the basic component or the basic region changes while n may
     # not (equal or not yet known at both ends): sampled finer, in the same FK batch.

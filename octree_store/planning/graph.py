@@ -149,8 +149,7 @@ class PlanningGraph:
         self.aspect_sign = np.asarray(analysis.aspect_signs, np.int64)
         self.n_aspects = len(self.aspect_sign)
         self.membership = np.asarray(analysis.membership, bool)
-        counts = getattr(analysis, "aspect_counts", None)
-        self.aspect_counts = None if counts is None else np.asarray(counts, np.int64)
+        self.aspect_counts = np.asarray(analysis.aspect_counts, np.int64)
         # det sign -> aspect, where one aspect has that sign (else -1: n comes from FK).
         self._sign_aspect = np.full(3, -1, np.int64)
         for sign in (-1, 1):
