@@ -74,10 +74,11 @@ class _Answer:
     path: _Path | None = None
 
     def singularity(self):
+        """The plan's ``singularity``: for case 1 the crossing (the condition alone without one), else None."""
         if self.case != 1:
             return None
-        return self.path.crossing if self.path is not None and self.path.crossing is not None else (
-            CrossingCondition())
+        crossing = self.path.crossing if self.path is not None else None
+        return crossing if crossing is not None else CrossingCondition()
 
 
 def plan(analysis, start, goal, *, max_step=None) -> Plan:

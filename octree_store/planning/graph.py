@@ -80,9 +80,8 @@ def _leaf_adjacency(tree, centres, length, period):
     return csr_matrix((np.concatenate([weights, weights])[order], cols[order], indptr), shape=(n, n))
 
 
-def _coarse_graph(graph, finest):
-    """The coarse nodes of a graph whose leaf labels are set (see the module docstring)."""
-    n, tree, label = graph.n, graph.tree, graph.label
+def _blocks(tree, finest):
+    """Block of each leaf, shape (n,): its ancestor ``BLOCK_LEVELS`` above the finest level, or itself if coarser."""
     block_level = max(finest - BLOCK_LEVELS, 1)
     levels = tree.levels.astype(np.int64)
     fine = levels >= block_level
@@ -90,7 +89,13 @@ def _coarse_graph(graph, finest):
     coords = tree.coords >> shift
     side = 1 << block_level
     block = coords[:, 0] + side * (coords[:, 1] + side * coords[:, 2])
-    block = np.where(fine, block, side ** 3 + np.arange(n))
+    return np.where(fine, block, side ** 3 + np.arange(tree.n_leaves))
+
+
+def _coarse_graph(graph, finest):
+    """The coarse nodes of a graph whose leaf labels are set (see the module docstring)."""
+    n, tree, label = graph.n, graph.tree, graph.label
+    block = _blocks(tree, finest)
     r, c = graph.edge_rows(), graph.indices
     same = (label[r] >= 0) & (label[r] == label[c]) & (block[r] == block[c])
     inner = csr_matrix((np.ones(int(same.sum())), (r[same], c[same])), shape=(n, n))
