@@ -57,7 +57,8 @@ class Settings(BaseSettings):
     heartbeat_seconds: float = Field(5.0, gt=0, description="How often a worker renews its lease.")
     max_attempts: int = Field(3, ge=1, description="Workers lost on one job before it is marked failed.")
     poll_seconds: float = Field(1.0, gt=0, description="How often an idle worker looks for a job.")
-    cache_size: int = Field(8, ge=1, description="Loaded analyses kept in memory by the API.")
+    cache_size: int = Field(8, ge=1, description="Loaded analyses kept in memory by the API (each with its "
+                                                 "planning graph once planned on).")
     figure_cache_size: int = Field(64, ge=1, description="Rendered figures (PNG bytes) kept in memory.")
     cors_origins: Annotated[list[str], NoDecode] = Field(
         default_factory=list, description="Origins allowed by CORS, comma-separated; empty turns CORS off.")
