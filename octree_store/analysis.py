@@ -154,12 +154,16 @@ class _Workspace:
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
 
     def _evaluate(self, index):
-        centres = self.tree.centers()[index]
-        half = self.tree.half_sizes()[index]
+        centres = self.tree.centers(index)
+        half = self.tree.half_sizes(index)
         workspace = _workspace_status(self.geometry, centres, half)
         sign = det_sign_over_cells(self.geometry, centres, half)
-        component = np.full(len(index), -1, dtype=np.int64)
-        limit = np.full(len(index), self.depth, dtype=np.int64)
+        return {"workspace": workspace, "sign": sign, **self._components(centres, half, workspace, sign)}
+
+    def _components(self, centres, half, workspace, sign):
+        """Basic component (-1 if none) and depth limit of cells, from their centres, half sizes and status."""
+        component = np.full(len(centres), -1, dtype=np.int64)
+        limit = np.full(len(centres), self.depth, dtype=np.int64)
         if self.joint_space is not None:
             candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
             # In blocks: the nine joint vectors per cell would otherwise take
@@ -167,7 +171,7 @@ class _Workspace:
             for block in range(0, len(candidate), _EVALUATE_BLOCK):
                 cells = candidate[block:block + _EVALUATE_BLOCK]
                 component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
-        return {"workspace": workspace, "sign": sign, "component": component, "limit": limit}
+        return {"component": component, "limit": limit}
 
     def _basic_component(self, centres, half):
         """Basic component that a cell's centre and corners all map to (else -1), and the cell's depth limit.
@@ -274,7 +278,9 @@ class _Workspace:
 
     def set_joint_space(self, joint_space):
         self.joint_space = joint_space
-        self.state.update(self._evaluate(np.arange(self.tree.n_leaves)))
+        # The leg-limit status and the sign of det A do not depend on the joint space.
+        self.state.update(self._components(self.tree.centers(), self.tree.half_sizes(), self.state["workspace"],
+                                           self.state["sign"]))
 
 
 @dataclass

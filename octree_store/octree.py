@@ -10,6 +10,8 @@ import operator
 
 import numpy as np
 
+from . import _kernels as kernels
+
 MAX_DEPTH_LIMIT = 20
 """Deepest supported level: 3 * 20 interleaved bits fit an int64 key."""
 
@@ -283,25 +285,36 @@ class LinearOctree:
         """Map unit-cube coordinates, shape (..., 3), into the box."""
         return self._lower + (self._upper - self._lower) * unit
 
-    def centers(self):
+    def centers(self, index=slice(None)):
         """Centre of each leaf.
 
+        Parameters
+        ----------
+        index : array of int, shape (k,), or slice, optional
+            The leaves wanted (default all), so that a few of a large tree
+            cost only their own share.
+
         Returns
         -------
-        centers : array, shape (m, 3)
+        centers : array, shape (k, 3)
         """
         # ldexp scales by 2**-level exactly: cell bounds stay dyadic.
-        exponents = -self._levels.astype(np.int64)[:, np.newaxis]
-        return self._physical(np.ldexp(self._coords + 0.5, exponents))
+        exponents = -self._levels[index].astype(np.int64)[:, np.newaxis]
+        return self._physical(np.ldexp(self._coords[index] + 0.5, exponents))
 
-    def half_sizes(self):
+    def half_sizes(self, index=slice(None)):
         """Half of each leaf's edge length per axis.
+
+        Parameters
+        ----------
+        index : array of int, shape (k,), or slice, optional
+            The leaves wanted (default all).
 
         Returns
         -------
-        half_sizes : array, shape (m, 3)
+        half_sizes : array, shape (k, 3)
         """
-        scale = np.ldexp(0.5, -self._levels.astype(np.int64))
+        scale = np.ldexp(0.5, -self._levels[index].astype(np.int64))
         return (self._upper - self._lower) * scale[:, np.newaxis]
 
     def volumes(self):
@@ -363,25 +376,6 @@ class LinearOctree:
                                                        self._max_depth)
         return self._derive(levels, coords, keys), parent
 
-    def _locate_keys(self, keys):
-        """Leaf index containing each finest-level cell, -1 in gaps.
-
-        Parameters
-        ----------
-        keys : array, shape (k,), dtype int64
-            Morton keys of cells at max_depth.
-
-        Returns
-        -------
-        indices : array, shape (k,), dtype int64
-        """
-        indices = np.searchsorted(self._keys, keys, side="right") - 1
-        found = indices >= 0
-        candidates = indices[found]
-        found[found] = keys[found] < self._keys[candidates] + _key_spans(
-            self._levels[candidates], self._max_depth)
-        return np.where(found, indices, -1)
-
     def locate(self, points):
         """Index of the leaf containing each point.
 
@@ -414,8 +408,9 @@ class LinearOctree:
         # round up to the period, into the last cell.
         finest = np.clip(np.floor(unit[inside] * n_cells), 0, n_cells - 1)
         indices = np.full(len(points), -1, dtype=np.int64)
-        indices[inside] = self._locate_keys(
-            morton_keys(finest.astype(np.int64)))
+        indices[inside] = kernels.locate_cells(
+            self._keys, self._levels, self._max_depth,
+            finest.astype(np.int64))
         return indices
 
     def face_adjacency(self):
@@ -437,52 +432,12 @@ class LinearOctree:
             leaves of a periodic axis split in two halves touch on both
             sides; their two patches are summed.
         """
-        n_cells = 1 << self._max_depth
-        shift = self._max_depth - self._levels.astype(np.int64)
-        lowest = self._coords << shift[:, np.newaxis]
-        extent = np.left_shift(1, shift)
-        # A probe cell at the face centre lies inside any neighbour that is
-        # as large or larger; smaller neighbours find this leaf from their
-        # own side, so only those hits are kept.
-        middle_keys = morton_keys(lowest + (extent >> 1)[:, np.newaxis])
-        leaf_area = self.half_sizes() * 2.0
-        sources, hits, axes, areas = [], [], [], []
-        for axis in range(3):
-            others = [a for a in range(3) if a != axis]
-            area = leaf_area[:, others[0]] * leaf_area[:, others[1]]
-            # Probes differ from the face centre only along axis, so only
-            # that axis' bits of the key are replaced.
-            other_bits = middle_keys & ~_axis_keys(
-                np.array([n_cells - 1]), axis)
-            for step_up in (True, False):
-                probe = (lowest[:, axis] + extent if step_up
-                         else lowest[:, axis] - 1)
-                if self._periodic[axis]:
-                    probe %= n_cells
-                    source = np.arange(self.n_leaves)
-                else:
-                    source = np.flatnonzero((probe >= 0) & (probe < n_cells))
-                hit = self._locate_keys(other_bits[source]
-                                        | _axis_keys(probe[source], axis))
-                source, hit = source[hit >= 0], hit[hit >= 0]
-                # Equal leaves see each other from both sides: keep one.
-                keep = ((self._levels[hit] < self._levels[source])
-                        | ((self._levels[hit] == self._levels[source])
-                           & step_up))
-                keep &= hit != source
-                sources.append(source[keep])
-                hits.append(hit[keep])
-                axes.append(np.full(np.count_nonzero(keep), axis, np.int8))
-                areas.append(area[source[keep]])
-        sources, hits = np.concatenate(sources), np.concatenate(hits)
-        codes = (np.minimum(sources, hits) * self.n_leaves
-                 + np.maximum(sources, hits))
-        codes, first, inverse = np.unique(codes, return_index=True,
-                                          return_inverse=True)
-        pairs = np.stack(np.divmod(codes, self.n_leaves), axis=1)
-        contact_area = np.bincount(inverse, weights=np.concatenate(areas),
-                                   minlength=len(codes)).astype(float)
-        return pairs, np.concatenate(axes)[first], contact_area
+        leaf_size = self.half_sizes() * 2.0
+        face_areas = np.stack([leaf_size[:, 1] * leaf_size[:, 2],
+                               leaf_size[:, 0] * leaf_size[:, 2],
+                               leaf_size[:, 0] * leaf_size[:, 1]], axis=1)
+        return kernels.face_pairs(self._keys, self._levels, self._coords,
+                                  self._max_depth, self._periodic, face_areas)
 
     def check_tiling(self):
         """Whether the leaves tile the box exactly.

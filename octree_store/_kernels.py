@@ -1,0 +1,177 @@
+"""Compiled kernels (numba) of the linear octree's key work: point location and face adjacency.
+
+Each kernel computes exactly what the numpy formulation in
+:mod:`octree_store.octree` computed before (Morton keys, a binary search
+over the sorted leaf keys, a sort of the face pairs), one query at a time
+and without the temporaries: on millions of queries the numpy version spent
+most of its time allocating and re-reading key arrays.  ``cache=True``
+keeps the compiled code on disk; the queries of one call are independent,
+so they run on all cores (``parallel=True``).
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["face_pairs", "locate_cells"]
+
+_JIT = {"cache": True, "nogil": True}
+
+
+@njit(**_JIT)
+def _spread(value):
+    """Two zero bits inserted above each of the lowest 21 bits (``octree._spread_bits``)."""
+    value &= 0x1FFFFF
+    value = (value | (value << 32)) & 0x001F00000000FFFF
+    value = (value | (value << 16)) & 0x001F0000FF0000FF
+    value = (value | (value << 8)) & 0x100F00F00F00F00F
+    value = (value | (value << 4)) & 0x10C30C30C30C30C3
+    value = (value | (value << 2)) & 0x1249249249249249
+    return value
+
+
+@njit(**_JIT)
+def _morton(c0, c1, c2):
+    """Morton key of finest-level coordinates, axis 0 in the lowest bit (``octree.morton_keys``)."""
+    return _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
+
+
+@njit(**_JIT)
+def _leaf_of(leaf_keys, levels, max_depth, key):
+    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key."""
+    low, high = 0, len(leaf_keys)
+    while low < high:
+        middle = (low + high) >> 1
+        if leaf_keys[middle] <= key:
+            low = middle + 1
+        else:
+            high = middle
+    leaf = low - 1
+    if leaf >= 0 and key < leaf_keys[leaf] + (np.int64(1) << (3 * (max_depth - np.int64(levels[leaf])))):
+        return leaf
+    return -1
+
+
+@njit(parallel=True, **_JIT)
+def locate_cells(leaf_keys, levels, max_depth, finest):
+    """Leaf containing each finest-level cell.
+
+    Parameters
+    ----------
+    leaf_keys : array of int64, shape (m,)
+        Increasing Morton keys of the leaves.
+    levels : array of uint8, shape (m,)
+    max_depth : int
+    finest : array of int64, shape (k, 3)
+        Cell coordinates at ``max_depth``.
+
+    Returns
+    -------
+    indices : array of int64, shape (k,)
+        Leaf index, -1 where the cell is in no leaf.
+    """
+    indices = np.empty(len(finest), np.int64)
+    for i in prange(len(finest)):
+        indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(finest[i, 0], finest[i, 1], finest[i, 2]))
+    return indices
+
+
+@njit(parallel=True, **_JIT)
+def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
+    """The neighbour each leaf keeps through each of its six faces, -1 for none.
+
+    A probe cell just outside the face centre lies in any neighbour as large
+    as the leaf or larger; smaller neighbours find this leaf from their own
+    side, and of two equal leaves only the one stepping up keeps the pair.
+
+    Returns
+    -------
+    hits : array of int64, shape (m, 6)
+        Column ``2 * axis`` steps up along ``axis``, ``2 * axis + 1`` down.
+    """
+    n_cells = np.int64(1) << max_depth
+    m = len(leaf_keys)
+    hits = np.full((m, 6), -1, np.int64)
+    for leaf in prange(m):
+        shift = max_depth - np.int64(levels[leaf])
+        extent = np.int64(1) << shift
+        lowest = (coords[leaf, 0] << shift, coords[leaf, 1] << shift, coords[leaf, 2] << shift)
+        for axis in range(3):
+            for direction in range(2):
+                probe = lowest[axis] + extent if direction == 0 else lowest[axis] - 1
+                if periodic[axis]:
+                    probe %= n_cells
+                elif probe < 0 or probe >= n_cells:
+                    continue
+                cell = [lowest[0] + (extent >> 1), lowest[1] + (extent >> 1), lowest[2] + (extent >> 1)]
+                cell[axis] = probe
+                hit = _leaf_of(leaf_keys, levels, max_depth, _morton(cell[0], cell[1], cell[2]))
+                if hit < 0 or hit == leaf:
+                    continue
+                if levels[hit] < levels[leaf] or (levels[hit] == levels[leaf] and direction == 0):
+                    hits[leaf, 2 * axis + direction] = hit
+    return hits
+
+
+@njit(**_JIT)
+def _counting_order(values, order, n_values):
+    """``order`` stably sorted by ``values[order]``, values in ``[0, n_values)``."""
+    start = np.zeros(n_values + 1, np.int64)
+    for i in order:
+        start[values[i] + 1] += 1
+    for v in range(n_values):
+        start[v + 1] += start[v]
+    out = np.empty(len(order), np.int64)
+    for i in order:
+        out[start[values[i]]] = i
+        start[values[i]] += 1
+    return out
+
+
+@njit(**_JIT)
+def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
+    """Pairs of leaves sharing a face patch, sorted, each once (``LinearOctree.face_adjacency``).
+
+    Parameters
+    ----------
+    leaf_keys : array of int64, shape (m,)
+    levels : array of uint8, shape (m,)
+    coords : array of int64, shape (m, 3)
+    max_depth : int
+    periodic : array of bool, shape (3,)
+    face_areas : array of float, shape (m, 3)
+        Area of each leaf's faces normal to each axis.
+
+    Returns
+    -------
+    pairs : array of int64, shape (e, 2)
+        Lexicographically sorted, ``pairs[:, 0] < pairs[:, 1]``.
+    axis : array of int8, shape (e,)
+    contact_area : array of float, shape (e,)
+        The smaller leaf's face area, summed over the two patches of leaves
+        that touch on both sides of a periodic axis.
+    """
+    hits = _face_hits(leaf_keys, levels, coords, max_depth, periodic)
+    m = len(leaf_keys)
+    found = np.flatnonzero(hits.ravel() >= 0)
+    source = found // 6
+    hit = hits.ravel()[found]
+    low, high = np.minimum(source, hit), np.maximum(source, hit)
+    # Two stable counting sorts (by the larger leaf, then the smaller): a
+    # lexicographic sort in linear time.
+    order = _counting_order(low, _counting_order(high, np.arange(len(found)), m), m)
+    pairs = np.empty((len(order), 2), np.int64)
+    axis = np.empty(len(order), np.int8)
+    contact_area = np.empty(len(order))
+    n = 0
+    for i in order:
+        face_axis = (found[i] % 6) // 2
+        area = face_areas[source[i], face_axis]
+        if n and pairs[n - 1, 0] == low[i] and pairs[n - 1, 1] == high[i]:
+            contact_area[n - 1] += area
+            continue
+        pairs[n, 0], pairs[n, 1] = low[i], high[i]
+        axis[n] = face_axis
+        contact_area[n] = area
+        n += 1
+    return pairs[:n], axis[:n], contact_area[:n]
