@@ -37,9 +37,28 @@ def _morton(c0, c1, c2):
 
 
 @njit(**_JIT)
-def _leaf_of(leaf_keys, levels, max_depth, key):
-    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key."""
+def _leaf_of(leaf_keys, levels, max_depth, key, hint=-1):
+    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key.
+
+    From a ``hint`` index the search gallops outwards first: a face
+    neighbour is mostly close to the leaf in Morton order, and a few steps
+    near the hint stay in cache where a search over all keys would not.
+    """
     low, high = 0, len(leaf_keys)
+    if hint >= 0:
+        step = 1
+        if leaf_keys[hint] <= key:
+            low = hint
+            while low + step < high and leaf_keys[low + step] <= key:
+                low += step
+                step *= 2
+            high = min(low + step, high)
+        else:
+            high = hint
+            while high - step >= 0 and leaf_keys[high - step] > key:
+                high -= step
+                step *= 2
+            low = max(high - step, 0)
     while low < high:
         middle = (low + high) >> 1
         if leaf_keys[middle] <= key:
@@ -103,9 +122,10 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
                     probe %= n_cells
                 elif probe < 0 or probe >= n_cells:
                     continue
-                cell = [lowest[0] + (extent >> 1), lowest[1] + (extent >> 1), lowest[2] + (extent >> 1)]
-                cell[axis] = probe
-                hit = _leaf_of(leaf_keys, levels, max_depth, _morton(cell[0], cell[1], cell[2]))
+                middle = extent >> 1
+                key = _morton(probe if axis == 0 else lowest[0] + middle, probe if axis == 1 else lowest[1] + middle,
+                              probe if axis == 2 else lowest[2] + middle)
+                hit = _leaf_of(leaf_keys, levels, max_depth, key, np.int64(leaf))
                 if hit < 0 or hit == leaf:
                     continue
                 if levels[hit] < levels[leaf] or (levels[hit] == levels[leaf] and direction == 0):

@@ -315,13 +315,10 @@ def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half
             delta = leg_variation(geometry, half)
             tree, parent = tree.refine(split)
             fresh = np.flatnonzero(split[parent])
-            box, key = _touched_voxels(geometry, level, joints - delta, joints + delta)
-            touched = np.unique(key)
             boundary = boundary[parent]
-            boundary[fresh] = np.isin(_level_keys(tree.coords[fresh], level), touched)
             # Only the boxes that touch a sub-voxel still marked can matter one level down.
-            keep = np.zeros(len(centres), bool)
-            keep[box[np.isin(key, _level_keys(tree.coords[fresh[boundary[fresh]]], level))]] = True
+            boundary[fresh], keep = _touched_voxels(geometry, level, joints - delta, joints + delta,
+                                                    _level_keys(tree.coords[fresh], level))
             centres, half = centres[keep], half[keep]
             split = np.zeros(tree.n_leaves, bool)
             split[fresh] = boundary[fresh]
@@ -405,31 +402,55 @@ def _level_keys(coords, level):
     return np.ravel_multi_index(tuple(np.asarray(coords, dtype=np.int64).T), (2**level,) * 3)
 
 
-def _touched_voxels(geometry, level, lower, upper, chunk=2**20):
-    """The voxels of the grid at ``level`` that each joint box touches.
+def _touched_voxels(geometry, level, lower, upper, voxels):
+    """Which of some voxels of the grid at ``level`` the joint boxes touch, and which boxes touch one.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    level : int
+    lower, upper : array, shape (b, 3)
+        Joint boxes.
+    voxels : array of int, shape (v,)
+        Row-major voxel indices (:func:`_level_keys`).
 
     Returns
     -------
-    box : array of int, shape (t,)
-    key : array of int, shape (t,)
-        Box index and row-major voxel index (:func:`_level_keys`) of every
-        (box, voxel) contact.
+    touched : array of bool, shape (v,)
+        The voxels some box touches.
+    touching : array of bool, shape (b,)
+        The boxes that touch one of the voxels.
     """
     first, last, hit = _voxel_range(geometry, level, lower, upper)
-    boxes = np.flatnonzero(hit)
-    extent = last[boxes] - first[boxes] + 1
-    if not len(boxes):
-        return np.zeros(0, np.int64), np.zeros(0, np.int64)
-    offsets = np.stack(np.meshgrid(*[np.arange(e) for e in extent.max(axis=0)], indexing="ij"), -1).reshape(-1, 3)
-    per_chunk = max(chunk // len(offsets), 1)
-    found_box, found_key = [], []
-    for start in range(0, len(boxes), per_chunk):
-        rows = slice(start, start + per_chunk)
-        inside = np.all(offsets[None] < extent[rows, None, :], axis=2)
-        row, offset = np.nonzero(inside)
-        found_box.append(boxes[rows][row])
-        found_key.append(_level_keys(first[boxes[rows]][row] + offsets[offset], level))
-    return np.concatenate(found_box), np.concatenate(found_key)
+    order = np.argsort(voxels)
+    touched_sorted, touching = _touch_sorted(first, last, hit, 2**level, voxels[order])
+    touched = np.empty(len(voxels), bool)
+    touched[order] = touched_sorted
+    return touched, touching
+
+
+@njit(cache=True, nogil=True)
+def _touch_sorted(first, last, hit, n, voxels):
+    """:func:`_touched_voxels` on voxel indices sorted increasingly, each box's voxel range walked in place.
+
+    The contacts of all boxes are never stored: at depth 8 they number in
+    the hundreds of millions.
+    """
+    touched = np.zeros(len(voxels), np.bool_)
+    touching = np.zeros(len(first), np.bool_)
+    for box in range(len(first)):
+        if not hit[box]:
+            continue
+        for i in range(first[box, 0], last[box, 0] + 1):
+            for j in range(first[box, 1], last[box, 1] + 1):
+                row = (i * n + j) * n
+                # The voxels of one (i, j) row of the box are consecutive indices: one search, then a walk.
+                at = np.searchsorted(voxels, row + first[box, 2])
+                while at < len(voxels) and voxels[at] <= row + last[box, 2]:
+                    touched[at] = True
+                    touching[box] = True
+                    at += 1
+    return touched, touching
 
 
 def _drop_specks(labels, volumes, share):

@@ -83,11 +83,17 @@ def test_touched_voxels_are_the_marked_grid():
     lower = g.rho_min - 1 + rng.random((500, 3)) * (g.rho_max - g.rho_min + 2)
     upper = lower + rng.random((500, 3)) * 2.0
     level = 5
-    box, key = _touched_voxels(g, level, lower, upper, chunk=1000)
-    marked = mark_boxes(g, level, lower, upper)
-    np.testing.assert_array_equal(np.unique(key), np.flatnonzero(marked.ravel()))
-    one = mark_boxes(g, level, lower[box[:1]], upper[box[:1]])
-    assert set(key[box == box[0]].tolist()) == set(np.flatnonzero(one.ravel()).tolist())
+    # Some voxels in no particular order: a quarter of the grid.
+    voxels = rng.permutation(8**level)[:8**level // 4]
+    touched, touching = _touched_voxels(g, level, lower, upper, voxels)
+    marked = mark_boxes(g, level, lower, upper).ravel()
+    np.testing.assert_array_equal(touched, marked[voxels])
+    assert touched.any() and not touched.all()
+    chosen = np.zeros(8**level, bool)
+    chosen[voxels] = True
+    expected = [(mark_boxes(g, level, lower[b:b + 1], upper[b:b + 1]).ravel() & chosen).any() for b in range(60)]
+    np.testing.assert_array_equal(touching[:60], expected)
+    assert any(expected) and not all(expected)
 
 
 def _singular_poses(geometry, count, rng):
