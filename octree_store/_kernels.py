@@ -10,10 +10,12 @@ so they run on all cores (``parallel=True``).
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["face_pairs", "locate_cells"]
+__all__ = ["face_pairs", "locate_points"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -72,27 +74,51 @@ def _leaf_of(leaf_keys, levels, max_depth, key, hint=-1):
 
 
 @njit(parallel=True, **_JIT)
-def locate_cells(leaf_keys, levels, max_depth, finest):
-    """Leaf containing each finest-level cell.
+def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
+    """Leaf containing each point (``LinearOctree.locate``).
 
     Parameters
     ----------
+    lower, upper : array, shape (3,)
+        The box.
+    periodic : array of bool, shape (3,)
     leaf_keys : array of int64, shape (m,)
         Increasing Morton keys of the leaves.
     levels : array of uint8, shape (m,)
     max_depth : int
-    finest : array of int64, shape (k, 3)
-        Cell coordinates at ``max_depth``.
+    points : array, shape (k, 3)
 
     Returns
     -------
     indices : array of int64, shape (k,)
-        Leaf index, -1 where the cell is in no leaf.
+        Leaf index, -1 outside the box on a non-periodic axis, for a NaN or
+        infinite periodic coordinate and in gaps.
     """
-    indices = np.empty(len(finest), np.int64)
-    for i in prange(len(finest)):
-        indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(finest[i, 0], finest[i, 1], finest[i, 2]))
+    n_cells = np.int64(1) << max_depth
+    indices = np.full(len(points), -1, np.int64)
+    for i in prange(len(points)):
+        c0 = _finest_cell(points[i, 0], lower[0], upper[0], periodic[0], n_cells)
+        c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
+        c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
+        if c0 >= 0 and c1 >= 0 and c2 >= 0:
+            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
     return indices
+
+
+@njit(**_JIT)
+def _finest_cell(value, lower, upper, periodic, n_cells):
+    """Cell at the finest level holding one coordinate, -1 outside: the float steps of the numpy formulation."""
+    size = upper - lower
+    offset = value - lower
+    if periodic:
+        # Floored modulo, as np.mod: the result takes the sign of the period.
+        offset = offset % size
+    unit = offset / size
+    if not (unit >= 0.0 and unit <= 1.0):
+        return -1
+    # Clipping puts the closed upper face, and periodic values that round
+    # up to the period, into the last cell.
+    return np.int64(min(max(math.floor(unit * n_cells), 0.0), n_cells - 1.0))
 
 
 @njit(parallel=True, **_JIT)

@@ -152,6 +152,19 @@ class _Workspace:
                                          max_depth=depth + PINCH_LEVELS)
         self.joint_space: JointSpace | None = None
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
+        self._adjacent = (None, None)
+
+    def face_pairs(self):
+        """Face-adjacent leaf pairs of the current tree (:meth:`LinearOctree.face_adjacency`).
+
+        Kept until the tree is split: the last pinch check and the labels
+        ask for the pairs of one tree.
+        """
+        tree, pairs = self._adjacent
+        if tree is not self.tree:
+            pairs = self.tree.face_adjacency()[0]
+            self._adjacent = (self.tree, pairs)
+        return pairs
 
     def _evaluate(self, index):
         centres = self.tree.centers(index)
@@ -239,7 +252,7 @@ class _Workspace:
         join through the decided children, or stay apart because the sign
         really changes between them.
         """
-        pairs, _, _ = self.tree.face_adjacency()
+        pairs = self.face_pairs()
         aspect = self.aspects(pairs)
         sign = _first_of(aspect, self.state["sign"].astype(np.int64))
         gap = (self.state["workspace"] != OUTSIDE) & (aspect < 0)
@@ -684,7 +697,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     tree, state = workspace.tree, workspace.state
 
     report(0.55, "labels")
-    pairs, _, _ = tree.face_adjacency()
+    pairs = workspace.face_pairs()
     volumes = tree.volumes()
     inside = state["workspace"] == INSIDE
     component = _drop_specks(label_components(tree.n_leaves, pairs, mask=inside), volumes, SPECK_SHARE)

@@ -117,18 +117,24 @@ def grow_labels(pairs, labels, accepts):
     labels = labels.copy()
     source = np.concatenate([pairs[:, 0], pairs[:, 1]])
     target = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    refused = np.zeros(len(source), bool)
-    while True:
-        offer = (labels[source] >= 0) & (labels[target] < 0) & ~refused
-        if not offer.any():
-            return labels
-        index = np.nonzero(offer)[0]
-        ok = accepts(target[index], labels[source[index]])
-        refused[index[~ok]] = True
-        index = index[ok]
-        if not len(index):
-            return labels
+    # Edges grouped by source, so that each round reads only the edges out
+    # of the nodes labelled in the round before: an older labelled node's
+    # offers were all accepted or refused already, and the answer to an
+    # offer never changes.
+    order = np.argsort(source, kind="stable")
+    target = target[order]
+    start = np.searchsorted(source[order], np.arange(len(labels) + 1))
+    frontier = np.flatnonzero(labels >= 0)
+    while len(frontier):
+        count = start[frontier + 1] - start[frontier]
+        edge = np.repeat(start[frontier] - np.cumsum(count) + count, count) + np.arange(count.sum())
+        offered_by = np.repeat(frontier, count)
+        open_ = labels[target[edge]] < 0
+        nodes, offered = target[edge[open_]], labels[offered_by[open_]]
+        ok = accepts(nodes, offered)
+        nodes, offered = nodes[ok], offered[ok]
         best = np.full(len(labels), np.iinfo(np.int64).max)
-        np.minimum.at(best, target[index], labels[source[index]])
-        taken = np.unique(target[index])
-        labels[taken] = best[taken]
+        np.minimum.at(best, nodes, offered)
+        frontier = np.unique(nodes)
+        labels[frontier] = best[frontier]
+    return labels

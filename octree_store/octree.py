@@ -397,21 +397,9 @@ class LinearOctree:
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError("points must have shape (k, 3)")
-        size = self._upper - self._lower
-        offsets = points - self._lower
-        with np.errstate(invalid="ignore"):
-            offsets = np.where(self._periodic, np.mod(offsets, size), offsets)
-        unit = offsets / size
-        inside = np.all((unit >= 0.0) & (unit <= 1.0), axis=1)
-        n_cells = 1 << self._max_depth
-        # Clipping puts the closed upper face, and periodic values that
-        # round up to the period, into the last cell.
-        finest = np.clip(np.floor(unit[inside] * n_cells), 0, n_cells - 1)
-        indices = np.full(len(points), -1, dtype=np.int64)
-        indices[inside] = kernels.locate_cells(
-            self._keys, self._levels, self._max_depth,
-            finest.astype(np.int64))
-        return indices
+        return kernels.locate_points(self._lower, self._upper, self._periodic,
+                                     self._keys, self._levels,
+                                     self._max_depth, points)
 
     def face_adjacency(self):
         """Pairs of leaves sharing a face patch of positive area.
