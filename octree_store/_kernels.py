@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of the linear octree's key work: point location and face adjacency.
+"""Compiled kernels (numba) of the linear octree's key work: point location, face adjacency, cell components.
 
 Each kernel computes exactly what the numpy formulation in
 :mod:`octree_store.octree` computed before (Morton keys, a binary search
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["face_pairs", "locate_points"]
+__all__ = ["cell_components", "face_pairs", "locate_points"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -221,3 +221,73 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
         contact_area[n] = area
         n += 1
     return pairs[:n], axis[:n], contact_area[:n]
+
+
+@njit(**_JIT)
+def _leg(base, platform, x, y, c, s, leg):
+    """Length of one leg at a pose, as ``inverse_kinematics``: ``|(x, y) + R(phi) p_i - A_i|``."""
+    return math.hypot(x + c * platform[leg, 0] - s * platform[leg, 1] - base[leg, 0],
+                      y + s * platform[leg, 0] + c * platform[leg, 1] - base[leg, 1])
+
+
+@njit(parallel=True, **_JIT)
+def cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
+                    max_depth, component):
+    """Basic component that the centre and the corners of each workspace cell all map to, and their deepest leaf.
+
+    ``inverse_kinematics`` of the nine points and ``LinearOctree.locate`` in
+    the (non-periodic) joint octree, fused, with the same float operations
+    in the same order: the same leaves.
+
+    Parameters
+    ----------
+    base, platform : array, shape (3, 2)
+        ``kinematics._kernels.geometry_arrays``.
+    centres, half_sizes : array, shape (m, 3)
+        Workspace cells.
+    corner_signs : array, shape (8, 3)
+        Corner j at ``centre + corner_signs[j] * half_size``.
+    joint_lower, joint_upper : array, shape (3,)
+        Box of the joint octree.
+    leaf_keys, levels, max_depth
+        Its leaves (:func:`locate_points`).
+    component : array of int, shape (n,)
+        Basic component of each joint leaf, -1 on the marked image.
+
+    Returns
+    -------
+    label : array of int64, shape (m,)
+        The common component, -1 where the nine points disagree.
+    deepest : array of int64, shape (m,)
+        The deepest level of a labelled joint leaf among the nine, 0 if none.
+    """
+    n_cells = np.int64(1) << max_depth
+    m = len(centres)
+    label = np.empty(m, np.int64)
+    deepest = np.empty(m, np.int64)
+    for cell in prange(m):
+        first = np.int64(-1)
+        agree = True
+        deep = np.int64(0)
+        for point in range(9):
+            x, y, phi = centres[cell, 0], centres[cell, 1], centres[cell, 2]
+            if point:
+                x = x + corner_signs[point - 1, 0] * half_sizes[cell, 0]
+                y = y + corner_signs[point - 1, 1] * half_sizes[cell, 1]
+                phi = phi + corner_signs[point - 1, 2] * half_sizes[cell, 2]
+            c, s = math.cos(phi), math.sin(phi)
+            c0 = _finest_cell(_leg(base, platform, x, y, c, s, 0), joint_lower[0], joint_upper[0], False, n_cells)
+            c1 = _finest_cell(_leg(base, platform, x, y, c, s, 1), joint_lower[1], joint_upper[1], False, n_cells)
+            c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
+            leaf = -1
+            if c0 >= 0 and c1 >= 0 and c2 >= 0:
+                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
+            here = component[leaf] if leaf >= 0 else -1
+            if point == 0:
+                first = here
+            agree = agree and here == first
+            if here >= 0:
+                deep = max(deep, np.int64(levels[leaf]))
+        label[cell] = first if agree else -1
+        deepest[cell] = deep
+    return label, deepest

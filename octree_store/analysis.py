@@ -48,6 +48,7 @@ from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
 from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
+from . import _kernels as octree_kernels
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
@@ -71,8 +72,6 @@ _NEIGHBOURS = 64
 _FAR_NEIGHBOURS = 2048
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
 _PINCH_HOPS = 8
-# Cells whose basic component is looked up at once.
-_EVALUATE_BLOCK = 2**16
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -178,12 +177,8 @@ class _Workspace:
         component = np.full(len(centres), -1, dtype=np.int64)
         limit = np.full(len(centres), self.depth, dtype=np.int64)
         if self.joint_space is not None:
-            candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            # In blocks: the nine joint vectors per cell would otherwise take
-            # about 2 KiB per cell at once (gigabytes at depth 8).
-            for block in range(0, len(candidate), _EVALUATE_BLOCK):
-                cells = candidate[block:block + _EVALUATE_BLOCK]
-                component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
+            cells = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
+            component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
         return {"component": component, "limit": limit}
 
     def _basic_component(self, centres, half):
@@ -196,15 +191,14 @@ class _Workspace:
         there may be refined as many levels more, so that the neck has cells
         of its own in the workspace too.
         """
-        points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]],
-                                axis=1)
         space = self.joint_space
-        leaf = space.tree.locate(inverse_kinematics(self.geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
-        labels = np.where(leaf >= 0, space.component[np.maximum(leaf, 0)], -1)
-        agree = np.all(labels == labels[:, :1], axis=1)
+        tree = space.tree
+        # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
+        label, deepest = octree_kernels.cell_components(
+            *kernels.geometry_arrays(self.geometry), np.ascontiguousarray(centres), np.ascontiguousarray(half),
+            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, space.component)
         # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
-        deepest = np.where(labels >= 0, space.tree.levels[np.maximum(leaf, 0)], 0).max(axis=1)
-        return np.where(agree, labels[:, 0], -1), self.depth + np.maximum(deepest.astype(np.int64) - space.depth, 0)
+        return label, self.depth + np.maximum(deepest - space.depth, 0)
 
     def _wants_split(self):
         s = self.state
