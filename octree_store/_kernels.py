@@ -1,4 +1,4 @@
-"""Compiled kernels (numba) of the linear octree's key work: point location, face adjacency, cell components.
+"""Compiled kernels (numba) of the octree's key and graph work: location, face adjacency, components.
 
 Each kernel computes exactly what the numpy formulation in
 :mod:`octree_store.octree` computed before (Morton keys, a binary search
@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-__all__ = ["cell_components", "face_pairs", "locate_points"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -291,3 +291,39 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
         label[cell] = first if agree else -1
         deepest[cell] = deep
     return label, deepest
+
+
+@njit(**_JIT)
+def component_roots(n_nodes, heads, tails):
+    """Smallest node of each node's connected component (``labels._roots``), by union-find.
+
+    A root always hooks onto the smaller of two roots, so ``parent[i] <= i``
+    throughout and each root is the smallest node of its component; one
+    pass in increasing order then flattens every path.
+
+    Parameters
+    ----------
+    n_nodes : int
+    heads, tails : array of int64, shape (e,)
+        Edges.
+
+    Returns
+    -------
+    roots : array of int64, shape (n_nodes,)
+    """
+    parent = np.arange(n_nodes)
+    for edge in range(len(heads)):
+        a, b = heads[edge], tails[edge]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a < b:
+            parent[b] = a
+        elif b < a:
+            parent[a] = b
+    for node in range(n_nodes):
+        parent[node] = parent[parent[node]]
+    return parent

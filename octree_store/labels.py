@@ -1,7 +1,9 @@
-"""Connected components of graphs given as edge lists, vectorised."""
+"""Connected components of graphs given as edge lists: vectorised, the union-find compiled."""
 import operator
 
 import numpy as np
+
+from . import _kernels as kernels
 
 
 def _check_graph(n_nodes, pairs):
@@ -26,27 +28,7 @@ def _check_graph(n_nodes, pairs):
 def _roots(n_nodes, pairs):
     """Smallest node index of each node's component, shape (n_nodes,),
     given edges ``pairs`` of shape (e, 2)."""
-    parent = np.arange(n_nodes, dtype=np.int64)
-    heads, tails = pairs[:, 0], pairs[:, 1]
-    while True:
-        head_roots, tail_roots = parent[heads], parent[tails]
-        # Edges inside one component can never matter again.
-        open_ = head_roots != tail_roots
-        if not open_.any():
-            return parent
-        heads, tails = heads[open_], tails[open_]
-        head_roots, tail_roots = head_roots[open_], tail_roots[open_]
-        # parent[i] <= i holds throughout, so hooking a root onto a smaller
-        # one cannot close a cycle. Every component with a smaller neighbour
-        # hooks, so each round at least halves the number of components.
-        np.minimum.at(parent, np.maximum(head_roots, tail_roots),
-                      np.minimum(head_roots, tail_roots))
-        # Pointer jumping flattens the trees so that parent is a root again.
-        while True:
-            grandparent = parent[parent]
-            if np.array_equal(grandparent, parent):
-                break
-            parent = grandparent
+    return kernels.component_roots(n_nodes, np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
 
 
 def _number_roots(roots, selected):

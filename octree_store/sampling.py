@@ -20,7 +20,7 @@ def points_in_leaves(tree, leaves, rng):
     points : array, shape (k, 3)
     """
     leaves = np.asarray(leaves, dtype=np.int64)
-    return tree.centers()[leaves] + (rng.random((len(leaves), 3)) * 2 - 1) * tree.half_sizes()[leaves]
+    return tree.centers(leaves) + (rng.random((len(leaves), 3)) * 2 - 1) * tree.half_sizes(leaves)
 
 
 def sample_leaves(tree, leaves, count, rng):
