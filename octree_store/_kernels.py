@@ -160,21 +160,6 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
 
 
 @njit(**_JIT)
-def _counting_order(values, order, n_values):
-    """``order`` stably sorted by ``values[order]``, values in ``[0, n_values)``."""
-    start = np.zeros(n_values + 1, np.int64)
-    for i in order:
-        start[values[i] + 1] += 1
-    for v in range(n_values):
-        start[v + 1] += start[v]
-    out = np.empty(len(order), np.int64)
-    for i in order:
-        out[start[values[i]]] = i
-        start[values[i]] += 1
-    return out
-
-
-@njit(**_JIT)
 def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
     """Pairs of leaves sharing a face patch, sorted, each once (``LinearOctree.face_adjacency``).
 
@@ -199,27 +184,62 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
     """
     hits = _face_hits(leaf_keys, levels, coords, max_depth, periodic)
     m = len(leaf_keys)
-    found = np.flatnonzero(hits.ravel() >= 0)
-    source = found // 6
-    hit = hits.ravel()[found]
-    low, high = np.minimum(source, hit), np.maximum(source, hit)
-    # Two stable counting sorts (by the larger leaf, then the smaller): a
-    # lexicographic sort in linear time.
-    order = _counting_order(low, _counting_order(high, np.arange(len(found)), m), m)
-    pairs = np.empty((len(order), 2), np.int64)
-    axis = np.empty(len(order), np.int8)
-    contact_area = np.empty(len(order))
+    # The pairs (low, high) found from low are at hand in low's row; those
+    # found from high are bucketed by low, in increasing high since the
+    # rows are read in order (a stable counting sort).
+    start = np.zeros(m + 1, np.int64)
+    for leaf in range(m):
+        for column in range(6):
+            if 0 <= hits[leaf, column] < leaf:
+                start[hits[leaf, column] + 1] += 1
+    for leaf in range(m):
+        start[leaf + 1] += start[leaf]
+    n_up = np.count_nonzero(hits >= 0) - start[m]
+    found_from = np.empty(start[m], np.int64)
+    found_column = np.empty(start[m], np.int64)
+    fill = start[:m].copy()
+    for leaf in range(m):
+        for column in range(6):
+            hit = hits[leaf, column]
+            if 0 <= hit < leaf:
+                found_from[fill[hit]], found_column[fill[hit]] = leaf, column
+                fill[hit] += 1
+    total = n_up + start[m]
+    pairs = np.empty((total, 2), np.int64)
+    axis = np.empty(total, np.int8)
+    contact_area = np.empty(total)
+    own = np.empty(6, np.int64)
+    own_column = np.empty(6, np.int64)
     n = 0
-    for i in order:
-        face_axis = (found[i] % 6) // 2
-        area = face_areas[source[i], face_axis]
-        if n and pairs[n - 1, 0] == low[i] and pairs[n - 1, 1] == high[i]:
-            contact_area[n - 1] += area
-            continue
-        pairs[n, 0], pairs[n, 1] = low[i], high[i]
-        axis[n] = face_axis
-        contact_area[n] = area
-        n += 1
+    for leaf in range(m):
+        n_own = 0
+        for column in range(6):
+            hit = hits[leaf, column]
+            if hit > leaf:
+                # Insertion into the (at most six) pairs found from this leaf, by high.
+                at = n_own
+                while at and own[at - 1] > hit:
+                    own[at], own_column[at] = own[at - 1], own_column[at - 1]
+                    at -= 1
+                own[at], own_column[at] = hit, column
+                n_own += 1
+        i, j = 0, start[leaf]
+        while i < n_own or j < start[leaf + 1]:
+            if j == start[leaf + 1] or (i < n_own and own[i] <= found_from[j]):
+                high, source, column = own[i], leaf, own_column[i]
+                i += 1
+            else:
+                high, source, column = found_from[j], found_from[j], found_column[j]
+                j += 1
+            face_axis = column // 2
+            area = face_areas[source, face_axis]
+            if n and pairs[n - 1, 0] == leaf and pairs[n - 1, 1] == high:
+                contact_area[n - 1] += area
+                continue
+            pairs[n, 0], pairs[n, 1] = leaf, high
+            axis[n] = face_axis
+            contact_area[n] = area
+            n += 1
     return pairs[:n], axis[:n], contact_area[:n]
 
 
