@@ -18,6 +18,8 @@ from numba import njit, prange
 __all__ = ["cell_components", "component_roots", "face_pairs", "locate_points"]
 
 _JIT = {"cache": True, "nogil": True}
+# Points located per chunk on all cores; fewer stay on the calling thread.
+_PARALLEL_POINTS = 2**14
 
 
 @njit(**_JIT)
@@ -73,7 +75,6 @@ def _leaf_of(leaf_keys, levels, max_depth, key, hint=-1):
     return -1
 
 
-@njit(parallel=True, **_JIT)
 def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
     """Leaf containing each point (``LinearOctree.locate``).
 
@@ -94,15 +95,35 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
         Leaf index, -1 outside the box on a non-periodic axis, for a NaN or
         infinite periodic coordinate and in gaps.
     """
-    n_cells = np.int64(1) << max_depth
     indices = np.full(len(points), -1, np.int64)
-    for i in prange(len(points)):
+    arguments = (lower, upper, periodic, leaf_keys, levels, max_depth, points, indices)
+    # Waking the thread team costs milliseconds on a busy machine: a request's
+    # few points are located on the calling thread.
+    if len(points) < _PARALLEL_POINTS:
+        _locate_range(*arguments, 0, len(points))
+    else:
+        _locate_chunks(*arguments, _PARALLEL_POINTS)
+    return indices
+
+
+@njit(parallel=True, **_JIT)
+def _locate_chunks(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, chunk):
+    """:func:`_locate_range` over chunks of ``chunk`` points on all cores."""
+    for first in prange((len(points) + chunk - 1) // chunk):
+        _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, first * chunk,
+                      min((first + 1) * chunk, len(points)))
+
+
+@njit(**_JIT)
+def _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, start, stop):
+    """Leaf of the points ``start:stop`` into ``indices`` (:func:`locate_points`); points outside keep -1."""
+    n_cells = np.int64(1) << max_depth
+    for i in range(start, stop):
         c0 = _finest_cell(points[i, 0], lower[0], upper[0], periodic[0], n_cells)
         c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
         c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
         if c0 >= 0 and c1 >= 0 and c2 >= 0:
             indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
-    return indices
 
 
 @njit(**_JIT)
