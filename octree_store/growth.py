@@ -61,9 +61,12 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     aspect = np.full(valid.shape, -1)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
     same = aspect == pose_aspect[:, None]
-    gap = np.nan_to_num(fk.poses - poses[:, None, :], nan=1e9)
-    gap[..., 2] = wrap_angle(gap[..., 2])
-    itself = np.argmin(np.where(valid, np.linalg.norm(gap, axis=2), np.inf), axis=1)
+    # The distance to each solution one coordinate at a time: (k, 6) temporaries,
+    # not (k, 6, 3) ones (a gigabyte over the bands at depth 8).
+    gap = [np.nan_to_num(fk.poses[..., axis] - poses[:, None, axis], nan=1e9) for axis in range(3)]
+    gap[2] = wrap_angle(gap[2])
+    distance = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+    itself = np.argmin(np.where(valid, distance, np.inf), axis=1)
     sibling = same.copy()
     sibling[np.arange(len(poses)), itself] = False
     return same.sum(axis=1), fk.poses, sibling

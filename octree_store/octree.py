@@ -397,9 +397,11 @@ class LinearOctree:
         points = np.asarray(points, dtype=float)
         if points.ndim != 2 or points.shape[1] != 3:
             raise ValueError("points must have shape (k, 3)")
+        # One memory layout, one compiled signature.
         return kernels.locate_points(self._lower, self._upper, self._periodic,
                                      self._keys, self._levels,
-                                     self._max_depth, points)
+                                     self._max_depth,
+                                     np.ascontiguousarray(points))
 
     def face_adjacency(self):
         """Pairs of leaves sharing a face patch of positive area.
