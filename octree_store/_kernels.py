@@ -152,12 +152,13 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
 
     Returns
     -------
-    hits : array of int64, shape (m, 6)
-        Column ``2 * axis`` steps up along ``axis``, ``2 * axis + 1`` down.
+    hits : array of int32, shape (m, 6)
+        Column ``2 * axis`` steps up along ``axis``, ``2 * axis + 1`` down
+        (int32 halves the largest temporary of a depth-8 build's adjacency).
     """
     n_cells = np.int64(1) << max_depth
     m = len(leaf_keys)
-    hits = np.full((m, 6), -1, np.int64)
+    hits = np.full((m, 6), -1, np.int32)
     for leaf in prange(m):
         shift = max_depth - np.int64(levels[leaf])
         extent = np.int64(1) << shift
@@ -217,7 +218,7 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
         start[leaf + 1] += start[leaf]
     n_up = np.count_nonzero(hits >= 0) - start[m]
     found_from = np.empty(start[m], np.int64)
-    found_column = np.empty(start[m], np.int64)
+    found_column = np.empty(start[m], np.int8)
     fill = start[:m].copy()
     for leaf in range(m):
         for column in range(6):

@@ -422,6 +422,8 @@ class LinearOctree:
             leaves of a periodic axis split in two halves touch on both
             sides; their two patches are summed.
         """
+        if self.n_leaves >= 2**31:
+            raise ValueError("face adjacency needs fewer than 2**31 leaves")
         leaf_size = self.half_sizes() * 2.0
         face_areas = np.stack([leaf_size[:, 1] * leaf_size[:, 2],
                                leaf_size[:, 0] * leaf_size[:, 2],
