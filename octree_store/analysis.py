@@ -48,6 +48,7 @@ from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
 from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
+from . import _kernels as octree_kernels
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
@@ -71,8 +72,6 @@ _NEIGHBOURS = 64
 _FAR_NEIGHBOURS = 2048
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
 _PINCH_HOPS = 8
-# Cells whose basic component is looked up at once.
-_EVALUATE_BLOCK = 2**16
 
 OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
@@ -152,22 +151,35 @@ class _Workspace:
                                          max_depth=depth + PINCH_LEVELS)
         self.joint_space: JointSpace | None = None
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
+        self._adjacent = (None, None)
+
+    def face_pairs(self):
+        """Face-adjacent leaf pairs of the current tree (:meth:`LinearOctree.face_adjacency`).
+
+        Kept until the tree is split: the last pinch check and the labels
+        ask for the pairs of one tree.
+        """
+        tree, pairs = self._adjacent
+        if tree is not self.tree:
+            pairs = self.tree.face_adjacency()[0]
+            self._adjacent = (self.tree, pairs)
+        return pairs
 
     def _evaluate(self, index):
-        centres = self.tree.centers()[index]
-        half = self.tree.half_sizes()[index]
+        centres = self.tree.centers(index)
+        half = self.tree.half_sizes(index)
         workspace = _workspace_status(self.geometry, centres, half)
         sign = det_sign_over_cells(self.geometry, centres, half)
-        component = np.full(len(index), -1, dtype=np.int64)
-        limit = np.full(len(index), self.depth, dtype=np.int64)
+        return {"workspace": workspace, "sign": sign, **self._components(centres, half, workspace, sign)}
+
+    def _components(self, centres, half, workspace, sign):
+        """Basic component (-1 if none) and depth limit of cells, from their centres, half sizes and status."""
+        component = np.full(len(centres), -1, dtype=np.int64)
+        limit = np.full(len(centres), self.depth, dtype=np.int64)
         if self.joint_space is not None:
-            candidate = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            # In blocks: the nine joint vectors per cell would otherwise take
-            # about 2 KiB per cell at once (gigabytes at depth 8).
-            for block in range(0, len(candidate), _EVALUATE_BLOCK):
-                cells = candidate[block:block + _EVALUATE_BLOCK]
-                component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
-        return {"workspace": workspace, "sign": sign, "component": component, "limit": limit}
+            cells = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
+            component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
+        return {"component": component, "limit": limit}
 
     def _basic_component(self, centres, half):
         """Basic component that a cell's centre and corners all map to (else -1), and the cell's depth limit.
@@ -179,15 +191,14 @@ class _Workspace:
         there may be refined as many levels more, so that the neck has cells
         of its own in the workspace too.
         """
-        points = np.concatenate([centres[:, None, :], centres[:, None, :] + _CORNER_SIGNS * half[:, None, :]],
-                                axis=1)
         space = self.joint_space
-        leaf = space.tree.locate(inverse_kinematics(self.geometry, points.reshape(-1, 3))).reshape(len(centres), 9)
-        labels = np.where(leaf >= 0, space.component[np.maximum(leaf, 0)], -1)
-        agree = np.all(labels == labels[:, :1], axis=1)
+        tree = space.tree
+        # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
+        label, deepest = octree_kernels.cell_components(
+            *kernels.geometry_arrays(self.geometry), np.ascontiguousarray(centres), np.ascontiguousarray(half),
+            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, space.component)
         # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
-        deepest = np.where(labels >= 0, space.tree.levels[np.maximum(leaf, 0)], 0).max(axis=1)
-        return np.where(agree, labels[:, 0], -1), self.depth + np.maximum(deepest.astype(np.int64) - space.depth, 0)
+        return label, self.depth + np.maximum(deepest - space.depth, 0)
 
     def _wants_split(self):
         s = self.state
@@ -235,7 +246,7 @@ class _Workspace:
         join through the decided children, or stay apart because the sign
         really changes between them.
         """
-        pairs, _, _ = self.tree.face_adjacency()
+        pairs = self.face_pairs()
         aspect = self.aspects(pairs)
         sign = _first_of(aspect, self.state["sign"].astype(np.int64))
         gap = (self.state["workspace"] != OUTSIDE) & (aspect < 0)
@@ -274,7 +285,9 @@ class _Workspace:
 
     def set_joint_space(self, joint_space):
         self.joint_space = joint_space
-        self.state.update(self._evaluate(np.arange(self.tree.n_leaves)))
+        # The leg-limit status and the sign of det A do not depend on the joint space.
+        self.state.update(self._components(self.tree.centers(), self.tree.half_sizes(), self.state["workspace"],
+                                           self.state["sign"]))
 
 
 @dataclass
@@ -691,7 +704,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     tree, state = workspace.tree, workspace.state
 
     report(0.55, "labels")
-    pairs, _, _ = tree.face_adjacency()
+    pairs = workspace.face_pairs()
     volumes = tree.volumes()
     inside = state["workspace"] == INSIDE
     component = _drop_specks(label_components(tree.n_leaves, pairs, mask=inside), volumes, SPECK_SHARE)

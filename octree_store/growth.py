@@ -61,9 +61,12 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     aspect = np.full(valid.shape, -1)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
     same = aspect == pose_aspect[:, None]
-    gap = np.nan_to_num(fk.poses - poses[:, None, :], nan=1e9)
-    gap[..., 2] = wrap_angle(gap[..., 2])
-    itself = np.argmin(np.where(valid, np.linalg.norm(gap, axis=2), np.inf), axis=1)
+    # The distance to each solution one coordinate at a time: (k, 6) temporaries,
+    # not (k, 6, 3) ones (a gigabyte over the bands at depth 8).
+    gap = [np.nan_to_num(fk.poses[..., axis] - poses[:, None, axis], nan=1e9) for axis in range(3)]
+    gap[2] = wrap_angle(gap[2])
+    distance = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+    itself = np.argmin(np.where(valid, distance, np.inf), axis=1)
     sibling = same.copy()
     sibling[np.arange(len(poses)), itself] = False
     return same.sum(axis=1), fk.poses, sibling
@@ -117,18 +120,24 @@ def grow_labels(pairs, labels, accepts):
     labels = labels.copy()
     source = np.concatenate([pairs[:, 0], pairs[:, 1]])
     target = np.concatenate([pairs[:, 1], pairs[:, 0]])
-    refused = np.zeros(len(source), bool)
-    while True:
-        offer = (labels[source] >= 0) & (labels[target] < 0) & ~refused
-        if not offer.any():
-            return labels
-        index = np.nonzero(offer)[0]
-        ok = accepts(target[index], labels[source[index]])
-        refused[index[~ok]] = True
-        index = index[ok]
-        if not len(index):
-            return labels
+    # Edges grouped by source, so that each round reads only the edges out
+    # of the nodes labelled in the round before: an older labelled node's
+    # offers were all accepted or refused already, and the answer to an
+    # offer never changes.
+    order = np.argsort(source, kind="stable")
+    target = target[order]
+    start = np.searchsorted(source[order], np.arange(len(labels) + 1))
+    frontier = np.flatnonzero(labels >= 0)
+    while len(frontier):
+        count = start[frontier + 1] - start[frontier]
+        edge = np.repeat(start[frontier] - np.cumsum(count) + count, count) + np.arange(count.sum())
+        offered_by = np.repeat(frontier, count)
+        open_ = labels[target[edge]] < 0
+        nodes, offered = target[edge[open_]], labels[offered_by[open_]]
+        ok = accepts(nodes, offered)
+        nodes, offered = nodes[ok], offered[ok]
         best = np.full(len(labels), np.iinfo(np.int64).max)
-        np.minimum.at(best, target[index], labels[source[index]])
-        taken = np.unique(target[index])
-        labels[taken] = best[taken]
+        np.minimum.at(best, nodes, offered)
+        frontier = np.unique(nodes)
+        labels[frontier] = best[frontier]
+    return labels

@@ -1,0 +1,371 @@
+"""Compiled kernels (numba) of the octree's key and graph work: location, face adjacency, components.
+
+Each kernel computes exactly what the numpy formulation in
+:mod:`octree_store.octree` computed before (Morton keys, a binary search
+over the sorted leaf keys, a sort of the face pairs), one query at a time
+and without the temporaries: on millions of queries the numpy version spent
+most of its time allocating and re-reading key arrays.  ``cache=True``
+keeps the compiled code on disk; the queries of one call are independent,
+so they run on all cores (``parallel=True``).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit, prange
+
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points"]
+
+_JIT = {"cache": True, "nogil": True}
+# Points located per chunk on all cores; fewer stay on the calling thread.
+_PARALLEL_POINTS = 2**14
+
+
+@njit(**_JIT)
+def _spread(value):
+    """Two zero bits inserted above each of the lowest 21 bits (``octree._spread_bits``)."""
+    value &= 0x1FFFFF
+    value = (value | (value << 32)) & 0x001F00000000FFFF
+    value = (value | (value << 16)) & 0x001F0000FF0000FF
+    value = (value | (value << 8)) & 0x100F00F00F00F00F
+    value = (value | (value << 4)) & 0x10C30C30C30C30C3
+    value = (value | (value << 2)) & 0x1249249249249249
+    return value
+
+
+@njit(**_JIT)
+def _morton(c0, c1, c2):
+    """Morton key of finest-level coordinates, axis 0 in the lowest bit (``octree.morton_keys``)."""
+    return _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
+
+
+@njit(**_JIT)
+def _leaf_of(leaf_keys, levels, max_depth, key, hint=-1):
+    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key.
+
+    From a ``hint`` index the search gallops outwards first: a face
+    neighbour is mostly close to the leaf in Morton order, and a few steps
+    near the hint stay in cache where a search over all keys would not.
+    """
+    low, high = 0, len(leaf_keys)
+    if hint >= 0:
+        step = 1
+        if leaf_keys[hint] <= key:
+            low = hint
+            while low + step < high and leaf_keys[low + step] <= key:
+                low += step
+                step *= 2
+            high = min(low + step, high)
+        else:
+            high = hint
+            while high - step >= 0 and leaf_keys[high - step] > key:
+                high -= step
+                step *= 2
+            low = max(high - step, 0)
+    while low < high:
+        middle = (low + high) >> 1
+        if leaf_keys[middle] <= key:
+            low = middle + 1
+        else:
+            high = middle
+    leaf = low - 1
+    if leaf >= 0 and key < leaf_keys[leaf] + (np.int64(1) << (3 * (max_depth - np.int64(levels[leaf])))):
+        return leaf
+    return -1
+
+
+def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
+    """Leaf containing each point (``LinearOctree.locate``).
+
+    Parameters
+    ----------
+    lower, upper : array, shape (3,)
+        The box.
+    periodic : array of bool, shape (3,)
+    leaf_keys : array of int64, shape (m,)
+        Increasing Morton keys of the leaves.
+    levels : array of uint8, shape (m,)
+    max_depth : int
+    points : array, shape (k, 3)
+
+    Returns
+    -------
+    indices : array of int64, shape (k,)
+        Leaf index, -1 outside the box on a non-periodic axis, for a NaN or
+        infinite periodic coordinate and in gaps.
+    """
+    indices = np.full(len(points), -1, np.int64)
+    arguments = (lower, upper, periodic, leaf_keys, levels, max_depth, points, indices)
+    # Waking the thread team costs milliseconds on a busy machine: a request's
+    # few points are located on the calling thread.
+    if len(points) < _PARALLEL_POINTS:
+        _locate_range(*arguments, 0, len(points))
+    else:
+        _locate_chunks(*arguments, _PARALLEL_POINTS)
+    return indices
+
+
+@njit(parallel=True, **_JIT)
+def _locate_chunks(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, chunk):
+    """:func:`_locate_range` over chunks of ``chunk`` points on all cores."""
+    for first in prange((len(points) + chunk - 1) // chunk):
+        _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, first * chunk,
+                      min((first + 1) * chunk, len(points)))
+
+
+@njit(**_JIT)
+def _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, start, stop):
+    """Leaf of the points ``start:stop`` into ``indices`` (:func:`locate_points`); points outside keep -1."""
+    n_cells = np.int64(1) << max_depth
+    for i in range(start, stop):
+        c0 = _finest_cell(points[i, 0], lower[0], upper[0], periodic[0], n_cells)
+        c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
+        c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
+        if c0 >= 0 and c1 >= 0 and c2 >= 0:
+            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
+
+
+@njit(**_JIT)
+def _finest_cell(value, lower, upper, periodic, n_cells):
+    """Cell at the finest level holding one coordinate, -1 outside: the float steps of the numpy formulation."""
+    size = upper - lower
+    offset = value - lower
+    if periodic:
+        # Floored modulo, as np.mod: the result takes the sign of the period.
+        offset = offset % size
+    unit = offset / size
+    if not (unit >= 0.0 and unit <= 1.0):
+        return -1
+    # Clipping puts the closed upper face, and periodic values that round
+    # up to the period, into the last cell.
+    return np.int64(min(max(math.floor(unit * n_cells), 0.0), n_cells - 1.0))
+
+
+@njit(parallel=True, **_JIT)
+def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
+    """The neighbour each leaf keeps through each of its six faces, -1 for none.
+
+    A probe cell just outside the face centre lies in any neighbour as large
+    as the leaf or larger; smaller neighbours find this leaf from their own
+    side, and of two equal leaves only the one stepping up keeps the pair.
+
+    Returns
+    -------
+    hits : array of int32, shape (m, 6)
+        Column ``2 * axis`` steps up along ``axis``, ``2 * axis + 1`` down
+        (int32 halves the largest temporary of a depth-8 build's adjacency).
+    """
+    n_cells = np.int64(1) << max_depth
+    m = len(leaf_keys)
+    hits = np.full((m, 6), -1, np.int32)
+    for leaf in prange(m):
+        shift = max_depth - np.int64(levels[leaf])
+        extent = np.int64(1) << shift
+        lowest = (coords[leaf, 0] << shift, coords[leaf, 1] << shift, coords[leaf, 2] << shift)
+        for axis in range(3):
+            for direction in range(2):
+                probe = lowest[axis] + extent if direction == 0 else lowest[axis] - 1
+                if periodic[axis]:
+                    probe %= n_cells
+                elif probe < 0 or probe >= n_cells:
+                    continue
+                middle = extent >> 1
+                key = _morton(probe if axis == 0 else lowest[0] + middle, probe if axis == 1 else lowest[1] + middle,
+                              probe if axis == 2 else lowest[2] + middle)
+                hit = _leaf_of(leaf_keys, levels, max_depth, key, np.int64(leaf))
+                if hit < 0 or hit == leaf:
+                    continue
+                if levels[hit] < levels[leaf] or (levels[hit] == levels[leaf] and direction == 0):
+                    hits[leaf, 2 * axis + direction] = hit
+    return hits
+
+
+@njit(**_JIT)
+def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
+    """Pairs of leaves sharing a face patch, sorted, each once (``LinearOctree.face_adjacency``).
+
+    Parameters
+    ----------
+    leaf_keys : array of int64, shape (m,)
+    levels : array of uint8, shape (m,)
+    coords : array of int64, shape (m, 3)
+    max_depth : int
+    periodic : array of bool, shape (3,)
+    face_areas : array of float, shape (m, 3)
+        Area of each leaf's faces normal to each axis.
+
+    Returns
+    -------
+    pairs : array of int64, shape (e, 2)
+        Lexicographically sorted, ``pairs[:, 0] < pairs[:, 1]``.
+    axis : array of int8, shape (e,)
+    contact_area : array of float, shape (e,)
+        The smaller leaf's face area, summed over the two patches of leaves
+        that touch on both sides of a periodic axis.
+    """
+    hits = _face_hits(leaf_keys, levels, coords, max_depth, periodic)
+    m = len(leaf_keys)
+    # The pairs (low, high) found from low are at hand in low's row; those
+    # found from high are bucketed by low, in increasing high since the
+    # rows are read in order (a stable counting sort).
+    start = np.zeros(m + 1, np.int64)
+    for leaf in range(m):
+        for column in range(6):
+            if 0 <= hits[leaf, column] < leaf:
+                start[hits[leaf, column] + 1] += 1
+    for leaf in range(m):
+        start[leaf + 1] += start[leaf]
+    n_up = np.count_nonzero(hits >= 0) - start[m]
+    found_from = np.empty(start[m], np.int64)
+    found_column = np.empty(start[m], np.int8)
+    fill = start[:m].copy()
+    for leaf in range(m):
+        for column in range(6):
+            hit = hits[leaf, column]
+            if 0 <= hit < leaf:
+                found_from[fill[hit]], found_column[fill[hit]] = leaf, column
+                fill[hit] += 1
+    total = n_up + start[m]
+    pairs = np.empty((total, 2), np.int64)
+    axis = np.empty(total, np.int8)
+    contact_area = np.empty(total)
+    own = np.empty(6, np.int64)
+    own_column = np.empty(6, np.int64)
+    n = 0
+    for leaf in range(m):
+        n_own = 0
+        for column in range(6):
+            hit = hits[leaf, column]
+            if hit > leaf:
+                # Insertion into the (at most six) pairs found from this leaf, by high.
+                at = n_own
+                while at and own[at - 1] > hit:
+                    own[at], own_column[at] = own[at - 1], own_column[at - 1]
+                    at -= 1
+                own[at], own_column[at] = hit, column
+                n_own += 1
+        i, j = 0, start[leaf]
+        while i < n_own or j < start[leaf + 1]:
+            if j == start[leaf + 1] or (i < n_own and own[i] <= found_from[j]):
+                high, source, column = own[i], leaf, own_column[i]
+                i += 1
+            else:
+                high, source, column = found_from[j], found_from[j], found_column[j]
+                j += 1
+            face_axis = column // 2
+            area = face_areas[source, face_axis]
+            if n and pairs[n - 1, 0] == leaf and pairs[n - 1, 1] == high:
+                contact_area[n - 1] += area
+                continue
+            pairs[n, 0], pairs[n, 1] = leaf, high
+            axis[n] = face_axis
+            contact_area[n] = area
+            n += 1
+    return pairs[:n], axis[:n], contact_area[:n]
+
+
+@njit(**_JIT)
+def _leg(base, platform, x, y, c, s, leg):
+    """Length of one leg at a pose, as ``inverse_kinematics``: ``|(x, y) + R(phi) p_i - A_i|``."""
+    return math.hypot(x + c * platform[leg, 0] - s * platform[leg, 1] - base[leg, 0],
+                      y + s * platform[leg, 0] + c * platform[leg, 1] - base[leg, 1])
+
+
+@njit(parallel=True, **_JIT)
+def cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
+                    max_depth, component):
+    """Basic component that the centre and the corners of each workspace cell all map to, and their deepest leaf.
+
+    ``inverse_kinematics`` of the nine points and ``LinearOctree.locate`` in
+    the (non-periodic) joint octree, fused, with the same float operations
+    in the same order: the same leaves.
+
+    Parameters
+    ----------
+    base, platform : array, shape (3, 2)
+        ``kinematics._kernels.geometry_arrays``.
+    centres, half_sizes : array, shape (m, 3)
+        Workspace cells.
+    corner_signs : array, shape (8, 3)
+        Corner j at ``centre + corner_signs[j] * half_size``.
+    joint_lower, joint_upper : array, shape (3,)
+        Box of the joint octree.
+    leaf_keys, levels, max_depth
+        Its leaves (:func:`locate_points`).
+    component : array of int, shape (n,)
+        Basic component of each joint leaf, -1 on the marked image.
+
+    Returns
+    -------
+    label : array of int64, shape (m,)
+        The common component, -1 where the nine points disagree.
+    deepest : array of int64, shape (m,)
+        The deepest level of a labelled joint leaf among the nine, 0 if none.
+    """
+    n_cells = np.int64(1) << max_depth
+    m = len(centres)
+    label = np.empty(m, np.int64)
+    deepest = np.empty(m, np.int64)
+    for cell in prange(m):
+        first = np.int64(-1)
+        agree = True
+        deep = np.int64(0)
+        for point in range(9):
+            x, y, phi = centres[cell, 0], centres[cell, 1], centres[cell, 2]
+            if point:
+                x = x + corner_signs[point - 1, 0] * half_sizes[cell, 0]
+                y = y + corner_signs[point - 1, 1] * half_sizes[cell, 1]
+                phi = phi + corner_signs[point - 1, 2] * half_sizes[cell, 2]
+            c, s = math.cos(phi), math.sin(phi)
+            c0 = _finest_cell(_leg(base, platform, x, y, c, s, 0), joint_lower[0], joint_upper[0], False, n_cells)
+            c1 = _finest_cell(_leg(base, platform, x, y, c, s, 1), joint_lower[1], joint_upper[1], False, n_cells)
+            c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
+            leaf = -1
+            if c0 >= 0 and c1 >= 0 and c2 >= 0:
+                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
+            here = component[leaf] if leaf >= 0 else -1
+            if point == 0:
+                first = here
+            agree = agree and here == first
+            if here >= 0:
+                deep = max(deep, np.int64(levels[leaf]))
+        label[cell] = first if agree else -1
+        deepest[cell] = deep
+    return label, deepest
+
+
+@njit(**_JIT)
+def component_roots(n_nodes, heads, tails):
+    """Smallest node of each node's connected component (``labels._roots``), by union-find.
+
+    A root always hooks onto the smaller of two roots, so ``parent[i] <= i``
+    throughout and each root is the smallest node of its component; one
+    pass in increasing order then flattens every path.
+
+    Parameters
+    ----------
+    n_nodes : int
+    heads, tails : array of int64, shape (e,)
+        Edges.
+
+    Returns
+    -------
+    roots : array of int64, shape (n_nodes,)
+    """
+    parent = np.arange(n_nodes)
+    for edge in range(len(heads)):
+        a, b = heads[edge], tails[edge]
+        while parent[a] != a:
+            parent[a] = parent[parent[a]]
+            a = parent[a]
+        while parent[b] != b:
+            parent[b] = parent[parent[b]]
+            b = parent[b]
+        if a < b:
+            parent[b] = a
+        elif b < a:
+            parent[a] = b
+    for node in range(n_nodes):
+        parent[node] = parent[parent[node]]
+    return parent
