@@ -27,7 +27,7 @@ The construction (docs/design.md section 3; in full, docs/analysis.md):
 6. The analysis is checked against the kinematics (:mod:`octree_store.verify`):
    its aspects against a dense labelling of the sign of det A, every domain's
    injectivity and covering, the share of the workspace in no domain and the
-   pose–sibling pairs in a common domain.  ``summary["verified"]`` is true
+   pose–sibling pairs in a common domain.  ``summary.verified`` is true
    only when every check passes.
 """
 from __future__ import annotations
@@ -48,6 +48,8 @@ from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
 from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
+from .answers import (AspectSummary, DomainEnumeration, DomainSummary, Gluing, JointSpaceRegion, JointSpaceSummary,
+                      OctreeSummary, PoseInfo, SafeRegionSummary, Summary, WorkspaceSummary)
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
@@ -285,8 +287,7 @@ class Analysis:
     ----------
     geometry : Geometry
     depth : int
-    summary : dict
-        The contract's Summary, JSON-ready.
+    summary : Summary
     tree : LinearOctree
         The workspace octree over ``(x, y, phi)``.
     labels : dict of arrays, shape (m,)
@@ -307,7 +308,7 @@ class Analysis:
 
     geometry: Geometry
     depth: int
-    summary: dict
+    summary: Summary | None
     tree: LinearOctree
     labels: dict
     joint_space: JointSpace
@@ -395,10 +396,10 @@ class Analysis:
             "on_boundary": inside & ~certified, "domains": domains, "safe_regions": in_safe,
         }
 
-    def classify(self, poses):
-        """The contract's PoseInfo of each pose, as JSON-ready dicts."""
+    def classify(self, poses) -> list[PoseInfo]:
+        """The contract's PoseInfo of each pose."""
         arrays = self.classify_arrays(poses)
-        return [pose_info(arrays, i) for i in range(len(arrays["pose"]))]
+        return [PoseInfo.from_arrays(arrays, i) for i in range(len(arrays["pose"]))]
 
 
     def region_at(self, poses):
@@ -589,24 +590,8 @@ def _first_match(values, mask):
 
 
 def pose_info(arrays, i):
-    """One PoseInfo dict from :meth:`Analysis.classify_arrays` output."""
-    def optional(name):
-        value = int(arrays[name][i])
-        return value if value >= 0 else None
-
-    inside = bool(arrays["in_workspace"][i])
-    return {
-        "pose": arrays["pose"][i].tolist(),
-        "in_workspace": inside,
-        "joints": arrays["joints"][i].tolist(),
-        "det_a": float(arrays["det_a"][i]),
-        "component": optional("component"),
-        "aspect": optional("aspect"),
-        "basic_region": optional("basic_region"),
-        "uniqueness_domains": np.nonzero(arrays["domains"][i])[0].tolist(),
-        "safe_regions": np.nonzero(arrays["safe_regions"][i])[0].tolist(),
-        "on_boundary": bool(arrays["on_boundary"][i]),
-    }
+    """The JSON form of :meth:`PoseInfo.from_arrays`, for the plan answers (:mod:`octree_store.planning`)."""
+    return PoseInfo.from_arrays(arrays, i).to_dict()
 
 
 def _renumber(labels, weights, groups=None):
@@ -705,7 +690,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
               "basic_region": region}
     regions = {"aspect": region_aspect, "basic_component": region_component, "volume": region_volume}
 
-    analysis = Analysis(geometry=geometry, depth=depth, summary={}, tree=tree, labels=labels,
+    analysis = Analysis(geometry=geometry, depth=depth, summary=None, tree=tree, labels=labels,
                         joint_space=joint_space, regions=regions,
                         membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64),
                         aspect_counts=counts)
@@ -730,10 +715,10 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                                  sheet=analysis.regions["sheet"], partial=partial)
     analysis.membership = domains.membership
     report(0.8, "verification")
-    checks, verification = verify_analysis(analysis, rng=rng, speck_share=SPECK_SHARE)
+    verification = verify_analysis(analysis, rng=rng, speck_share=SPECK_SHARE)
 
     analysis.summary = _summary(analysis, component_volume, aspect_volume, aspect_sign, domains,
-                                verification, checks, glue_report, time.perf_counter() - started)
+                                verification, glue_report, time.perf_counter() - started)
     report(1.0, "ready")
     return analysis
 
@@ -843,8 +828,24 @@ def _merge_regions(analysis, same, glue):
     return glue[glue[:, 0] != glue[:, 1]]
 
 
-def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification, checks,
-             glue_report, seconds):
+def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification, glue_report,
+             seconds) -> Summary:
+    """The Summary of a built analysis.
+
+    Parameters
+    ----------
+    analysis : Analysis
+        With its labels, regions, membership and gluing final.
+    component_volume, aspect_volume : array of float, shape (c,) and (a,)
+        Volume of each workspace component and aspect.
+    aspect_sign : array of int, shape (a,)
+    domains : Domains
+    verification : Verification
+    glue_report : dict
+        The figures of the gluing and of the fragment merges (:class:`Gluing`'s fields).
+    seconds : float
+        Build time.
+    """
     tree, labels, js = analysis.tree, analysis.labels, analysis.joint_space
     volumes = tree.volumes()
     inside = labels["workspace"] == INSIDE
@@ -852,14 +853,12 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
     # Straddling leaves count by whether their centre is in the workspace.
     centre_in = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, tree.centers()[straddle]))
     volume = float(volumes[inside].sum() + volumes[straddle][centre_in].sum())
-    dextrous = _dextrous(tree, inside)
     js_volume = np.bincount(np.maximum(js.component, 0), weights=js.tree.volumes() * (js.component >= 0),
                             minlength=js.n_components)
-    regions_by_count = {}
-    for k, v in zip(js.solutions.tolist(), js_volume.tolist()):
-        entry = regions_by_count.setdefault(k, {"solutions": k, "count": 0, "volume": 0.0})
-        entry["count"] += 1
-        entry["volume"] += v
+    solutions, by_count = np.unique(js.solutions, return_inverse=True)
+    js_regions = [JointSpaceRegion(solutions=int(k), count=int(count), volume=float(v))
+                  for k, count, v in zip(solutions, np.bincount(by_count, minlength=len(solutions)),
+                                         np.bincount(by_count, weights=js_volume, minlength=len(solutions)))]
     region_aspect = analysis.regions["aspect"]
     region_component = analysis.regions["basic_component"]
     aspects = []
@@ -867,48 +866,45 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
         mine = region_aspect == a
         sheets = mine & analysis.regions["sheet"]
         sizes = np.bincount(region_component[sheets], minlength=js.n_components)
-        aspects.append({
-            "id": a, "det_sign": int(sign), "volume": vol,
-            "basic_regions": int(mine.sum()),
-            "associated_sets": sorted((int(s) for s in sizes if s > 0), reverse=True),
-            "fragments": int((mine & ~sheets).sum()),
-            "max_solutions": int(sizes.max()) if mine.any() else 0,
-            "uniqueness_domains": [int(d) for d in np.nonzero(domains.aspect == a)[0]],
-        })
+        aspects.append(AspectSummary(
+            id=a, det_sign=int(sign), volume=vol, basic_regions=int(mine.sum()),
+            associated_sets=tuple(sorted((int(s) for s in sizes if s > 0), reverse=True)),
+            fragments=int((mine & ~sheets).sum()),
+            max_solutions=int(sizes.max()) if mine.any() else 0,
+            uniqueness_domains=tuple(int(d) for d in np.nonzero(domains.aspect == a)[0])))
     domain_entries = []
     for d in range(len(domains.aspect)):
         members = np.nonzero(analysis.membership[d])[0]
-        domain_entries.append({
-            "id": d, "aspect": int(domains.aspect[d]),
-            "volume": float(analysis.regions["volume"][members].sum()),
-            "basic_regions": members.tolist(),
-            "verification": verification[d],
-        })
-    return {
-        "verified": all(check["passed"] for check in checks),
-        "checks": checks,
-        "workspace": {"volume": volume, "components": int(len(component_volume)), "dextrous": dextrous,
-                      "component_volumes": component_volume.tolist()},
-        "fk_max_solutions": int(js.solutions.max()) if js.n_components else 0,
-        "joint_space": {"regions": sorted(regions_by_count.values(), key=lambda r: -r["solutions"]),
-                        "leaves": int(js.tree.n_leaves),
-                        "count_agreement": float(js.agreement.min()) if js.n_components else 1.0},
-        "aspects": aspects,
-        "uniqueness_domains": domain_entries,
-        "safe_regions": _safe_region_entries(analysis.safe_regions),
-        "gluing": glue_report,
-        "domain_enumeration": domains.report,
-        "octree": {"depth": analysis.depth, "leaves": int(tree.n_leaves),
-                   "boundary_leaves": int((labels["basic_region"] < 0).sum() - (labels["workspace"] == OUTSIDE).sum()),
-                   "build_seconds": round(seconds, 3)},
-    }
+        domain_entries.append(DomainSummary(
+            id=d, aspect=int(domains.aspect[d]), volume=float(analysis.regions["volume"][members].sum()),
+            basic_regions=tuple(members.tolist()), verification=verification.domains[d]))
+    return Summary(
+        verified=verification.passed,
+        checks=verification.checks,
+        workspace=WorkspaceSummary(volume=volume, components=int(len(component_volume)),
+                                   dextrous=_dextrous(tree, inside),
+                                   component_volumes=tuple(component_volume.tolist())),
+        fk_max_solutions=int(js.solutions.max()) if js.n_components else 0,
+        joint_space=JointSpaceSummary(regions=tuple(reversed(js_regions)), leaves=int(js.tree.n_leaves),
+                                      count_agreement=float(js.agreement.min()) if js.n_components else 1.0),
+        aspects=tuple(aspects),
+        uniqueness_domains=tuple(domain_entries),
+        safe_regions=_safe_region_entries(analysis.safe_regions),
+        gluing=Gluing(**glue_report),
+        domain_enumeration=DomainEnumeration(**domains.report),
+        octree=OctreeSummary(
+            depth=analysis.depth, leaves=int(tree.n_leaves),
+            boundary_leaves=int((labels["basic_region"] < 0).sum() - (labels["workspace"] == OUTSIDE).sum()),
+            build_seconds=round(seconds, 3)),
+    )
 
 
-def _safe_region_entries(safe):
+def _safe_region_entries(safe) -> tuple[SafeRegionSummary, ...]:
     """The summary's ``safe_regions``: one entry per safe region."""
-    return [{"id": k, "aspect": int(safe.aspect[k]), "basic_regions": np.nonzero(row)[0].tolist(),
-             "workspace_volume": float(safe.workspace_volume[k]), "joint_volume": float(safe.joint_volume[k])}
-            for k, row in enumerate(safe.membership)]
+    return tuple(SafeRegionSummary(id=k, aspect=int(safe.aspect[k]), basic_regions=tuple(np.nonzero(row)[0].tolist()),
+                                   workspace_volume=float(safe.workspace_volume[k]),
+                                   joint_volume=float(safe.joint_volume[k]))
+                 for k, row in enumerate(safe.membership))
 
 
 def _dextrous(tree, inside):

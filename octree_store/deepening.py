@@ -5,7 +5,7 @@ its own verification.  A geometry registered without an explicit depth is
 therefore built at the starting depth (the default), and again one level
 deeper for as long as the analysis fails a check, up to a maximum depth.
 When even the deepest fails, that analysis is kept and served as
-unverified (``summary["verified"]`` is false and its failed checks say why).
+unverified (``summary.verified`` is false and its failed checks say why).
 
 Identities
 ----------
@@ -27,6 +27,7 @@ from collections.abc import Callable
 from kinematics import Geometry
 
 from .analysis import ALGORITHM_VERSION, Analysis, Progress, analysis_key, build_analysis, check_depth
+from .answers import Deepening
 
 __all__ = ["build_verified_analysis", "deepening_key"]
 
@@ -98,13 +99,13 @@ def build_verified_analysis(geometry: Geometry, min_depth: int, max_depth: int,
             # Too coarse to build at all counts as not verified: go deeper.
             error = failure
             continue
-        if analysis.summary.get("verified"):
+        if analysis.summary.verified:
             break
     if analysis is None:
         raise error
     if high > low:
         # A new Analysis, not an edit: the attempt may be shared (loaded from a store or a cache).
-        analysis = dataclasses.replace(analysis, summary={
-            **analysis.summary, "deepening": {"min_depth": low, "max_depth": high, "depths_tried": tried}})
+        analysis = dataclasses.replace(analysis, summary=dataclasses.replace(
+            analysis.summary, deepening=Deepening(min_depth=low, max_depth=high, depths_tried=tuple(tried))))
     report(1.0, "ready")
     return analysis, tried

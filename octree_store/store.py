@@ -46,6 +46,7 @@ from sqlalchemy.pool import StaticPool
 from kinematics import Geometry
 
 from .analysis import ALGORITHM_VERSION, Analysis, analysis_key
+from .answers import Summary
 
 __all__ = [
     "DEFAULT_DATABASE_URL", "DEFAULT_LOCK_TIMEOUT_SECONDS", "AnalysisInfo", "AnalysisStore", "CorruptAnalysisError",
@@ -107,7 +108,7 @@ class AnalysisInfo:
     geometry: dict[str, Any]
     depth: int
     algorithm_version: str
-    summary: dict[str, Any]
+    summary: Summary
     checksum: str
     size_bytes: int
     created_at: datetime
@@ -259,7 +260,7 @@ class AnalysisStore:
             "geometry": analysis.geometry.to_dict(),
             "depth": int(analysis.depth),
             "algorithm_version": ALGORITHM_VERSION,
-            "summary": analysis.summary,
+            "summary": analysis.summary.to_dict(),
             "blob": blob,
             "checksum": hashlib.sha256(blob).hexdigest(),
             "created_at": datetime.now(UTC),
@@ -304,7 +305,7 @@ class AnalysisStore:
         if analysis_key(geometry, row.depth) != key:
             self._discard(key, "metadata does not match the key")
         try:
-            return Analysis.from_arrays(geometry, row.depth, row.summary, arrays)
+            return Analysis.from_arrays(geometry, row.depth, Summary.from_dict(row.summary), arrays)
         except _REBUILD_ERRORS as error:
             self._discard(key, f"arrays rejected: {error}")
 
@@ -333,21 +334,23 @@ class AnalysisStore:
         if where is not None:
             query = query.where(where)
         with self.engine.connect() as connection:
-            return [AnalysisInfo(**row._asdict()) for row in connection.execute(query)]
+            rows = [row._asdict() for row in connection.execute(query)]
+        return [AnalysisInfo(**{**row, "summary": Summary.from_dict(row["summary"])}) for row in rows]
 
     def info(self, key: str) -> AnalysisInfo | None:
         """Metadata and summary of one stored analysis, without its arrays."""
         found = self._infos(analyses.c.key == key)
         return found[0] if found else None
 
-    def summaries(self, keys) -> dict[str, dict[str, Any]]:
+    def summaries(self, keys) -> dict[str, Summary]:
         """The summaries of the stored analyses among ``keys``."""
         keys = list(keys)
         if not keys:
             return {}
         query = sa.select(analyses.c.key, analyses.c.summary).where(analyses.c.key.in_(keys))
         with self.engine.connect() as connection:
-            return dict(connection.execute(query).all())
+            rows = connection.execute(query).all()
+        return {key: Summary.from_dict(summary) for key, summary in rows}
 
     def list(self) -> list[AnalysisInfo]:
         """Every stored analysis, oldest first, without arrays."""

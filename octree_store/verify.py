@@ -42,6 +42,7 @@ from scipy.sparse.csgraph import connected_components
 
 from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a, within_limits, wrap_angle
 
+from .answers import Check, Covering, DomainVerification, Injectivity, Verification
 from .sampling import sample_leaves
 
 __all__ = ["ASPECT_GRID", "DOMAIN_RATE_LIMIT", "JOINT_SAMPLES", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT",
@@ -82,20 +83,18 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
 
     Returns
     -------
-    checks : list of dict
-        ``{name, value, limit, passed, detail}`` each, JSON-ready.
-    domains : list of dict
-        One per domain: ``injectivity``, ``covering`` and ``passed``.
+    Verification
+        The checks, and one :class:`DomainVerification` per domain.
     """
     table = _sibling_table(analysis, rng, samples)
     joints = _joint_table(analysis, rng, JOINT_SAMPLES)
-    domains = [_domain_figures(analysis, table, joints, d) for d in range(len(analysis.membership))]
-    checks = [_aspect_check(analysis, speck_share, grid),
-              _domain_check("injectivity", domains, "violation_rate", "violations"),
-              _domain_check("covering", domains, "error_rate", "errors"),
+    domains = tuple(_domain_figures(analysis, table, joints, d) for d in range(len(analysis.membership)))
+    checks = (_aspect_check(analysis, speck_share, grid),
+              _domain_check("injectivity", [entry.injectivity for entry in domains], "violation_rate", "violations"),
+              _domain_check("covering", [entry.covering for entry in domains], "error_rate", "errors"),
               _unassigned_check(table),
-              *_sibling_pair_checks(table)]
-    return checks, domains
+              *_sibling_pair_checks(table))
+    return Verification(checks=checks, domains=domains)
 
 
 def label_periodic(mask):
@@ -153,7 +152,7 @@ def grid_aspects(geometry, lower, upper, grid, speck_share):
 
 
 def _check(name, value, limit, passed, detail):
-    return {"name": name, "value": value, "limit": limit, "passed": bool(passed), "detail": detail}
+    return Check(name=name, value=value, limit=limit, passed=bool(passed), detail=detail)
 
 
 def _aspect_check(analysis, speck_share, grid):
@@ -269,14 +268,14 @@ def _domain_figures(analysis, table, joints, d):
     violation = pose_in & sibling_in.any(axis=1)
     boundary = table["on_boundary"] | (sibling_in & table["sibling_on_boundary"]).any(axis=1)
     n_in = int(pose_in.sum())
-    injectivity = {
-        "samples": n_in,
-        "violations": int(violation.sum()),
-        "violation_rate": float(violation.sum() / max(n_in, 1)),
-        "unresolved_siblings": int((pose_in & (table["sibling"] & (table["sibling_region"] < 0)).any(axis=1)).sum()),
-        "unexplained": int((violation & ~boundary).sum()),
-        "self_found": table["self_found"],
-    }
+    injectivity = Injectivity(
+        samples=n_in,
+        violations=int(violation.sum()),
+        violation_rate=float(violation.sum() / max(n_in, 1)),
+        unresolved_siblings=int((pose_in & (table["sibling"] & (table["sibling_region"] < 0)).any(axis=1)).sum()),
+        unexplained=int((violation & ~boundary).sum()),
+        self_found=table["self_found"],
+    )
 
     same_aspect = joints["valid"] & (joints["aspect"] == aspect)
     reachable = same_aspect.any(axis=1) & np.isin(joints["component"], components)
@@ -284,30 +283,31 @@ def _domain_figures(analysis, table, joints, d):
     error = reachable & (count != 1)
     attributable = (same_aspect & (joints["region"] < 0)).any(axis=1) | joints["on_image"]
     n_reachable = int(reachable.sum())
-    covering = {
-        "samples": n_reachable,
-        "errors": int(error.sum()),
-        "error_rate": float(error.sum() / max(n_reachable, 1)),
-        "unexplained": int((error & ~attributable).sum()),
-    }
-    passed = (injectivity["violation_rate"] <= DOMAIN_RATE_LIMIT and injectivity["unexplained"] == 0
-              and covering["error_rate"] <= DOMAIN_RATE_LIMIT and covering["unexplained"] == 0)
-    return {"injectivity": injectivity, "covering": covering, "passed": bool(passed)}
+    covering = Covering(
+        samples=n_reachable,
+        errors=int(error.sum()),
+        error_rate=float(error.sum() / max(n_reachable, 1)),
+        unexplained=int((error & ~attributable).sum()),
+    )
+    passed = (injectivity.violation_rate <= DOMAIN_RATE_LIMIT and injectivity.unexplained == 0
+              and covering.error_rate <= DOMAIN_RATE_LIMIT and covering.unexplained == 0)
+    return DomainVerification(injectivity=injectivity, covering=covering, passed=bool(passed))
 
 
-def _domain_check(name, domains, rate, events):
-    rates = [entry[name][rate] for entry in domains]
-    unexplained = sum(entry[name]["unexplained"] for entry in domains)
-    failing = [d for d, entry in enumerate(domains)
-               if entry[name][rate] > DOMAIN_RATE_LIMIT or entry[name]["unexplained"] > 0]
+def _domain_check(name, figures, rate, events):
+    """The check ``name`` over every domain's ``figures`` (its Injectivity or Covering), by their ``rate``."""
+    rates = [getattr(entry, rate) for entry in figures]
+    unexplained = sum(entry.unexplained for entry in figures)
+    failing = [d for d, entry in enumerate(figures)
+               if getattr(entry, rate) > DOMAIN_RATE_LIMIT or entry.unexplained > 0]
     worst = max(rates, default=0.0)
-    if not domains:
+    if not figures:
         detail = "There is no uniqueness domain to check."
     else:
-        detail = (f"The worst of {len(domains)} domains has {worst:.2%} {events}; "
+        detail = (f"The worst of {len(figures)} domains has {worst:.2%} {events}; "
                   f"{unexplained} {events} involve no boundary leaf; "
                   + (f"domains {', '.join(map(str, failing))} fail." if failing else "every domain passes."))
-    return _check(name, worst, DOMAIN_RATE_LIMIT, bool(domains) and not failing, detail)
+    return _check(name, worst, DOMAIN_RATE_LIMIT, bool(figures) and not failing, detail)
 
 
 def _unassigned_check(table):

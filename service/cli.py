@@ -31,6 +31,7 @@ from octree_store.analysis import analysis_key
 
 from . import operations
 from .errors import InvalidRequest, ServiceError, validation_errors
+from .json_types import JSON, JSONObject
 from .schemas import (MESH_FORMATS, SEED_GEOMETRY, CompareRequest, Comparison, ForwardRequest, InverseRequest,
                       JointSliceRequest, Manipulator, ManipulatorCreate, PlanRequest, TrackRequest)
 from .settings import Settings
@@ -50,7 +51,7 @@ class UsageError(Exception):
 
 
 # -- input ------------------------------------------------------------------
-def _read_json(source: str, what: str) -> Any:
+def _read_json(source: str, what: str) -> JSON:
     try:
         text = sys.stdin.read() if source == "-" else Path(source).read_text()
         return json.loads(text)
@@ -58,7 +59,7 @@ def _read_json(source: str, what: str) -> Any:
         raise UsageError(f"cannot read {what} from {source}: {error}") from None
 
 
-def _geometry(args) -> Any:
+def _geometry(args) -> JSON:
     return _read_json(args.geometry, "the geometry") if args.geometry else SEED_GEOMETRY
 
 
@@ -68,7 +69,7 @@ _READ_CHARS = 1 << 16
 _SCALAR_END = re.compile(r"[,\]\s]")
 
 
-def _json_array_items(stream, what: str) -> Iterator[Any]:
+def _json_array_items(stream, what: str) -> Iterator[JSON]:
     """The items of a JSON array read from a text stream piece by piece.
 
     Memory holds one read and one item, whatever the array's length, so a
@@ -127,7 +128,7 @@ def _json_array_items(stream, what: str) -> Iterator[Any]:
             fail(f"expected ',' or ']' after item, found {separator or 'the end of the file'!r}")
 
 
-def _vector_source(args, name: str) -> Iterator[list[Any]]:
+def _vector_source(args, name: str) -> Iterator[list[JSON]]:
     """Chunks of at most FILE_CHUNK vectors: from the command line, or streamed from a JSON file or stdin."""
     given, path = getattr(args, name), getattr(args, f"{name}_file")
     if path is None:
@@ -150,7 +151,7 @@ def _vector_source(args, name: str) -> Iterator[list[Any]]:
         raise UsageError(f"cannot read {name} from {path}: {error}") from None
 
 
-def _request(model: type[BaseModel], data: dict[str, Any]) -> BaseModel:
+def _request(model: type[BaseModel], data: JSONObject) -> BaseModel:
     try:
         return model.model_validate(data)
     except ValidationError as error:
@@ -201,39 +202,32 @@ def _manipulator_text(manipulator: Manipulator) -> str:
              f"depth:    {manipulator.depth}", f"status:   {manipulator.status}"]
     if manipulator.error:
         lines.append(f"error:    {manipulator.error}")
-    summary = manipulator.summary or {}
-    if "verified" in summary:
-        failed = [check["name"] for check in summary.get("checks", []) if not check["passed"]]
-        lines.append(f"verified: {'yes' if summary['verified'] else 'NO, failed checks: ' + ', '.join(failed)}")
-    for check in summary.get("checks", []):
-        lines.append(f"check {check['name']}: {'passed' if check['passed'] else 'FAILED'} "
-                     f"({check['value']:.4g}, limit {check['limit']:.4g}): {check['detail']}")
-    deepening = summary.get("deepening")
-    if deepening and len(deepening["depths_tried"]) > 1:
-        lines.append(f"depths tried: {', '.join(map(str, deepening['depths_tried']))}")
-    workspace = summary.get("workspace", {})
-    if workspace:
-        lines.append(f"workspace: volume {workspace.get('volume', float('nan')):.4g}, "
-                     f"{workspace.get('components')} component(s), "
-                     f"{'dextrous' if workspace.get('dextrous') else 'not dextrous'}")
-    if "fk_max_solutions" in summary:
-        lines.append(f"forward kinematics: up to {summary['fk_max_solutions']} solutions")
-    regions = summary.get("joint_space", {}).get("regions", [])
-    if regions:
-        lines.append("joint space: " + ", ".join(f"{r['count']} region(s) with {r['solutions']} solutions"
-                                                 for r in regions))
-    for aspect in summary.get("aspects", []):
-        lines.append(f"aspect {aspect['id']} (det A {'+' if aspect['det_sign'] > 0 else '-'}): "
-                     f"volume {aspect['volume']:.4g}, {aspect['basic_regions']} basic regions, "
-                     f"uniqueness domains {aspect['uniqueness_domains']}")
-    for domain in summary.get("uniqueness_domains", []):
-        passed = domain.get("verification", {}).get("passed")
-        lines.append(f"domain {domain['id']} (aspect {domain['aspect']}): volume {domain['volume']:.4g}, "
-                     f"verification {'passed' if passed else 'FAILED' if passed is False else '-'}")
-    octree = summary.get("octree", {})
-    if octree:
-        lines.append(f"octree: depth {octree.get('depth')}, {octree.get('leaves')} leaves, "
-                     f"built in {octree.get('build_seconds')} s")
+    summary = manipulator.summary
+    if summary is None:
+        return "\n".join(lines)
+    failed = [check.name for check in summary.failed_checks]
+    lines.append(f"verified: {'yes' if summary.verified else 'NO, failed checks: ' + ', '.join(failed)}")
+    for check in summary.checks:
+        lines.append(f"check {check.name}: {'passed' if check.passed else 'FAILED'} "
+                     f"({check.value:.4g}, limit {check.limit:.4g}): {check.detail}")
+    if summary.deepening and len(summary.deepening.depths_tried) > 1:
+        lines.append(f"depths tried: {', '.join(map(str, summary.deepening.depths_tried))}")
+    workspace = summary.workspace
+    lines.append(f"workspace: volume {workspace.volume:.4g}, {workspace.components} component(s), "
+                 f"{'dextrous' if workspace.dextrous else 'not dextrous'}")
+    lines.append(f"forward kinematics: up to {summary.fk_max_solutions} solutions")
+    if summary.joint_space.regions:
+        lines.append("joint space: " + ", ".join(f"{r.count} region(s) with {r.solutions} solutions"
+                                                 for r in summary.joint_space.regions))
+    for aspect in summary.aspects:
+        lines.append(f"aspect {aspect.id} (det A {'+' if aspect.det_sign > 0 else '-'}): "
+                     f"volume {aspect.volume:.4g}, {aspect.basic_regions} basic regions, "
+                     f"uniqueness domains {list(aspect.uniqueness_domains)}")
+    for domain in summary.uniqueness_domains:
+        lines.append(f"domain {domain.id} (aspect {domain.aspect}): volume {domain.volume:.4g}, "
+                     f"verification {'passed' if domain.verification.passed else 'FAILED'}")
+    octree = summary.octree
+    lines.append(f"octree: depth {octree.depth}, {octree.leaves} leaves, built in {octree.build_seconds} s")
     return "\n".join(lines)
 
 
@@ -410,7 +404,7 @@ def _track_text(response) -> str:
     return "\n".join(lines)
 
 
-def _sweep_axis(text: str) -> dict[str, Any]:
+def _sweep_axis(text: str) -> JSONObject:
     """``PARAM=START:STOP:NUM`` or ``PARAM=V1,V2,...`` as a sweep axis of the API."""
     parameter, equals, values = text.partition("=")
     try:
@@ -424,12 +418,12 @@ def _sweep_axis(text: str) -> dict[str, Any]:
         raise UsageError(f"--sweep {text}: expected PARAM=START:STOP:NUM or PARAM=V1,V2,... ({error})") from None
 
 
-def _compare_body(args) -> dict[str, Any]:
+def _compare_body(args) -> JSONObject:
     if args.geometry and args.sweep:
         raise UsageError("give --geometry files or --sweep, not both")
     if args.base and not args.sweep:
         raise UsageError("--base goes with --sweep")
-    body: dict[str, Any] = {"depth": args.depth, "names": args.name}
+    body: JSONObject = {"depth": args.depth, "names": args.name}
     if args.sweep:
         base = _read_json(args.base, "the base geometry") if args.base else SEED_GEOMETRY
         return body | {"base": base, "sweep": [_sweep_axis(text) for text in args.sweep]}

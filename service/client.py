@@ -63,6 +63,7 @@ import kinematics
 
 from .designs import plot_comparison
 from .errors import validation_errors
+from .json_types import JSON, ErrorEntry, JSONObject
 from .schemas import (
     MESH_FORMATS,
     ClassifyRequest,
@@ -99,7 +100,7 @@ DEFAULT_URL = "http://127.0.0.1:8000"
 class APIError(Exception):
     """An error answer of the API (or no answer at all)."""
 
-    def __init__(self, message: str, *, status_code: int | None = None, body: Any = None):
+    def __init__(self, message: str, *, status_code: int | None = None, body: JSON = None):
         super().__init__(message)
         self.status_code = status_code
         self.body = body
@@ -125,7 +126,7 @@ class InvalidInput(APIError):
     """422: ``errors`` lists ``{loc, msg, type}``, ``loc`` naming the field."""
 
     @property
-    def errors(self) -> list[dict[str, Any]]:
+    def errors(self) -> list[ErrorEntry]:
         detail = (self.body or {}).get("detail")
         return detail if isinstance(detail, list) else []
 
@@ -202,7 +203,7 @@ def _error_for(response: httpx.Response) -> APIError:
     return kind(f"{response.status_code}: {message}", status_code=response.status_code, body=body)
 
 
-def _validated(model: type[BaseModel], data: dict[str, Any]) -> dict[str, Any]:
+def _validated(model: type[BaseModel], data: JSONObject) -> JSONObject:
     """The JSON body of a request, validated locally with the server's model."""
     try:
         request = model.model_validate(data)
@@ -212,7 +213,7 @@ def _validated(model: type[BaseModel], data: dict[str, Any]) -> dict[str, Any]:
     return request.model_dump(mode="json", exclude_none=True)
 
 
-def _geometry(geometry) -> Any:
+def _geometry(geometry) -> JSON:
     if isinstance(geometry, kinematics.Geometry):
         return geometry.to_dict()
     if isinstance(geometry, BaseModel):
@@ -220,7 +221,7 @@ def _geometry(geometry) -> Any:
     return geometry
 
 
-def _rows(values) -> Any:
+def _rows(values) -> JSON:
     """Poses or joint vectors as JSON lists; one vector may be given alone."""
     try:
         return np.atleast_2d(np.asarray(values, dtype=float)).tolist()
@@ -228,7 +229,7 @@ def _rows(values) -> Any:
         return values  # let validation name the problem
 
 
-def _vector(value) -> Any:
+def _vector(value) -> JSON:
     """One pose as a JSON list (numpy arrays and tuples alike)."""
     try:
         return np.asarray(value, dtype=float).tolist()
@@ -241,9 +242,9 @@ class _Call:
     method: str
     path: str
     parse: Callable[[Any], Any]
-    json: Any = None
+    json: JSON = None
     idempotent: bool = True
-    params: dict[str, Any] | None = None
+    params: dict[str, str | int | float] | None = None
     binary: bool = False  # parse the raw body (bytes), not JSON
 
 

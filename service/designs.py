@@ -15,12 +15,14 @@ import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from pydantic import ValidationError
 
+from octree_store.answers import Summary
+
 from .errors import InvalidRequest, RequestTooLarge, validation_errors
+from .json_types import JSONObject
 from .schemas import CompareRequest, Comparison, DesignMetrics, Geometry
 
 __all__ = ["Design", "design_metrics", "expand_designs", "plot_comparison"]
@@ -36,7 +38,7 @@ class Design:
     geometry: Geometry
 
 
-def _apply(data: dict[str, Any], parameter: str, value: float, loc: tuple) -> None:
+def _apply(data: JSONObject, parameter: str, value: float, loc: tuple) -> None:
     """Set one swept parameter in a Geometry's JSON (``data``, modified in place).
 
     ``loc`` locates the sweep axis, for the errors that only the base
@@ -107,19 +109,19 @@ def expand_designs(request: CompareRequest, max_designs: int) -> list[Design]:
     return designs
 
 
-def design_metrics(summary: dict[str, Any]) -> DesignMetrics:
+def design_metrics(summary: Summary) -> DesignMetrics:
     """The comparison row of an analysis, from its Summary."""
-    volume = float(summary["workspace"]["volume"])
-    domains = summary["uniqueness_domains"]
-    largest = max((float(domain["volume"]) for domain in domains), default=0.0)
-    safe = summary["safe_regions"]
-    largest_safe = max((float(region["workspace_volume"]) for region in safe), default=0.0)
+    volume = summary.workspace.volume
+    domains = summary.uniqueness_domains
+    largest = max((domain.volume for domain in domains), default=0.0)
+    safe = summary.safe_regions
+    largest_safe = max((region.workspace_volume for region in safe), default=0.0)
     return DesignMetrics(
         safe_regions=len(safe), largest_safe_region_volume=largest_safe,
         largest_safe_region_share=largest_safe / volume if volume > 0 else None,
-        workspace_volume=volume, aspects=len(summary["aspects"]), uniqueness_domains=len(domains),
+        workspace_volume=volume, aspects=len(summary.aspects), uniqueness_domains=len(domains),
         largest_domain_volume=largest, largest_domain_share=largest / volume if volume > 0 else None,
-        verified=summary.get("verified") is True)
+        verified=summary.verified)
 
 
 # -- the chart --------------------------------------------------------------

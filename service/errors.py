@@ -8,14 +8,17 @@ shape), a string otherwise.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+
+from pydantic_core import ErrorDetails
+
+from .json_types import ErrorEntry, JSONObject
 
 __all__ = ["BodyTooLarge", "DatabaseUnavailable", "InvalidRequest", "ManipulatorNotReady", "NameConflict",
            "QueueFull", "RequestTooLarge", "ServiceError", "Unauthorized", "UnknownFigure", "UnknownManipulator",
            "UnknownMesh", "validation_errors"]
 
 
-def validation_errors(errors: Sequence[dict[str, Any]], prefix: Sequence[str | int] = ()) -> list[dict]:
+def validation_errors(errors: Sequence[ErrorDetails], prefix: Sequence[str | int] = ()) -> list[ErrorEntry]:
     """``{loc, msg, type}`` entries from pydantic-style errors.
 
     The offending input and pydantic's context are dropped on purpose: they
@@ -31,7 +34,7 @@ class ServiceError(Exception):
 
     status_code = 500
 
-    def body(self) -> dict[str, Any]:
+    def body(self) -> JSONObject:
         return {"detail": str(self)}
 
     def headers(self) -> dict[str, str]:
@@ -45,16 +48,16 @@ class InvalidRequest(ServiceError):
 
     def __init__(self, loc: Sequence[str | int], message: str, kind: str = "value_error"):
         super().__init__(message)
-        self.errors = [{"loc": list(loc), "msg": message, "type": kind}]
+        self.errors: list[ErrorEntry] = [{"loc": list(loc), "msg": message, "type": kind}]
 
     @classmethod
-    def from_errors(cls, errors: list[dict[str, Any]]) -> InvalidRequest:
+    def from_errors(cls, errors: list[ErrorEntry]) -> InvalidRequest:
         """Several ``{loc, msg, type}`` errors at once (from :func:`validation_errors`)."""
         error = cls(errors[0]["loc"], errors[0]["msg"], errors[0]["type"])
         error.errors = errors
         return error
 
-    def body(self) -> dict[str, Any]:
+    def body(self) -> JSONObject:
         return {"detail": self.errors}
 
 
@@ -129,7 +132,7 @@ class ManipulatorNotReady(ServiceError):
         self.progress = progress
         self.error = error
 
-    def body(self) -> dict[str, Any]:
+    def body(self) -> JSONObject:
         return {"detail": str(self), "id": self.manipulator_id, "status": self.status,
                 "progress": self.progress, "error": self.error}
 
@@ -150,7 +153,7 @@ class NameConflict(ServiceError):
         self.manipulator_id = manipulator_id
         self.name = name
 
-    def body(self) -> dict[str, Any]:
+    def body(self) -> JSONObject:
         return {"detail": str(self), "loc": self.loc, "id": self.manipulator_id, "name": self.name}
 
 

@@ -305,9 +305,9 @@ def _cycle(colours, n):
 
 def _workspace(analysis, name, *, phi=None):
     figure = _new_figure(FIGURES["workspace"].size)
-    summary = analysis.summary.get("workspace", {})
-    what = (f"workspace (volume {summary.get('volume', float('nan')):.4g}, "
-            f"{'dextrous: every orientation' if summary.get('dextrous') else 'not dextrous'})")
+    workspace = analysis.summary.workspace
+    what = (f"workspace (volume {workspace.volume:.4g}, "
+            f"{'dextrous: every orientation' if workspace.dextrous else 'not dextrous'})")
     _titles(figure, name, analysis, what)
     if phi is None:
         grid, inside = space_grid(analysis, GRID_3D)
@@ -368,12 +368,12 @@ def _lighten(colour, amount):
 def _aspects(analysis, name, *, phi=None):
     figure = _new_figure(FIGURES["aspects"].size)
     signs = analysis.aspect_signs.tolist()
-    aspect_info = analysis.summary.get("aspects", [])
+    aspect_info = analysis.summary.aspects
     _titles(figure, name, analysis, f"{len(signs)} aspects (singularity-free regions)")
     colours = _cycle(ASPECT_COLOURS, len(signs))
 
     def label(a):
-        volume = aspect_info[a]["volume"] if a < len(aspect_info) else float("nan")
+        volume = aspect_info[a].volume if a < len(aspect_info) else float("nan")
         return f"aspect {a}: det A {'> 0' if signs[a] > 0 else '< 0'}, volume {volume:.4g}"
 
     if phi is None:
@@ -449,12 +449,10 @@ def _region_section(analysis, grid, inside, aspect, regions):
 
 def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
     figure = _new_figure(FIGURES["uniqueness-domains"].size)
-    domains = [d for d in range(len(analysis.membership))
-               if analysis.summary["uniqueness_domains"][d]["aspect"] == aspect]
-    verification = [analysis.summary["uniqueness_domains"][d].get("verification", {}).get("passed")
-                    for d in domains]
+    domains = [d.id for d in analysis.summary.uniqueness_domains if d.aspect == aspect]
+    verification = [analysis.summary.uniqueness_domains[d].verification.passed for d in domains]
     _titles(figure, name, analysis, f"the {len(domains)} uniqueness domains of aspect {aspect} "
-                                    f"({sum(v is True for v in verification)} pass their verification)")
+                                    f"({sum(verification)} pass their verification)")
     mine = np.nonzero(analysis.regions["aspect"] == aspect)[0]
     panels = [(f"domain {d}{'' if passed else ' (fails verification)'}\n"
                f"regions {', '.join(map(str, np.nonzero(analysis.membership[d])[0].tolist()))}",

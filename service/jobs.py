@@ -46,7 +46,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any, Protocol
+from typing import Any, Protocol, TypedDict
 
 import sqlalchemy as sa
 from sqlalchemy.engine import Engine
@@ -57,6 +57,7 @@ from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.deepening import build_verified_analysis
 from octree_store.store import AnalysisStore, CorruptAnalysisError, create_tables, make_engine, write_transaction
 
+from .json_types import JSONObject
 from .settings import Settings
 
 __all__ = ["Builder", "Job", "JobQueue", "LeaseJanitor", "LeaseLost", "NameTaken", "Worker", "WorkerStopping",
@@ -112,6 +113,36 @@ def _now() -> datetime:
     return datetime.now(UTC)
 
 
+class WorkerRow(TypedDict):
+    """A row of the worker table."""
+
+    owner: str
+    started_at: float
+    last_seen: float
+    """Seconds since the epoch."""
+
+
+class FailedColumns(TypedDict):
+    """The columns a job takes when it fails."""
+
+    status: str
+    error: str
+    stage: str
+    lease_owner: None
+    lease_expires: None
+    finished_at: datetime
+
+
+class EmbeddedStatus(TypedDict):
+    """What ``/readyz`` shows of the embedded worker (``EmbeddedWorkerStatus``)."""
+
+    alive: bool
+    pid: int | None
+    owner: str
+    restarts: int
+    last_exit_code: int | None
+
+
 def default_owner() -> str:
     """A worker identity unique across machines and processes."""
     return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
@@ -123,7 +154,7 @@ class Job:
 
     id: str
     name: str | None
-    geometry: dict[str, Any]
+    geometry: JSONObject
     depth: int
     status: str
     progress: float
@@ -212,7 +243,7 @@ class JobQueue:
         return {status: int(found.get(status, 0)) for status in STATUSES}
 
     # -- submitting ------------------------------------------------------
-    def submit(self, job_id: str, geometry: dict[str, Any], depth: int, *, name: str | None = None,
+    def submit(self, job_id: str, geometry: JSONObject, depth: int, *, name: str | None = None,
                status: str = "queued", max_depth: int | None = None) -> tuple[Job, bool]:
         """Add a job unless its id is known; returns the job and whether it is new.
 
@@ -297,7 +328,7 @@ class JobQueue:
                     error=None, started_at=stamp, updated_at=stamp))
             return self.get(row.id)
 
-    def _abandoned(self, attempts: int) -> dict[str, Any]:
+    def _abandoned(self, attempts: int) -> FailedColumns:
         return self._failed(f"abandoned after {attempts} attempts: each worker stopped renewing its lease "
                             "(crashed or killed)")
 
@@ -358,13 +389,13 @@ class JobQueue:
         with write_transaction(self.engine) as connection:
             connection.execute(workers.delete().where(workers.c.owner == owner))
 
-    def live_workers(self) -> list[dict[str, Any]]:
+    def live_workers(self) -> list[WorkerRow]:
         """Workers seen within a lease, oldest first: ``{owner, started_at, last_seen}``."""
         since = time.time() - self.lease_seconds
         query = (sa.select(workers).where(workers.c.last_seen >= since)
                  .order_by(workers.c.started_at, workers.c.owner))
         with self.engine.connect() as connection:
-            return [row._asdict() for row in connection.execute(query)]
+            return [WorkerRow(**row._asdict()) for row in connection.execute(query)]
 
     def prune_workers(self) -> int:
         """Forget workers not seen for a lease (dead); returns how many."""
@@ -387,7 +418,7 @@ class JobQueue:
                                   progress=min(max(float(progress), 0.0), 1.0), stage=stage)
 
     @staticmethod
-    def _failed(error: str) -> dict[str, Any]:
+    def _failed(error: str) -> FailedColumns:
         return {"status": "failed", "error": error[:10_000], "stage": "failed", "lease_owner": None,
                 "lease_expires": None, "finished_at": _now()}
 
@@ -748,7 +779,7 @@ class EmbeddedWorker:
             log.warning("embedded worker restarted as %s (pid %s), restart %d", self.owner, self._process.pid,
                         self.restarts)
 
-    def status(self) -> dict[str, Any]:
+    def status(self) -> EmbeddedStatus:
         """What ``/readyz`` shows of the embedded worker."""
         return {"alive": self.alive, "pid": self.pid, "owner": self.owner, "restarts": self.restarts,
                 "last_exit_code": self.last_exit_code}

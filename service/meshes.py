@@ -67,15 +67,15 @@ def mesh_names(analysis: Analysis) -> list[dict]:
         return {"name": name, "kind": kind, "id": id, "aspect": aspect, "basic_component": basic_component,
                 "volume": volume}
 
-    out = [entry("workspace", "workspace", volume=summary["workspace"]["volume"]),
-           entry("aspects", "aspects", volume=sum(a["volume"] for a in summary["aspects"]))]
-    out += [entry(f"aspect-{a['id']}", "aspect", a["id"], a["id"], volume=a["volume"]) for a in summary["aspects"]]
+    out = [entry("workspace", "workspace", volume=summary.workspace.volume),
+           entry("aspects", "aspects", volume=sum(a.volume for a in summary.aspects))]
+    out += [entry(f"aspect-{a.id}", "aspect", a.id, a.id, volume=a.volume) for a in summary.aspects]
     out.append(entry("singular-surface", "singular-surface"))
     out += [entry(f"basic-region-{r}", "basic-region", r, int(regions["aspect"][r]),
                   int(regions["basic_component"][r]), float(regions["volume"][r]))
             for r in range(len(regions["volume"]))]
-    out += [entry(f"uniqueness-domain-{d['id']}", "uniqueness-domain", d["id"], d["aspect"], volume=d["volume"])
-            for d in summary["uniqueness_domains"]]
+    out += [entry(f"uniqueness-domain-{d.id}", "uniqueness-domain", d.id, d.aspect, volume=d.volume)
+            for d in summary.uniqueness_domains]
     return out
 
 
@@ -87,7 +87,7 @@ def _parse(analysis: Analysis, name: str) -> tuple[str, int | None]:
     if match.group(1):
         return match.group(1), None
     kind, index = match.group(2), int(match.group(3))
-    count = {"aspect": len(analysis.summary["aspects"]), "basic-region": len(analysis.regions["volume"]),
+    count = {"aspect": len(analysis.summary.aspects), "basic-region": len(analysis.regions["volume"]),
              "uniqueness-domain": len(analysis.membership)}[kind]
     if index >= count:
         ids = f"ids 0 to {count - 1}" if count else "none"
@@ -134,7 +134,7 @@ class AnalysisMeshes:
             return self._singular_surface()
         if kind == "aspects":
             # Aspects too thin for the grid are left out, not an error.
-            ids = [a for a in range(len(self.analysis.summary["aspects"])) if (self.aspect == a).any()]
+            ids = [a for a in range(len(self.analysis.summary.aspects)) if (self.aspect == a).any()]
             return _labelled_union([self._solid(self.aspect == a, f"aspect-{a}") for a in ids], ids, "aspect")
         return self._solid(self._indicator(kind, index), name)
 

@@ -10,12 +10,13 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping
 from concurrent.futures import Future
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
 from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, inverse_kinematics, within_limits
 from octree_store.analysis import Analysis, build_analysis
+from octree_store.answers import Summary
 from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
@@ -206,12 +207,19 @@ class ClassifyBatcher:
                 start += len(poses)
 
 
-def verification_fields(summary: Mapping[str, Any]) -> dict[str, Any]:
+class VerificationFields(TypedDict):
+    """The fields of an answer that say whether the analysis it is computed on verified."""
+
+    analysis_verified: bool
+    analysis_warning: str | None
+
+
+def verification_fields(summary: Summary) -> VerificationFields:
     """``analysis_verified`` and ``analysis_warning`` of an answer computed on an analysis with this summary."""
-    if summary.get("verified") is True:
+    if summary.verified:
         return {"analysis_verified": True, "analysis_warning": None}
-    failed = [check for check in summary.get("checks", []) if not check["passed"]]
-    named = "; ".join(f"{check['name']} ({check['detail']})" for check in failed)
+    failed = summary.failed_checks
+    named = "; ".join(f"{check.name} ({check.detail})" for check in failed)
     return {"analysis_verified": False, "analysis_warning": (
         f"The analysis failed its own verification, so this answer may be wrong. Failed checks: {named}"
         if failed else "The analysis records no verification checks, so this answer is unchecked.")}
@@ -266,7 +274,7 @@ class Registry:
             summary = summaries.get(job.served_key) if job.status == "ready" else None
             out.append(Manipulator(
                 id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry),
-                depth=(summary or {}).get("octree", {}).get("depth", job.depth), max_depth=job.max_depth,
+                depth=summary.octree.depth if summary else job.depth, max_depth=job.max_depth,
                 status=job.status, progress=job.progress, error=job.error, summary=summary))
         return out
 

@@ -21,13 +21,16 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    SerializerFunctionWrapHandler,
     WithJsonSchema,
+    model_serializer,
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
 
 import kinematics
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, analysis_key
+from octree_store.answers import PoseInfo, Summary
 
 __all__ = [
     "ClassifyRequest", "ClassifyResponse", "CompareRequest", "Comparison", "DesignMetrics", "DesignRow",
@@ -263,31 +266,24 @@ class Manipulator(BaseModel):
     status: Status
     progress: float = Field(ge=0, le=1)
     error: str | None
-    summary: dict[str, Any] | None = Field(
+    summary: Summary | None = Field(
         description="The analysis Summary once ready, else null. summary.verified is true only when every "
                     "entry of summary.checks ({name, value, limit, passed, detail}) passed.")
+
+    @model_serializer(mode="wrap")
+    def _summary_as_stored(self, handler: SerializerFunctionWrapHandler):
+        # The summary's JSON is the library's own (Summary.to_dict, the form the store keeps): a
+        # field that is absent while None (deepening) is left out, not sent as null.
+        out = handler(self)
+        if self.summary is not None:
+            out["summary"] = self.summary.to_dict()
+        return out
 
 
 class ClassifyRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"poses": [_EXAMPLE_POSE]}]})
 
     poses: list[Pose] = Field(min_length=1, description="Poses [x, y, phi].")
-
-
-class PoseInfo(BaseModel):
-    pose: tuple[float, float, float]
-    in_workspace: bool
-    joints: tuple[float, float, float]
-    det_a: float
-    component: int | None = Field(description="Workspace component.")
-    aspect: int | None
-    basic_region: int | None
-    uniqueness_domains: list[int]
-    safe_regions: list[int] = Field(description=(
-        "Safe regions holding the pose (ids into the summary's safe_regions): within one, a joint motion that "
-        "stays in its joint image keeps the assembly mode, so a straight joint motion to another pose of the "
-        "same safe region, if it stays there, arrives."))
-    on_boundary: bool = Field(description="On a surface between regions at this resolution.")
 
 
 _ANALYSIS_VERIFIED = ("Whether the analysis this answer is computed on passed every check of its own "

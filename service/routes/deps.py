@@ -2,13 +2,14 @@
 from __future__ import annotations
 
 import secrets
-from typing import Annotated, Any
+from typing import Annotated, TypedDict
 
 from fastapi import Depends, Path, Request
 from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
+from pydantic import BaseModel
 
 from ..errors import Unauthorized
-
+from ..json_types import JSONObject
 from ..registry import Registry
 from ..schemas import InvalidBody, Message, NotReadyBody
 from ..settings import Settings
@@ -56,7 +57,15 @@ def require_token_to_query(settings: SettingsDep, credentials: Credentials) -> N
 QueueToken = Depends(require_token_to_queue)
 QueryToken = Depends(require_token_to_query)
 
-_ERRORS: dict[int, dict[str, Any]] = {
+class ErrorResponse(TypedDict, total=False):
+    """An entry of a route's OpenAPI ``responses``: FastAPI's form, the body as a pydantic model."""
+
+    model: type[BaseModel]
+    description: str
+    headers: JSONObject
+
+
+_ERRORS: dict[int, ErrorResponse] = {
     401: {"model": Message, "description": "The server sets ASSEMBLY_MODES_API_TOKEN and the request's "
                                            "`Authorization: Bearer` token is missing or wrong.",
           "headers": {"WWW-Authenticate": {"description": "Bearer", "schema": {"type": "string"}}}},
@@ -75,7 +84,7 @@ _ERRORS: dict[int, dict[str, Any]] = {
 }
 
 
-def error_responses(*codes: int) -> dict[int, dict[str, Any]]:
+def error_responses(*codes: int) -> dict[int, ErrorResponse]:
     """OpenAPI ``responses`` for these error statuses, so every answer a
     route can give is documented (and checked by the schema tests)."""
     return {code: _ERRORS[code] for code in codes}
