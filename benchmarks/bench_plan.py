@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from kinematics import WENGER_CHABLAT, sample_poses  # noqa: E402
 from octree_store import Analysis, analysis_key, build_analysis  # noqa: E402
+from octree_store.answers import Summary  # noqa: E402
 from octree_store.planning import plan, planning_graph  # noqa: E402
 
 
@@ -41,7 +42,8 @@ def cached_analysis(depth):
         try:
             with np.load(arrays_path, allow_pickle=False) as data:
                 arrays = {k: data[k] for k in data.files}
-            analysis = Analysis.from_arrays(WENGER_CHABLAT, depth, json.loads(summary_path.read_text()), arrays)
+            summary = Summary.from_dict(json.loads(summary_path.read_text()))
+            analysis = Analysis.from_arrays(WENGER_CHABLAT, depth, summary, arrays)
             return analysis, "cache"
         except (KeyError, ValueError, TypeError):
             pass  # stale format: rebuild
@@ -50,7 +52,7 @@ def cached_analysis(depth):
     seconds = time.perf_counter() - started
     if hasattr(analysis, "to_arrays"):
         np.savez(arrays_path, **analysis.to_arrays())
-        summary_path.write_text(json.dumps(analysis.summary))
+        summary_path.write_text(json.dumps(analysis.summary.to_dict()))
     return analysis, f"built in {seconds:.1f} s"
 
 

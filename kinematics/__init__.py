@@ -5,6 +5,7 @@ no I/O.  Poses are arrays of shape (n, 3) ``[x, y, phi]`` and joint vectors
 arrays of shape (n, 3) ``[rho1, rho2, rho3]``.
 """
 from .continuation import Tracking, track_assembly_mode
+from .errors import GeometryError, InputError
 from .forward import (MAX_SOLUTIONS, ArchitectureSingularityError, ForwardSolutions,
                       fk_polynomial, forward_kinematics, newton_polish, solution_counts)
 from .geometry import SEED_NAME, WENGER_CHABLAT, Geometry, platform_from_sides, wrap_angle
@@ -14,7 +15,8 @@ from .jacobian import concurrency_point, det_a, is_singular, jacobian_matrices, 
 from .tracking import JointPathTracking, TrackEvent, same_aspect_counts, track_joint_path
 
 __all__ = [
-    "ArchitectureSingularityError", "DEFAULT_SLICE_RESOLUTION", "ForwardSolutions", "Geometry",
+    "ArchitectureSingularityError", "DEFAULT_SLICE_RESOLUTION", "ForwardSolutions", "Geometry", "GeometryError",
+    "InputError",
     "JointPathTracking", "JointSlice", "MAX_SLICE_RESOLUTION", "MAX_SOLUTIONS",
     "SEED_NAME", "Tracking", "WENGER_CHABLAT", "as_joints", "as_poses", "concurrency_point", "det_a",
     "fk_polynomial", "forward_kinematics", "inverse_kinematics", "is_singular",

@@ -15,6 +15,8 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from .errors import GeometryError, InputError
+
 __all__ = [
     "Geometry",
     "WENGER_CHABLAT",
@@ -80,39 +82,39 @@ def platform_from_sides(sides):
     -------
     platform : array, shape (3, 2)
     """
-    l12, l23, l31 = finite_array(sides, (3,), "platform_sides")
+    l12, l23, l31 = finite_array(sides, (3,), "platform_sides", GeometryError)
     if min(l12, l23, l31) <= 0.0:
-        raise ValueError("platform_sides must be positive")
+        raise GeometryError("platform_sides", "platform_sides must be positive")
     if l12 >= l23 + l31 or l23 >= l12 + l31 or l31 >= l12 + l23:
-        raise ValueError("platform_sides break the triangle inequality")
+        raise GeometryError("platform_sides", "platform_sides break the triangle inequality")
     x3 = (l12**2 + l31**2 - l23**2) / (2.0 * l12)
     y3 = np.sqrt(max(l31**2 - x3**2, 0.0))
     return np.array([[0.0, 0.0], [l12, 0.0], [x3, y3]])
 
 
-def finite_array(value, shape, name):
-    """A float array of a given shape, all finite; ValueError naming ``name`` otherwise."""
+def finite_array(value, shape, name, error: type[InputError] = InputError):
+    """A float array of a given shape, all finite; otherwise ``error`` (an InputError) with field ``name``."""
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric") from None
+        raise error(name, f"{name} must be numeric") from None
     if array.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got {array.shape}")
+        raise error(name, f"{name} must have shape {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite")
+        raise error(name, f"{name} must be finite")
     return array
 
 
 def _limits(value, name):
     if value is None:
-        raise ValueError(f"{name} is required")
+        raise GeometryError(name, f"{name} is required")
     try:
         array = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a number or 3 numbers") from None
+        raise GeometryError(name, f"{name} must be a number or 3 numbers") from None
     if array.ndim == 0:
         array = np.full(3, float(array))
-    return finite_array(array, (3,), name)
+    return finite_array(array, (3,), name, GeometryError)
 
 
 @dataclass(frozen=True, eq=False)
@@ -130,9 +132,10 @@ class Geometry:
 
     Raises
     ------
-    ValueError
+    GeometryError
         On non-finite numbers, collinear base points, a degenerate
-        platform, or limits with ``rho_min <= 0`` or ``rho_min >= rho_max``.
+        platform, or limits with ``rho_min <= 0`` or ``rho_min >= rho_max``;
+        its ``field`` names the field at fault.
     """
 
     base: np.ndarray
@@ -141,18 +144,18 @@ class Geometry:
     rho_max: np.ndarray
 
     def __post_init__(self):
-        base = finite_array(self.base, (3, 2), "base")
-        platform = finite_array(self.platform, (3, 2), "platform")
+        base = finite_array(self.base, (3, 2), "base", GeometryError)
+        platform = finite_array(self.platform, (3, 2), "platform", GeometryError)
         rho_min = _limits(self.rho_min, "rho_min")
         rho_max = _limits(self.rho_max, "rho_max")
         if _is_degenerate(base):
-            raise ValueError("base points are collinear")
+            raise GeometryError("base", "base points are collinear")
         if _is_degenerate(platform):
-            raise ValueError("platform is degenerate (collinear points)")
+            raise GeometryError("platform", "platform is degenerate (collinear points)")
         if np.any(rho_min <= 0.0):
-            raise ValueError("rho_min must be positive")
+            raise GeometryError("rho_min", "rho_min must be positive")
         if np.any(rho_min >= rho_max):
-            raise ValueError("rho_min must be smaller than rho_max")
+            raise GeometryError("rho_min", "rho_min must be smaller than rho_max")
         for name, array in (("base", base), ("platform", platform),
                             ("rho_min", rho_min), ("rho_max", rho_max)):
             array.setflags(write=False)
@@ -165,16 +168,16 @@ class Geometry:
         ``{"base", "platform" | "platform_sides", "rho_min", "rho_max"}``.
         """
         if not isinstance(data, Mapping):
-            raise ValueError("geometry must be an object")
+            raise GeometryError(None, "geometry must be an object")
         unknown = set(data) - {"base", "platform", "platform_sides", "rho_min", "rho_max"}
         if unknown:
-            raise ValueError(f"unknown geometry field(s): {', '.join(sorted(unknown))}")
+            raise GeometryError(None, f"unknown geometry field(s): {', '.join(sorted(unknown))}")
         has_points = data.get("platform") is not None
         has_sides = data.get("platform_sides") is not None
         if has_points == has_sides:
-            raise ValueError("give exactly one of platform and platform_sides")
+            raise GeometryError("platform", "give exactly one of platform and platform_sides")
         if "base" not in data:
-            raise ValueError("base is required")
+            raise GeometryError("base", "base is required")
         if has_sides:
             platform = platform_from_sides(data["platform_sides"])
         else:
@@ -234,7 +237,7 @@ class Geometry:
         lower = (self.base - reach).max(axis=0)
         upper = (self.base + reach).min(axis=0)
         if np.any(lower >= upper):
-            raise ValueError("the leg limits leave no reachable position")
+            raise GeometryError("rho_max", "the leg limits leave no reachable position")
         return lower, upper
 
 

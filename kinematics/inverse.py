@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .errors import InputError
 from .geometry import Geometry
 
 __all__ = ["as_poses", "as_joints", "platform_points", "inverse_kinematics", "within_limits", "sample_poses"]
@@ -12,13 +13,13 @@ def _as_rows(values, name):
     try:
         array = np.asarray(values, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be numeric") from None
+        raise InputError(name, f"{name} must be numeric") from None
     if array.ndim == 1:
         array = array[None, :]
     if array.ndim != 2 or array.shape[1] != 3:
-        raise ValueError(f"{name} must have shape (n, 3), got {np.shape(values)}")
+        raise InputError(name, f"{name} must have shape (n, 3), got {np.shape(values)}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite")
+        raise InputError(name, f"{name} must be finite")
     return array
 
 
@@ -31,7 +32,7 @@ def as_joints(joints):
     """Validate joint vectors ``[rho1, rho2, rho3]``; returns shape (n, 3)."""
     joints = _as_rows(joints, "joints")
     if np.any(joints <= 0.0):
-        raise ValueError("joints must be positive leg lengths")
+        raise InputError("joints", "joints must be positive leg lengths")
     return joints
 
 

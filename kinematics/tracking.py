@@ -23,6 +23,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from .continuation import track_assembly_mode
+from .errors import InputError
 from .forward import forward_kinematics, newton_polish
 from .geometry import Geometry, finite_array, wrap_angle
 from .inverse import inverse_kinematics, within_limits
@@ -171,32 +172,32 @@ def _validate(geometry, start, joint_path, goal, max_step):
     try:
         knots = np.asarray(joint_path, dtype=float)
     except (TypeError, ValueError):
-        raise ValueError("joint_path must be numeric") from None
+        raise InputError("joint_path", "joint_path must be numeric") from None
     if knots.ndim != 2 or knots.shape[1] != 3 or len(knots) < 2:
-        raise ValueError(f"joint_path must have shape (m, 3) with m >= 2, got {np.shape(knots)}")
+        raise InputError("joint_path", f"joint_path must have shape (m, 3) with m >= 2, got {np.shape(knots)}")
     if not np.all(np.isfinite(knots)):
-        raise ValueError("joint_path must be finite")
+        raise InputError("joint_path", "joint_path must be finite")
     if np.any(knots <= 0):
-        raise ValueError("joint_path must hold positive leg lengths")
+        raise InputError("joint_path", "joint_path must hold positive leg lengths")
     length = geometry.characteristic_length
     tolerance = START_TOLERANCE * length
     residual = _fk_residual(geometry, start, knots[0])
     if residual > tolerance:
-        raise ValueError(f"start is not an FK solution of joint_path[0]: leg-length residual {residual:.3g} "
-                         f"exceeds {tolerance:.3g} ({START_TOLERANCE:g} L)")
+        raise InputError("start", f"start is not an FK solution of joint_path[0]: leg-length residual "
+                                  f"{residual:.3g} exceeds {tolerance:.3g} ({START_TOLERANCE:g} L)")
     if goal is not None:
         goal = finite_array(goal, (3,), "goal")
         residual = _fk_residual(geometry, goal, knots[-1])
         if residual > tolerance:
-            raise ValueError(f"goal is not an FK solution of the last joint vector: leg-length residual "
-                             f"{residual:.3g} exceeds {tolerance:.3g} ({START_TOLERANCE:g} L)")
+            raise InputError("goal", f"goal is not an FK solution of the last joint vector: leg-length residual "
+                                     f"{residual:.3g} exceeds {tolerance:.3g} ({START_TOLERANCE:g} L)")
     if max_step is None:
         max_step = DEFAULT_TRACK_STEP * length
     elif isinstance(max_step, (bool, np.bool_)) or not np.isscalar(max_step):
-        raise ValueError("max_step must be a number")
+        raise InputError("max_step", "max_step must be a number")
     max_step = float(max_step)
     if not np.isfinite(max_step) or max_step <= 0:
-        raise ValueError("max_step must be a positive finite number")
+        raise InputError("max_step", "max_step must be a positive finite number")
     return start, knots, goal, max_step
 
 
@@ -232,8 +233,8 @@ def _discretise(knots, max_step):
     pieces = np.maximum(np.ceil(lengths / max_step * (1 - 1e-12)), 1.0)
     total = float(pieces.sum()) + 1
     if not total <= MAX_TRACK_POINTS:
-        raise ValueError(f"joint_path would need {total:.4g} points at max_step {max_step:.3g}, more than "
-                         f"{MAX_TRACK_POINTS}: give a larger max_step or a shorter path")
+        raise InputError("joint_path", f"joint_path would need {total:.4g} points at max_step {max_step:.3g}, "
+                                       f"more than {MAX_TRACK_POINTS}: give a larger max_step or a shorter path")
     pieces = pieces.astype(np.int64)
     segment = np.repeat(np.arange(len(pieces)), pieces)
     first = np.cumsum(pieces) - pieces
@@ -340,9 +341,10 @@ def track_joint_path(geometry: Geometry, start, joint_path, goal=None, max_step=
 
     Raises
     ------
-    ValueError
+    InputError
         On a malformed input, a start or goal that is not an FK solution of
-        its joint vector, or a path that needs more than ``MAX_TRACK_POINTS``.
+        its joint vector, or a path that needs more than ``MAX_TRACK_POINTS``;
+        its ``field`` is ``start``, ``goal``, ``joint_path`` or ``max_step``.
     """
     start, knots, goal, max_step = _validate(geometry, start, joint_path, goal, max_step)
     length = geometry.characteristic_length

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 import numpy as np
 from pydantic import BaseModel
 
-from kinematics import (ArchitectureSingularityError, det_a, forward_kinematics, inverse_kinematics, joint_slice,
-                        track_joint_path, within_limits)
+from kinematics import (ArchitectureSingularityError, InputError, det_a, forward_kinematics, inverse_kinematics,
+                        joint_slice, track_joint_path, within_limits)
 
 from .errors import InvalidRequest, RequestTooLarge
 from .schemas import (ForwardRequest, ForwardResponse, InverseRequest, InverseResponse, JointSliceRequest,
@@ -74,10 +74,6 @@ def joint_slice_section(request: JointSliceRequest) -> JointSliceResponse:
         "regions": {"a": section.a.tolist(), "b": section.b.tolist(), "solutions": section.solutions.tolist()}})
 
 
-# track_joint_path's ValueError messages start with the name of the input they are about.
-_TRACK_FIELDS = ("start", "goal", "joint_path", "max_step")
-
-
 def track(request: TrackRequest, *, max_poses: int) -> TrackResponse:
     """``POST /v1/kinematics/track``: what FK continuation along a joint path does."""
     check_count(request.joint_path, ("body", "joint_path"), max_poses)
@@ -85,10 +81,8 @@ def track(request: TrackRequest, *, max_poses: int) -> TrackResponse:
     try:
         result = track_joint_path(geometry, request.start, request.joint_path, goal=request.goal,
                                   max_step=request.max_step)
-    except ValueError as error:
-        message = str(error)
-        field = next((name for name in _TRACK_FIELDS if message.startswith(name)), "joint_path")
-        raise InvalidRequest(("body", field), message) from None
+    except InputError as error:
+        raise InvalidRequest(("body", error.field), str(error)) from None
     return TrackResponse.model_validate({
         "outcome": result.outcome,
         "final_pose": None if result.final_pose is None else result.final_pose.tolist(),

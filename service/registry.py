@@ -14,7 +14,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, inverse_kinematics, within_limits
+from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, GeometryError, inverse_kinematics,
+                        within_limits)
 from octree_store.analysis import Analysis, build_analysis
 from octree_store.answers import Summary
 from octree_store.deepening import build_verified_analysis, deepening_key
@@ -313,8 +314,8 @@ class Registry:
         geometry = request.geometry.to_kinematics()
         try:
             geometry.position_box()
-        except ValueError as error:
-            raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
+        except GeometryError as error:
+            raise InvalidRequest((*geometry_loc, error.field), str(error), "geometry") from None
         key = deepening_key(geometry, depth, deepest)
         share = self._workspace_shares.get(key)
         if share is None:

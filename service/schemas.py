@@ -87,7 +87,6 @@ SEED_GEOMETRY: dict[str, Any] = {
 
 _EXAMPLE_POSE = [10.0, 12.0, 0.5]
 _EXAMPLE_JOINTS = [20.0, 22.0, 18.0]
-_GEOMETRY_FIELDS = re.compile(r"\b(platform_sides|platform|base|rho_min|rho_max)\b")
 _ID = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -119,13 +118,10 @@ class Geometry(BaseModel):
             raise _field_error("platform", "give exactly one of platform and platform_sides", self.platform)
         try:
             self._geometry = kinematics.Geometry.from_dict(self.model_dump(exclude_none=True))
-        except ValueError as error:
-            # kinematics names the offending field in its message; point the
-            # error location at it.
-            message = str(error)
-            match = _GEOMETRY_FIELDS.search(message)
-            field = match.group(1) if match else "base"
-            raise _field_error(field, message, getattr(self, field)) from None
+        except kinematics.GeometryError as error:
+            # Validation has checked the fields are there and known: the
+            # error is about one of them.
+            raise _field_error(error.field, str(error), getattr(self, error.field)) from None
         return self
 
     def to_kinematics(self) -> kinematics.Geometry:

@@ -77,7 +77,7 @@ def test_compare_example(tmp_path):
     assert len(rows) == 2 and all(" ready " in row for row in rows), done.stdout
     # An independent check of the table: a longer stroke holds every pose of the seed's workspace.
     store = AnalysisStore(url)
-    volumes = [summary["workspace"]["volume"] for summary in
+    volumes = [summary.workspace.volume for summary in
                (store.summaries([info.key for info in store.list()]).values())]
     store.engine.dispose()
     assert len(volumes) == 2 and max(volumes) > min(volumes) > 0

@@ -1,9 +1,12 @@
 """The analysis of the seed example, checked against the paper and against FK directly."""
+import json
+
 import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
 from octree_store import DEFAULT_DEPTH, MIN_DEPTH, Analysis, analysis_key, build_analysis, check_depth
+from octree_store.answers import Summary
 
 # The paper's facts are checked at the default depth: at depth 6 the marked
 # singular image is still thick enough to split a 4-solution region.
@@ -17,9 +20,9 @@ def test_progress_is_reported_in_order(seed_analysis):
 
 
 def test_workspace_is_one_dextrous_component(seed_analysis):
-    workspace = seed_analysis.summary["workspace"]
-    assert workspace["dextrous"] is True
-    assert workspace["components"] == 1
+    workspace = seed_analysis.summary.workspace
+    assert workspace.dextrous is True
+    assert workspace.components == 1
 
 
 def test_dextrous_against_brute_force():
@@ -32,18 +35,18 @@ def test_dextrous_against_brute_force():
 
 
 def test_two_aspects_of_opposite_sign(seed_analysis):
-    aspects = seed_analysis.summary["aspects"]
+    aspects = seed_analysis.summary.aspects
     assert len(aspects) == 2
-    assert sorted(a["det_sign"] for a in aspects) == [-1, 1]
-    total = seed_analysis.summary["workspace"]["volume"]
-    assert sum(a["volume"] for a in aspects) <= total
+    assert sorted(a.det_sign for a in aspects) == [-1, 1]
+    total = seed_analysis.summary.workspace.volume
+    assert sum(a.volume for a in aspects) <= total
 
 
 def test_fk_bounds_of_the_paper(seed_analysis):
     summary = seed_analysis.summary
-    assert summary["fk_max_solutions"] == 6
-    assert all(a["max_solutions"] <= 3 for a in summary["aspects"])
-    regions = {r["solutions"]: r["count"] for r in summary["joint_space"]["regions"]}
+    assert summary.fk_max_solutions == 6
+    assert all(a.max_solutions <= 3 for a in summary.aspects)
+    regions = {r.solutions: r.count for r in summary.joint_space.regions}
     assert regions[6] == 1
     assert regions[4] == 4
     assert regions[2] == 1
@@ -68,27 +71,27 @@ def test_sheets_match_the_joint_space(seed_analysis):
 
 def test_associated_sets_are_the_sheets(seed_analysis):
     regions = seed_analysis.regions
-    for aspect in seed_analysis.summary["aspects"]:
-        mine = regions["aspect"] == aspect["id"]
+    for aspect in seed_analysis.summary.aspects:
+        mine = regions["aspect"] == aspect.id
         sizes = np.bincount(regions["basic_component"][mine & regions["sheet"]])
-        assert sorted(aspect["associated_sets"]) == sorted(sizes[sizes > 0].tolist())
-        assert aspect["fragments"] == int((mine & ~regions["sheet"]).sum())
-        assert aspect["basic_regions"] == int(mine.sum())
+        assert sorted(aspect.associated_sets) == sorted(sizes[sizes > 0].tolist())
+        assert aspect.fragments == int((mine & ~regions["sheet"]).sum())
+        assert aspect.basic_regions == int(mine.sum())
 
 
 def test_every_domain_passes_covering_and_injectivity(seed_analysis):
-    domains = seed_analysis.summary["uniqueness_domains"]
-    assert {d["aspect"] for d in domains} == {0, 1}
+    domains = seed_analysis.summary.uniqueness_domains
+    assert {d.aspect for d in domains} == {0, 1}
     for domain in domains:
-        covering = domain["verification"]["covering"]
-        injectivity = domain["verification"]["injectivity"]
-        assert covering["samples"] > 1000 and injectivity["samples"] > 1000
-        assert covering["error_rate"] <= 0.01
-        assert covering["unexplained"] == 0
-        assert injectivity["violation_rate"] <= 0.01
-        assert injectivity["unexplained"] == 0
-        assert injectivity["self_found"]
-        assert domain["verification"]["passed"]
+        covering = domain.verification.covering
+        injectivity = domain.verification.injectivity
+        assert covering.samples > 1000 and injectivity.samples > 1000
+        assert covering.error_rate <= 0.01
+        assert covering.unexplained == 0
+        assert injectivity.violation_rate <= 0.01
+        assert injectivity.unexplained == 0
+        assert injectivity.self_found
+        assert domain.verification.passed
 
 
 def test_component_counts_agree_with_fk(seed_analysis):
@@ -116,16 +119,18 @@ def test_basic_regions_carry_their_component(seed_analysis):
     assert np.mean(component[resolved] == expected[resolved]) >= 0.97
 
 
-def test_summary_has_the_contract_fields(seed_analysis):
-    summary = seed_analysis.summary
+def test_summary_json_has_the_contract_fields(seed_analysis):
+    summary = seed_analysis.summary.to_dict()
     assert set(summary["workspace"]) >= {"volume", "components", "dextrous"}
     for aspect in summary["aspects"]:
         assert set(aspect) >= {"id", "det_sign", "volume", "basic_regions", "associated_sets", "uniqueness_domains"}
     for domain in summary["uniqueness_domains"]:
         assert set(domain) >= {"id", "aspect", "volume", "basic_regions", "verification"}
         assert set(domain["verification"]) >= {"injectivity", "covering", "passed"}
-    assert summary["octree"]["depth"] == DEPTH
-    assert summary["octree"]["leaves"] == seed_analysis.tree.n_leaves
+    assert "deepening" not in summary  # an exact depth's summary: absent, not null
+    assert Summary.from_dict(json.loads(json.dumps(summary))) == seed_analysis.summary
+    assert seed_analysis.summary.octree.depth == DEPTH
+    assert seed_analysis.summary.octree.leaves == seed_analysis.tree.n_leaves
     assert seed_analysis.tree.check_tiling()
 
 
@@ -134,16 +139,16 @@ def test_classify_matches_direct_computation(seed_analysis):
     poses = np.column_stack([rng.uniform(-32, 32, 500), rng.uniform(-32, 32, 500), rng.uniform(-np.pi, np.pi, 500)])
     info = seed_analysis.classify(poses)
     inside = within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))
-    signs = {a["id"]: a["det_sign"] for a in seed_analysis.summary["aspects"]}
+    signs = {a.id: a.det_sign for a in seed_analysis.summary.aspects}
     for pose_info, expected_inside, det in zip(info, inside, det_a(WENGER_CHABLAT, poses)):
-        assert pose_info["in_workspace"] == bool(expected_inside)
-        assert pose_info["det_a"] == pytest.approx(det)
+        assert pose_info.in_workspace == bool(expected_inside)
+        assert pose_info.det_a == pytest.approx(det)
         if not expected_inside:
-            assert pose_info["aspect"] is None and pose_info["uniqueness_domains"] == []
-        elif pose_info["aspect"] is not None:
-            assert signs[pose_info["aspect"]] == np.sign(det)
-        if pose_info["basic_region"] is None:
-            assert pose_info["uniqueness_domains"] == [] or pose_info["on_boundary"] is False
+            assert pose_info.aspect is None and pose_info.uniqueness_domains == ()
+        elif pose_info.aspect is not None:
+            assert signs[pose_info.aspect] == np.sign(det)
+        if pose_info.basic_region is None:
+            assert pose_info.uniqueness_domains == () or pose_info.on_boundary is False
 
 
 def test_round_trip_through_arrays_is_bit_exact(seed_analysis):

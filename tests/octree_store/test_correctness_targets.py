@@ -135,11 +135,11 @@ def large_sign_regions(geometry, n=128, share=1e-3):
 @pytest.mark.parametrize("name", list(GEOMETRIES))
 def test_aspects_are_the_sign_regions_of_a_dense_grid(analyses, name):
     analysis = analyses(name)
-    assert sorted(a["det_sign"] for a in analysis.summary["aspects"]) == large_sign_regions(analysis.geometry)
+    assert sorted(a.det_sign for a in analysis.summary.aspects) == large_sign_regions(analysis.geometry)
 
 
 def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified():
     analysis = build_analysis(SECOND, 6)
     assert large_sign_regions(SECOND) == [-1, 1]
-    if analysis.summary.get("verified", True):
-        assert sorted(a["det_sign"] for a in analysis.summary["aspects"]) == [-1, 1]
+    if analysis.summary.verified:
+        assert sorted(a.det_sign for a in analysis.summary.aspects) == [-1, 1]

@@ -128,43 +128,43 @@ def analysis(request, seed_analysis):
 
 
 def test_summary_volumes_against_the_leaves(analysis):
-    entries = analysis.summary["safe_regions"]
+    entries = analysis.summary.safe_regions
     tree, labels, space = analysis.tree, analysis.labels, analysis.joint_space
     joint_volume = space.tree.volumes()
     for k, entry in enumerate(entries):
-        assert entry["id"] == k
-        members = entry["basic_regions"]
-        assert set(analysis.regions["aspect"][members]) == {entry["aspect"]}
+        assert entry.id == k
+        members = list(entry.basic_regions)
+        assert set(analysis.regions["aspect"][members]) == {entry.aspect}
         in_region = np.isin(labels["basic_region"], members)
-        assert entry["workspace_volume"] == pytest.approx(tree.volumes()[in_region].sum(), rel=1e-9)
+        assert entry.workspace_volume == pytest.approx(tree.volumes()[in_region].sum(), rel=1e-9)
         components = analysis.regions["basic_component"][members]
         assert len(set(components)) == len(members)
-        assert entry["joint_volume"] == pytest.approx(joint_volume[np.isin(space.component, components)].sum(),
-                                                      rel=1e-9)
+        assert entry.joint_volume == pytest.approx(joint_volume[np.isin(space.component, components)].sum(),
+                                                   rel=1e-9)
     # Beyond single regions: measured, three safe regions of two or more regions
     # per aspect on the seed, one per aspect on the second geometry.
-    multi = [e for e in entries if len(e["basic_regions"]) >= 2]
-    assert {e["aspect"] for e in multi} == set(range(len(analysis.summary["aspects"])))
+    multi = [e for e in entries if len(e.basic_regions) >= 2]
+    assert {e.aspect for e in multi} == set(range(len(analysis.summary.aspects)))
 
 
 def test_the_safe_regions_survive_a_round_trip(seed_analysis):
     loaded = Analysis.from_arrays(seed_analysis.geometry, seed_analysis.depth, seed_analysis.summary,
                                   seed_analysis.to_arrays())
     assert np.array_equal(loaded.safe_regions.membership, seed_analysis.safe_regions.membership)
-    entries = seed_analysis.summary["safe_regions"]
-    assert [np.nonzero(row)[0].tolist() for row in loaded.safe_regions.membership] == [
-        e["basic_regions"] for e in entries]
+    entries = seed_analysis.summary.safe_regions
+    assert [tuple(np.nonzero(row)[0].tolist()) for row in loaded.safe_regions.membership] == [
+        e.basic_regions for e in entries]
 
 
 def test_classify_marks_the_safe_regions_of_each_pose(seed_analysis):
     poses = sample_poses(seed_analysis.geometry, 2000, np.random.default_rng(3))
     infos = seed_analysis.classify(poses)
-    members = [set(e["basic_regions"]) for e in seed_analysis.summary["safe_regions"]]
+    members = [set(e.basic_regions) for e in seed_analysis.summary.safe_regions]
     for info in infos:
-        expected = [k for k, m in enumerate(members) if info["basic_region"] in m]
-        assert info["safe_regions"] == expected
+        expected = tuple(k for k, m in enumerate(members) if info.basic_region in m)
+        assert info.safe_regions == expected
     # Every resolved sheet is in a safe region; only poses left without a region, or in a fragment, are in none.
-    assert sum(bool(info["safe_regions"]) for info in infos) > 0.97 * len(infos)
+    assert sum(bool(info.safe_regions) for info in infos) > 0.97 * len(infos)
 
 
 # -- the property: joint motions inside a safe region's joint image ----------

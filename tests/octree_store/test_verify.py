@@ -17,6 +17,7 @@ import pytest
 from kinematics import WENGER_CHABLAT, Geometry, inverse_kinematics, within_limits
 from octree_store import build_analysis, build_verified_analysis, deepening_key
 from octree_store.analysis import SPECK_SHARE, analysis_key, workspace_box
+from octree_store.answers import Deepening
 from octree_store.verify import (DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects, label_periodic,
                                  verify_analysis)
 
@@ -46,7 +47,7 @@ def third_depth6():
 
 
 def _checks(analysis):
-    return {check["name"]: check for check in analysis.summary["checks"]}
+    return {check.name: check for check in analysis.summary.checks}
 
 
 def _flood_fill_partition(mask):
@@ -109,26 +110,26 @@ def test_grid_aspects_stable_under_resolution(geometry, expected):
 def test_second_geometry_at_depth_5_is_not_verified(second_depth5):
     """The octree splits a sign region of det A there: the aspect check must fail, and with it ``verified``."""
     checks = _checks(second_depth5)
-    assert len(second_depth5.summary["aspects"]) == 3
-    assert checks["aspects"]["value"] == 3 and checks["aspects"]["limit"] == 2
-    assert not checks["aspects"]["passed"] and "grid labelling" in checks["aspects"]["detail"]
-    assert second_depth5.summary["verified"] is False
+    assert len(second_depth5.summary.aspects) == 3
+    assert checks["aspects"].value == 3 and checks["aspects"].limit == 2
+    assert not checks["aspects"].passed and "grid labelling" in checks["aspects"].detail
+    assert second_depth5.summary.verified is False
 
 
 @pytest.mark.parametrize("fixture", ["second_depth6", "third_depth6"])
 def test_checks_shape_and_verdict(fixture, request):
     summary = request.getfixturevalue(fixture).summary
-    assert [check["name"] for check in summary["checks"]] == CHECK_NAMES
-    for check in summary["checks"]:
-        assert set(check) == {"name", "value", "limit", "passed", "detail"}
-        assert isinstance(check["passed"], bool) and check["detail"].endswith(".")
-    assert summary["verified"] == all(check["passed"] for check in summary["checks"])
-    domains_passed = [domain["verification"]["passed"] for domain in summary["uniqueness_domains"]]
-    assert _checks_of(summary)["injectivity"]["passed"] or not all(domains_passed)
+    assert [check.name for check in summary.checks] == CHECK_NAMES
+    for check in summary.checks:
+        assert set(check.to_dict()) == {"name", "value", "limit", "passed", "detail"}
+        assert isinstance(check.passed, bool) and check.detail.endswith(".")
+    assert summary.verified == all(check.passed for check in summary.checks)
+    domains_passed = [domain.verification.passed for domain in summary.uniqueness_domains]
+    assert _checks_of(summary)["injectivity"].passed or not all(domains_passed)
 
 
 def _checks_of(summary):
-    return {check["name"]: check for check in summary["checks"]}
+    return {check.name: check for check in summary.checks}
 
 
 def test_unassigned_share_matches_rejection_sampling(second_depth5):
@@ -138,7 +139,7 @@ def test_unassigned_share_matches_rejection_sampling(second_depth5):
     poses = lower + rng.random((40_000, 3)) * (upper - lower)
     poses = poses[within_limits(SECOND, inverse_kinematics(SECOND, poses))][:8000]
     oracle = float((~second_depth5.classify_arrays(poses)["domains"].any(axis=1)).mean())
-    measured = _checks(second_depth5)["unassigned_share"]["value"]
+    measured = _checks(second_depth5)["unassigned_share"].value
     # Two independent estimates of one share from about 8 000 and 10 000 poses: a few standard errors apart.
     assert abs(measured - oracle) < 4 * np.sqrt(oracle * (1 - oracle) * (1 / 8000 + 1 / 10_000)) + 1e-3
     # The issue measured 19 % at depth 7 before version 3; at depth 5 the split-off aspect is in no domain.
@@ -147,16 +148,15 @@ def test_unassigned_share_matches_rejection_sampling(second_depth5):
 
 def _recheck(analysis, membership):
     corrupted = dataclasses.replace(analysis, membership=membership)
-    checks, domains = verify_analysis(corrupted, rng=np.random.default_rng(3), speck_share=SPECK_SHARE,
-                                      samples=4000)
-    return {check["name"]: check for check in checks}, domains
+    verification = verify_analysis(corrupted, rng=np.random.default_rng(3), speck_share=SPECK_SHARE, samples=4000)
+    return {check.name: check for check in verification.checks}, verification.domains
 
 
 def test_the_third_geometry_is_checked_against_its_three_aspects(third_depth6):
     check = _checks(third_depth6)["aspects"]
-    assert check["limit"] == 3  # the grid oracle's 2 + 1 (test_grid_aspects_stable_under_resolution)
-    assert check["value"] == len(third_depth6.summary["aspects"])
-    assert check["passed"] == (sorted(a["det_sign"] for a in third_depth6.summary["aspects"]) == [-1, 1, 1])
+    assert check.limit == 3  # the grid oracle's 2 + 1 (test_grid_aspects_stable_under_resolution)
+    assert check.value == len(third_depth6.summary.aspects)
+    assert check.passed == (sorted(a.det_sign for a in third_depth6.summary.aspects) == [-1, 1, 1])
 
 
 def test_a_domain_holding_two_sheets_fails_injectivity_and_sibling_pairs(second_depth6):
@@ -165,10 +165,10 @@ def test_a_domain_holding_two_sheets_fails_injectivity_and_sibling_pairs(second_
     assert (second_depth6.aspect_counts[regions["basic_component"][regions["aspect"] == 0], 0] == 2).any()
     membership = (regions["aspect"] == 0)[None, :]
     checks, domains = _recheck(second_depth6, membership)
-    assert domains[0]["injectivity"]["violation_rate"] > 0.2 and not domains[0]["passed"]
-    assert not checks["injectivity"]["passed"] and checks["injectivity"]["value"] > DOMAIN_RATE_LIMIT
-    assert not checks["sibling_pairs"]["passed"] and checks["sibling_pairs"]["value"] > 0.1
-    assert not checks["sibling_pairs_off_boundary"]["passed"]
+    assert domains[0].injectivity.violation_rate > 0.2 and not domains[0].passed
+    assert not checks["injectivity"].passed and checks["injectivity"].value > DOMAIN_RATE_LIMIT
+    assert not checks["sibling_pairs"].passed and checks["sibling_pairs"].value > 0.1
+    assert not checks["sibling_pairs_off_boundary"].passed
 
 
 def test_a_domain_with_a_second_sheet_fails_covering(second_depth6):
@@ -182,14 +182,14 @@ def test_a_domain_with_a_second_sheet_fails_covering(second_depth6):
     assert len(others)
     domain[others[np.argmax(regions["volume"][others])]] = True
     checks, domains = _recheck(second_depth6, np.vstack([domain, second_depth6.membership[1:]]))
-    assert domains[0]["covering"]["error_rate"] > DOMAIN_RATE_LIMIT and not domains[0]["passed"]
-    assert not checks["covering"]["passed"] and "domains 0" in checks["covering"]["detail"]
+    assert domains[0].covering.error_rate > DOMAIN_RATE_LIMIT and not domains[0].passed
+    assert not checks["covering"].passed and "domains 0" in checks["covering"].detail
 
 
 def test_no_domains_fails_unassigned_share(second_depth6):
     checks, domains = _recheck(second_depth6, np.zeros((0, len(second_depth6.regions["volume"])), bool))
-    assert domains == [] and checks["unassigned_share"]["value"] == 1.0
-    assert not checks["unassigned_share"]["passed"] and not checks["injectivity"]["passed"]
+    assert domains == () and checks["unassigned_share"].value == 1.0
+    assert not checks["unassigned_share"].passed and not checks["injectivity"].passed
 
 
 # -- the deepening rule ------------------------------------------------------
@@ -209,7 +209,7 @@ class _Builds:
             progress(fraction, "stage")
         verified = self.verified_from is not None and depth >= self.verified_from
         return dataclasses.replace(self.analysis, depth=depth,
-                                   summary={**self.analysis.summary, "verified": verified})
+                                   summary=dataclasses.replace(self.analysis.summary, verified=verified))
 
 
 def test_deepening_stops_at_the_first_depth_that_verifies(second_depth6):
@@ -217,24 +217,24 @@ def test_deepening_stops_at_the_first_depth_that_verifies(second_depth6):
     reports = []
     analysis, tried = build_verified_analysis(SECOND, 5, 8, lambda f, s: reports.append((f, s)),
                                               build=builds)
-    assert tried == builds.calls == [5, 6] and analysis.depth == 6 and analysis.summary["verified"]
-    assert analysis.summary["deepening"] == {"min_depth": 5, "max_depth": 8, "depths_tried": [5, 6]}
+    assert tried == builds.calls == [5, 6] and analysis.depth == 6 and analysis.summary.verified
+    assert analysis.summary.deepening == Deepening(min_depth=5, max_depth=8, depths_tried=(5, 6))
     fractions = [f for f, _ in reports]
     assert fractions == sorted(fractions) and fractions[-1] == 1.0 and 0 <= fractions[0]
     assert reports[1] == (0.5 / 4, "depth 5: stage") and ("depth 6: stage" in {s for _, s in reports})
-    assert "deepening" not in second_depth6.summary  # the attempt itself is left as it was
+    assert second_depth6.summary.deepening is None  # the attempt itself is left as it was
 
 
 def test_deepening_serves_the_deepest_when_none_verifies(second_depth6):
     builds = _Builds(second_depth6, too_coarse_below=6)
     analysis, tried = build_verified_analysis(SECOND, 5, 7, build=builds)
-    assert tried == [5, 6, 7] and analysis.depth == 7 and analysis.summary["verified"] is False
+    assert tried == [5, 6, 7] and analysis.depth == 7 and analysis.summary.verified is False
 
 
 def test_an_exact_depth_is_one_attempt(second_depth6):
     builds = _Builds(second_depth6)
     analysis, tried = build_verified_analysis(SECOND, 6, 6, build=builds)
-    assert tried == [6] and analysis.summary["verified"] is False and "deepening" not in analysis.summary
+    assert tried == [6] and analysis.summary.verified is False and analysis.summary.deepening is None
     with pytest.raises(ValueError, match="too coarse"):
         build_verified_analysis(SECOND, 5, 5, build=_Builds(second_depth6, too_coarse_below=6))
 
@@ -261,7 +261,7 @@ def test_real_deepening_on_the_second_geometry(second_depth5, second_depth6):
     def build(geometry, depth, progress):
         return {5: second_depth5, 6: second_depth6}[depth]
 
-    assert second_depth5.summary["verified"] is False
+    assert second_depth5.summary.verified is False
     analysis, tried = build_verified_analysis(SECOND, 5, 7, build=build)
     assert tried == [5, 6] and analysis.depth == 6 and analysis.key == second_depth6.key
-    assert analysis.summary["verified"] is True
+    assert analysis.summary.verified is True

@@ -46,7 +46,7 @@ def test_async_client_over_asgi(app, seed_analysis):
             seed = await api.wait_until_ready(SEED_NAME, timeout=5)
             assert seed.summary == seed_analysis.summary
             classified = await api.classify(SEED_NAME, np.array(POSES))
-            assert [r.model_dump(mode="json") for r in classified.results] == seed_analysis.classify(POSES)
+            assert classified.results == seed_analysis.classify(POSES)
             new = await api.create_manipulator(SEED_GEOMETRY, depth=6, name="deeper")
             assert new.status == "queued" and new.name == "deeper"
             listed = await api.list_manipulators()
@@ -178,7 +178,7 @@ def test_sdk_against_a_real_server(live_server, seed_analysis):
         seed = api.get_manipulator(SEED_NAME)
         assert seed.status == "ready" and seed.id == seed_analysis.key
         results = api.classify(seed.id, POSES).results
-        assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
+        assert results == seed_analysis.classify(POSES)
         assert len(api.forward(SEED_GEOMETRY, [[20, 22, 18], [12, 12, 12]]).results[1].solutions) == 6
     # Nothing listens here: a connection error, after the retries.
     with sdk.Client("http://127.0.0.1:9", retries=1, backoff=0.001) as api:

@@ -192,21 +192,21 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
             metrics = row.metrics
             summary = api.get_manipulator(row.id).summary
             # Counts and volumes are the analysis' own summary.
-            assert metrics.aspects == len(summary["aspects"])
-            assert metrics.uniqueness_domains == len(summary["uniqueness_domains"])
-            assert metrics.largest_domain_volume == max(d["volume"] for d in summary["uniqueness_domains"])
+            assert metrics.aspects == len(summary.aspects)
+            assert metrics.uniqueness_domains == len(summary.uniqueness_domains)
+            assert metrics.largest_domain_volume == max(d.volume for d in summary.uniqueness_domains)
             assert metrics.largest_domain_share == pytest.approx(metrics.largest_domain_volume
                                                                  / metrics.workspace_volume, rel=1e-12)
             assert 0 < metrics.largest_domain_share <= 1
             # The largest safe region, beside it: every resolved sheet lies in one, and
             # none holds two regions over one basic component, so none outgrows its aspect.
-            safe = summary["safe_regions"]
+            safe = summary.safe_regions
             assert metrics.safe_regions == len(safe) > 0
-            assert metrics.largest_safe_region_volume == max(r["workspace_volume"] for r in safe)
+            assert metrics.largest_safe_region_volume == max(r.workspace_volume for r in safe)
             assert metrics.largest_safe_region_share == pytest.approx(metrics.largest_safe_region_volume
                                                                       / metrics.workspace_volume, rel=1e-12)
-            aspect_volume = {a["id"]: a["volume"] for a in summary["aspects"]}
-            assert all(r["workspace_volume"] <= aspect_volume[r["aspect"]] for r in safe)
+            aspect_volume = {a.id: a.volume for a in summary.aspects}
+            assert all(r.workspace_volume <= aspect_volume[r.aspect] for r in safe)
             # The workspace volume against sampling with IK: within 3% at depth 5
             # (measured: 0.2% to 0.9%), far above the sampling error (about 0.3%).
             estimate, error = _monte_carlo_volume(_kinematic(geometry), rng)
@@ -252,7 +252,7 @@ def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_
     assert response.status_code == 200 and table.status == "complete" and table.progress == 1.0
     assert [row.status for row in table.designs] == ["ready", "failed"]
     assert table.designs[1].error == "ValueError: no workspace here" and table.designs[1].metrics is None
-    assert table.designs[0].metrics.workspace_volume == seed_analysis.summary["workspace"]["volume"]
+    assert table.designs[0].metrics.workspace_volume == seed_analysis.summary.workspace.volume
     assert table.counts == {"queued": 0, "running": 0, "ready": 1, "failed": 1}
     _assert_png(plot_comparison(table))
 

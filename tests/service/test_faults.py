@@ -9,6 +9,7 @@ mid-build is covered in test_worker_processes.py.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import os
 import signal
@@ -246,8 +247,8 @@ def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, see
     rebuilt = store.load(key)
     expected = seed_analysis.to_arrays()
     assert all(np.array_equal(rebuilt.to_arrays()[name], expected[name]) for name in expected)
-    drop_timing = lambda summary: {**summary, "octree": {**summary["octree"], "build_seconds": None}}  # noqa: E731
-    assert drop_timing(rebuilt.summary) == drop_timing(seed_analysis.summary)
+    assert rebuilt.summary == dataclasses.replace(seed_analysis.summary, octree=dataclasses.replace(
+        seed_analysis.summary.octree, build_seconds=rebuilt.summary.octree.build_seconds))
     store.engine.dispose()
 
 

@@ -1,6 +1,7 @@
 """/v1/manipulators: registration, status, classification, on both databases."""
 from __future__ import annotations
 
+import dataclasses
 import shutil
 import threading
 
@@ -108,12 +109,12 @@ def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, 
         seen = []
         ready = api.wait_until_ready(SEED_NAME, timeout=120, poll_interval=0.1, on_progress=seen.append)
         assert ready.status == "ready" and ready.progress == 1.0
-        assert ready.summary == seed_analysis.summary | {"octree": ready.summary["octree"]}
+        assert ready.summary == dataclasses.replace(seed_analysis.summary, octree=ready.summary.octree)
         assert seen[-1].status == "ready"
         results = api.classify(ready.id, POSES).results
         # The build is reproducible: the service answers what the analysis says.
-        assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
-        assert results[3].in_workspace is False and results[3].uniqueness_domains == []
+        assert results == seed_analysis.classify(POSES)
+        assert results[3].in_workspace is False and results[3].uniqueness_domains == ()
         # Plan between a pose and a point just beside it, and to a pose outside the workspace.
         start = POSES[0]
         planned = api.plan(ready.id, start, start + [0.2, -0.1, 0.02])

@@ -17,6 +17,7 @@ from octree_store.deepening import deepening_key
 from octree_store.store import AnalysisStore
 from service.app import create_app
 from service.cli import main
+from octree_store.answers import Summary
 from service.jobs import worker_from_settings
 from service.registry import verification_fields
 from service.schemas import SEED_GEOMETRY
@@ -25,8 +26,8 @@ START, GOAL = [10.0, 12.0, 0.5], [10.2, 11.9, 0.52]
 
 
 def _verified(analysis):
-    checks = [{**check, "passed": True} for check in analysis.summary["checks"]]
-    return dataclasses.replace(analysis, summary={**analysis.summary, "checks": checks, "verified": True})
+    checks = tuple(dataclasses.replace(check, passed=True) for check in analysis.summary.checks)
+    return dataclasses.replace(analysis, summary=dataclasses.replace(analysis.summary, checks=checks, verified=True))
 
 
 def _app(url, make_settings, analysis=None, **settings):
@@ -38,15 +39,15 @@ def _app(url, make_settings, analysis=None, **settings):
 
 
 def test_the_seed_at_the_tests_depth_is_unverified(seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
-    assert seed_analysis.summary["verified"] is False and failed
+    failed = [check.name for check in seed_analysis.summary.checks if not check.passed]
+    assert seed_analysis.summary.verified is False and failed
 
 
 def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
+    failed = [check.name for check in seed_analysis.summary.checks if not check.passed]
     with TestClient(_app(sqlite_url, make_settings, seed_analysis)) as api:
         summary = api.get(f"/v1/manipulators/{SEED_NAME}").json()["summary"]
-        assert summary["verified"] is False and summary["checks"] == seed_analysis.summary["checks"]
+        assert summary["verified"] is False and summary["checks"] == seed_analysis.summary.to_dict()["checks"]
         for path, body in (("classify", {"poses": [START]}), ("plan", {"start": START, "goal": GOAL})):
             answer = api.post(f"/v1/manipulators/{SEED_NAME}/{path}", json=body).json()
             assert answer["analysis_verified"] is False
@@ -62,8 +63,11 @@ def test_answers_on_a_verified_analysis_carry_no_warning(sqlite_url, make_settin
             assert answer["analysis_verified"] is True and answer["analysis_warning"] is None
 
 
-def test_a_summary_without_checks_is_unverified():
-    fields = verification_fields({"workspace": {}})
+def test_a_summary_without_checks_is_unverified(seed_analysis):
+    # A row stored before the checks existed (same algorithm version) reads back without them.
+    stored = {name: value for name, value in seed_analysis.summary.to_dict().items()
+              if name not in ("verified", "checks")}
+    fields = verification_fields(Summary.from_dict(stored))
     assert fields["analysis_verified"] is False and "no verification checks" in fields["analysis_warning"]
 
 
@@ -160,8 +164,8 @@ def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis):
     root = Path(__file__).resolve().parents[2]
     readme, analysis = (root / "README.md").read_text(), (root / "docs" / "analysis.md").read_text()
     for text in (readme, analysis):
-        for check in seed_analysis.summary["checks"]:
-            assert f"`{check['name']}`" in text, check["name"]
+        for check in seed_analysis.summary.checks:
+            assert f"`{check.name}`" in text, check.name
         for phrase in ("deepening rule", "analysis_verified", "analysis_warning", "depths_tried",
                        "ASSEMBLY_MODES_MAX_DEPTH"):
             assert phrase in text, phrase
