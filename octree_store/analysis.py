@@ -288,6 +288,7 @@ class Analysis:
     geometry : Geometry
     depth : int
     summary : Summary
+        None only while :func:`build_analysis` builds it.
     tree : LinearOctree
         The workspace octree over ``(x, y, phi)``.
     labels : dict of arrays, shape (m,)

@@ -94,6 +94,20 @@ def test_info_list_and_missing(store, seed_analysis):
     assert [i.name for i in store.list()] == ["seed"]
 
 
+def test_a_row_written_before_the_checks_and_safe_regions_still_loads(store, seed_analysis):
+    """Rows of the same algorithm version written before ``verified``, ``checks``, ``safe_regions`` and
+    ``gluing.contested_cells`` existed read back with their defaults: unverified, none of them."""
+    key = store.save(seed_analysis)
+    old = {name: value for name, value in seed_analysis.summary.to_dict().items()
+           if name not in ("verified", "checks", "safe_regions")}
+    old["gluing"] = {name: value for name, value in old["gluing"].items() if name != "contested_cells"}
+    _tamper(store, key, summary=old)
+    summary = store.load(key).summary
+    assert summary.verified is False and summary.checks == () and summary.safe_regions == ()
+    assert summary.gluing.contested_cells == 0 and summary.aspects == seed_analysis.summary.aspects
+    assert store.summaries([key]) == {key: summary} and store.info(key).summary == summary
+
+
 def _tamper(store, key, **values):
     with store.engine.begin() as connection:
         connection.execute(analyses.update().where(analyses.c.key == key).values(**values))

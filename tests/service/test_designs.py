@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import threading
 
@@ -223,15 +224,18 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
     _assert_png(plot_comparison(table))
 
 
-def test_design_metrics_read_the_summary():
-    summary = {"workspace": {"volume": 200.0}, "aspects": [{}, {}],
-               "uniqueness_domains": [{"volume": 60.0, "verification": {"passed": True}},
-                                      {"volume": 90.0, "verification": {"passed": True}}],
-               "safe_regions": [{"workspace_volume": 40.0}, {"workspace_volume": 70.0}, {"workspace_volume": 5.0}]}
+def test_design_metrics_read_the_summary(seed_analysis):
+    seed = seed_analysis.summary
+    domain, region = seed.uniqueness_domains[0], seed.safe_regions[0]
+    summary = dataclasses.replace(
+        seed, workspace=dataclasses.replace(seed.workspace, volume=200.0),
+        uniqueness_domains=tuple(dataclasses.replace(domain, volume=volume) for volume in (60.0, 90.0)),
+        safe_regions=tuple(dataclasses.replace(region, workspace_volume=volume) for volume in (40.0, 70.0, 5.0)))
     metrics = design_metrics(summary)
     assert (metrics.uniqueness_domains, metrics.largest_domain_volume, metrics.largest_domain_share) == (2, 90.0, 0.45)
     assert (metrics.safe_regions, metrics.largest_safe_region_volume, metrics.largest_safe_region_share) == (3, 70.0, 0.35)
-    empty = design_metrics({**summary, "workspace": {"volume": 0.0}, "uniqueness_domains": [], "safe_regions": []})
+    empty = design_metrics(dataclasses.replace(summary, workspace=dataclasses.replace(seed.workspace, volume=0.0),
+                                               uniqueness_domains=(), safe_regions=()))
     assert (empty.largest_safe_region_volume, empty.largest_safe_region_share, empty.largest_domain_share) == (0.0, None, None)
 
 
