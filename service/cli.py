@@ -729,7 +729,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def _print_error(body: dict) -> None:
+def _print_error(body: JSONObject) -> None:
     detail = body.get("detail")
     if isinstance(detail, list):
         for error in detail:

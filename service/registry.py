@@ -17,7 +17,7 @@ import numpy as np
 from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, GeometryError, inverse_kinematics,
                         within_limits)
 from octree_store.analysis import Analysis, build_analysis
-from octree_store.answers import Summary
+from octree_store.answers import PoseInfo, Summary
 from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
@@ -148,8 +148,8 @@ class ClassifyBatcher:
         self._thread: threading.Thread | None = None
         self._stopped = False
 
-    def classify(self, analysis: Analysis, poses: np.ndarray) -> list[dict]:
-        """PoseInfo dicts of ``poses`` (shape (n, 3)), computed in a shared batch."""
+    def classify(self, analysis: Analysis, poses: np.ndarray) -> list[PoseInfo]:
+        """The PoseInfo of ``poses`` (shape (n, 3)), computed in a shared batch."""
         future: Future = Future()
         with self._wake:
             if self._stopped:

@@ -1,10 +1,11 @@
 """Geometry model: the seed constant, construction, validation, serialisation."""
 import math
+import pickle
 
 import numpy as np
 import pytest
 
-from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry, inverse_kinematics,
+from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry, GeometryError, inverse_kinematics,
                         platform_from_sides, within_limits, wrap_angle)
 
 BASE = [[0.0, 0.0], [15.91, 0.0], [0.0, 10.0]]
@@ -166,3 +167,29 @@ def test_no_reachable_position_is_reported():
     far = Geometry([[0, 0], [1000, 0], [0, 1000]], [[0, 0], [1, 0], [0, 1]], 1.0, 2.0)
     with pytest.raises(ValueError, match="no reachable position"):
         far.position_box()
+
+
+@pytest.mark.parametrize("data, field", [
+    (valid(base=[[0, 0], [1, 1], [2, 2]]), "base"),
+    (valid(platform_sides=None, platform=[[0, 0], [1, 0], [2, 0]]), "platform"),
+    (valid(platform_sides=[1, 2, 3]), "platform_sides"),
+    (valid(rho_min=float("nan")), "rho_min"),
+    (valid(rho_max=float("inf")), "rho_max"),
+    (valid(rho_min=40.0), "rho_min"),
+    (valid(rho_max=None), "rho_max"),
+    (valid(platform_sides=None), "platform"),
+    ({"platform_sides": SIDES, "rho_min": 1, "rho_max": 2}, "base"),
+    (valid(colour="red"), None),
+])
+def test_a_geometry_error_names_its_field(data, field):
+    with pytest.raises(GeometryError) as raised:
+        Geometry.from_dict(data)
+    assert raised.value.field == field and isinstance(raised.value, ValueError)
+
+
+def test_a_geometry_error_survives_pickling():
+    far = Geometry([[0, 0], [1000, 0], [0, 1000]], [[0, 0], [1, 0], [0, 1]], 1.0, 2.0)
+    with pytest.raises(GeometryError) as raised:
+        far.position_box()
+    again = pickle.loads(pickle.dumps(raised.value))
+    assert (type(again), again.field, str(again)) == (GeometryError, "rho_max", str(raised.value))
