@@ -143,8 +143,7 @@ def test_large_requests_are_computed_at_most_n_at_a_time(seed_registry, seed_ana
             lambda poses: seed_registry.classify(SEED_NAME, ClassifyRequest(poses=poses.tolist())), requests))
     del analysis.classify
     assert counting.most == 2
-    assert [answer.model_dump(mode="json")["results"] for answer in answers] == [
-        seed_analysis.classify(poses) for poses in requests]
+    assert [answer.results for answer in answers] == [seed_analysis.classify(poses) for poses in requests]
 
 
 def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis, monkeypatch):
