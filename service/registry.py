@@ -10,12 +10,14 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Hashable, Mapping
 from concurrent.futures import Future
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
-from kinematics import SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, inverse_kinematics, within_limits
+from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, GeometryError, inverse_kinematics,
+                        within_limits)
 from octree_store.analysis import Analysis, build_analysis
+from octree_store.answers import PoseInfo, Summary
 from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
@@ -146,8 +148,8 @@ class ClassifyBatcher:
         self._thread: threading.Thread | None = None
         self._stopped = False
 
-    def classify(self, analysis: Analysis, poses: np.ndarray) -> list[dict]:
-        """PoseInfo dicts of ``poses`` (shape (n, 3)), computed in a shared batch."""
+    def classify(self, analysis: Analysis, poses: np.ndarray) -> list[PoseInfo]:
+        """The PoseInfo of ``poses`` (shape (n, 3)), computed in a shared batch."""
         future: Future = Future()
         with self._wake:
             if self._stopped:
@@ -206,12 +208,19 @@ class ClassifyBatcher:
                 start += len(poses)
 
 
-def verification_fields(summary: Mapping[str, Any]) -> dict[str, Any]:
+class VerificationFields(TypedDict):
+    """The fields of an answer that say whether the analysis it is computed on verified."""
+
+    analysis_verified: bool
+    analysis_warning: str | None
+
+
+def verification_fields(summary: Summary) -> VerificationFields:
     """``analysis_verified`` and ``analysis_warning`` of an answer computed on an analysis with this summary."""
-    if summary.get("verified") is True:
+    if summary.verified:
         return {"analysis_verified": True, "analysis_warning": None}
-    failed = [check for check in summary.get("checks", []) if not check["passed"]]
-    named = "; ".join(f"{check['name']} ({check['detail']})" for check in failed)
+    failed = summary.failed_checks
+    named = "; ".join(f"{check.name} ({check.detail})" for check in failed)
     return {"analysis_verified": False, "analysis_warning": (
         f"The analysis failed its own verification, so this answer may be wrong. Failed checks: {named}"
         if failed else "The analysis records no verification checks, so this answer is unchecked.")}
@@ -266,7 +275,7 @@ class Registry:
             summary = summaries.get(job.served_key) if job.status == "ready" else None
             out.append(Manipulator(
                 id=job.id, name=job.name, geometry=Geometry.model_validate(job.geometry),
-                depth=(summary or {}).get("octree", {}).get("depth", job.depth), max_depth=job.max_depth,
+                depth=summary.octree.depth if summary else job.depth, max_depth=job.max_depth,
                 status=job.status, progress=job.progress, error=job.error, summary=summary))
         return out
 
@@ -305,8 +314,8 @@ class Registry:
         geometry = request.geometry.to_kinematics()
         try:
             geometry.position_box()
-        except ValueError as error:
-            raise InvalidRequest((*geometry_loc, "rho_max"), str(error), "geometry") from None
+        except GeometryError as error:
+            raise InvalidRequest((*geometry_loc, error.field), str(error), "geometry") from None
         key = deepening_key(geometry, depth, deepest)
         share = self._workspace_shares.get(key)
         if share is None:

@@ -22,7 +22,9 @@ from pydantic import (
     Field,
     PrivateAttr,
     ValidationError,
+    SerializerFunctionWrapHandler,
     WithJsonSchema,
+    model_serializer,
     model_validator,
 )
 from pydantic_core import InitErrorDetails, PydanticCustomError
@@ -30,6 +32,7 @@ from pydantic_core import InitErrorDetails, PydanticCustomError
 import kinematics
 from kinematics.geometry import WENGER_CHABLAT_SPEC
 from octree_store.analysis import DEFAULT_DEPTH, MAX_DEPTH, analysis_key
+from octree_store.answers import PoseInfo, Summary
 
 __all__ = [
     "ClassifyRequest", "ClassifyResponse", "CompareRequest", "Comparison", "DesignMetrics", "DesignRow",
@@ -82,7 +85,6 @@ SEED_GEOMETRY = {key: np.asarray(value).tolist() for key, value in WENGER_CHABLA
 
 _EXAMPLE_POSE = [10.0, 12.0, 0.5]
 _EXAMPLE_JOINTS = [20.0, 22.0, 18.0]
-_GEOMETRY_FIELDS = re.compile(r"\b(platform_sides|platform|base|rho_min|rho_max)\b")
 _ID = re.compile(r"^[0-9a-f]{64}$")
 
 
@@ -128,13 +130,10 @@ class Geometry(BaseModel):
             raise _field_error("platform", "give exactly one of platform and platform_sides", self.platform)
         try:
             self._geometry = kinematics.Geometry.from_dict(self.model_dump(exclude_none=True))
-        except ValueError as error:
-            # kinematics names the offending field in its message; point the
-            # error location at it.
-            message = str(error)
-            match = _GEOMETRY_FIELDS.search(message)
-            field = match.group(1) if match else "base"
-            raise _field_error(field, message, getattr(self, field)) from None
+        except kinematics.GeometryError as error:
+            # Validation has checked the fields are there and known: the
+            # error is about one of them.
+            raise _field_error(error.field, str(error), getattr(self, error.field)) from None
         return self
 
     def to_kinematics(self) -> kinematics.Geometry:
@@ -275,31 +274,24 @@ class Manipulator(BaseModel):
     status: Status
     progress: float = Field(ge=0, le=1)
     error: str | None
-    summary: dict[str, Any] | None = Field(
+    summary: Summary | None = Field(
         description="The analysis Summary once ready, else null. summary.verified is true only when every "
                     "entry of summary.checks ({name, value, limit, passed, detail}) passed.")
+
+    @model_serializer(mode="wrap")
+    def _summary_as_stored(self, handler: SerializerFunctionWrapHandler):
+        # The summary's JSON is the library's own (Summary.to_dict, the form the store keeps): a
+        # field that is absent while None (deepening) is left out, not sent as null.
+        out = handler(self)
+        if self.summary is not None:
+            out["summary"] = self.summary.to_dict()
+        return out
 
 
 class ClassifyRequest(BaseModel):
     model_config = ConfigDict(extra="forbid", json_schema_extra={"examples": [{"poses": [_EXAMPLE_POSE]}]})
 
     poses: list[Pose] = Field(min_length=1, description="Poses [x, y, phi].")
-
-
-class PoseInfo(BaseModel):
-    pose: tuple[float, float, float]
-    in_workspace: bool
-    joints: tuple[float, float, float]
-    det_a: float
-    component: int | None = Field(description="Workspace component.")
-    aspect: int | None
-    basic_region: int | None
-    uniqueness_domains: list[int]
-    safe_regions: list[int] = Field(description=(
-        "Safe regions holding the pose (ids into the summary's safe_regions): within one, a joint motion that "
-        "stays in its joint image keeps the assembly mode, so a straight joint motion to another pose of the "
-        "same safe region, if it stays there, arrives."))
-    on_boundary: bool = Field(description="On a surface between regions at this resolution.")
 
 
 _ANALYSIS_VERIFIED = ("Whether the analysis this answer is computed on passed every check of its own "

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import io
 import threading
 
@@ -192,21 +193,21 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
             metrics = row.metrics
             summary = api.get_manipulator(row.id).summary
             # Counts and volumes are the analysis' own summary.
-            assert metrics.aspects == len(summary["aspects"])
-            assert metrics.uniqueness_domains == len(summary["uniqueness_domains"])
-            assert metrics.largest_domain_volume == max(d["volume"] for d in summary["uniqueness_domains"])
+            assert metrics.aspects == len(summary.aspects)
+            assert metrics.uniqueness_domains == len(summary.uniqueness_domains)
+            assert metrics.largest_domain_volume == max(d.volume for d in summary.uniqueness_domains)
             assert metrics.largest_domain_share == pytest.approx(metrics.largest_domain_volume
                                                                  / metrics.workspace_volume, rel=1e-12)
             assert 0 < metrics.largest_domain_share <= 1
             # The largest safe region, beside it: every resolved sheet lies in one, and
             # none holds two regions over one basic component, so none outgrows its aspect.
-            safe = summary["safe_regions"]
+            safe = summary.safe_regions
             assert metrics.safe_regions == len(safe) > 0
-            assert metrics.largest_safe_region_volume == max(r["workspace_volume"] for r in safe)
+            assert metrics.largest_safe_region_volume == max(r.workspace_volume for r in safe)
             assert metrics.largest_safe_region_share == pytest.approx(metrics.largest_safe_region_volume
                                                                       / metrics.workspace_volume, rel=1e-12)
-            aspect_volume = {a["id"]: a["volume"] for a in summary["aspects"]}
-            assert all(r["workspace_volume"] <= aspect_volume[r["aspect"]] for r in safe)
+            aspect_volume = {a.id: a.volume for a in summary.aspects}
+            assert all(r.workspace_volume <= aspect_volume[r.aspect] for r in safe)
             # The workspace volume against sampling with IK: within 3% at depth 5
             # (measured: 0.2% to 0.9%), far above the sampling error (about 0.3%).
             estimate, error = _monte_carlo_volume(_kinematic(geometry), rng)
@@ -223,15 +224,18 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
     _assert_png(plot_comparison(table))
 
 
-def test_design_metrics_read_the_summary():
-    summary = {"workspace": {"volume": 200.0}, "aspects": [{}, {}],
-               "uniqueness_domains": [{"volume": 60.0, "verification": {"passed": True}},
-                                      {"volume": 90.0, "verification": {"passed": True}}],
-               "safe_regions": [{"workspace_volume": 40.0}, {"workspace_volume": 70.0}, {"workspace_volume": 5.0}]}
+def test_design_metrics_read_the_summary(seed_analysis):
+    seed = seed_analysis.summary
+    domain, region = seed.uniqueness_domains[0], seed.safe_regions[0]
+    summary = dataclasses.replace(
+        seed, workspace=dataclasses.replace(seed.workspace, volume=200.0),
+        uniqueness_domains=tuple(dataclasses.replace(domain, volume=volume) for volume in (60.0, 90.0)),
+        safe_regions=tuple(dataclasses.replace(region, workspace_volume=volume) for volume in (40.0, 70.0, 5.0)))
     metrics = design_metrics(summary)
     assert (metrics.uniqueness_domains, metrics.largest_domain_volume, metrics.largest_domain_share) == (2, 90.0, 0.45)
     assert (metrics.safe_regions, metrics.largest_safe_region_volume, metrics.largest_safe_region_share) == (3, 70.0, 0.35)
-    empty = design_metrics({**summary, "workspace": {"volume": 0.0}, "uniqueness_domains": [], "safe_regions": []})
+    empty = design_metrics(dataclasses.replace(summary, workspace=dataclasses.replace(seed.workspace, volume=0.0),
+                                               uniqueness_domains=(), safe_regions=()))
     assert (empty.largest_safe_region_volume, empty.largest_safe_region_share, empty.largest_domain_share) == (0.0, None, None)
 
 
@@ -252,7 +256,7 @@ def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_
     assert response.status_code == 200 and table.status == "complete" and table.progress == 1.0
     assert [row.status for row in table.designs] == ["ready", "failed"]
     assert table.designs[1].error == "ValueError: no workspace here" and table.designs[1].metrics is None
-    assert table.designs[0].metrics.workspace_volume == seed_analysis.summary["workspace"]["volume"]
+    assert table.designs[0].metrics.workspace_volume == seed_analysis.summary.workspace.volume
     assert table.counts == {"queued": 0, "running": 0, "ready": 1, "failed": 1}
     _assert_png(plot_comparison(table))
 
