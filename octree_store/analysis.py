@@ -616,11 +616,6 @@ def _first_match(values, mask):
     return np.where(mask.any(axis=1), values[np.arange(len(values)), index], -1)
 
 
-def pose_info(arrays, i):
-    """The JSON form of :meth:`PoseInfo.from_arrays`, for the plan answers (:mod:`octree_store.planning`)."""
-    return PoseInfo.from_arrays(arrays, i).to_dict()
-
-
 def _renumber(labels, weights, groups=None):
     """Renumber labels >= 0 by (group, decreasing weight); -1 stays."""
     valid = labels >= 0

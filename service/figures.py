@@ -578,7 +578,7 @@ def _path(analysis, name, *, start=None, goal=None):
     verdict = "verified by FK continuation" if planned.verified else "NOT verified"
     _titles(figure, name, analysis, f"planned path (case {planned.case}, {verdict}) "
                                     "and the direct joint motion")
-    start, goal = np.array(planned.start["pose"]), np.array(planned.goal["pose"])
+    start, goal = np.array(planned.start.pose), np.array(planned.goal.pose)
     path, joints = planned.workspace_path, planned.joint_path
     tracked, straight = direct.tracked_poses, direct.joint_path
     # Where the motion completes, or where it stops on the way.
@@ -610,9 +610,9 @@ def _path(analysis, name, *, start=None, goal=None):
                "other_assembly_mode": "ends in another assembly mode",
                "singularity": f"stops at the singular surface ({direct.stop_fraction:.0%} of the way)",
                "joint_limits": f"leaves the joint limits ({direct.stop_fraction:.0%} of the way)"}[direct.outcome]
-    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()}: aspect {planned.start['aspect']}, domains "
-                f"{planned.start['uniqueness_domains']}\ngoal {np.round(goal, 3).tolist()}: aspect "
-                f"{planned.goal['aspect']}, domains {planned.goal['uniqueness_domains']}\n"
+    figure.text(0.5, 0.03, f"start {np.round(start, 3).tolist()}: aspect {planned.start.aspect}, domains "
+                f"{planned.start.uniqueness_domains}\ngoal {np.round(goal, 3).tolist()}: aspect "
+                f"{planned.goal.aspect}, domains {planned.goal.uniqueness_domains}\n"
                 f"the direct joint motion {outcome}", ha="center", fontsize=8.5)
     return figure
 

@@ -14,8 +14,8 @@ from typing import Any, TypedDict
 
 import numpy as np
 
-from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, GeometryError, inverse_kinematics,
-                        within_limits)
+from kinematics import (SEED_NAME, WENGER_CHABLAT, Geometry as KinematicGeometry, GeometryError, InputError,
+                        inverse_kinematics, within_limits)
 from octree_store.analysis import Analysis, build_analysis
 from octree_store.answers import PoseInfo, Summary
 from octree_store.deepening import build_verified_analysis, deepening_key
@@ -502,9 +502,8 @@ class Registry:
         try:
             with self._planning:
                 result = plan(analysis, request.start, request.goal, max_step=request.max_step)
-        except ValueError as error:
-            field = next((f for f in ("max_step", "start", "goal") if f in str(error)), None)
-            raise InvalidRequest(("body", field) if field else ("body",), str(error)) from None
+        except InputError as error:
+            raise InvalidRequest(("body", error.field) if error.field else ("body",), str(error)) from None
         return PlanResponse.from_plan(result, **verification_fields(analysis.summary))
 
     def classify(self, ref: str, request: ClassifyRequest) -> ClassifyResponse:

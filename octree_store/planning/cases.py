@@ -11,10 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics import inverse_kinematics, normalized_det_a
+from kinematics import InputError, inverse_kinematics, normalized_det_a
 from kinematics.tracking import START_TOLERANCE
 
-from ..analysis import pose_info
+from ..answers import PoseInfo
 from .crossing import plan_crossing, singular_crossing
 from .direct import direct_joint_motion, pose_argument
 from .events import characteristic_events
@@ -129,7 +129,7 @@ def plan(analysis, start, goal, *, max_step=None) -> Plan:
         workspace_path[:, 2] = wrap(workspace_path[:, 2], graph.period)
         joint_path = np.asarray(path.joints, float)
         events = tuple(PlanEvent(index, kind, workspace_path[index].copy()) for index, kind in path.events)
-    return Plan(case=answer.case, reason=reason, start=pose_info(arrays, 0), goal=pose_info(arrays, 1),
+    return Plan(case=answer.case, reason=reason, start=PoseInfo.from_arrays(arrays, 0), goal=PoseInfo.from_arrays(arrays, 1),
                 connected=answer.connected, workspace_path=workspace_path, joint_path=joint_path, events=events,
                 verified=bool(path is not None and path.verified), max_step=float(step),
                 singularity=answer.singularity(), direct_joint_motion=direct)
@@ -139,16 +139,16 @@ def _step(value, graph):
     if value is None:
         return graph.default_step
     if isinstance(value, (bool, np.bool_, str, bytes)):
-        raise ValueError("max_step must be a number")
+        raise InputError("max_step", "max_step must be a number")
     try:
         step = float(value)
     except (TypeError, ValueError):
-        raise ValueError("max_step must be a number") from None
+        raise InputError("max_step", "max_step must be a number") from None
     if not math.isfinite(step) or step <= 0:
-        raise ValueError("max_step must be a positive finite number")
+        raise InputError("max_step", "max_step must be a positive finite number")
     smallest = MIN_STEP_FRACTION * graph.length
     if step < smallest:
-        raise ValueError(f"max_step must be at least {smallest:.3g} ({MIN_STEP_FRACTION:g} L)")
+        raise InputError("max_step", f"max_step must be at least {smallest:.3g} ({MIN_STEP_FRACTION:g} L)")
     return step
 
 

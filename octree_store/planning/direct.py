@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import inverse_kinematics, track_joint_path
+from kinematics import InputError, inverse_kinematics, track_joint_path
 from kinematics.geometry import finite_array
 
 from .metric import pose_distance
@@ -15,7 +15,7 @@ __all__ = ["direct_joint_motion", "pose_argument"]
 def pose_argument(value, name):
     """A pose argument as an array of shape (3,); ValueError naming ``name`` otherwise."""
     if isinstance(value, (str, bytes)):
-        raise ValueError(f"{name} must be a list of 3 numbers [x, y, phi]")
+        raise InputError(name, f"{name} must be a list of 3 numbers [x, y, phi]")
     return finite_array(value, (3,), name)
 
 

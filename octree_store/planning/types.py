@@ -8,9 +8,11 @@ compare their fields with numpy.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any, Literal, Mapping
+from typing import Literal
 
 import numpy as np
+
+from ..answers import PoseInfo
 
 __all__ = ["Plan", "PlanEvent", "SingularCrossing", "CrossingCondition", "DirectMotion", "NENCHEV"]
 
@@ -89,7 +91,7 @@ class Plan:
     """A planned path and its verification (see :func:`octree_store.planning.plan`).
 
     ``start`` and ``goal`` are the poses' classification
-    (:func:`octree_store.analysis.pose_info`).  ``workspace_path`` (phi
+    (:class:`octree_store.answers.PoseInfo`).  ``workspace_path`` (phi
     wrapped) and ``joint_path`` have shape (m, 3), ``m = 0`` without a path.
     ``singularity`` is set for case 1 only: the crossing, or the condition
     alone when no crossing path was found.
@@ -97,8 +99,8 @@ class Plan:
 
     case: int
     reason: str
-    start: Mapping[str, Any]
-    goal: Mapping[str, Any]
+    start: PoseInfo
+    goal: PoseInfo
     connected: bool
     workspace_path: np.ndarray
     joint_path: np.ndarray

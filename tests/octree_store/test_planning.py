@@ -82,8 +82,8 @@ def independent_check(results):
         if not within_limits(WENGER_CHABLAT, jp).all():
             failures.append((r, "joint limits"))
             continue
-        if pose_distance(WENGER_CHABLAT, wp[0], r.start["pose"]) > TOL or \
-                pose_distance(WENGER_CHABLAT, wp[-1], r.goal["pose"]) > TOL:
+        if pose_distance(WENGER_CHABLAT, wp[0], r.start.pose) > TOL or \
+                pose_distance(WENGER_CHABLAT, wp[-1], r.goal.pose) > TOL:
             failures.append((r, "path does not join start and goal"))
             continue
         signs = np.sign(normalized_det_a(WENGER_CHABLAT, wp))
@@ -271,16 +271,16 @@ def test_every_plan_carries_the_direct_joint_motion(random_plans):
     for r in random_plans:
         motion = r.direct_joint_motion
         outcomes[motion.outcome] = outcomes.get(motion.outcome, 0) + 1
-        again = direct_joint_motion(WENGER_CHABLAT, r.start["pose"], r.goal["pose"])
+        again = direct_joint_motion(WENGER_CHABLAT, r.start.pose, r.goal.pose)
         np.testing.assert_equal(vars(again), vars(motion))
         joints = np.array(motion.joint_path)
-        assert np.allclose(joints[0], r.start["joints"]) and np.allclose(joints[-1], r.goal["joints"])
+        assert np.allclose(joints[0], r.start.joints) and np.allclose(joints[-1], r.goal.joints)
         tracked = np.array(motion.tracked_poses)
         assert np.allclose(inverse_kinematics(WENGER_CHABLAT, tracked), joints[:len(tracked)], atol=1e-6)
         assert (motion.final_pose is None) == (motion.outcome in ("singularity", "joint_limits"))
         if motion.final_pose is not None:
             assert motion.stop_fraction == 1.0
-            arrived = pose_distance(WENGER_CHABLAT, motion.final_pose, r.goal["pose"]) <= TOL
+            arrived = pose_distance(WENGER_CHABLAT, motion.final_pose, r.goal.pose) <= TOL
             assert arrived == (motion.outcome == "arrives")
         # A label case that the straight motion contradicts is said so.
         if r.case == 3 and motion.outcome != "arrives":
