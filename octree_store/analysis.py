@@ -43,13 +43,13 @@ import numpy as np
 from scipy import sparse
 from scipy.spatial import cKDTree
 
-from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics, normalized_det_a,
+from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
                         within_limits, wrap_angle)
 from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
 from .domains import glue_sheets, uniqueness_domains
-from .growth import aspect_counts_per_component, aspect_of_solutions, grow_labels, same_aspect_siblings
+from .growth import aspect_counts_per_component, grow_labels, same_aspect_siblings
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
 from .labels import label_components, row_mode, union_find_components
 from .octree import LinearOctree
@@ -60,15 +60,13 @@ from .verify import verify_analysis
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "3"
+ALGORITHM_VERSION = "4"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
 _START_DEPTH = 3
-# Nearest inside leaves searched for a point label on a boundary leaf, and
-# for the few poses none of those fits.
+# Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
-_FAR_NEIGHBOURS = 2048
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
 _PINCH_HOPS = 8
 # Cells whose basic component is looked up at once.
@@ -418,121 +416,236 @@ class Analysis:
         return self._kdtree
 
     def _check_with_siblings(self, poses, joints, index, labels, certified, fk=None):
-        """Check leaf labels against the pose's FK siblings; label the rest point by point.
+        """Label the FK solutions of each pose's joint vector together, and give the pose its own label.
 
-        All FK solutions of one joint vector lie over one basic component, so
-        the component of the siblings' regions names the pose's component,
-        even on the marked image where the joint octree cannot.  With the
-        pose's own count ``n(X)`` of same-aspect solutions, this decides
-        which side of a characteristic surface a pose in a straddling leaf
-        is on.  A leaf label that disagrees is replaced by a point label:
-        the nearest basic region of the pose's aspect, over its component,
-        whose count is ``n(X)``.  ``labels`` and ``certified`` are updated
-        in place at ``index``.  ``fk``, when given, is the forward kinematics
-        of ``joints``, so that a caller that already solved it does not solve it
-        again.  The nearest inside leaves are looked up only for the poses
-        that need a point label.
+        All FK solutions of one joint vector lie over one basic component,
+        and the ``k`` of them in one aspect lie in ``k`` distinct sheets of
+        it.  Labelling a pose apart from its siblings can break both (each
+        may take the other's region, or each its own guess of the
+        component), so the labels are decided for all the solutions of the
+        joint vector at once, from the joint vector alone: the pose and its
+        siblings, classified in different calls, get consistent labels.
+
+        1. Each solution's aspect is its leaf's; off the aspects' leaves, the
+           one aspect of its sign of ``det A``, or where a sign has several,
+           the nearest leaf's of that sign.  Its count ``n`` is the number of
+           solutions in that aspect.
+        2. The component is the most frequent one of the solutions' leaf
+           regions whose count in their aspect is the joint vector's there
+           (a solution on the wrong side of a characteristic surface says
+           otherwise); where none says, the one component with the joint
+           vector's counts in every aspect, if only one has them; else the
+           component nearest to the joint vector among those of its FK count
+           (:meth:`JointSpace.component_near`); else the nearest point label
+           of step 4 names it.
+        3. A solution keeps its leaf's label when that region is a sheet of
+           its aspect over that component with its count, and no other
+           solution keeps the same region (unless the region holds several
+           sheets the octree did not resolve).  Only those are certified.
+        4. The others get point labels (:meth:`_claim_point_labels`): the
+           nearest sheet that fits and that no other solution of the joint
+           vector holds, its distance measured to its nearest leaf
+           (:meth:`_nearest_of_sheets`).
+
+        ``labels`` and ``certified`` are updated in place at ``index``.
+        ``fk``, when given, is the forward kinematics of ``joints``, so that
+        a caller that already solved it does not solve it again.
         """
-        near = _NearestLeaves(self, poses)
-        sign = np.sign(normalized_det_a(self.geometry, poses)).astype(np.int64)
-        aspect = labels["aspect"][index]
-        rows = np.nonzero(aspect < 0)[0]
-        aspect_of = self.labels["aspect"][near.of(rows)]
-        aspect[rows] = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][near.of(rows)]
-                                                                   == sign[rows, None]))
-        leaf_component = labels["component"][index]
-        rows = np.nonzero(leaf_component < 0)[0]
-        component_of = self.labels["component"][near.of(rows)]
-        leaf_component[rows] = _first_match(component_of, component_of >= 0)
-        labels["component"][index] = leaf_component
-        labels["aspect"][index] = aspect
-
         if fk is None:
             fk = forward_kinematics(self.geometry, joints)
+        rows = np.arange(len(poses))
+        valid = fk.valid
+        width = valid.shape[1]
         delta = fk.poses - poses[:, None, :]
         delta[..., 2] = wrap_angle(delta[..., 2])
-        distance = np.where(fk.valid, np.linalg.norm(np.nan_to_num(delta, nan=1e9), axis=2), np.inf)
+        distance = np.where(valid, np.linalg.norm(np.nan_to_num(delta, nan=1e9), axis=2), np.inf)
         itself = np.argmin(distance, axis=1)
-        others = fk.valid.copy()
-        others[np.arange(len(poses)), itself] = False
-        solution_leaf = np.full(fk.valid.shape, -1)
-        solution_leaf[fk.valid] = self.tree.locate(fk.poses[fk.valid])
-        safe = np.maximum(solution_leaf, 0)
-        solution_aspect = np.full(fk.valid.shape, -1)
-        signs = self.aspect_signs
-        solution_aspect[fk.valid] = aspect_of_solutions(self.tree, self.labels["aspect"], signs,
-                                                        fk.poses[fk.valid], fk.det_a[fk.valid])
-        same_aspect = fk.valid & (solution_aspect == aspect[:, None])
-        same_aspect[np.arange(len(poses)), itself] = fk.valid[np.arange(len(poses)), itself]
-        n = same_aspect.sum(axis=1)
-        sibling_region = np.where(others & (solution_leaf >= 0), self.labels["basic_region"][safe], -1)
-        sibling_component = np.where(sibling_region >= 0,
-                                     self.regions["basic_component"][np.maximum(sibling_region, 0)], -1)
-        # Only a component whose count in the aspect is n(X) can hold the pose:
-        # a sibling on the wrong side of a characteristic surface says otherwise.
-        possible = (sibling_component >= 0) & (aspect[:, None] >= 0)
-        possible[possible] = (self.aspect_counts[sibling_component[possible],
-                                                 np.broadcast_to(aspect[:, None], possible.shape)[possible]]
-                              == np.broadcast_to(n[:, None], possible.shape)[possible])
-        component = row_mode(np.where(possible, sibling_component, -1))
-        component = np.where(component >= 0, component, self.joint_space.component_near(joints, fk.count))
+        # The pose stands for its own solution, so that its label is that of the leaf it lies in.
+        solutions = np.nan_to_num(fk.poses)
+        solutions[rows, itself] = poses
+        near = _NearestLeaves(self, solutions.reshape(-1, 3))
+        sign = np.sign(np.nan_to_num(fk.det_a)).astype(np.int64)
 
-        region = labels["basic_region"][index]
+        leaf = np.full(valid.shape, -1)
+        leaf[valid] = self.tree.locate(solutions[valid])
+        safe_leaf = np.maximum(leaf, 0)
+        aspect = np.where(leaf >= 0, self.labels["aspect"][safe_leaf], -1)
+        # Off the aspects' leaves, a sign of det A that has one aspect names it;
+        # otherwise the nearest leaf of an aspect of that sign does.
+        signs = self.aspect_signs
+        single = np.array([np.flatnonzero(signs == s)[0] if (signs == s).sum() == 1 else -1 for s in (-1, 0, 1)])
+        aspect = np.where(valid & (aspect < 0), single[sign + 1], aspect)
+        row, slot = np.nonzero(valid & (aspect < 0))
+        nearby = near.of(row * width + slot)
+        aspect_of = self.labels["aspect"][nearby]
+        aspect[row, slot] = _first_match(aspect_of, (aspect_of >= 0) & (self.labels["sign"][nearby]
+                                                                         == sign[row, slot, None]))
+        leaf_component = labels["component"][index]
+        missing = np.nonzero(leaf_component < 0)[0]
+        component_of = self.labels["component"][near.of(missing * width + itself[missing])]
+        leaf_component[missing] = _first_match(component_of, component_of >= 0)
+        labels["component"][index] = leaf_component
+        labels["aspect"][index] = aspect[rows, itself]
+
+        n = ((aspect[:, :, None] == aspect[:, None, :]) & (aspect[:, None, :] >= 0)).sum(axis=2)
+        region = np.where(leaf >= 0, self.labels["basic_region"][safe_leaf], -1)
         has = region >= 0
         safe_region = np.maximum(region, 0)
-        region_aspect = self.regions["aspect"][safe_region]
-        region_component = self.regions["basic_component"][safe_region]
+        region_component = np.where(has, self.regions["basic_component"][safe_region], -1)
+        count_fits = has & (self.aspect_counts[np.maximum(region_component, 0), np.maximum(aspect, 0)] == n)
+        component = row_mode(np.where(count_fits, region_component, -1))
+        # Where the leaves do not say, the counts per aspect may name one component alone.
+        per_aspect = (aspect[:, :, None] == np.arange(self.aspect_counts.shape[1])).sum(axis=1)
+        named = (self.aspect_counts[None, :, :] == per_aspect[:, None, :]).all(axis=2)
+        alone = (component < 0) & (named.sum(axis=1) == 1)
+        component[alone] = np.argmax(named[alone], axis=1)
+        unknown = np.flatnonzero(component < 0)
+        component[unknown] = self.joint_space.component_near(joints[unknown], fk.count[unknown])
+
         # A fragment left unjoined covers only part of its component and is
         # in no domain: its poses take the point label of the nearest sheet.
         sheet = self.regions.get("sheet", np.ones(len(self.regions["volume"]), bool))
-        agree = (has & sheet[safe_region] & (region_aspect == aspect)
-                 & (self.aspect_counts[region_component, region_aspect] == n)
-                 & ((component < 0) | (region_component == component)))
-        certified[index] &= agree
+        agree = count_fits & sheet[safe_region] & ((component[:, None] < 0) | (region_component == component[:, None]))
+        exclusive = agree & ~self._holds_several_sheets[safe_region]
+        clash = ((region[:, :, None] == region[:, None, :]) & exclusive[:, :, None] & exclusive[:, None, :]
+                 & ~np.eye(width, dtype=bool))
+        keep = agree & ~clash.any(axis=2)
+        certified[index] &= keep[rows, itself]
+        held = np.where(keep, region, -1)
+        # Point labels are settled row by row: where the pose keeps its leaf's
+        # label, the others' point labels cannot change it.
+        row, slot = np.nonzero(valid & ~keep & (aspect >= 0) & ~keep[rows, itself][:, None])
+        # Where the component is unknown, the nearest leaves that fit (whose
+        # nearest claim then names the component) ...
+        unnamed = component[row] < 0
+        self._claim_point_labels(near.of(row[unnamed] * width + slot[unnamed]), solutions, held, row[unnamed],
+                                 slot[unnamed], aspect, n, component, sheet)
+        # ... and where it is known, the nearest leaf of each sheet that could
+        # hold the solution, however far: near a thin sheet, or near a cusp
+        # where the solutions crowd into one sheet's leaves, every nearby leaf
+        # can belong to the others.
+        again = (held[row, slot] < 0) & (component[row] >= 0)
+        row, slot = row[again], slot[again]
+        if len(row):
+            self._claim_point_labels(self._nearest_of_sheets(solutions[row, slot], aspect[row, slot], n[row, slot],
+                                                             component[row], sheet),
+                                     solutions, held, row, slot, aspect, n, component, sheet)
+        labels["basic_region"][index] = held[rows, itself]
 
-        # Same-aspect solutions of one joint vector lie in distinct sheets: a
-        # point label is never the region of a labelled same-aspect sibling,
-        # unless that region holds several sheets the octree did not resolve.
-        exclusive = same_aspect & others & (sibling_region >= 0)
-        exclusive[exclusive] = ~self._holds_several_sheets[sibling_region[exclusive]]
-        excluded = np.where(exclusive, sibling_region, -1)
-        fit = np.full(len(poses), -1, dtype=np.int64)
-        rows = np.nonzero(~agree & (aspect >= 0))[0]
-        fit[rows] = self._point_label(near.of(rows), aspect[rows], n[rows], component[rows], excluded[rows], sheet)
-        # Near a thin sheet the nearest leaves can all belong to its neighbours:
-        # where the pose's component is known, look further.
-        again = np.flatnonzero((fit < 0) & (aspect >= 0) & (component >= 0) & ~agree)
-        if len(again):
-            fit[again] = self._point_label(self._nearest(poses[again], _FAR_NEIGHBOURS), aspect[again], n[again],
-                                           component[again], excluded[again], sheet)
-        labels["basic_region"][index] = np.where(agree, region, fit)
+    def _claim_point_labels(self, near, solutions, held, row, slot, aspect, n, component, sheet):
+        """Point labels of some FK solutions, distinct among the solutions of one joint vector.
 
-    def _point_label(self, near, aspect, n, component, excluded, sheet):
-        """The first of the ``near`` leaves whose region fits the pose, -1 where none does.
+        Each solution takes the first of its ``near`` leaves whose region is
+        a sheet of its aspect over its joint vector's component (where
+        known) with its count ``n``, and that no other solution of the joint
+        vector holds; where two want one region, the one nearer to the
+        wanted leaf's centre takes it and the other looks again.  A region
+        holding several sheets the octree did not resolve can be held by
+        several solutions.
 
         Parameters
         ----------
-        near : array of int, shape (k, q)
-            Leaves, nearest first.
-        aspect, n, component : array of int, shape (k,)
-            The pose's aspect, same-aspect FK count and basic component (-1 if unknown).
-        excluded : array of int, shape (k, s)
-            Regions the pose cannot be in (its siblings'), -1 for none.
+        near : array of int, shape (t, q)
+            Leaves near each solution to label, nearest first, -1 for none.
+        solutions : array, shape (k, w, 3)
+            The FK solutions of each joint vector.
+        held : array of int, shape (k, w)
+            Region of each solution, -1 where none; updated in place.
+        row, slot : array of int, shape (t,)
+            The solutions to label.
+        aspect, n : array of int, shape (k, w)
+            Aspect and same-aspect count of each solution.
+        component : array of int, shape (k,)
+            Basic component of each joint vector, -1 where unknown; set in
+            place where a point label names it.
+        sheet : array of bool, shape (r,)
+        """
+        candidate = np.where(near >= 0, self.labels["basic_region"][near], -1)
+        safe = np.maximum(candidate, 0)
+        cand_aspect = self.regions["aspect"][safe]
+        cand_component = self.regions["basic_component"][safe]
+        fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[row, slot][:, None])
+                & (self.aspect_counts[cand_component, cand_aspect] == n[row, slot][:, None]))
+        shared = self._holds_several_sheets[safe]
+        _, _, scale, _ = self._nearest_leaves()
+        tree = self.tree
+        open_ = np.arange(len(row))
+        # Every round settles at least one solution of each joint vector that
+        # still has open ones, so there are at most w rounds.
+        while len(open_):
+            want = component[row[open_]]
+            free = (fits[open_] & ((want[:, None] < 0) | (cand_component[open_] == want[:, None]))
+                    & ~(((candidate[open_, :, None] == held[row[open_]][:, None, :]).any(axis=2)) & ~shared[open_]))
+            first = np.argmax(free, axis=1)
+            found = free[np.arange(len(open_)), first]
+            open_, first = open_[found], first[found]
+            if not len(open_):
+                break
+            wanted = candidate[open_, first]
+            chosen = near[open_, first]
+            centre = tree.lower + (tree.upper - tree.lower) * np.ldexp(
+                tree.coords[chosen] + 0.5, -tree.levels[chosen].astype(np.int64)[:, None])
+            gap = centre - solutions[row[open_], slot[open_]]
+            gap[:, 2] = wrap_angle(gap[:, 2])
+            gap = np.linalg.norm(gap * scale, axis=1)
+            # Where neither the leaf labels nor the joint space named the
+            # component, the nearest claim of the joint vector names it for all
+            # of its solutions.
+            order = np.lexsort((gap, row[open_]))
+            nearest = order[np.r_[True, row[open_][order][1:] != row[open_][order][:-1]]]
+            unnamed = nearest[component[row[open_][nearest]] < 0]
+            component[row[open_][unnamed]] = cand_component[open_[unnamed], first[unnamed]]
+            eligible = cand_component[open_, first] == component[row[open_]]
+            # The nearest claimant of each (joint vector, region) wins; shared regions go to all.
+            claim = np.where(shared[open_, first], -1 - np.arange(len(open_)), row[open_] * len(sheet) + wanted)
+            order = np.lexsort((gap, claim))
+            winner = np.zeros(len(open_), bool)
+            winner[order] = np.r_[True, claim[order][1:] != claim[order][:-1]]
+            winner &= eligible
+            held[row[open_[winner]], slot[open_[winner]]] = wanted[winner]
+            open_ = open_[~winner]
+
+    def _nearest_of_sheets(self, poses, aspect, n, component, sheet):
+        """The nearest leaf of each sheet that could hold each pose, nearest first.
+
+        Parameters
+        ----------
+        poses : array, shape (t, 3)
+        aspect, n, component : array of int, shape (t,)
+            The pose's aspect, same-aspect FK count and basic component.
         sheet : array of bool, shape (r,)
 
         Returns
         -------
-        region : array of int, shape (k,)
+        leaves : array of int, shape (t, q)
+            One leaf per sheet of the pose's aspect over its component whose
+            count is ``n``, nearest first; -1 pads the rows.
         """
-        candidate = self.labels["basic_region"][near]
-        safe = np.maximum(candidate, 0)
-        cand_aspect = self.regions["aspect"][safe]
-        cand_component = self.regions["basic_component"][safe]
-        cand_count = self.aspect_counts[cand_component, cand_aspect]
-        fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[:, None]) & (cand_count == n[:, None])
-                & ((component[:, None] < 0) | (cand_component == component[:, None]))
-                & ~(candidate[:, :, None] == excluded[:, None, :]).any(axis=2))
-        return _first_match(candidate, fits)
+        region_aspect, region_component = self.regions["aspect"], self.regions["basic_component"]
+        fit = (sheet[None, :] & (region_aspect == aspect[:, None]) & (region_component == component[:, None])
+               & (self.aspect_counts[region_component, region_aspect][None, :] == n[:, None]))
+        width = max(int(fit.sum(axis=1).max()), 1)
+        leaves = np.full((len(poses), width), -1, dtype=np.int64)
+        distance = np.full((len(poses), width), np.inf)
+        rank = np.cumsum(fit, axis=1) - 1
+        _, _, scale, lower = self._nearest_leaves()
+        # One query per sheet (a few dozen), over that sheet's leaves.
+        for r in np.flatnonzero(fit.any(axis=0)):
+            rows = np.flatnonzero(fit[:, r])
+            tree, members = self._region_leaves(r)
+            distance[rows, rank[rows, r]], nearest = tree.query((poses[rows] - lower) * scale)
+            leaves[rows, rank[rows, r]] = members[nearest]
+        return np.take_along_axis(leaves, np.argsort(distance, axis=1), axis=1)
+
+    def _region_leaves(self, region):
+        """KD-tree over the centres of one basic region's leaves (as :meth:`_nearest_leaves`), and the leaves."""
+        trees = self.__dict__.setdefault("_region_trees", {})
+        if region not in trees:
+            _, _, scale, lower = self._nearest_leaves()
+            members = np.flatnonzero(self.labels["basic_region"] == region)
+            box = (self.tree.upper - lower) * scale * np.array([2.0, 2.0, 1.0])
+            trees[region] = (cKDTree((self.tree.centers()[members] - lower) * scale, boxsize=box), members)
+        return trees[region]
 
     def _nearest(self, poses, count=_NEIGHBOURS):
         """The ``count`` nearest inside leaves of each pose, shape (n, count), nearest first."""
@@ -570,16 +683,17 @@ class _NearestLeaves:
     def __init__(self, analysis, poses):
         self.analysis, self.poses = analysis, poses
         k = min(_NEIGHBOURS, len(analysis._nearest_leaves()[1]))
-        self.near = np.empty((len(poses), k), dtype=np.int64)
-        self.known = np.zeros(len(poses), bool)
+        # Only the poses asked for are looked up and stored: most need no point label.
+        self.position = np.full(len(poses), -1, dtype=np.int64)
+        self.near = np.empty((0, k), dtype=np.int64)
 
     def of(self, rows):
         """The nearest leaves of the poses ``rows``, shape (len(rows), k), nearest first."""
-        missing = rows[~self.known[rows]]
+        missing = np.unique(rows[self.position[rows] < 0])
         if len(missing):
-            self.near[missing] = self.analysis._nearest(self.poses[missing])
-            self.known[missing] = True
-        return self.near[rows]
+            self.position[missing] = len(self.near) + np.arange(len(missing))
+            self.near = np.concatenate([self.near, self.analysis._nearest(self.poses[missing])])
+        return self.near[self.position[rows]]
 
 
 def _first_match(values, mask):

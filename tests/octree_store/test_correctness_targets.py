@@ -84,14 +84,42 @@ def test_no_pose_shares_a_domain_with_its_sibling_off_boundary_leaves(pairs_of, 
     assert not np.any(common & off_boundary)
 
 
-@pytest.mark.parametrize("name", [
-    "seed", "second",
-    pytest.param("third", marks=pytest.mark.xfail(
-        strict=True, reason="20 of 5000 (0.4 %) at depth 7, through boundary leaves: docs/analysis.md")),
-])
+@pytest.mark.parametrize("name", list(GEOMETRIES))
 def test_at_most_two_per_mille_of_poses_share_a_domain_with_a_sibling(pairs_of, name):
     pose, common, _ = pairs_of(name)
     assert len(np.unique(pose[common])) <= 0.002 * POSES
+
+
+@pytest.mark.parametrize("name", list(GEOMETRIES))
+def test_the_solutions_of_one_joint_vector_lie_in_distinct_regions_over_one_component(analyses, name):
+    """The FK solutions of point-labelled poses' joint vectors, each classified in a call without the others.
+
+    All solutions of one joint vector lie over one basic component, and those of one aspect in
+    distinct sheets.  A pose on a boundary leaf and its siblings, point-labelled one by one, used to
+    take one region, or regions over two components, both in a common domain.
+    """
+    analysis = analyses(name)
+    poses = sample_poses(analysis.geometry, 2000, np.random.default_rng(13))
+    on_boundary = analysis.classify_arrays(poses)["on_boundary"]
+    fk = forward_kinematics(analysis.geometry, inverse_kinematics(analysis.geometry, poses[on_boundary]))
+    region = np.full(fk.valid.shape, -1)
+    aspect = np.full(fk.valid.shape, -1)
+    # One call per solution slot: no two solutions of one joint vector are classified together.
+    for slot in range(fk.valid.shape[1]):
+        rows = np.flatnonzero(fk.valid[:, slot])
+        classified = analysis.classify_arrays(fk.poses[rows, slot])
+        region[rows, slot], aspect[rows, slot] = classified["basic_region"], classified["aspect"]
+    labelled = region >= 0
+    component = np.where(labelled, analysis.regions["basic_component"][np.maximum(region, 0)], -1)
+    assert labelled.sum() > 0.9 * fk.valid.sum()
+    lowest, highest = np.where(labelled, component, 10**6).min(axis=1), component.max(axis=1)
+    assert np.all(~labelled.any(axis=1) | (lowest == highest))
+    # Only a region holding sheets the octree did not tell apart may hold two of them.
+    several = analysis._holds_several_sheets[np.maximum(region, 0)]
+    shared = ((region[:, :, None] == region[:, None, :]) & (labelled & ~several)[:, :, None]
+              & ~np.eye(fk.valid.shape[1], dtype=bool))
+    assert not shared.any()
+    assert np.all(~labelled | (aspect == analysis.regions["aspect"][np.maximum(region, 0)]))
 
 
 @pytest.mark.parametrize("name", list(GEOMETRIES))
