@@ -831,6 +831,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     if len(fragments):
         _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
     fragment_report["contested_cells"] = _unlabel_contested(analysis, grown, siblings)
+    fragment_report["fragments_below_resolution"] = _unlabel_below_resolution(analysis, counts)
     _merge_regions(analysis, np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))  # refresh the volumes
 
     report(0.65, "gluing basic regions")
@@ -902,6 +903,29 @@ def _unlabel_contested(analysis, grown, siblings):
     region[contested] = -1
     analysis.labels["basic_component"][contested] = -1
     return len(contested)
+
+
+def _unlabel_below_resolution(analysis, counts):
+    """Unlabel the fragments smaller than one workspace cell at the analysis depth; return how many.
+
+    Cells below the depth exist only over the sub-voxels a joint pinch
+    cleared, so that the neck has cells of its own.  A piece of them that no
+    sheet joined (sealed off by band cells of another count) holds less than
+    one cell of the depth's resolution: like any unjoined fragment it stands
+    for no component, and its poses take point labels, but it is not
+    reported as a fragment the depth failed to join.
+    """
+    labels, tree = analysis.labels, analysis.tree
+    region = labels["basic_region"]
+    labelled = region >= 0
+    volume = np.bincount(region[labelled], weights=tree.volumes()[labelled], minlength=len(analysis.regions["volume"]))
+    sheet, _ = _sheets({**analysis.regions, "volume": volume}, counts)
+    cell = float(np.prod(tree.upper - tree.lower)) / 8**analysis.depth
+    speck = ~sheet & (volume < cell)
+    leaves = labelled & speck[np.maximum(region, 0)]
+    region[leaves] = -1
+    labels["basic_component"][leaves] = -1
+    return int(speck.sum())
 
 
 def _sheets(regions, counts):
