@@ -724,14 +724,20 @@ def pose_info(arrays, i):
 
 
 def _renumber(labels, weights, groups=None):
-    """Renumber labels >= 0 by (group, decreasing weight); -1 stays."""
+    """Renumber labels >= 0 by (group, decreasing weight); -1 stays.
+
+    A label without members (every leaf of it unlabelled) gets no number, so
+    no empty region is left standing for a component.
+    """
     valid = labels >= 0
-    count = int(labels.max()) + 1 if valid.any() else 0
+    count = max(int(labels.max()) + 1 if valid.any() else 0, 0 if groups is None else len(groups))
     total = np.bincount(labels[valid], weights=weights[valid], minlength=count)
+    members = np.bincount(labels[valid], minlength=count) > 0
     group = np.zeros(count) if groups is None else groups
     order = np.lexsort((-total, group))
-    new = np.empty(count, dtype=np.int64)
-    new[order] = np.arange(count)
+    order = order[members[order]]
+    new = np.full(count, -1, dtype=np.int64)
+    new[order] = np.arange(len(order))
     out = np.full(labels.shape, -1, dtype=np.int64)
     out[valid] = new[labels[valid]]
     return out, total[order]
@@ -971,14 +977,14 @@ def _merge_regions(analysis, same, glue):
     joined = np.where(valid, merged[np.maximum(old, 0)], -1)
     groups = _first_of(merged, regions["aspect"]) * 10**6 + _first_of(merged, regions["basic_component"])
     region, volume = _renumber(joined, analysis.tree.volumes(), groups=groups)
-    old_to_new = np.zeros(len(regions["volume"]), np.int64)
+    old_to_new = np.full(len(regions["volume"]), -1, dtype=np.int64)
     old_to_new[old[valid]] = region[valid]
     labels["basic_region"] = region
     analysis.regions = {"aspect": _first_of(region, labels["aspect"]),
                         "basic_component": _first_of(region, labels["basic_component"]),
                         "volume": volume}
     glue = np.unique(np.sort(old_to_new[glue], axis=1), axis=0).reshape(-1, 2)
-    return glue[glue[:, 0] != glue[:, 1]]
+    return glue[(glue[:, 0] != glue[:, 1]) & (glue[:, 0] >= 0)]
 
 
 def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, verification, checks,
