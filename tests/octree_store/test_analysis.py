@@ -4,6 +4,7 @@ import pytest
 
 from kinematics import WENGER_CHABLAT, det_a, forward_kinematics, inverse_kinematics, within_limits
 from octree_store import DEFAULT_DEPTH, MIN_DEPTH, Analysis, analysis_key, build_analysis, check_depth
+from octree_store.analysis import _renumber
 
 # The paper's facts are checked at the default depth: at depth 6 the marked
 # singular image is still thick enough to split a 4-solution region.
@@ -181,3 +182,14 @@ def test_a_build_with_no_certified_cell_is_a_clear_error(monkeypatch):
     monkeypatch.setattr(module, "_grow_pieces", nothing)
     with pytest.raises(ValueError, match="too coarse"):
         build_analysis(WENGER_CHABLAT, MIN_DEPTH)
+
+
+def test_renumbering_gives_no_number_to_a_label_without_members():
+    """A region whose leaves were all unlabelled (a fragment below resolution) must not stay as an empty region."""
+    labels = np.array([3, -1, 0, 3, 0, 0])
+    weights = np.array([1.0, 5.0, 1.0, 1.0, 1.0, 1.0])
+    renumbered, totals = _renumber(labels, weights)
+    assert renumbered.tolist() == [1, -1, 0, 1, 0, 0] and totals.tolist() == [3.0, 2.0]
+    # Groups come first, then decreasing weight; labels 1 and 2 have a group but no member.
+    renumbered, totals = _renumber(labels, weights, groups=np.array([1, 0, 0, 0]))
+    assert renumbered.tolist() == [0, -1, 1, 0, 1, 1] and totals.tolist() == [2.0, 3.0]
