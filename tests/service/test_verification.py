@@ -1,9 +1,10 @@
 """Verified and unverified analyses through the API, the SDK and the CLI, and the deepening rule's jobs.
 
-The seed at the tests' depth (5) fails its own checks, so it stands for an
-unverified analysis.  A verified one is that analysis with a summary whose
-checks all passed: the service only reads the verdict, so its answers must
-follow the summary either way.
+An unverified analysis is the seed at the tests' depth (5) with a summary
+whose last check failed (since algorithm version 4 that depth passes its own
+checks), a verified one the same analysis with every check passed: the
+service only reads the verdict, so its answers must follow the summary
+either way.
 """
 from __future__ import annotations
 
@@ -29,6 +30,15 @@ def _verified(analysis):
     return dataclasses.replace(analysis, summary={**analysis.summary, "checks": checks, "verified": True})
 
 
+@pytest.fixture(scope="module")
+def unverified(seed_analysis):
+    """The seed analysis with its last check (``sibling_pairs_off_boundary``) failed."""
+    checks = [*seed_analysis.summary["checks"][:-1], {**seed_analysis.summary["checks"][-1], "value": 2,
+                                                       "passed": False}]
+    return dataclasses.replace(seed_analysis, summary={**seed_analysis.summary, "checks": checks,
+                                                       "verified": False})
+
+
 def _app(url, make_settings, analysis=None, **settings):
     if analysis is not None:
         store = AnalysisStore(url)
@@ -37,16 +47,11 @@ def _app(url, make_settings, analysis=None, **settings):
     return create_app(make_settings(url, **settings))
 
 
-def test_the_seed_at_the_tests_depth_is_unverified(seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
-    assert seed_analysis.summary["verified"] is False and failed
-
-
-def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
-    with TestClient(_app(sqlite_url, make_settings, seed_analysis)) as api:
+def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, unverified):
+    failed = [check["name"] for check in unverified.summary["checks"] if not check["passed"]]
+    with TestClient(_app(sqlite_url, make_settings, unverified)) as api:
         summary = api.get(f"/v1/manipulators/{SEED_NAME}").json()["summary"]
-        assert summary["verified"] is False and summary["checks"] == seed_analysis.summary["checks"]
+        assert summary["verified"] is False and summary["checks"] == unverified.summary["checks"]
         for path, body in (("classify", {"poses": [START]}), ("plan", {"start": START, "goal": GOAL})):
             answer = api.post(f"/v1/manipulators/{SEED_NAME}/{path}", json=body).json()
             assert answer["analysis_verified"] is False
@@ -79,19 +84,19 @@ def test_the_fields_are_documented_in_openapi(sqlite_url, make_settings):
     assert "deepening rule" in schemas["Manipulator"]["properties"]["max_depth"]["description"]
 
 
-def test_the_sdk_types_the_fields(sqlite_url, make_settings, seed_analysis, serve):
+def test_the_sdk_types_the_fields(sqlite_url, make_settings, unverified, serve):
     from service.client import Client
 
-    with serve(_app(sqlite_url, make_settings, seed_analysis)) as server, Client(server.url) as client:
+    with serve(_app(sqlite_url, make_settings, unverified)) as server, Client(server.url) as client:
         classified = client.classify(SEED_NAME, [START])
         planned = client.plan(SEED_NAME, START, GOAL)
     assert classified.analysis_verified is False and "Failed checks" in classified.analysis_warning
     assert planned.analysis_verified is False and planned.analysis_warning == classified.analysis_warning
 
 
-def test_cli_plan_and_analyze_print_the_verdict(capsys, monkeypatch, sqlite_url, make_settings, seed_analysis):
+def test_cli_plan_and_analyze_print_the_verdict(capsys, monkeypatch, sqlite_url, make_settings, unverified):
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
+    store.save(unverified)
     store.engine.dispose()
     monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", sqlite_url)
     monkeypatch.setenv("ASSEMBLY_MODES_DEFAULT_DEPTH", "5")
@@ -120,8 +125,9 @@ class _StandIn:
 
 
 @pytest.mark.parametrize("verified, tried", [(False, [5, 6]), (True, [5])])
-def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis, verified, tried):
-    analysis = _verified(seed_analysis) if verified else seed_analysis
+def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis, unverified, verified,
+                                              tried):
+    analysis = _verified(seed_analysis) if verified else unverified
     settings = make_settings(sqlite_url, max_depth=6)
     builder = _StandIn(analysis)
     with TestClient(create_app(settings)) as api:
@@ -143,9 +149,9 @@ def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_an
     assert (seed["status"], seed["max_depth"], seed["id"]) == ("ready", None, seed_analysis.key)
 
 
-def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis):
+def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis, unverified):
     settings = make_settings(sqlite_url, max_depth=6)
-    builder = _StandIn(seed_analysis)
+    builder = _StandIn(unverified)
     with TestClient(create_app(settings)) as api:
         created = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "depth": 5}).json()
         assert created["id"] == seed_analysis.key and created["max_depth"] is None
