@@ -36,7 +36,7 @@ try:
     import kinematics  # noqa: F401
 except ImportError:  # run from a checkout without installing
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-    import kinematics
+    import kinematics  # noqa: F401
 
 from kinematics import WENGER_CHABLAT, fk_polynomial, forward_kinematics, wrap_angle
 

@@ -221,6 +221,9 @@ class Gluing(Answer):
     fragments_ambiguous: int
     contested_cells: int = 0
     """Grown cells unlabelled because a same-aspect sibling lies in their own region."""
+    fragments_below_resolution: int = 0
+    """Unjoined fragments smaller than one workspace cell at the analysis depth, unlabelled (their poses take
+    point labels)."""
 
 
 @_answer
