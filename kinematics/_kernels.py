@@ -5,15 +5,28 @@ computes, one pose or one cell at a time, without the temporaries and the
 per-call overhead of numpy on small arrays; the numpy functions stay the
 reference the tests compare against.  ``cache=True`` keeps the compiled
 code on disk, so only the first import on a machine pays the compilation.
+The kernels release the GIL (``nogil``): large batches run over chunks of
+rows on all cores (:func:`in_row_chunks`), small ones on the calling thread.
 """
 from __future__ import annotations
 
+import functools
 import math
+import os
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 from numba import njit
 
-__all__ = ["geometry_arrays", "track_paths", "det_signs", "cell_det_signs", "straddling_children", "workspace_status"]
+__all__ = ["geometry_arrays", "in_row_chunks", "track_paths", "det_signs", "cell_det_signs", "straddling_children",
+           "workspace_status", "root_counts"]
+
+# Rows per chunk of a kernel call run on threads: below twice this a call
+# stays on the calling thread, so a request's few poses never wake the pool.
+_CHUNK_ROWS = 2**13
+# Continuation tracks cost about 30 us each, a hundred times a row of the
+# other kernels: fewer rows make a chunk.
+_TRACK_ROWS = 2**8
 
 # The constants of ``forward._newton``, repeated here because a kernel cannot
 # read module globals of another module at run time; the continuation tests
@@ -23,6 +36,43 @@ _WELL_CONDITIONED = 1e-2
 _NOISE_FLOOR = 1e3
 
 _JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+
+
+@functools.cache
+def _pool():
+    """The threads the chunks run on, one per core, started at the first large call."""
+    return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="kernel-chunks")
+
+
+def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
+    """``compute(start, stop)`` over chunks of ``n`` rows on all cores, the results concatenated.
+
+    Parameters
+    ----------
+    compute : callable
+        ``compute(start, stop)`` returns an array, or a tuple of arrays, of
+        ``stop - start`` rows: a ``nogil`` kernel on rows ``start:stop``.
+    n : int
+        Rows in all.
+    rows : int
+        Rows per chunk at least; fewer than ``2 * rows`` run in one call on
+        the calling thread.
+
+    Returns
+    -------
+    array or tuple of arrays, shape (n, ...)
+        What one call ``compute(0, n)`` returns.
+    """
+    workers = os.cpu_count() or 1
+    if n < 2 * rows or workers == 1:
+        return compute(0, n)
+    # A multiple of the workers, in equal chunks: no core waits for a long last chunk.
+    n_chunks = workers * -(-n // (workers * rows))
+    bounds = np.linspace(0, n, n_chunks + 1).astype(np.int64)
+    parts = list(_pool().map(compute, bounds[:-1], bounds[1:]))
+    if isinstance(parts[0], tuple):
+        return tuple(np.concatenate(column) for column in zip(*parts))
+    return np.concatenate(parts)
 
 
 @njit(**_JIT)
@@ -142,7 +192,6 @@ def _track_one(base, platform, length_scale, start, path, tol, sign, check_sign,
     return steps
 
 
-@njit(**_JIT)
 def track_paths(base, platform, length_scale, starts, paths, tol, signs, check_sign, max_jump, iterations):
     """FK continuation of many tracks (``continuation.track_assembly_mode``'s loop).
 
@@ -166,6 +215,14 @@ def track_paths(base, platform, length_scale, starts, paths, tol, signs, check_s
         Phi unwrapped along each track; NaN after the loss.
     lost_at : array of int, shape (k,)
     """
+    return in_row_chunks(lambda start, stop: _track_paths(base, platform, length_scale, starts[start:stop],
+                                                          paths[start:stop], tol, signs[start:stop], check_sign,
+                                                          max_jump, iterations), len(starts), _TRACK_ROWS)
+
+
+@njit(**_JIT)
+def _track_paths(base, platform, length_scale, starts, paths, tol, signs, check_sign, max_jump, iterations):
+    """:func:`track_paths` on one chunk of tracks."""
     k, steps = paths.shape[0], paths.shape[1]
     poses = np.full((k, steps, 3), np.nan)
     lost_at = np.empty(k, dtype=np.int64)
@@ -185,9 +242,15 @@ def det_signs(base, platform, poses):
     return out
 
 
-@njit(**_JIT)
 def cell_det_signs(base, platform, centres, half_sizes, corner_signs):
     """``analysis.det_sign_over_cells``: the common sign at centre and corners, else 0, int8 (m,)."""
+    return in_row_chunks(lambda start, stop: _cell_det_signs(base, platform, centres[start:stop],
+                                                             half_sizes[start:stop], corner_signs), len(centres))
+
+
+@njit(**_JIT)
+def _cell_det_signs(base, platform, centres, half_sizes, corner_signs):
+    """:func:`cell_det_signs` on one chunk of cells."""
     m = centres.shape[0]
     out = np.empty(m, dtype=np.int8)
     for cell in range(m):
@@ -200,7 +263,6 @@ def cell_det_signs(base, platform, centres, half_sizes, corner_signs):
     return out
 
 
-@njit(**_JIT)
 def straddling_children(base, platform, centres, half_sizes, lattice, child_corners, corner_signs):
     """Which of the eight children of each cell may hold a change of sign of ``det A``.
 
@@ -209,6 +271,14 @@ def straddling_children(base, platform, centres, half_sizes, lattice, child_corn
     ``child_corners[k]`` indexes child k's corners in the lattice.  Returns
     bool (m, 8).
     """
+    return in_row_chunks(lambda start, stop: _straddling_children(
+        base, platform, centres[start:stop], half_sizes[start:stop], lattice, child_corners, corner_signs),
+        len(centres))
+
+
+@njit(**_JIT)
+def _straddling_children(base, platform, centres, half_sizes, lattice, child_corners, corner_signs):
+    """:func:`straddling_children` on one chunk of cells."""
     m = centres.shape[0]
     out = np.empty((m, 8), dtype=np.bool_)
     lattice_signs = np.empty((m, lattice.shape[0]), dtype=np.int8)
@@ -226,7 +296,6 @@ def straddling_children(base, platform, centres, half_sizes, lattice, child_corn
     return out
 
 
-@njit(**_JIT)
 def workspace_status(base, platform, radii, rho_min, rho_max, centres, half_sizes):
     """Leg-limit status of cells (0 outside, 1 inside, 2 straddling), int8 (m,).
 
@@ -234,6 +303,14 @@ def workspace_status(base, platform, radii, rho_min, rho_max, centres, half_size
     ``joint_space.leg_variation``: leg i moves by at most
     ``hypot(h_x, h_y) + |p_i| h_phi`` over the cell.
     """
+    return in_row_chunks(lambda start, stop: _workspace_status(base, platform, radii, rho_min, rho_max,
+                                                               centres[start:stop], half_sizes[start:stop]),
+                         len(centres))
+
+
+@njit(**_JIT)
+def _workspace_status(base, platform, radii, rho_min, rho_max, centres, half_sizes):
+    """:func:`workspace_status` on one chunk of cells."""
     m = centres.shape[0]
     out = np.empty(m, dtype=np.int8)
     for cell in range(m):
@@ -280,7 +357,6 @@ def _interval_roots(b, margin):
     return changes if changes <= 1 else -1
 
 
-@njit(**_JIT)
 def root_counts(real, margin, to_bernstein, charts, max_solutions):
     """Certified number of roots of E on the circle per joint vector, and whether it is undecided.
 
@@ -299,6 +375,13 @@ def root_counts(real, margin, to_bernstein, charts, max_solutions):
     undecided : array of bool, shape (n,)
         Rows whose count this kernel does not certify (the full solver decides).
     """
+    return in_row_chunks(lambda start, stop: _root_counts(real[start:stop], margin[start:stop], to_bernstein,
+                                                          charts, max_solutions), len(real))
+
+
+@njit(**_JIT)
+def _root_counts(real, margin, to_bernstein, charts, max_solutions):
+    """:func:`root_counts` on one chunk of rows."""
     n = real.shape[0]
     count = np.zeros(n, dtype=np.int64)
     undecided = np.zeros(n, dtype=np.bool_)

@@ -5,21 +5,23 @@ Each kernel computes exactly what the numpy formulation in
 over the sorted leaf keys, a sort of the face pairs), one query at a time
 and without the temporaries: on millions of queries the numpy version spent
 most of its time allocating and re-reading key arrays.  ``cache=True``
-keeps the compiled code on disk; the queries of one call are independent,
-so they run on all cores (``parallel=True``).
+keeps the compiled code on disk.  The queries of one call are independent,
+so large calls run over chunks of rows on all cores
+(:func:`kinematics._kernels.in_row_chunks`: serial ``nogil`` kernels on
+threads, which compile in about half the time of ``parallel=True``).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
+
+from kinematics._kernels import in_row_chunks
 
 __all__ = ["cell_components", "component_roots", "face_pairs", "locate_points"]
 
 _JIT = {"cache": True, "nogil": True}
-# Points located per chunk on all cores; fewer stay on the calling thread.
-_PARALLEL_POINTS = 2**14
 
 
 @njit(**_JIT)
@@ -41,10 +43,10 @@ def _morton(c0, c1, c2):
 
 
 @njit(**_JIT)
-def _leaf_of(leaf_keys, levels, max_depth, key, hint=-1):
+def _leaf_of(leaf_keys, levels, max_depth, key, hint):
     """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key.
 
-    From a ``hint`` index the search gallops outwards first: a face
+    From a ``hint`` index (-1 for none) the search gallops outwards first: a face
     neighbour is mostly close to the leaf in Morton order, and a few steps
     near the hint stay in cache where a search over all keys would not.
     """
@@ -95,35 +97,22 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
         Leaf index, -1 outside the box on a non-periodic axis, for a NaN or
         infinite periodic coordinate and in gaps.
     """
-    indices = np.full(len(points), -1, np.int64)
-    arguments = (lower, upper, periodic, leaf_keys, levels, max_depth, points, indices)
-    # Waking the thread team costs milliseconds on a busy machine: a request's
-    # few points are located on the calling thread.
-    if len(points) < _PARALLEL_POINTS:
-        _locate_range(*arguments, 0, len(points))
-    else:
-        _locate_chunks(*arguments, _PARALLEL_POINTS)
-    return indices
-
-
-@njit(parallel=True, **_JIT)
-def _locate_chunks(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, chunk):
-    """:func:`_locate_range` over chunks of ``chunk`` points on all cores."""
-    for first in prange((len(points) + chunk - 1) // chunk):
-        _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, first * chunk,
-                      min((first + 1) * chunk, len(points)))
+    return in_row_chunks(lambda start, stop: _locate(lower, upper, periodic, leaf_keys, levels, max_depth,
+                                                     points[start:stop]), len(points))
 
 
 @njit(**_JIT)
-def _locate_range(lower, upper, periodic, leaf_keys, levels, max_depth, points, indices, start, stop):
-    """Leaf of the points ``start:stop`` into ``indices`` (:func:`locate_points`); points outside keep -1."""
+def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, points):
+    """Leaf of each point, -1 outside (:func:`locate_points` on one chunk), int64 (k,)."""
     n_cells = np.int64(1) << max_depth
-    for i in range(start, stop):
+    indices = np.full(len(points), -1, np.int64)
+    for i in range(len(points)):
         c0 = _finest_cell(points[i, 0], lower[0], upper[0], periodic[0], n_cells)
         c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
         c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
         if c0 >= 0 and c1 >= 0 and c2 >= 0:
-            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
+            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), np.int64(-1))
+    return indices
 
 
 @njit(**_JIT)
@@ -142,9 +131,9 @@ def _finest_cell(value, lower, upper, periodic, n_cells):
     return np.int64(min(max(math.floor(unit * n_cells), 0.0), n_cells - 1.0))
 
 
-@njit(parallel=True, **_JIT)
-def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
-    """The neighbour each leaf keeps through each of its six faces, -1 for none.
+@njit(**_JIT)
+def _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop):
+    """The neighbour each leaf ``first:stop`` keeps through each of its six faces, -1 for none.
 
     A probe cell just outside the face centre lies in any neighbour as large
     as the leaf or larger; smaller neighbours find this leaf from their own
@@ -152,14 +141,13 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
 
     Returns
     -------
-    hits : array of int32, shape (m, 6)
+    hits : array of int32, shape (stop - first, 6)
         Column ``2 * axis`` steps up along ``axis``, ``2 * axis + 1`` down
         (int32 halves the largest temporary of a depth-8 build's adjacency).
     """
     n_cells = np.int64(1) << max_depth
-    m = len(leaf_keys)
-    hits = np.full((m, 6), -1, np.int32)
-    for leaf in prange(m):
+    hits = np.full((stop - first, 6), -1, np.int32)
+    for leaf in range(first, stop):
         shift = max_depth - np.int64(levels[leaf])
         extent = np.int64(1) << shift
         lowest = (coords[leaf, 0] << shift, coords[leaf, 1] << shift, coords[leaf, 2] << shift)
@@ -177,11 +165,10 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic):
                 if hit < 0 or hit == leaf:
                     continue
                 if levels[hit] < levels[leaf] or (levels[hit] == levels[leaf] and direction == 0):
-                    hits[leaf, 2 * axis + direction] = hit
+                    hits[leaf - first, 2 * axis + direction] = hit
     return hits
 
 
-@njit(**_JIT)
 def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
     """Pairs of leaves sharing a face patch, sorted, each once (``LinearOctree.face_adjacency``).
 
@@ -204,8 +191,15 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
         The smaller leaf's face area, summed over the two patches of leaves
         that touch on both sides of a periodic axis.
     """
-    hits = _face_hits(leaf_keys, levels, coords, max_depth, periodic)
-    m = len(leaf_keys)
+    hits = in_row_chunks(lambda first, stop: _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop),
+                         len(leaf_keys))
+    return _sorted_pairs(hits, face_areas)
+
+
+@njit(**_JIT)
+def _sorted_pairs(hits, face_areas):
+    """:func:`face_pairs` from the face hits (int32 (m, 6)) and the face areas (m, 3)."""
+    m = len(hits)
     # The pairs (low, high) found from low are at hand in low's row; those
     # found from high are bucketed by low, in increasing high since the
     # rows are read in order (a stable counting sort).
@@ -272,7 +266,6 @@ def _leg(base, platform, x, y, c, s, leg):
                       y + s * platform[leg, 0] + c * platform[leg, 1] - base[leg, 1])
 
 
-@njit(parallel=True, **_JIT)
 def cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
                     max_depth, component):
     """Basic component that the centre and the corners of each workspace cell all map to, and their deepest leaf.
@@ -303,11 +296,20 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
     deepest : array of int64, shape (m,)
         The deepest level of a labelled joint leaf among the nine, 0 if none.
     """
+    return in_row_chunks(lambda start, stop: _cell_components(
+        base, platform, centres[start:stop], half_sizes[start:stop], corner_signs, joint_lower, joint_upper,
+        leaf_keys, levels, max_depth, component), len(centres))
+
+
+@njit(**_JIT)
+def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
+                     max_depth, component):
+    """:func:`cell_components` on one chunk of cells."""
     n_cells = np.int64(1) << max_depth
     m = len(centres)
     label = np.empty(m, np.int64)
     deepest = np.empty(m, np.int64)
-    for cell in prange(m):
+    for cell in range(m):
         first = np.int64(-1)
         agree = True
         deep = np.int64(0)
@@ -323,7 +325,7 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
             c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
             leaf = -1
             if c0 >= 0 and c1 >= 0 and c2 >= 0:
-                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2))
+                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), np.int64(-1))
             here = component[leaf] if leaf >= 0 else -1
             if point == 0:
                 first = here

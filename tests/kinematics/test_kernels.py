@@ -32,7 +32,8 @@ def random_paths(geometry, rng, k, steps, spread):
 @pytest.mark.parametrize("allow_sign_change", [False, True])
 def test_track_kernel_matches_the_numpy_reference(geometry, allow_sign_change):
     rng = np.random.default_rng(11)
-    poses, paths = random_paths(geometry, rng, 300, 50, 3.0)
+    # More tracks than one chunk: the kernel runs on threads.
+    poses, paths = random_paths(geometry, rng, 600, 50, 3.0)
     compiled = track_assembly_mode(geometry, poses, paths, allow_sign_change=allow_sign_change)
     reference = _track_numpy(geometry, poses, paths, allow_sign_change=allow_sign_change)
     # Both outcomes occur, so the comparison sees lost and kept tracks.
@@ -102,7 +103,8 @@ def det_sign_reference(geometry, centres, half):
 @GEOMETRIES
 def test_det_sign_kernels_match_normalized_det_a(geometry):
     rng = np.random.default_rng(14)
-    centres, half = random_cells(geometry, rng, 4000, 2.0)
+    # More cells than one chunk (kernels.in_row_chunks): the kernels run on threads.
+    centres, half = random_cells(geometry, rng, 20000, 2.0)
     base, platform = kernels.geometry_arrays(geometry)
     np.testing.assert_array_equal(kernels.det_signs(base, platform, centres),
                                   np.sign(normalized_det_a(geometry, centres)))
@@ -116,7 +118,7 @@ def test_straddling_children_is_the_cell_test_on_each_child(geometry):
     from octree_store.analysis import _CHILD_CORNERS, _LATTICE
 
     rng = np.random.default_rng(15)
-    centres, half = random_cells(geometry, rng, 2000, 3.0)
+    centres, half = random_cells(geometry, rng, 20000, 3.0)
     base, platform = kernels.geometry_arrays(geometry)
     straddle = kernels.straddling_children(base, platform, centres, half, _LATTICE, _CHILD_CORNERS, CORNERS)
     children = (centres[:, None] + CORNERS * half[:, None] / 2).reshape(-1, 3)
@@ -130,7 +132,7 @@ def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
     from octree_store.joint_space import leg_variation
 
     rng = np.random.default_rng(16)
-    centres, half = random_cells(geometry, rng, 5000, 1.5)
+    centres, half = random_cells(geometry, rng, 20000, 1.5)
     joints = inverse_kinematics(geometry, centres)
     delta = leg_variation(geometry, half)
     inside = np.all((joints - delta >= geometry.rho_min) & (joints + delta <= geometry.rho_max), axis=1)
@@ -166,7 +168,7 @@ def test_solution_counts_hand_uncertain_vectors_to_the_full_solver():
 
     rng = np.random.default_rng(18)
     joints = near_singular_joints(WENGER_CHABLAT, rng)
-    model = forward._model(WENGER_CHABLAT)
+    model = WENGER_CHABLAT.solver_model
     real, scale = forward._coefficients(model, joints, 1e-9 * joints.max())
     count, undecided = kernels.root_counts(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale,
                                            forward._TO_BERNSTEIN, forward._CHARTS, 6)
@@ -183,3 +185,16 @@ def test_solution_counts_raise_as_forward_kinematics_does():
     with pytest.raises(ValueError, match="joints"):
         solution_counts(WENGER_CHABLAT, [[1.0, -2.0, 3.0]])
     assert solution_counts(WENGER_CHABLAT, np.zeros((0, 3))).shape == (0,)
+
+
+def test_row_chunks_on_threads_give_the_one_call_answer():
+    def compute(start, stop):
+        rows = np.arange(start, stop)
+        return rows * 2, np.stack([rows, -rows], axis=1)
+
+    for n in (0, 5, 127, 128, 1000, 1001):
+        chunked = kernels.in_row_chunks(compute, n, rows=64)
+        for part, whole in zip(chunked, compute(0, n)):
+            np.testing.assert_array_equal(part, whole)
+    np.testing.assert_array_equal(kernels.in_row_chunks(lambda start, stop: np.arange(start, stop), 300, rows=8),
+                                  np.arange(300))
