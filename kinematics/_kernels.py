@@ -172,10 +172,14 @@ def _offset_sign(base, platform, centres, half_sizes, cell, offset, scale):
 @njit(**_JIT)
 def _track_one(base, platform, length_scale, start, path, tol, sign, check_sign, max_jump, iterations,
                out):
-    """Follow one track; fills ``out`` (s, 3) up to the loss and returns the step where it was lost."""
+    """Follow one track; fills ``out`` (s, 3), NaN from the step where it was lost, and returns that step."""
     steps = path.shape[0]
     out[0, 0], out[0, 1], out[0, 2] = start[0], start[1], start[2]
-    previous = start.copy()
+    # Element by element, not start.copy() and np.full: the same values,
+    # and less to compile.
+    previous = np.empty(3)
+    previous[0], previous[1], previous[2] = start[0], start[1], start[2]
+    lost = steps
     for step in range(1, steps):
         x, y, phi, residual = _newton_one(base, platform, length_scale, previous, path[step], iterations)
         # Unwrap against the previous pose, as np.angle(exp(1j * d)) does.
@@ -186,10 +190,13 @@ def _track_one(base, platform, length_scale, start, path, tol, sign, check_sign,
         if good and check_sign:
             good = _det_sign(base, platform, x, y, phi) == sign
         if not good:
-            return step
+            lost = step
+            break
         previous[0], previous[1], previous[2] = x, y, phi
         out[step, 0], out[step, 1], out[step, 2] = x, y, phi
-    return steps
+    for step in range(lost, steps):
+        out[step, 0] = out[step, 1] = out[step, 2] = np.nan
+    return lost
 
 
 def track_paths(base, platform, length_scale, starts, paths, tol, signs, check_sign, max_jump, iterations):
@@ -224,7 +231,7 @@ def track_paths(base, platform, length_scale, starts, paths, tol, signs, check_s
 def _track_paths(base, platform, length_scale, starts, paths, tol, signs, check_sign, max_jump, iterations):
     """:func:`track_paths` on one chunk of tracks."""
     k, steps = paths.shape[0], paths.shape[1]
-    poses = np.full((k, steps, 3), np.nan)
+    poses = np.empty((k, steps, 3))
     lost_at = np.empty(k, dtype=np.int64)
     for track in range(k):
         lost_at[track] = _track_one(base, platform, length_scale, starts[track], paths[track], tol,
@@ -387,6 +394,7 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
     undecided = np.zeros(n, dtype=np.bool_)
     stack = np.empty((2 * _COUNT_LEVELS + 2, 7))
     levels = np.empty(2 * _COUNT_LEVELS + 2, dtype=np.int64)
+    b = np.empty(7)
     for row in range(n):
         roots = 0
         visited = 0
@@ -402,7 +410,8 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
             while top and not bad:
                 top -= 1
                 level = levels[top]
-                b = stack[top].copy()
+                for i in range(7):
+                    b[i] = stack[top, i]
                 visited += 1
                 found = _interval_roots(b, margin[row])
                 if found == 1:

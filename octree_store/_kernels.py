@@ -105,8 +105,9 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
 def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, points):
     """Leaf of each point, -1 outside (:func:`locate_points` on one chunk), int64 (k,)."""
     n_cells = np.int64(1) << max_depth
-    indices = np.full(len(points), -1, np.int64)
+    indices = np.empty(len(points), np.int64)
     for i in range(len(points)):
+        indices[i] = -1
         c0 = _finest_cell(points[i, 0], lower[0], upper[0], periodic[0], n_cells)
         c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
         c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
@@ -146,8 +147,10 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop):
         (int32 halves the largest temporary of a depth-8 build's adjacency).
     """
     n_cells = np.int64(1) << max_depth
-    hits = np.full((stop - first, 6), -1, np.int32)
+    hits = np.empty((stop - first, 6), np.int32)
     for leaf in range(first, stop):
+        for column in range(6):
+            hits[leaf - first, column] = -1
         shift = max_depth - np.int64(levels[leaf])
         extent = np.int64(1) << shift
         lowest = (coords[leaf, 0] << shift, coords[leaf, 1] << shift, coords[leaf, 2] << shift)
@@ -204,16 +207,20 @@ def _sorted_pairs(hits, face_areas):
     # found from high are bucketed by low, in increasing high since the
     # rows are read in order (a stable counting sort).
     start = np.zeros(m + 1, np.int64)
+    n_hits = 0
     for leaf in range(m):
         for column in range(6):
+            n_hits += hits[leaf, column] >= 0
             if 0 <= hits[leaf, column] < leaf:
                 start[hits[leaf, column] + 1] += 1
     for leaf in range(m):
         start[leaf + 1] += start[leaf]
-    n_up = np.count_nonzero(hits >= 0) - start[m]
+    n_up = n_hits - start[m]
     found_from = np.empty(start[m], np.int64)
     found_column = np.empty(start[m], np.int8)
-    fill = start[:m].copy()
+    fill = np.empty(m, np.int64)
+    for leaf in range(m):
+        fill[leaf] = start[leaf]
     for leaf in range(m):
         for column in range(6):
             hit = hits[leaf, column]

@@ -445,12 +445,25 @@ def _touch_sorted(first, last, hit, n, voxels):
             for j in range(first[box, 1], last[box, 1] + 1):
                 row = (i * n + j) * n
                 # The voxels of one (i, j) row of the box are consecutive indices: one search, then a walk.
-                at = np.searchsorted(voxels, row + first[box, 2])
+                at = _first_at_least(voxels, row + first[box, 2])
                 while at < len(voxels) and voxels[at] <= row + last[box, 2]:
                     touched[at] = True
                     touching[box] = True
                     at += 1
     return touched, touching
+
+
+@njit(cache=True, nogil=True)
+def _first_at_least(values, value):
+    """``np.searchsorted(values, value)`` on increasing values, by bisection (far less to compile)."""
+    low, high = 0, len(values)
+    while low < high:
+        middle = (low + high) >> 1
+        if values[middle] < value:
+            low = middle + 1
+        else:
+            high = middle
+    return low
 
 
 def _drop_specks(labels, volumes, share):
