@@ -44,6 +44,10 @@ def _pool():
     return ThreadPoolExecutor(max_workers=os.cpu_count() or 1, thread_name_prefix="kernel-chunks")
 
 
+# A forked child inherits the pool without its threads: it starts its own.
+os.register_at_fork(after_in_child=_pool.cache_clear)
+
+
 def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
     """``compute(start, stop)`` over chunks of ``n`` rows on all cores, the results concatenated.
 

@@ -198,3 +198,21 @@ def test_row_chunks_on_threads_give_the_one_call_answer():
             np.testing.assert_array_equal(part, whole)
     np.testing.assert_array_equal(kernels.in_row_chunks(lambda start, stop: np.arange(start, stop), 300, rows=8),
                                   np.arange(300))
+
+
+def _chunked_sum():
+    total = kernels.in_row_chunks(lambda start, stop: np.arange(start, stop), 1000, rows=8).sum()
+    raise SystemExit(0 if total == 999 * 1000 // 2 else 1)
+
+
+def test_row_chunks_run_in_a_forked_child_after_the_parent_used_its_threads():
+    """A forked child inherits the parent's pool object but not its threads: it must start its own, not hang."""
+    import multiprocessing
+
+    kernels.in_row_chunks(lambda start, stop: np.arange(start, stop), 1000, rows=8)
+    child = multiprocessing.get_context("fork").Process(target=_chunked_sum)
+    child.start()
+    child.join(60)
+    if child.is_alive():
+        child.kill()
+    assert child.exitcode == 0
