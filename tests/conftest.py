@@ -3,16 +3,25 @@ import pytest
 import sqlalchemy as sa
 
 from kinematics import WENGER_CHABLAT
-from octree_store import DEFAULT_DEPTH, build_analysis
+from octree_store import build_analysis
 
 
 @pytest.fixture(scope="session")
-def seed_analysis_default_depth():
-    """The seed analysis at the default depth, built once per session (30-60 s), with its progress stages."""
+def seed_analysis_depth7():
+    """The seed analysis at depth 7, the default, built once per session (30-60 s), with its progress stages.
+
+    Every test that uses it is marked slow (checked at collection, below).
+    """
     stages = []
-    analysis = build_analysis(WENGER_CHABLAT, DEFAULT_DEPTH, progress=lambda f, s: stages.append((f, s)))
+    analysis = build_analysis(WENGER_CHABLAT, 7, progress=lambda f, s: stages.append((f, s)))
     analysis.stages = stages
     return analysis
+
+
+@pytest.fixture(scope="session")
+def seed_analysis_depth5():
+    """The seed analysis at depth 5, the smallest that builds: a real analysis in seconds, for the fast loop."""
+    return build_analysis(WENGER_CHABLAT, 5)
 
 
 POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
@@ -30,3 +39,12 @@ def postgres_admin():
         pytest.skip(f"PostgreSQL unreachable at {POSTGRES}: {error}")
     yield engine
     engine.dispose()
+
+
+def pytest_collection_modifyitems(config, items):
+    """Refuse a test on the depth-7 build that is not marked slow: it would make the fast loop wait for that build."""
+    unmarked = [item.nodeid for item in items
+                if "seed_analysis_depth7" in getattr(item, "fixturenames", ()) and item.get_closest_marker("slow") is None]
+    if unmarked:
+        raise pytest.UsageError("tests on seed_analysis_depth7 must be marked slow (@pytest.mark.slow): "
+                                + ", ".join(unmarked))

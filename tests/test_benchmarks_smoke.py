@@ -128,6 +128,7 @@ def runner():
     return importlib.import_module("benchmarks.__main__")
 
 
+@pytest.mark.slow
 def test_runner_writes_every_section_and_keeps_the_prose(runner, tmp_path):
     if shutil.which("wrk") is None:
         pytest.skip("wrk is not installed (apt-get install wrk; .ci/run does)")

@@ -10,14 +10,16 @@ from octree_store import DEFAULT_DEPTH, MIN_DEPTH, Analysis, analysis_key, build
 DEPTH = DEFAULT_DEPTH
 
 
-def test_progress_is_reported_in_order(seed_analysis):
-    fractions = [f for f, _ in seed_analysis.stages]
+@pytest.mark.slow
+def test_progress_is_reported_in_order(seed_analysis_depth7):
+    fractions = [f for f, _ in seed_analysis_depth7.stages]
     assert fractions[0] == 0.0 and fractions[-1] == 1.0
     assert fractions == sorted(fractions)
 
 
-def test_workspace_is_one_dextrous_component(seed_analysis):
-    workspace = seed_analysis.summary["workspace"]
+@pytest.mark.slow
+def test_workspace_is_one_dextrous_component(seed_analysis_depth7):
+    workspace = seed_analysis_depth7.summary["workspace"]
     assert workspace["dextrous"] is True
     assert workspace["components"] == 1
 
@@ -31,16 +33,18 @@ def test_dextrous_against_brute_force():
         assert within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses)).any()
 
 
-def test_two_aspects_of_opposite_sign(seed_analysis):
-    aspects = seed_analysis.summary["aspects"]
+@pytest.mark.slow
+def test_two_aspects_of_opposite_sign(seed_analysis_depth7):
+    aspects = seed_analysis_depth7.summary["aspects"]
     assert len(aspects) == 2
     assert sorted(a["det_sign"] for a in aspects) == [-1, 1]
-    total = seed_analysis.summary["workspace"]["volume"]
+    total = seed_analysis_depth7.summary["workspace"]["volume"]
     assert sum(a["volume"] for a in aspects) <= total
 
 
-def test_fk_bounds_of_the_paper(seed_analysis):
-    summary = seed_analysis.summary
+@pytest.mark.slow
+def test_fk_bounds_of_the_paper(seed_analysis_depth7):
+    summary = seed_analysis_depth7.summary
     assert summary["fk_max_solutions"] == 6
     assert all(a["max_solutions"] <= 3 for a in summary["aspects"])
     regions = {r["solutions"]: r["count"] for r in summary["joint_space"]["regions"]}
@@ -49,12 +53,13 @@ def test_fk_bounds_of_the_paper(seed_analysis):
     assert regions[2] == 1
 
 
-def test_sheets_match_the_joint_space(seed_analysis):
+@pytest.mark.slow
+def test_sheets_match_the_joint_space(seed_analysis_depth7):
     # Every basic component with k solutions has k/2 sheets in each aspect
     # (the solutions pair across the singular surface).  A component below 1 %
     # of the joint space is too thin for the workspace octree at this depth:
     # its sheets are mostly boundary leaves, so it is left out here.
-    space, regions = seed_analysis.joint_space, seed_analysis.regions
+    space, regions = seed_analysis_depth7.joint_space, seed_analysis_depth7.regions
     labelled = space.component >= 0
     volume = np.bincount(space.component[labelled], weights=space.tree.volumes()[labelled],
                          minlength=space.n_components)
@@ -66,9 +71,10 @@ def test_sheets_match_the_joint_space(seed_analysis):
             assert sheets.sum() == space.solutions[component] // 2
 
 
-def test_associated_sets_are_the_sheets(seed_analysis):
-    regions = seed_analysis.regions
-    for aspect in seed_analysis.summary["aspects"]:
+@pytest.mark.slow
+def test_associated_sets_are_the_sheets(seed_analysis_depth7):
+    regions = seed_analysis_depth7.regions
+    for aspect in seed_analysis_depth7.summary["aspects"]:
         mine = regions["aspect"] == aspect["id"]
         sizes = np.bincount(regions["basic_component"][mine & regions["sheet"]])
         assert sorted(aspect["associated_sets"]) == sorted(sizes[sizes > 0].tolist())
@@ -76,8 +82,9 @@ def test_associated_sets_are_the_sheets(seed_analysis):
         assert aspect["basic_regions"] == int(mine.sum())
 
 
-def test_every_domain_passes_covering_and_injectivity(seed_analysis):
-    domains = seed_analysis.summary["uniqueness_domains"]
+@pytest.mark.slow
+def test_every_domain_passes_covering_and_injectivity(seed_analysis_depth7):
+    domains = seed_analysis_depth7.summary["uniqueness_domains"]
     assert {d["aspect"] for d in domains} == {0, 1}
     for domain in domains:
         covering = domain["verification"]["covering"]
@@ -91,9 +98,10 @@ def test_every_domain_passes_covering_and_injectivity(seed_analysis):
         assert domain["verification"]["passed"]
 
 
-def test_component_counts_agree_with_fk(seed_analysis):
+@pytest.mark.slow
+def test_component_counts_agree_with_fk(seed_analysis_depth7):
     # Independent check: FK at random joint vectors of each labelled component.
-    space = seed_analysis.joint_space
+    space = seed_analysis_depth7.joint_space
     rng = np.random.default_rng(2)
     joints = WENGER_CHABLAT.rho_min + rng.random((4000, 3)) * (WENGER_CHABLAT.rho_max - WENGER_CHABLAT.rho_min)
     component = space.component_of(joints)
@@ -103,9 +111,10 @@ def test_component_counts_agree_with_fk(seed_analysis):
     assert agreement >= 0.99
 
 
-def test_basic_regions_carry_their_component(seed_analysis):
+@pytest.mark.slow
+def test_basic_regions_carry_their_component(seed_analysis_depth7):
     # A pose of a basic region maps by IK into that region's basic component (or onto the image).
-    analysis = seed_analysis
+    analysis = seed_analysis_depth7
     rng = np.random.default_rng(3)
     leaves = np.nonzero(analysis.labels["basic_region"] >= 0)[0]
     pick = rng.choice(leaves, 3000, p=analysis.tree.volumes()[leaves] / analysis.tree.volumes()[leaves].sum())
@@ -116,8 +125,9 @@ def test_basic_regions_carry_their_component(seed_analysis):
     assert np.mean(component[resolved] == expected[resolved]) >= 0.97
 
 
-def test_summary_has_the_contract_fields(seed_analysis):
-    summary = seed_analysis.summary
+@pytest.mark.slow
+def test_summary_has_the_contract_fields(seed_analysis_depth7):
+    summary = seed_analysis_depth7.summary
     assert set(summary["workspace"]) >= {"volume", "components", "dextrous"}
     for aspect in summary["aspects"]:
         assert set(aspect) >= {"id", "det_sign", "volume", "basic_regions", "associated_sets", "uniqueness_domains"}
@@ -125,16 +135,17 @@ def test_summary_has_the_contract_fields(seed_analysis):
         assert set(domain) >= {"id", "aspect", "volume", "basic_regions", "verification"}
         assert set(domain["verification"]) >= {"injectivity", "covering", "passed"}
     assert summary["octree"]["depth"] == DEPTH
-    assert summary["octree"]["leaves"] == seed_analysis.tree.n_leaves
-    assert seed_analysis.tree.check_tiling()
+    assert summary["octree"]["leaves"] == seed_analysis_depth7.tree.n_leaves
+    assert seed_analysis_depth7.tree.check_tiling()
 
 
-def test_classify_matches_direct_computation(seed_analysis):
+@pytest.mark.slow
+def test_classify_matches_direct_computation(seed_analysis_depth7):
     rng = np.random.default_rng(4)
     poses = np.column_stack([rng.uniform(-32, 32, 500), rng.uniform(-32, 32, 500), rng.uniform(-np.pi, np.pi, 500)])
-    info = seed_analysis.classify(poses)
+    info = seed_analysis_depth7.classify(poses)
     inside = within_limits(WENGER_CHABLAT, inverse_kinematics(WENGER_CHABLAT, poses))
-    signs = {a["id"]: a["det_sign"] for a in seed_analysis.summary["aspects"]}
+    signs = {a["id"]: a["det_sign"] for a in seed_analysis_depth7.summary["aspects"]}
     for pose_info, expected_inside, det in zip(info, inside, det_a(WENGER_CHABLAT, poses)):
         assert pose_info["in_workspace"] == bool(expected_inside)
         assert pose_info["det_a"] == pytest.approx(det)
@@ -146,18 +157,19 @@ def test_classify_matches_direct_computation(seed_analysis):
             assert pose_info["uniqueness_domains"] == [] or pose_info["on_boundary"] is False
 
 
-def test_round_trip_through_arrays_is_bit_exact(seed_analysis):
-    arrays = seed_analysis.to_arrays()
+@pytest.mark.slow
+def test_round_trip_through_arrays_is_bit_exact(seed_analysis_depth7):
+    arrays = seed_analysis_depth7.to_arrays()
     assert all(isinstance(v, np.ndarray) and v.dtype != object for v in arrays.values())
-    copy = Analysis.from_arrays(WENGER_CHABLAT, DEPTH, seed_analysis.summary, arrays)
+    copy = Analysis.from_arrays(WENGER_CHABLAT, DEPTH, seed_analysis_depth7.summary, arrays)
     again = copy.to_arrays()
     assert arrays.keys() == again.keys()
     for key in arrays:
         np.testing.assert_array_equal(arrays[key], again[key])
     rng = np.random.default_rng(5)
     poses = np.column_stack([rng.uniform(-20, 20, 300), rng.uniform(-20, 20, 300), rng.uniform(-np.pi, np.pi, 300)])
-    assert copy.classify(poses) == seed_analysis.classify(poses)
-    assert copy.key == seed_analysis.key == analysis_key(WENGER_CHABLAT, DEPTH)
+    assert copy.classify(poses) == seed_analysis_depth7.classify(poses)
+    assert copy.key == seed_analysis_depth7.key == analysis_key(WENGER_CHABLAT, DEPTH)
 
 
 @pytest.mark.parametrize("depth", [3, 9, 7.5, "7", True])

@@ -18,6 +18,9 @@ from octree_store.labels import union_find_components
 
 from other_geometries import SECOND, THIRD
 
+# Each figure is measured on an analysis at depth 7, or on a 128^3 grid.
+pytestmark = pytest.mark.slow
+
 POSES = 5000
 GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD}
 
@@ -29,7 +32,7 @@ def analyses(request):
 
     def analysis(name):
         if name not in built:
-            built[name] = (request.getfixturevalue("seed_analysis") if name == "seed"
+            built[name] = (request.getfixturevalue("seed_analysis_depth7") if name == "seed"
                            else build_analysis(GEOMETRIES[name], DEFAULT_DEPTH))
         return built[name]
     return analysis

@@ -34,12 +34,13 @@ def dense_regions():
     return points, counts.ravel(), labels.ravel()
 
 
-def test_components_match_a_dense_grid(seed_analysis, dense_regions):
+@pytest.mark.slow
+def test_components_match_a_dense_grid(seed_analysis_depth7, dense_regions):
     # An independent labelling: FK counts on a 128^3 grid, face-connected
     # after removing every point next to a count change.  Its large
     # components and the octree's are the same sets, one to one.
     points, counts, labels = dense_regions
-    space = seed_analysis.joint_space
+    space = seed_analysis_depth7.joint_space
     octree = space.component_of(points)
     sizes = np.bincount(labels)
     large = np.nonzero(sizes >= 2e-4 * len(labels))[0]
@@ -128,8 +129,9 @@ def test_refined_marking_stays_conservative(geometry):
     assert np.mean(counts == space.solutions[space.component_of(pick)]) > 0.995
 
 
-def test_component_near_names_a_component_of_the_joint_vectors_own_count(seed_analysis):
-    space = seed_analysis.joint_space
+@pytest.mark.slow
+def test_component_near_names_a_component_of_the_joint_vectors_own_count(seed_analysis_depth7):
+    space = seed_analysis_depth7.joint_space
     geometry = space.geometry
     rng = np.random.default_rng(8)
     joints = geometry.rho_min + rng.random((4000, 3)) * (geometry.rho_max - geometry.rho_min)

@@ -23,10 +23,10 @@ L = WENGER_CHABLAT.characteristic_length
 TOL = 1e-6 * L
 
 @pytest.fixture(scope="module")
-def analysis(seed_analysis):
+def analysis(seed_analysis_depth7):
     # The default depth: at depth 6 the thick marking of the singular image
     # splits a 4-solution region and leaves basic regions in no domain.
-    return seed_analysis
+    return seed_analysis_depth7
 
 
 def labelled_poses(analysis, rng, count):
@@ -113,6 +113,7 @@ def independent_check(results):
     return failures
 
 
+@pytest.mark.slow
 def test_same_pose_is_case_3_and_verified(analysis):
     pose = labelled_poses(analysis, np.random.default_rng(1), 1)[0]
     result = plan(analysis, pose, pose)
@@ -123,6 +124,7 @@ def test_same_pose_is_case_3_and_verified(analysis):
     assert not independent_check([result])
 
 
+@pytest.mark.slow
 def test_small_step_inside_a_region_is_case_3_and_verified(analysis):
     rng = np.random.default_rng(2)
     for pose in labelled_poses(analysis, rng, 20):
@@ -139,6 +141,7 @@ def test_small_step_inside_a_region_is_case_3_and_verified(analysis):
     assert not independent_check([result])
 
 
+@pytest.mark.slow
 def test_pose_outside_the_workspace_is_case_0(analysis):
     inside = labelled_poses(analysis, np.random.default_rng(3), 1)[0]
     outside = np.array([60.0, 60.0, 0.0])
@@ -164,6 +167,7 @@ def _sibling_pair(analysis, rng, same_sign):
     pytest.skip("no sibling pair with labelled regions found")
 
 
+@pytest.mark.slow
 def test_same_aspect_sibling_is_case_2_and_never_lies(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
     result = plan(analysis, start, goal)
@@ -176,6 +180,7 @@ def test_same_aspect_sibling_is_case_2_and_never_lies(analysis):
     assert len(characteristic) >= 2
 
 
+@pytest.mark.slow
 def test_other_aspect_sibling_is_case_1_with_one_singularity(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(5), same_sign=False)
     result = plan(analysis, start, goal)
@@ -205,6 +210,7 @@ def random_plans(analysis):
     return [plan(analysis, s, g) for s, g in zip(starts, goals)]
 
 
+@pytest.mark.slow
 def test_random_pairs_verified_paths_pass_independent_checks(random_plans):
     failures = independent_check(random_plans)
     assert not failures, [(f[1], f[0]["case"], f[0]["reason"]) for f in failures[:5]]
@@ -218,6 +224,7 @@ def test_random_pairs_verified_paths_pass_independent_checks(random_plans):
     assert 0 not in by_case
 
 
+@pytest.mark.slow
 def test_random_pairs_paths_are_well_formed(random_plans):
     for r in random_plans:
         wp, jp = np.array(r["workspace_path"]), np.array(r["joint_path"])
@@ -236,6 +243,7 @@ def test_random_pairs_paths_are_well_formed(random_plans):
         assert sum(e["kind"] == "singularity" for e in r["events"]) == (1 if r["case"] == 1 else 0)
 
 
+@pytest.mark.slow
 def test_random_pairs_are_verified_or_say_so(random_plans):
     plans = [r for r in random_plans if r["case"] > 0]
     unverified = [r for r in plans if not r["verified"]]
@@ -258,6 +266,7 @@ def case_2_plans(random_plans):
     return out
 
 
+@pytest.mark.slow
 def test_every_verified_case_2_path_crosses_two_characteristic_surfaces(case_2_plans):
     # The paper: a non-singular change of assembly mode leaves the initial basic
     # component through a characteristic surface and enters the goal's through another.
@@ -265,6 +274,7 @@ def test_every_verified_case_2_path_crosses_two_characteristic_surfaces(case_2_p
     assert min(counts) >= 2, sorted(counts)
 
 
+@pytest.mark.slow
 def test_every_plan_carries_the_direct_joint_motion(random_plans):
     outcomes = {}
     for r in random_plans:
@@ -309,6 +319,7 @@ def test_direct_joint_motion_agrees_with_an_independent_tracker(geometry, count,
     assert {"arrives", "other_assembly_mode", "singularity"} <= set(outcomes)
 
 
+@pytest.mark.slow
 def test_direct_joint_motion_to_a_sibling_does_not_move(analysis):
     start, goal = _sibling_pair(analysis, np.random.default_rng(4), same_sign=True)
     motion = direct_joint_motion(WENGER_CHABLAT, start, goal)
@@ -318,6 +329,7 @@ def test_direct_joint_motion_to_a_sibling_does_not_move(analysis):
     assert pose_distance(WENGER_CHABLAT, motion["final_pose"], goal) > 1e-3
 
 
+@pytest.mark.slow
 def test_direct_joint_motion_within_a_region_arrives(analysis):
     pose = labelled_poses(analysis, np.random.default_rng(7), 1)[0]
     motion = direct_joint_motion(WENGER_CHABLAT, pose, pose + np.array([0.02, 0.02, 0.002]))
@@ -347,6 +359,7 @@ def _sibling_pairs(count, rng):
     return pairs[:count]
 
 
+@pytest.mark.slow
 def test_no_pose_and_same_aspect_sibling_is_case_3(analysis):
     pairs = _sibling_pairs(200, np.random.default_rng(11))
     results = [plan(analysis, start, goal) for start, goal in pairs]
@@ -405,6 +418,7 @@ def test_verification_polishes_a_track_near_the_singular_surface():
     ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": True}),
     ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0], {"max_step": "big"}),
 ])
+@pytest.mark.slow
 def test_bad_inputs(analysis, start, goal, kwargs):
     with pytest.raises(ValueError):
         plan(analysis, start, goal, **kwargs)
@@ -422,6 +436,7 @@ def test_direct_joint_motion_bad_inputs(kwargs):
         direct_joint_motion(WENGER_CHABLAT, **arguments)
 
 
+@pytest.mark.slow
 def test_explicit_max_step_is_honoured(analysis):
     rng = np.random.default_rng(8)
     start, goal = labelled_poses(analysis, rng, 2)
@@ -431,5 +446,6 @@ def test_explicit_max_step_is_honoured(analysis):
     assert np.all(pose_distance(WENGER_CHABLAT, wp[:-1], wp[1:]) <= 1.0 + 1e-9)
 
 
+@pytest.mark.slow
 def test_graph_is_built_once(analysis):
     assert planning_graph(analysis) is planning_graph(analysis)

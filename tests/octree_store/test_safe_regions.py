@@ -123,10 +123,11 @@ def second_analysis():
 
 
 @pytest.fixture(params=["seed", "second"])
-def analysis(request, seed_analysis):
-    return seed_analysis if request.param == "seed" else request.getfixturevalue("second_analysis")
+def analysis(request, seed_analysis_depth7):
+    return seed_analysis_depth7 if request.param == "seed" else request.getfixturevalue("second_analysis")
 
 
+@pytest.mark.slow
 def test_summary_volumes_against_the_leaves(analysis):
     entries = analysis.summary["safe_regions"]
     tree, labels, space = analysis.tree, analysis.labels, analysis.joint_space
@@ -147,19 +148,21 @@ def test_summary_volumes_against_the_leaves(analysis):
     assert {e["aspect"] for e in multi} == set(range(len(analysis.summary["aspects"])))
 
 
-def test_the_safe_regions_survive_a_round_trip(seed_analysis):
-    loaded = Analysis.from_arrays(seed_analysis.geometry, seed_analysis.depth, seed_analysis.summary,
-                                  seed_analysis.to_arrays())
-    assert np.array_equal(loaded.safe_regions.membership, seed_analysis.safe_regions.membership)
-    entries = seed_analysis.summary["safe_regions"]
+@pytest.mark.slow
+def test_the_safe_regions_survive_a_round_trip(seed_analysis_depth7):
+    loaded = Analysis.from_arrays(seed_analysis_depth7.geometry, seed_analysis_depth7.depth,
+                                  seed_analysis_depth7.summary, seed_analysis_depth7.to_arrays())
+    assert np.array_equal(loaded.safe_regions.membership, seed_analysis_depth7.safe_regions.membership)
+    entries = seed_analysis_depth7.summary["safe_regions"]
     assert [np.nonzero(row)[0].tolist() for row in loaded.safe_regions.membership] == [
         e["basic_regions"] for e in entries]
 
 
-def test_classify_marks_the_safe_regions_of_each_pose(seed_analysis):
-    poses = sample_poses(seed_analysis.geometry, 2000, np.random.default_rng(3))
-    infos = seed_analysis.classify(poses)
-    members = [set(e["basic_regions"]) for e in seed_analysis.summary["safe_regions"]]
+@pytest.mark.slow
+def test_classify_marks_the_safe_regions_of_each_pose(seed_analysis_depth7):
+    poses = sample_poses(seed_analysis_depth7.geometry, 2000, np.random.default_rng(3))
+    infos = seed_analysis_depth7.classify(poses)
+    members = [set(e["basic_regions"]) for e in seed_analysis_depth7.summary["safe_regions"]]
     for info in infos:
         expected = [k for k, m in enumerate(members) if info["basic_region"] in m]
         assert info["safe_regions"] == expected
@@ -241,6 +244,7 @@ def _at_goal(geometry, final, goals):
     return distance(np.nan_to_num(final, nan=1e9), goals) < sibling / 2
 
 
+@pytest.mark.slow
 def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     rng = np.random.default_rng(20261217)
     geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
@@ -289,16 +293,17 @@ def _stays_by_loop(analysis, path, components):
     return True
 
 
-def test_the_joint_image_check_against_a_loop(seed_analysis):
+@pytest.mark.slow
+def test_the_joint_image_check_against_a_loop(seed_analysis_depth7):
     rng = np.random.default_rng(11)
-    geometry, space = seed_analysis.geometry, seed_analysis.joint_space
+    geometry, space = seed_analysis_depth7.geometry, seed_analysis_depth7.joint_space
     ends = geometry.rho_min + rng.random((60, 2, 3)) * (geometry.rho_max - geometry.rho_min)
     # Short segments, so that some stay inside and some cross a fold or two.
     ends[:, 1] = ends[:, 0] + (ends[:, 1] - ends[:, 0]) * rng.uniform(0.02, 0.3, (60, 1))
     paths = ends[:, :1] + np.linspace(0, 1, 150)[None, :, None] * (ends[:, 1:] - ends[:, :1])
     chosen = rng.random((60, space.n_components)) < 0.6
     got = stays_in_joint_image(geometry, space, paths, chosen)
-    expected = [_stays_by_loop(seed_analysis, path, np.nonzero(row)[0]) for path, row in zip(paths, chosen)]
+    expected = [_stays_by_loop(seed_analysis_depth7, path, np.nonzero(row)[0]) for path, row in zip(paths, chosen)]
     assert got.tolist() == expected
     assert 5 <= got.sum() <= 55
     with pytest.raises(ValueError, match="paths must have shape"):

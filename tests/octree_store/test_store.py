@@ -9,16 +9,9 @@ import numpy as np
 import pytest
 import sqlalchemy as sa
 
-from kinematics import WENGER_CHABLAT
-from octree_store.analysis import build_analysis
 from octree_store.store import AnalysisStore, CorruptAnalysisError, analyses
 
 POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"
-
-
-@pytest.fixture(scope="session")
-def seed_analysis():
-    return build_analysis(WENGER_CHABLAT, depth=5)
 
 
 @contextlib.contextmanager
@@ -62,35 +55,35 @@ def _assert_same_arrays(expected, actual):
         assert actual[name].tobytes() == array.tobytes(), name
 
 
-def test_round_trip_is_bit_exact(store, seed_analysis):
-    key = store.save(seed_analysis, name="seed")
-    assert key == seed_analysis.key
+def test_round_trip_is_bit_exact(store, seed_analysis_depth5):
+    key = store.save(seed_analysis_depth5, name="seed")
+    assert key == seed_analysis_depth5.key
     assert store.exists(key)
     started = time.perf_counter()
     loaded = store.load(key)
     print(f"\nreload of a depth-5 analysis ({store.engine.dialect.name}): "
           f"{(time.perf_counter() - started) * 1e3:.1f} ms, {store.info(key).size_bytes} bytes")
-    _assert_same_arrays(seed_analysis.to_arrays(), loaded.to_arrays())
-    assert loaded.summary == seed_analysis.summary
-    assert loaded.depth == seed_analysis.depth
-    assert loaded.geometry == seed_analysis.geometry
+    _assert_same_arrays(seed_analysis_depth5.to_arrays(), loaded.to_arrays())
+    assert loaded.summary == seed_analysis_depth5.summary
+    assert loaded.depth == seed_analysis_depth5.depth
+    assert loaded.geometry == seed_analysis_depth5.geometry
     # The loaded analysis answers queries exactly like the built one.
     poses = np.array([[10.0, 12.0, 0.5], [5.0, 15.0, -2.0], [100.0, 0.0, 0.0]])
-    assert loaded.classify(poses) == seed_analysis.classify(poses)
+    assert loaded.classify(poses) == seed_analysis_depth5.classify(poses)
 
 
-def test_info_list_and_missing(store, seed_analysis):
+def test_info_list_and_missing(store, seed_analysis_depth5):
     assert store.load("0" * 64) is None
     assert not store.exists("0" * 64)
     assert store.list() == []
-    store.save(seed_analysis, name="seed")
+    store.save(seed_analysis_depth5, name="seed")
     (info,) = store.list()
-    assert info.key == seed_analysis.key and info.name == "seed" and info.depth == 5
-    assert info.summary == seed_analysis.summary
+    assert info.key == seed_analysis_depth5.key and info.name == "seed" and info.depth == 5
+    assert info.summary == seed_analysis_depth5.summary
     assert info.size_bytes > 0 and len(info.checksum) == 64
-    assert store.summaries([info.key, "x"]) == {info.key: seed_analysis.summary}
+    assert store.summaries([info.key, "x"]) == {info.key: seed_analysis_depth5.summary}
     # Saving again replaces the row (keeping its name) instead of failing.
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     assert [i.name for i in store.list()] == ["seed"]
 
 
@@ -104,8 +97,8 @@ def _blob(store, key) -> bytes:
         return connection.execute(sa.select(analyses.c.blob).where(analyses.c.key == key)).scalar_one()
 
 
-def test_flipped_byte_fails_the_checksum(store, seed_analysis):
-    key = store.save(seed_analysis)
+def test_flipped_byte_fails_the_checksum(store, seed_analysis_depth5):
+    key = store.save(seed_analysis_depth5)
     blob = bytearray(_blob(store, key))
     blob[len(blob) // 2] ^= 0xFF
     _tamper(store, key, blob=bytes(blob))
@@ -116,10 +109,10 @@ def test_flipped_byte_fails_the_checksum(store, seed_analysis):
     assert store.load(key) is None
 
 
-def test_undecodable_blob_with_valid_checksum(store, seed_analysis):
+def test_undecodable_blob_with_valid_checksum(store, seed_analysis_depth5):
     import hashlib
 
-    key = store.save(seed_analysis)
+    key = store.save(seed_analysis_depth5)
     garbage = b"not an npz archive at all"
     _tamper(store, key, blob=garbage, checksum=hashlib.sha256(garbage).hexdigest())
     with pytest.raises(CorruptAnalysisError, match="undecodable"):
@@ -127,12 +120,12 @@ def test_undecodable_blob_with_valid_checksum(store, seed_analysis):
     assert not store.exists(key)
 
 
-def test_pickled_arrays_are_refused(store, seed_analysis):
+def test_pickled_arrays_are_refused(store, seed_analysis_depth5):
     """An object array in a blob (which would need pickle) is corruption, never code."""
     import hashlib
     import io
 
-    key = store.save(seed_analysis)
+    key = store.save(seed_analysis_depth5)
     buffer = io.BytesIO()
     np.savez_compressed(buffer, payload=np.array([{"x": 1}], dtype=object))
     blob = buffer.getvalue()
@@ -141,16 +134,16 @@ def test_pickled_arrays_are_refused(store, seed_analysis):
         store.load(key)
 
 
-def test_metadata_must_match_the_key(store, seed_analysis):
-    key = store.save(seed_analysis)
+def test_metadata_must_match_the_key(store, seed_analysis_depth5):
+    key = store.save(seed_analysis_depth5)
     _tamper(store, key, depth=6)
     with pytest.raises(CorruptAnalysisError, match="key"):
         store.load(key)
 
 
-def test_object_arrays_are_not_saved(store, seed_analysis):
+def test_object_arrays_are_not_saved(store, seed_analysis_depth5):
     class Bad:
-        geometry, depth, summary, key = seed_analysis.geometry, 5, {}, seed_analysis.key
+        geometry, depth, summary, key = seed_analysis_depth5.geometry, 5, {}, seed_analysis_depth5.key
 
         def to_arrays(self):
             return {"x": np.array([object()])}

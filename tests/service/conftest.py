@@ -14,18 +14,10 @@ import pytest
 import uvicorn
 from pydantic import SecretStr
 
-from kinematics import WENGER_CHABLAT
-from octree_store.analysis import build_analysis
 from service.settings import Settings
 
 POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"  # as postgres_admin (tests/conftest.py)
 SEED_DEPTH = 5  # the tests' default depth: a real build in seconds
-
-
-@pytest.fixture(scope="session")
-def seed_analysis():
-    """The real analysis of the seed example at the tests' depth."""
-    return build_analysis(WENGER_CHABLAT, depth=SEED_DEPTH)
 
 
 @pytest.fixture
@@ -150,12 +142,12 @@ def serve():
 
 
 @pytest.fixture
-def seed_stored_url(sqlite_url, seed_analysis):
+def seed_stored_url(sqlite_url, seed_analysis_depth5):
     """``sqlite_url``, its database holding the seed analysis already."""
     from octree_store.store import AnalysisStore
 
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     store.engine.dispose()
     return sqlite_url
 

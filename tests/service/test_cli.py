@@ -224,11 +224,11 @@ def test_compare_prints_the_table_and_json_is_the_http_body(capsys, environment,
     assert lines[3].split()[3] == f"{volumes[0]:.4g}" and volumes[1] > volumes[0]
 
 
-def test_compare_sweep_json_is_the_http_body(capsys, environment, make_settings, seed_analysis):
+def test_compare_sweep_json_is_the_http_body(capsys, environment, make_settings, seed_analysis_depth5):
     from octree_store.store import AnalysisStore
 
     store = AnalysisStore(environment)
-    store.save(seed_analysis)  # one design of the sweep is the seed: loaded, not built
+    store.save(seed_analysis_depth5)  # one design of the sweep is the seed: loaded, not built
     store.engine.dispose()
     code, out, err = run(capsys, "compare", "--sweep", "rho_max=30:32:2", "--json")
     assert code == 0 and "design 1/2" in err and "design 2/2" not in err

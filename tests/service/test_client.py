@@ -17,14 +17,14 @@ POSES = [[10.0, 12.0, 0.5], [5.0, 15.0, -2.0]]
 
 
 @pytest.fixture
-def app(sqlite_url, make_settings, seed_analysis):
+def app(sqlite_url, make_settings, seed_analysis_depth5):
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)  # the seed is ready from the start
+    store.save(seed_analysis_depth5)  # the seed is ready from the start
     store.engine.dispose()
     return create_app(make_settings(sqlite_url))
 
 
-def test_async_client_over_asgi(app, seed_analysis):
+def test_async_client_over_asgi(app, seed_analysis_depth5):
     async def scenario():
         transport = httpx.ASGITransport(app=app)
         async with sdk.AsyncClient("http://testserver", transport=transport) as api:
@@ -44,9 +44,9 @@ def test_async_client_over_asgi(app, seed_analysis):
             assert section.axes == (2, 3) and len(section.cusps) == 4
             assert np.array_equal(section.regions.solutions, joint_slice(WENGER_CHABLAT, 1, 14.98, resolution=11).solutions)
             seed = await api.wait_until_ready(SEED_NAME, timeout=5)
-            assert seed.summary == seed_analysis.summary
+            assert seed.summary == seed_analysis_depth5.summary
             classified = await api.classify(SEED_NAME, np.array(POSES))
-            assert [r.model_dump(mode="json") for r in classified.results] == seed_analysis.classify(POSES)
+            assert [r.model_dump(mode="json") for r in classified.results] == seed_analysis_depth5.classify(POSES)
             new = await api.create_manipulator(SEED_GEOMETRY, depth=6, name="deeper")
             assert new.status == "queued" and new.name == "deeper"
             listed = await api.list_manipulators()
@@ -172,13 +172,13 @@ def test_wait_reports_progress_and_failure():
     assert isinstance(failed.value.manipulator, Manipulator) and "boom" in str(failed.value)
 
 
-def test_sdk_against_a_real_server(live_server, seed_analysis):
+def test_sdk_against_a_real_server(live_server, seed_analysis_depth5):
     with sdk.Client(live_server.url, timeout=10) as api:
         assert api.health().status == "ok"
         seed = api.get_manipulator(SEED_NAME)
-        assert seed.status == "ready" and seed.id == seed_analysis.key
+        assert seed.status == "ready" and seed.id == seed_analysis_depth5.key
         results = api.classify(seed.id, POSES).results
-        assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
+        assert [r.model_dump(mode="json") for r in results] == seed_analysis_depth5.classify(POSES)
         assert len(api.forward(SEED_GEOMETRY, [[20, 22, 18], [12, 12, 12]]).results[1].solutions) == 6
     # Nothing listens here: a connection error, after the retries.
     with sdk.Client("http://127.0.0.1:9", retries=1, backoff=0.001) as api:

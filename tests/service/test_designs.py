@@ -164,7 +164,7 @@ def _assert_png(png: bytes) -> None:
     assert pixels[..., :3].std() > 0.05  # not blank
 
 
-def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_settings, seed_analysis):
+def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_settings, seed_analysis_depth5):
     settings = make_settings(sqlite_url)
     worker = worker_from_settings(settings)
     designs = [SEED_GEOMETRY, BIGGER, OTHER_PLATFORM]
@@ -212,7 +212,7 @@ def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_setti
             estimate, error = _monte_carlo_volume(_kinematic(geometry), rng)
             assert abs(metrics.workspace_volume - estimate) < 0.03 * estimate and error < 0.005 * estimate
         # The seed's row is the row of the same analysis built here.
-        assert table.designs[0].metrics == design_metrics(seed_analysis.summary)
+        assert table.designs[0].metrics == design_metrics(seed_analysis_depth5.summary)
         # A larger stroke gives a larger workspace.
         assert table.designs[1].metrics.workspace_volume > 1.3 * table.designs[0].metrics.workspace_volume
 
@@ -235,12 +235,12 @@ def test_design_metrics_read_the_summary():
     assert (empty.largest_safe_region_volume, empty.largest_safe_region_share, empty.largest_domain_share) == (0.0, None, None)
 
 
-def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_analysis):
+def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_analysis_depth5):
     settings = make_settings(sqlite_url)
 
     def builder(geometry, depth, progress):  # a stand-in: the seed builds, anything else fails
-        if geometry == seed_analysis.geometry:
-            return seed_analysis
+        if geometry == seed_analysis_depth5.geometry:
+            return seed_analysis_depth5
         raise ValueError("no workspace here")
 
     with TestClient(create_app(settings)) as http, Client(http_client=http) as api:
@@ -252,14 +252,14 @@ def test_a_failed_design_is_a_row_not_a_failure(sqlite_url, make_settings, seed_
     assert response.status_code == 200 and table.status == "complete" and table.progress == 1.0
     assert [row.status for row in table.designs] == ["ready", "failed"]
     assert table.designs[1].error == "ValueError: no workspace here" and table.designs[1].metrics is None
-    assert table.designs[0].metrics.workspace_volume == seed_analysis.summary["workspace"]["volume"]
+    assert table.designs[0].metrics.workspace_volume == seed_analysis_depth5.summary["workspace"]["volume"]
     assert table.counts == {"queued": 0, "running": 0, "ready": 1, "failed": 1}
     _assert_png(plot_comparison(table))
 
 
-def test_the_chart_of_a_sweep_and_of_a_grid(tmp_path, seed_analysis, sqlite_url, make_settings):
+def test_the_chart_of_a_sweep_and_of_a_grid(tmp_path, seed_analysis_depth5, sqlite_url, make_settings):
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     store.engine.dispose()
     with TestClient(create_app(make_settings(sqlite_url))) as http:
         # The seed is ready, its neighbours queued: the chart shows what is there.
@@ -270,7 +270,7 @@ def test_the_chart_of_a_sweep_and_of_a_grid(tmp_path, seed_analysis, sqlite_url,
                                                          {"parameter": "platform_scale", "values": [1, 0.9]}]}).json())
     assert [row.status for row in line.designs] == ["queued", "ready", "queued"]
     assert line.status == "pending" and line.progress == pytest.approx(1 / 3)
-    assert line.designs[1].id == seed_analysis.key
+    assert line.designs[1].id == seed_analysis_depth5.key
     for comparison, name in ((line, "line.png"), (grid, "grid.png")):
         png = plot_comparison(comparison, tmp_path / name)
         assert (tmp_path / name).read_bytes() == png

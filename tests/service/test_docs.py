@@ -68,6 +68,7 @@ def _render(url: str, tmp_path) -> str:
 
 @pytest.mark.skipif(shutil.which("chromium") is None,
                     reason="Debian chromium is not installed (apt-get install -y chromium); CI installs it")
+@pytest.mark.slow
 def test_headless_browser_renders_every_operation(live_server, tmp_path):
     swagger = _render(f"{live_server.url}/docs", tmp_path)
     for operation_id, path in OPERATIONS.items():

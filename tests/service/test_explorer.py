@@ -139,7 +139,8 @@ def is_local(url: str) -> bool:
 
 
 @needs_browser
-def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analysis):
+@pytest.mark.slow
+def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analysis_depth5):
     from selenium.webdriver.common.action_chains import ActionChains
     from selenium.webdriver.common.by import By
 
@@ -147,7 +148,7 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
     started = time.perf_counter()
     browser.get(f"{explorer_server.url}/explorer?manipulator={SEED_NAME}")
     wait_for_attribute(browser, "ready")
-    print(f"explorer ready in {time.perf_counter() - started:.2f} s (depth {seed_analysis.depth})")
+    print(f"explorer ready in {time.perf_counter() - started:.2f} s (depth {seed_analysis_depth5.depth})")
     assert_drawn(screenshot(browser.find_element(By.ID, "space")))
     assert_drawn(screenshot(browser.find_element(By.ID, "section")))
     assert_drawn(screenshot(browser.find_element(By.ID, "joint-slice")))
@@ -174,7 +175,7 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
     regions = [n for n in names if n.startswith("region ")]
     assert "aspect 0" in names and "singular surface det A = 0" in names and regions
     assert any(n.startswith("uniqueness-domain-") for n in names) and "workspace" not in names
-    region_count = int((seed_analysis.regions["aspect"] == 0).sum())
+    region_count = int((seed_analysis_depth5.regions["aspect"] == 0).sum())
     assert len(regions) <= region_count
 
     # A click on the section picks a pose there, at the slider's orientation.
@@ -249,7 +250,8 @@ def test_the_explorer_loads_draws_and_plans(browser, explorer_server, seed_analy
 
 
 @needs_browser
-def test_without_a_manipulator_the_page_offers_the_ready_ones(browser, explorer_server, seed_analysis):
+@pytest.mark.slow
+def test_without_a_manipulator_the_page_offers_the_ready_ones(browser, explorer_server, seed_analysis_depth5):
     from selenium.webdriver.common.by import By
 
     with TestClient(explorer_server.app) as http:
@@ -258,7 +260,7 @@ def test_without_a_manipulator_the_page_offers_the_ready_ones(browser, explorer_
     browser.get(f"{explorer_server.url}/explorer")
     wait_for_attribute(browser, "ready")
     links = browser.find_elements(By.CSS_SELECTOR, "#manipulator-list a")
-    assert [link.get_attribute("href").split("manipulator=")[1] for link in links] == [seed_analysis.key]
+    assert [link.get_attribute("href").split("manipulator=")[1] for link in links] == [seed_analysis_depth5.key]
     assert "deeper (depth 6): queued, 0%" in browser.find_element(By.ID, "manipulator-list").text
 
     # The one still building shows the API's progress figure, polled.

@@ -95,7 +95,7 @@ def _serve(helpers, settings) -> tuple[subprocess.Popen, Client]:
 
 
 @pytest.mark.parametrize("stop", ["graceful", "crash"])
-def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, seed_analysis, stop):
+def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, seed_analysis_depth5, stop):
     settings = make_settings(sqlite_url, embedded_worker=True)
     engine = make_engine(sqlite_url)
     queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
@@ -104,18 +104,18 @@ def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, 
         # Acknowledged while the seed builds: it must survive the restart too.
         other = api.create_manipulator(OTHER, depth=OTHER_DEPTH)
         assert other.status == "queued"
-        helpers.wait_for(lambda: (job := queue.get(seed_analysis.key)).status == "running"
+        helpers.wait_for(lambda: (job := queue.get(seed_analysis_depth5.key)).status == "running"
                          and job.stage != "claimed", 60, "the seed build to start")
         if stop == "graceful":
             server.send_signal(signal.SIGTERM)
             server.communicate(timeout=30)
             # The stopping worker gave its build back (unless it had just finished it).
-            assert queue.get(seed_analysis.key).status in ("queued", "ready")
+            assert queue.get(seed_analysis_depth5.key).status in ("queued", "ready")
         else:
             os.killpg(server.pid, signal.SIGKILL)
             server.communicate(timeout=30)
             # Nobody knows yet: the lease runs out, then a new worker claims it.
-            assert queue.get(seed_analysis.key).status == "running"
+            assert queue.get(seed_analysis_depth5.key).status == "running"
     finally:
         api.close()
         with contextlib.suppress(ProcessLookupError):
@@ -125,21 +125,21 @@ def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, 
     try:
         seed = api.wait_until_ready(SEED_NAME, timeout=120, poll_interval=0.1)
         other = api.wait_until_ready(other.id, timeout=120, poll_interval=0.1)
-        poses = sample_poses(seed_analysis.geometry, 50, np.random.default_rng(7))
+        poses = sample_poses(seed_analysis_depth5.geometry, 50, np.random.default_rng(7))
         classified = api.classify(SEED_NAME, poses.tolist())
     finally:
         api.close()
         server.send_signal(signal.SIGTERM)
         server.communicate(timeout=30)
     assert seed.status == other.status == "ready"
-    job = queue.get(seed_analysis.key)
+    job = queue.get(seed_analysis_depth5.key)
     # A crash costs an attempt (the lease expired); a graceful stop does not.
     assert job.attempts == (2 if stop == "crash" else 1)
-    stored = AnalysisStore(engine=engine).load(seed_analysis.key).to_arrays()
-    expected = seed_analysis.to_arrays()
+    stored = AnalysisStore(engine=engine).load(seed_analysis_depth5.key).to_arrays()
+    expected = seed_analysis_depth5.to_arrays()
     assert all(np.array_equal(stored[name], expected[name]) for name in expected)
-    assert classified == ClassifyResponse.model_validate({"results": seed_analysis.classify(poses),
-                                                          **verification_fields(seed_analysis.summary)})
+    assert classified == ClassifyResponse.model_validate({"results": seed_analysis_depth5.classify(poses),
+                                                          **verification_fields(seed_analysis_depth5.summary)})
     engine.dispose()
 
 
@@ -220,15 +220,15 @@ def _truncate_and_rehash(blob: bytes, checksum: str) -> tuple[bytes, str]:
 
 
 @pytest.mark.parametrize("corrupt", [_flip_a_byte, _truncate_and_rehash], ids=["flipped", "truncated"])
-def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, seed_analysis, corrupt):
+def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, seed_analysis_depth5, corrupt):
     settings = make_settings(database_url)
     store = AnalysisStore(engine=make_engine(database_url))
-    store.save(seed_analysis)
-    poses = sample_poses(seed_analysis.geometry, 200, np.random.default_rng(3)).tolist()
+    store.save(seed_analysis_depth5)
+    poses = sample_poses(seed_analysis_depth5.geometry, 200, np.random.default_rng(3)).tolist()
     with TestClient(create_app(settings)) as api:
         before = api.post(f"/v1/manipulators/{SEED_NAME}/classify", json={"poses": poses})
         assert before.status_code == 200
-    key = seed_analysis.key
+    key = seed_analysis_depth5.key
     with store.engine.begin() as connection:
         row = connection.execute(sa.select(analyses.c.blob, analyses.c.checksum).where(analyses.c.key == key)).one()
         blob, checksum = corrupt(row.blob, row.checksum)
@@ -244,18 +244,18 @@ def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, see
         after = api.post(f"/v1/manipulators/{SEED_NAME}/classify", json={"poses": poses})
     assert after.json() == before.json()
     rebuilt = store.load(key)
-    expected = seed_analysis.to_arrays()
+    expected = seed_analysis_depth5.to_arrays()
     assert all(np.array_equal(rebuilt.to_arrays()[name], expected[name]) for name in expected)
     drop_timing = lambda summary: {**summary, "octree": {**summary["octree"], "build_seconds": None}}  # noqa: E731
-    assert drop_timing(rebuilt.summary) == drop_timing(seed_analysis.summary)
+    assert drop_timing(rebuilt.summary) == drop_timing(seed_analysis_depth5.summary)
     store.engine.dispose()
 
 
 # -- a build that raises ----------------------------------------------------------
-def test_build_that_raises_fails_its_job_and_the_service_stays_up(database_url, make_settings, seed_analysis):
+def test_build_that_raises_fails_its_job_and_the_service_stays_up(database_url, make_settings, seed_analysis_depth5):
     settings = make_settings(database_url)
     store = AnalysisStore(engine=make_engine(database_url))
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     doomed = analysis_key(Geometry.from_dict(OTHER), OTHER_DEPTH)
 
     def fails_on_other(geometry, depth, progress):

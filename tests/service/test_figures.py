@@ -49,8 +49,9 @@ def test_a_blank_picture_is_rejected():
 
 
 @pytest.mark.parametrize("name", list(figures.FIGURES))
-def test_every_figure_renders_from_the_seed_analysis(seed_analysis_default_depth, name):
-    analysis = seed_analysis_default_depth
+@pytest.mark.slow
+def test_every_figure_renders_from_the_seed_analysis(seed_analysis_depth7, name):
+    analysis = seed_analysis_depth7
     variants = [params for _, figure, params in figures.figure_files(analysis, phi=SECTION_PHI) if figure == name]
     assert variants
     for params in variants:
@@ -94,8 +95,9 @@ def _close(pixels, colour, tol=0.06):
     return np.linalg.norm(pixels - np.asarray(colour)[:3], axis=1) < tol
 
 
-def test_workspace_section_is_the_leg_limit_set(seed_analysis_default_depth):
-    image, ax = _drawn_section(seed_analysis_default_depth, "workspace")
+@pytest.mark.slow
+def test_workspace_section_is_the_leg_limit_set(seed_analysis_depth7):
+    image, ax = _drawn_section(seed_analysis_depth7, "workspace")
     xy, poses = _section_points(ax, np.random.default_rng(7), 3000)
     margin = _limit_margin(poses)
     clear = np.abs(margin) > 0.4  # a few pixels away from the workspace boundary
@@ -118,8 +120,9 @@ def test_workspace_section_is_the_leg_limit_set(seed_analysis_default_depth):
     assert coloured == pytest.approx(share, abs=0.01)
 
 
-def test_aspects_section_follows_the_sign_of_det_a(seed_analysis_default_depth):
-    analysis = seed_analysis_default_depth
+@pytest.mark.slow
+def test_aspects_section_follows_the_sign_of_det_a(seed_analysis_depth7):
+    analysis = seed_analysis_depth7
     image, ax = _drawn_section(analysis, "aspects")
     xy, poses = _section_points(ax, np.random.default_rng(8), 3000)
     keep = _limit_margin(poses) > 0.4
@@ -155,8 +158,9 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     assert len(figures.isosurface(radius + 10.0, [axis] * 3, level=1.0)) == 0
 
 
-def test_default_path_poses_are_a_same_aspect_sibling_pair(seed_analysis_default_depth):
-    analysis = seed_analysis_default_depth
+@pytest.mark.slow
+def test_default_path_poses_are_a_same_aspect_sibling_pair(seed_analysis_depth7):
+    analysis = seed_analysis_depth7
     start, goal = figures.default_path_poses(analysis)
     again = figures.default_path_poses(analysis)
     assert np.array_equal(start, again[0]) and np.array_equal(goal, again[1])
@@ -173,10 +177,10 @@ def test_default_path_poses_are_a_same_aspect_sibling_pair(seed_analysis_default
     ({"start": "1,2", "goal": "1,2,3"}, "start"), ({"start": "1,2,3"}, "goal"), ({"goal": "1,2,x"}, "goal"),
     ({"start": "1,2,3", "goal": "1,2,inf"}, "goal"), ({"nope": 1}, "nope"),
 ])
-def test_bad_parameters_name_themselves(seed_analysis, params, param):
+def test_bad_parameters_name_themselves(seed_analysis_depth5, params, param):
     name = "path" if {"start", "goal"} & set(params) else "basic-regions"
     with pytest.raises(figures.FigureParameterError) as error:
-        figures.parse_params(name, seed_analysis, params)
+        figures.parse_params(name, seed_analysis_depth5, params)
     assert error.value.param == param and isinstance(error.value, ValueError)
 
 
@@ -184,16 +188,17 @@ def test_bad_parameters_name_themselves(seed_analysis, params, param):
     ({"leg": 4}, "leg"), ({"leg": True}, "leg"), ({"leg": "x"}, "leg"),
     ({"value": 9}, "value"), ({"value": "nan"}, "value"), ({"leg": 2, "value": 33}, "value"), ({"phi": 1}, "phi"),
 ])
-def test_bad_joint_slice_parameters_name_themselves(seed_analysis, params, param):
+def test_bad_joint_slice_parameters_name_themselves(seed_analysis_depth5, params, param):
     with pytest.raises(figures.FigureParameterError) as error:
-        figures.parse_params("joint-slice", seed_analysis, params)
+        figures.parse_params("joint-slice", seed_analysis_depth5, params)
     assert error.value.param == param
 
 
-def test_joint_slice_pixels_are_the_fk_counts(seed_analysis_default_depth):
+@pytest.mark.slow
+def test_joint_slice_pixels_are_the_fk_counts(seed_analysis_depth7):
     # The left panel's colour at a joint vector is the colour of its FK
     # solution count, computed here directly, away from the curves.
-    analysis = seed_analysis_default_depth
+    analysis = seed_analysis_depth7
     figure = figures.FIGURES["joint-slice"].draw(analysis, SEED_NAME, leg=1, value=14.98)
     image = decode(figures.to_png(figure))
     ax = figure.axes[0]
@@ -212,13 +217,14 @@ def test_joint_slice_pixels_are_the_fk_counts(seed_analysis_default_depth):
     assert np.mean(np.linalg.norm(pixels - expected, axis=1) < 0.06) > 0.98
 
 
-def test_parameters_are_canonical(seed_analysis):
-    assert figures.parse_params("workspace", seed_analysis, {"phi": "4"}) == {"phi": pytest.approx(4 - 2 * np.pi)}
-    assert figures.parse_params("basic-regions", seed_analysis, {}) == {"aspect": 0}
-    assert figures.parse_params("path", seed_analysis, {"start": "1,2,7", "goal": [1, 2, 3]}) == {
+def test_parameters_are_canonical(seed_analysis_depth5):
+    assert figures.parse_params("workspace", seed_analysis_depth5, {"phi": "4"}) == {
+        "phi": pytest.approx(4 - 2 * np.pi)}
+    assert figures.parse_params("basic-regions", seed_analysis_depth5, {}) == {"aspect": 0}
+    assert figures.parse_params("path", seed_analysis_depth5, {"start": "1,2,7", "goal": [1, 2, 3]}) == {
         "start": (1.0, 2.0, pytest.approx(7 - 2 * np.pi)), "goal": (1.0, 2.0, 3.0)}
     with pytest.raises(figures.FigureParameterError, match="takes no phi"):
-        figures.parse_params("joint-space", seed_analysis, {"phi": 0.0})
+        figures.parse_params("joint-space", seed_analysis_depth5, {"phi": 0.0})
 
 
 # -- the route, the SDK and the CLI ------------------------------------------
@@ -242,12 +248,12 @@ def test_route_serves_a_cached_png(api, ready_app):
     assert len(cache) == 2  # bounded
 
 
-def test_route_lists_the_figures(api, seed_analysis):
+def test_route_lists_the_figures(api, seed_analysis_depth5):
     body = api.get(URL).json()
     assert [f["name"] for f in body["figures"]] == list(figures.FIGURES)
     path = next(f for f in body["figures"] if f["name"] == "path")
     assert {p["name"] for p in path["parameters"]} == {"start", "goal"}
-    assert path["path"] == f"/v1/manipulators/{seed_analysis.key}/figures/path.png"
+    assert path["path"] == f"/v1/manipulators/{seed_analysis_depth5.key}/figures/path.png"
     assert api.get("/v1/manipulators/nobody/figures").status_code == 404
 
 
@@ -274,7 +280,7 @@ def test_route_errors(api, path, status, loc):
     assert api.get("/v1/manipulators/nobody/figures/workspace.png").status_code == 404
 
 
-def test_route_joint_slice_honours_leg_and_value(api, seed_analysis):
+def test_route_joint_slice_honours_leg_and_value(api, seed_analysis_depth5):
     # Issue 13: every parameter set used to give the same rho1 = 21 image.
     served = {params: api.get(f"{URL}/joint-slice.png", params=dict(params)).content
               for params in ((("leg", "1"), ("value", "14.98")), (("leg", "2"), ("value", "20")), ())}
@@ -282,8 +288,8 @@ def test_route_joint_slice_honours_leg_and_value(api, seed_analysis):
     # Each is the figure drawn directly with those parameters (the default: leg 1 at the middle of its range).
     for params, png in served.items():
         given = {"leg": int(dict(params)["leg"]), "value": float(dict(params)["value"])} if params else {}
-        direct = figures.render(seed_analysis, "joint-slice", SEED_NAME, **figures.parse_params(
-            "joint-slice", seed_analysis, given))
+        direct = figures.render(seed_analysis_depth5, "joint-slice", SEED_NAME, **figures.parse_params(
+            "joint-slice", seed_analysis_depth5, given))
         assert np.array_equal(decode(png), decode(direct))
 
 

@@ -14,7 +14,7 @@ import math
 
 import pytest
 from fastapi.testclient import TestClient
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, is_hypothesis_test, settings
 from hypothesis import strategies as st
 
 from kinematics import SEED_NAME
@@ -22,7 +22,7 @@ from octree_store.store import AnalysisStore
 from service.app import create_app
 from service.schemas import SEED_GEOMETRY
 
-CASES: dict[str, int] = {}
+CASES: dict[str, int] = {}  # the requests the running test posted, by what they damage
 FUZZ = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
@@ -40,10 +40,20 @@ anything = st.recursive(st.one_of(st.none(), st.booleans(), numbers, st.text(max
 vectors = st.lists(st.lists(numbers, min_size=0, max_size=5), min_size=0, max_size=6)
 
 
+@pytest.fixture(autouse=True)
+def enough_cases(request):
+    """A fuzz test must post a request for each of its examples at least: fewer means hypothesis gave up early."""
+    CASES.clear()
+    yield
+    if is_hypothesis_test(request.function):
+        print(f"\nhttp fuzz cases of {request.node.name}: {sum(CASES.values())} {CASES}")
+        assert sum(CASES.values()) >= FUZZ.max_examples, CASES
+
+
 @pytest.fixture
-def api(sqlite_url, make_settings, seed_analysis):
+def api(sqlite_url, make_settings, seed_analysis_depth5):
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     store.engine.dispose()
     with TestClient(create_app(make_settings(sqlite_url, max_poses=50, max_body_bytes=64 * 1024))) as client:
         yield client
@@ -90,6 +100,7 @@ def damaged_geometries(draw):
     return geometry, field, kind == "wrong_type"
 
 
+@pytest.mark.slow
 @FUZZ
 @given(damaged=damaged_geometries())
 def test_damaged_geometry_is_refused_naming_a_geometry_field(api, damaged):
@@ -107,6 +118,7 @@ def test_damaged_geometry_is_refused_naming_a_geometry_field(api, damaged):
         assert field in named, (field, body)
 
 
+@pytest.mark.slow
 @FUZZ
 @given(poses=st.one_of(vectors, anything))
 def test_bad_poses_are_refused_at_poses(api, poses):
@@ -121,6 +133,7 @@ def test_bad_poses_are_refused_at_poses(api, poses):
             _assert_errors_within(status, answer, ["body", "poses"])
 
 
+@pytest.mark.slow
 @FUZZ
 @given(joints=st.one_of(vectors, anything))
 def test_bad_joints_are_refused_at_joints(api, joints):
@@ -133,6 +146,7 @@ def test_bad_joints_are_refused_at_joints(api, joints):
         _assert_errors_within(status, answer, ["body", "joints"])
 
 
+@pytest.mark.slow
 @FUZZ
 @given(field=st.sampled_from(["start", "goal", "max_step", "unknown"]),
        value=st.one_of(st.lists(numbers, max_size=4), wrong_types, bad_numbers))
@@ -143,6 +157,7 @@ def test_bad_plan_fields_are_refused_at_that_field(api, field, value):
         _assert_errors_within(status, answer, ["body", field])
 
 
+@pytest.mark.slow
 @FUZZ
 @given(field=st.sampled_from(["depth", "name", "geometry", "unknown"]), value=anything)
 def test_bad_registrations_are_refused_at_that_field(api, field, value):
@@ -151,6 +166,7 @@ def test_bad_registrations_are_refused_at_that_field(api, field, value):
         _assert_errors_within(status, answer, ["body", field])
 
 
+@pytest.mark.slow
 @FUZZ
 @given(body=st.one_of(anything.filter(lambda value: not isinstance(value, dict)),
                       st.dictionaries(st.text(max_size=6), anything, max_size=3)))
@@ -183,10 +199,3 @@ def test_deeply_nested_bodies_are_422(api, depth):
     answer = api.post("/v1/kinematics/inverse", content=body, headers={"content-type": "application/json"})
     assert answer.status_code in (413, 422), answer.text
     assert answer.json()["detail"][0]["loc"][0] == "body"
-
-
-def test_zz_case_counts():
-    if not CASES:
-        pytest.skip("the fuzz tests did not run in this session")
-    print(f"\nhttp fuzz cases: {sum(CASES.values())} {CASES}")
-    assert sum(CASES.values()) >= 1000

@@ -25,8 +25,8 @@ def backend(database_url):
     engine.dispose()
 
 
-def _submit_seed(queue, seed_analysis, **kwargs):
-    job, created = queue.submit(seed_analysis.key, WENGER_CHABLAT.to_dict(), seed_analysis.depth, **kwargs)
+def _submit_seed(queue, analysis, **kwargs):
+    job, created = queue.submit(analysis.key, WENGER_CHABLAT.to_dict(), analysis.depth, **kwargs)
     return job
 
 
@@ -54,7 +54,7 @@ def _worker(queue, store, builder, **kwargs):
     return Worker(queue, store, builder=builder, heartbeat_seconds=0.1, poll_seconds=0.02, **kwargs)
 
 
-def test_submit_is_idempotent_and_names_are_unique(backend, seed_analysis):
+def test_submit_is_idempotent_and_names_are_unique(backend, seed_analysis_depth5):
     queue, _ = backend
     job, created = queue.submit("a" * 64, WENGER_CHABLAT.to_dict(), 5, name="one")
     assert created and job.status == "queued" and job.attempts == 0
@@ -91,119 +91,119 @@ def test_concurrent_claims_take_each_job_once(backend):
     assert all(queue.get(job_id).attempts == 1 for job_id in ids)
 
 
-def test_worker_builds_saves_and_reports_progress(backend, seed_analysis):
+def test_worker_builds_saves_and_reports_progress(backend, seed_analysis_depth5):
     queue, store = backend
-    _submit_seed(queue, seed_analysis, name="seed")
-    worker = _worker(queue, store, _sleeper(seed_analysis, seconds=1.0, steps=10))
+    _submit_seed(queue, seed_analysis_depth5, name="seed")
+    worker = _worker(queue, store, _sleeper(seed_analysis_depth5, seconds=1.0, steps=10))
     seen = []
     runner = threading.Thread(target=lambda: seen.append(worker.run_once()))
     runner.start()
     progress = []
     while runner.is_alive():
-        job = queue.get(seed_analysis.key)
+        job = queue.get(seed_analysis_depth5.key)
         if job.status == "running":
             progress.append((job.progress, job.lease_expires))
         time.sleep(0.05)
     runner.join()
     assert seen[0].status == "ready" and seen[0].progress == 1.0
     assert seen[0].built_by == worker.owner and seen[0].lease_owner is None
-    assert store.info(seed_analysis.key).name == "seed"
+    assert store.info(seed_analysis_depth5.key).name == "seed"
     # The heartbeat wrote progress and pushed the lease forward while building.
     assert max(p for p, _ in progress) > 0.3
     assert progress[-1][1] > progress[0][1]
 
 
-def test_failed_build_fails_the_job_and_the_worker_goes_on(backend, seed_analysis):
+def test_failed_build_fails_the_job_and_the_worker_goes_on(backend, seed_analysis_depth5):
     queue, store = backend
-    queue.submit("f" * 64, WENGER_CHABLAT.to_dict(), seed_analysis.depth)  # first in line: it raises
-    _submit_seed(queue, seed_analysis)
+    queue.submit("f" * 64, WENGER_CHABLAT.to_dict(), seed_analysis_depth5.depth)  # first in line: it raises
+    _submit_seed(queue, seed_analysis_depth5)
 
     def builder(geometry, depth, progress):
         if queue.get("f" * 64).status == "running":
             raise ValueError("no workspace at this depth")
-        return seed_analysis
+        return seed_analysis_depth5
 
     assert _worker(queue, store, builder).run(exit_when_idle=True) == 2
     failed = queue.get("f" * 64)
     assert failed.status == "failed" and failed.error == "ValueError: no workspace at this depth"
-    assert queue.get(seed_analysis.key).status == "ready"
+    assert queue.get(seed_analysis_depth5.key).status == "ready"
 
 
-def test_builder_returning_another_key_fails(backend, seed_analysis):
+def test_builder_returning_another_key_fails(backend, seed_analysis_depth5):
     queue, store = backend
-    queue.submit("e" * 64, WENGER_CHABLAT.to_dict(), seed_analysis.depth)
-    job = _worker(queue, store, lambda g, d, p: seed_analysis).run_once()
+    queue.submit("e" * 64, WENGER_CHABLAT.to_dict(), seed_analysis_depth5.depth)
+    job = _worker(queue, store, lambda g, d, p: seed_analysis_depth5).run_once()
     assert job.status == "failed" and "not " + "e" * 64 in job.error
 
 
-def test_expired_lease_is_reclaimed(backend, seed_analysis):
+def test_expired_lease_is_reclaimed(backend, seed_analysis_depth5):
     queue, store = backend
-    _submit_seed(queue, seed_analysis)
+    _submit_seed(queue, seed_analysis_depth5)
     assert queue.claim("dead-worker").attempts == 1  # and it never heartbeats
     assert queue.claim("other") is None  # the lease still holds
     time.sleep(1.1)
-    job = _worker(queue, store, _sleeper(seed_analysis, seconds=0.1)).run_once()
+    job = _worker(queue, store, _sleeper(seed_analysis_depth5, seconds=0.1)).run_once()
     assert job.status == "ready" and job.attempts == 2
 
 
-def test_too_many_lost_workers_fail_the_job(backend, seed_analysis):
+def test_too_many_lost_workers_fail_the_job(backend, seed_analysis_depth5):
     queue, _ = backend
-    _submit_seed(queue, seed_analysis)
+    _submit_seed(queue, seed_analysis_depth5)
     for attempt in (1, 2):
         assert queue.claim(f"dead-{attempt}").attempts == attempt
         time.sleep(1.1)
     assert queue.claim("next") is None
-    job = queue.get(seed_analysis.key)
+    job = queue.get(seed_analysis_depth5.key)
     assert job.status == "failed" and "abandoned after 2 attempts" in job.error
 
 
-def test_worker_that_lost_its_lease_gives_up(backend, seed_analysis):
+def test_worker_that_lost_its_lease_gives_up(backend, seed_analysis_depth5):
     queue, store = backend
-    _submit_seed(queue, seed_analysis)
-    worker = _worker(queue, store, _sleeper(seed_analysis, seconds=1.5, steps=30))
-    runner = _building(queue, seed_analysis.key, worker.run_once)
+    _submit_seed(queue, seed_analysis_depth5)
+    worker = _worker(queue, store, _sleeper(seed_analysis_depth5, seconds=1.5, steps=30))
+    runner = _building(queue, seed_analysis_depth5.key, worker.run_once)
     # Another worker takes over (as after an expired lease).
     with queue.engine.begin() as connection:
         connection.execute(jobs.update().values(lease_owner="usurper"))
     runner.join()
-    job = queue.get(seed_analysis.key)
+    job = queue.get(seed_analysis_depth5.key)
     assert job.status == "running" and job.lease_owner == "usurper"
-    assert not store.exists(seed_analysis.key)
+    assert not store.exists(seed_analysis_depth5.key)
 
 
-def test_stopping_worker_gives_the_job_back(backend, seed_analysis):
+def test_stopping_worker_gives_the_job_back(backend, seed_analysis_depth5):
     queue, store = backend
-    _submit_seed(queue, seed_analysis)
-    worker = _worker(queue, store, _sleeper(seed_analysis, seconds=3, steps=60))
-    runner = _building(queue, seed_analysis.key, worker.run)
+    _submit_seed(queue, seed_analysis_depth5)
+    worker = _worker(queue, store, _sleeper(seed_analysis_depth5, seconds=3, steps=60))
+    runner = _building(queue, seed_analysis_depth5.key, worker.run)
     worker.stop()
     runner.join(5)
     assert not runner.is_alive()
-    job = queue.get(seed_analysis.key)
+    job = queue.get(seed_analysis_depth5.key)
     assert (job.status, job.attempts, job.lease_owner) == ("queued", 0, None)
 
 
-def test_stored_analysis_is_not_rebuilt(backend, seed_analysis):
+def test_stored_analysis_is_not_rebuilt(backend, seed_analysis_depth5):
     queue, store = backend
-    store.save(seed_analysis)
-    _submit_seed(queue, seed_analysis)
+    store.save(seed_analysis_depth5)
+    _submit_seed(queue, seed_analysis_depth5)
     calls = []
-    job = _worker(queue, store, _sleeper(seed_analysis, calls=calls)).run_once()
+    job = _worker(queue, store, _sleeper(seed_analysis_depth5, calls=calls)).run_once()
     assert job.status == "ready" and calls == []
     assert job.built_by is None  # this worker built nothing
 
 
-def test_requeue_and_release_owner(backend, seed_analysis):
+def test_requeue_and_release_owner(backend, seed_analysis_depth5):
     queue, _ = backend
-    _submit_seed(queue, seed_analysis)
+    _submit_seed(queue, seed_analysis_depth5)
     queue.claim("terminated")
     assert queue.release_owner("terminated") == 1
-    assert queue.get(seed_analysis.key).status == "queued"
-    queue.mark_ready(seed_analysis.key, built_by="someone")
-    queue.mark_ready(seed_analysis.key)  # found stored again: the builder stays on record
-    assert queue.get(seed_analysis.key).built_by == "someone"
-    queue.requeue(seed_analysis.key)
-    job = queue.get(seed_analysis.key)
+    assert queue.get(seed_analysis_depth5.key).status == "queued"
+    queue.mark_ready(seed_analysis_depth5.key, built_by="someone")
+    queue.mark_ready(seed_analysis_depth5.key)  # found stored again: the builder stays on record
+    assert queue.get(seed_analysis_depth5.key).built_by == "someone"
+    queue.requeue(seed_analysis_depth5.key)
+    job = queue.get(seed_analysis_depth5.key)
     assert (job.status, job.progress, job.attempts, job.built_by) == ("queued", 0.0, 0, None)
 
 

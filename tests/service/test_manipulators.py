@@ -29,10 +29,10 @@ def api(database_url, make_settings):
         yield client
 
 
-def test_seed_is_registered_at_start_up(api, seed_analysis):
+def test_seed_is_registered_at_start_up(api, seed_analysis_depth5):
     (seed,) = api.get("/v1/manipulators").json()
     assert seed["name"] == SEED_NAME and seed["depth"] == 5
-    assert seed["id"] == seed_analysis.key == analysis_key(WENGER_CHABLAT, 5)
+    assert seed["id"] == seed_analysis_depth5.key == analysis_key(WENGER_CHABLAT, 5)
     assert seed["status"] == "queued" and seed["summary"] is None
     assert api.get(f"/v1/manipulators/{seed['id']}").json() == api.get(f"/v1/manipulators/{SEED_NAME}").json()
 
@@ -93,7 +93,7 @@ def test_readiness_counts_jobs(api):
                                          "workers": [], "embedded_worker": None}
 
 
-def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, seed_analysis):
+def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, seed_analysis_depth5):
     """The whole path with a real worker and a real build."""
     settings = make_settings(database_url)
     worker = worker_from_settings(settings)
@@ -108,11 +108,11 @@ def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, 
         seen = []
         ready = api.wait_until_ready(SEED_NAME, timeout=120, poll_interval=0.1, on_progress=seen.append)
         assert ready.status == "ready" and ready.progress == 1.0
-        assert ready.summary == seed_analysis.summary | {"octree": ready.summary["octree"]}
+        assert ready.summary == seed_analysis_depth5.summary | {"octree": ready.summary["octree"]}
         assert seen[-1].status == "ready"
         results = api.classify(ready.id, POSES).results
         # The build is reproducible: the service answers what the analysis says.
-        assert [r.model_dump(mode="json") for r in results] == seed_analysis.classify(POSES)
+        assert [r.model_dump(mode="json") for r in results] == seed_analysis_depth5.classify(POSES)
         assert results[3].in_workspace is False and results[3].uniqueness_domains == []
         # Plan between a pose and a point just beside it, and to a pose outside the workspace.
         start = POSES[0]
@@ -140,14 +140,14 @@ def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, 
     thread.join(10)
 
 
-def test_lost_analysis_is_queued_again(api, database_url, seed_analysis):
+def test_lost_analysis_is_queued_again(api, database_url, seed_analysis_depth5):
     store = AnalysisStore(database_url)
-    store.save(seed_analysis)
-    api.app.state.registry.queue.mark_ready(seed_analysis.key)
+    store.save(seed_analysis_depth5)
+    api.app.state.registry.queue.mark_ready(seed_analysis_depth5.key)
     assert api.post(f"/v1/manipulators/{SEED_NAME}/classify", json={"poses": [[1, 2, 3]]}).status_code == 200
     # The row disappears (deleted as corrupt by another process, say).
-    store.delete(seed_analysis.key)
-    api.app.state.registry.cache.discard(seed_analysis.key)
+    store.delete(seed_analysis_depth5.key)
+    api.app.state.registry.cache.discard(seed_analysis_depth5.key)
     response = api.post(f"/v1/manipulators/{SEED_NAME}/classify", json={"poses": [[1, 2, 3]]})
     assert response.status_code == 409 and response.json()["status"] == "queued"
     store.engine.dispose()

@@ -29,10 +29,10 @@ DEPTH = 5
 
 
 @pytest.fixture(scope="module", params=["seed", "second", "third"])
-def analysis_meshes(request, seed_analysis):
+def analysis_meshes(request, seed_analysis_depth5):
     """The meshes of three analyses: the seed, the second geometry, and a third nobody tuned for."""
     if request.param == "seed":
-        analysis = seed_analysis
+        analysis = seed_analysis_depth5
     else:
         geometry = SECOND_GEOMETRY if request.param == "second" else THIRD_GEOMETRY
         analysis = build_analysis(Geometry.from_dict(geometry), DEPTH)
@@ -135,14 +135,14 @@ def test_aspects_carry_the_aspect_of_each_face(analysis_meshes):
     assert sorted(set(face_aspect.tolist())) == ids
 
 
-def test_names_and_errors(seed_analysis):
-    meshes = AnalysisMeshes(seed_analysis)
-    names = [e["name"] for e in mesh_names(seed_analysis)]
+def test_names_and_errors(seed_analysis_depth5):
+    meshes = AnalysisMeshes(seed_analysis_depth5)
+    names = [e["name"] for e in mesh_names(seed_analysis_depth5)]
     assert names[:2] == ["workspace", "aspects"] and "singular-surface" in names
     for bad in ("nope", "aspect-", "aspect-99", "aspect-01", "basic-region-9999", "workspace.ply", "Aspects"):
         with pytest.raises(UnknownMeshName):
             meshes.mesh(bad)
-    missing = [e["name"] for e in mesh_names(seed_analysis) if e not in meshes.available()]
+    missing = [e["name"] for e in mesh_names(seed_analysis_depth5) if e not in meshes.available()]
     for name in missing:
         with pytest.raises(EmptyMesh, match="thinner than the grid"):
             meshes.mesh(name)
@@ -150,9 +150,9 @@ def test_names_and_errors(seed_analysis):
         export(meshes.mesh("workspace"), "obj")
 
 
-def test_glb_positions_need_no_node_transform(seed_analysis):
+def test_glb_positions_need_no_node_transform(seed_analysis_depth5):
     """The explorer reads the GLB's POSITION accessor as poses: no node may move it."""
-    data = export(AnalysisMeshes(seed_analysis).mesh("workspace"), "glb")
+    data = export(AnalysisMeshes(seed_analysis_depth5).mesh("workspace"), "glb")
     (length,) = struct.unpack_from("<I", data, 12)
     gltf = json.loads(data[20:20 + length])
     for node in gltf["nodes"]:
@@ -164,11 +164,12 @@ def test_glb_positions_need_no_node_transform(seed_analysis):
 URL = f"/v1/manipulators/{SEED_NAME}/meshes"
 
 
-def test_route_lists_and_serves_cached_meshes(api, ready_app, seed_analysis):
+def test_route_lists_and_serves_cached_meshes(api, ready_app, seed_analysis_depth5):
     listing = api.get(URL).json()
-    assert [m["name"] for m in listing["meshes"]] == [e["name"] for e in AnalysisMeshes(seed_analysis).available()]
+    assert [m["name"] for m in listing["meshes"]] == [
+        e["name"] for e in AnalysisMeshes(seed_analysis_depth5).available()]
     workspace = listing["meshes"][0]
-    assert workspace["paths"]["glb"] == f"/v1/manipulators/{seed_analysis.key}/meshes/workspace.glb"
+    assert workspace["paths"]["glb"] == f"/v1/manipulators/{seed_analysis_depth5.key}/meshes/workspace.glb"
     for file_format, media in MESH_FORMATS.items():
         response = api.get(workspace["paths"][file_format])
         assert response.status_code == 200 and response.headers["content-type"] == media
@@ -217,15 +218,15 @@ def test_sdk_mesh_is_the_route_body(api, ready_app):
     assert asyncio.run(scenario()) == body
 
 
-def test_cli_writes_every_mesh(capsys, monkeypatch, seed_stored_url, tmp_path, seed_analysis):
+def test_cli_writes_every_mesh(capsys, monkeypatch, seed_stored_url, tmp_path, seed_analysis_depth5):
     monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", seed_stored_url)
     out = tmp_path / "meshes"
-    code = main(["meshes", "--out", str(out), "--depth", str(seed_analysis.depth), "--format", "glb"])
+    code = main(["meshes", "--out", str(out), "--depth", str(seed_analysis_depth5.depth), "--format", "glb"])
     printed, _ = capsys.readouterr()
     assert code == 0
     paths = [Path(line) for line in printed.splitlines()]
     assert sorted(paths) == sorted(out.glob("*.glb"))
-    assert {p.stem for p in paths} == {e["name"] for e in AnalysisMeshes(seed_analysis).available()}
+    assert {p.stem for p in paths} == {e["name"] for e in AnalysisMeshes(seed_analysis_depth5).available()}
     assert load((out / "workspace.glb").read_bytes(), "glb").is_watertight
     with pytest.raises(SystemExit) as refused:
         main(["meshes", "--out", str(out), "--format", "obj"])

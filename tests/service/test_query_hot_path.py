@@ -29,21 +29,21 @@ class _Recording:
         return self.analysis.classify(poses)
 
 
-def test_concurrent_requests_are_batched_with_the_answers_they_get_alone(seed_analysis):
+def test_concurrent_requests_are_batched_with_the_answers_they_get_alone(seed_analysis_depth5):
     rng = np.random.default_rng(11)
-    poses = sample_poses(seed_analysis.geometry, 120, rng)
+    poses = sample_poses(seed_analysis_depth5.geometry, 120, rng)
     # Requests of 1 to 4 poses, some of them outside the workspace.
     poses[::7] += [40.0, 0.0, 0.0]
     requests = np.split(poses, np.cumsum(rng.integers(1, 5, 60))[:-1].clip(max=len(poses)))
     requests = [request for request in requests if len(request)]
-    recording = _Recording(seed_analysis)
+    recording = _Recording(seed_analysis_depth5)
     batcher = ClassifyBatcher(max_poses=32)
     with ThreadPoolExecutor(16) as pool:
         futures = [pool.submit(batcher.classify, recording, request) for request in requests]
         recording.gate.set()
         answers = [future.result(timeout=60) for future in futures]
     batcher.stop()
-    assert answers == [seed_analysis.classify(request) for request in requests]
+    assert answers == [seed_analysis_depth5.classify(request) for request in requests]
     assert sum(recording.sizes) == sum(len(request) for request in requests)
     assert batcher.requests == len(requests) and batcher.batches == len(recording.sizes)
     # Requests really were put together, never beyond the limit (a single
@@ -51,7 +51,7 @@ def test_concurrent_requests_are_batched_with_the_answers_they_get_alone(seed_an
     assert max(recording.sizes) > 4 and max(recording.sizes) <= 32
 
 
-def test_an_error_reaches_every_request_of_its_batch(seed_analysis):
+def test_an_error_reaches_every_request_of_its_batch(seed_analysis_depth5):
     class Broken:
         def classify(self, poses):
             raise ValueError("no such leaf")
@@ -60,23 +60,24 @@ def test_an_error_reaches_every_request_of_its_batch(seed_analysis):
     with pytest.raises(ValueError, match="no such leaf"):
         batcher.classify(Broken(), np.zeros((1, 3)))
     # The thread survived: the next request is answered.
-    assert batcher.classify(seed_analysis, np.array([[10.0, 12.0, 0.5]])) == seed_analysis.classify(
+    assert batcher.classify(seed_analysis_depth5, np.array([[10.0, 12.0, 0.5]])) == seed_analysis_depth5.classify(
         np.array([[10.0, 12.0, 0.5]]))
     batcher.stop()
     # Stopped with the app, as the app may be started again: a new thread answers.
-    assert batcher.classify(seed_analysis, np.array([[5.0, 15.0, -2.0]])) == seed_analysis.classify(
+    assert batcher.classify(seed_analysis_depth5, np.array([[5.0, 15.0, -2.0]])) == seed_analysis_depth5.classify(
         np.array([[5.0, 15.0, -2.0]]))
     assert batcher.batches == 3
     batcher.stop()
 
-def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_settings, seed_analysis, monkeypatch):
+def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_settings, seed_analysis_depth5,
+                                                           monkeypatch):
     from kinematics import SEED_NAME
     from octree_store.store import AnalysisStore
     from service import registry as registry_module
     from service.registry import Registry
     from service.schemas import ClassifyRequest
 
-    AnalysisStore(sqlite_url).save(seed_analysis)
+    AnalysisStore(sqlite_url).save(seed_analysis_depth5)
     registry = Registry(make_settings(sqlite_url))
     registry.register_seed()
     request = ClassifyRequest(poses=[[10.0, 12.0, 0.5]])
@@ -93,7 +94,7 @@ def test_a_ref_seen_ready_skips_the_job_table_for_a_moment(sqlite_url, make_sett
     clock[0] += registry_module.READY_REF_SECONDS
     assert registry.classify(SEED_NAME, request) == expected and lookups == [SEED_NAME] * 2
     # An analysis dropped from memory is never served from the shortcut.
-    registry.cache.discard(seed_analysis.key)
+    registry.cache.discard(seed_analysis_depth5.key)
     registry.classify(SEED_NAME, request)
     assert lookups == [SEED_NAME] * 3
     registry.close()
@@ -119,35 +120,35 @@ def _counting(function):
 
 
 @pytest.fixture
-def seed_registry(sqlite_url, make_settings, seed_analysis):
+def seed_registry(sqlite_url, make_settings, seed_analysis_depth5):
     from octree_store.store import AnalysisStore
     from service.registry import Registry
 
-    AnalysisStore(sqlite_url).save(seed_analysis)
+    AnalysisStore(sqlite_url).save(seed_analysis_depth5)
     registry = Registry(make_settings(sqlite_url, large_classify_concurrency=2, plan_concurrency=2))
     registry.register_seed()
     yield registry
     registry.close()
 
 
-def test_large_requests_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis):
+def test_large_requests_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis_depth5):
     from kinematics import SEED_NAME
     from service.schemas import ClassifyRequest
 
     analysis = seed_registry.ready_analysis(SEED_NAME)
     analysis.classify = counting = _counting(analysis.classify)
     rng = np.random.default_rng(5)
-    requests = [sample_poses(seed_analysis.geometry, 64, rng) for _ in range(8)]
+    requests = [sample_poses(seed_analysis_depth5.geometry, 64, rng) for _ in range(8)]
     with ThreadPoolExecutor(8) as pool:
         answers = list(pool.map(
             lambda poses: seed_registry.classify(SEED_NAME, ClassifyRequest(poses=poses.tolist())), requests))
     del analysis.classify
     assert counting.most == 2
     assert [answer.model_dump(mode="json")["results"] for answer in answers] == [
-        seed_analysis.classify(poses) for poses in requests]
+        seed_analysis_depth5.classify(poses) for poses in requests]
 
 
-def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis, monkeypatch):
+def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis_depth5, monkeypatch):
     from kinematics import SEED_NAME
     from octree_store.planning import plan
     from service import registry as registry_module
@@ -156,9 +157,9 @@ def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis, mo
     counting = _counting(plan)
     monkeypatch.setattr(registry_module, "plan", counting)
     rng = np.random.default_rng(6)
-    pairs = sample_poses(seed_analysis.geometry, 12, rng).reshape(6, 2, 3)
+    pairs = sample_poses(seed_analysis_depth5.geometry, 12, rng).reshape(6, 2, 3)
     with ThreadPoolExecutor(6) as pool:
         answers = list(pool.map(lambda pair: seed_registry.plan(
             SEED_NAME, PlanRequest(start=pair[0].tolist(), goal=pair[1].tolist())), pairs))
     assert counting.most == 2
-    assert [answer.case for answer in answers] == [plan(seed_analysis, *pair)["case"] for pair in pairs]
+    assert [answer.case for answer in answers] == [plan(seed_analysis_depth5, *pair)["case"] for pair in pairs]

@@ -23,9 +23,11 @@ from schemathesis.checks import (
 from service.app import create_app
 from service.settings import Settings
 
+pytestmark = pytest.mark.slow  # over a thousand generated requests
+
 EXAMPLES_PER_OPERATION = 70  # per phase and operation: over 1000 cases in all
 CHECKS = [not_a_server_error, status_code_conformance, content_type_conformance, response_schema_conformance]
-CASES: dict[str, int] = {}
+CASES: dict[str, int] = {}  # the cases of the running test, by operation
 
 
 # The schema is loaded when the module is collected (schemathesis's lazy
@@ -38,13 +40,30 @@ schema = schemathesis.openapi.from_asgi("/openapi.json", APP)
 
 
 @pytest.fixture(scope="module", autouse=True)
-def ready_seed(seed_analysis):
+def ready_seed(seed_analysis_depth5):
     """The seed analysis stored, so that classify is fuzzed on a ready analysis too."""
-    assert seed_analysis.key == APP.state.registry.register_seed()[0].id
-    APP.state.registry.store.save(seed_analysis)
-    APP.state.registry.queue.mark_ready(seed_analysis.key)
+    assert seed_analysis_depth5.key == APP.state.registry.register_seed()[0].id
+    APP.state.registry.store.save(seed_analysis_depth5)
+    APP.state.registry.queue.mark_ready(seed_analysis_depth5.key)
     yield
     APP.state.registry.close()
+
+
+@pytest.fixture(autouse=True)
+def enough_cases():
+    """Each operation's test must run its cases in full: its examples, or one case where it takes no input.
+
+    Schemathesis makes one test per operation and hypothesis runs every case
+    of it inside that test, so this fixture's teardown sees them all.
+    """
+    CASES.clear()
+    yield
+    assert len(CASES) == 1, CASES
+    ((label, count),) = CASES.items()
+    operation = schema.find_operation_by_label(label)
+    takes_input = len(operation.body) > 0 or any(True for _ in operation.iter_parameters())
+    print(f"\nschemathesis cases of {label}: {count}")
+    assert count >= (EXAMPLES_PER_OPERATION if takes_input else 1), (label, count)
 
 
 @schema.parametrize()
@@ -53,10 +72,3 @@ def ready_seed(seed_analysis):
 def test_api_conforms_to_its_schema(case):
     CASES[case.operation.label] = CASES.get(case.operation.label, 0) + 1
     case.call_and_validate(checks=CHECKS)
-
-
-def test_zz_enough_cases_ran():
-    if len(CASES) < 8:
-        pytest.skip("the schema tests did not all run in this session")
-    print(f"\nschemathesis cases: {sum(CASES.values())} {CASES}")
-    assert sum(CASES.values()) >= 1000

@@ -37,16 +37,16 @@ def _app(url, make_settings, analysis=None, **settings):
     return create_app(make_settings(url, **settings))
 
 
-def test_the_seed_at_the_tests_depth_is_unverified(seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
-    assert seed_analysis.summary["verified"] is False and failed
+def test_the_seed_at_the_tests_depth_is_unverified(seed_analysis_depth5):
+    failed = [check["name"] for check in seed_analysis_depth5.summary["checks"] if not check["passed"]]
+    assert seed_analysis_depth5.summary["verified"] is False and failed
 
 
-def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, seed_analysis):
-    failed = [check["name"] for check in seed_analysis.summary["checks"] if not check["passed"]]
-    with TestClient(_app(sqlite_url, make_settings, seed_analysis)) as api:
+def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, seed_analysis_depth5):
+    failed = [check["name"] for check in seed_analysis_depth5.summary["checks"] if not check["passed"]]
+    with TestClient(_app(sqlite_url, make_settings, seed_analysis_depth5)) as api:
         summary = api.get(f"/v1/manipulators/{SEED_NAME}").json()["summary"]
-        assert summary["verified"] is False and summary["checks"] == seed_analysis.summary["checks"]
+        assert summary["verified"] is False and summary["checks"] == seed_analysis_depth5.summary["checks"]
         for path, body in (("classify", {"poses": [START]}), ("plan", {"start": START, "goal": GOAL})):
             answer = api.post(f"/v1/manipulators/{SEED_NAME}/{path}", json=body).json()
             assert answer["analysis_verified"] is False
@@ -54,8 +54,8 @@ def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, see
             assert all(name in answer["analysis_warning"] for name in failed)
 
 
-def test_answers_on_a_verified_analysis_carry_no_warning(sqlite_url, make_settings, seed_analysis):
-    with TestClient(_app(sqlite_url, make_settings, _verified(seed_analysis))) as api:
+def test_answers_on_a_verified_analysis_carry_no_warning(sqlite_url, make_settings, seed_analysis_depth5):
+    with TestClient(_app(sqlite_url, make_settings, _verified(seed_analysis_depth5))) as api:
         assert api.get(f"/v1/manipulators/{SEED_NAME}").json()["summary"]["verified"] is True
         for path, body in (("classify", {"poses": [START]}), ("plan", {"start": START, "goal": GOAL})):
             answer = api.post(f"/v1/manipulators/{SEED_NAME}/{path}", json=body).json()
@@ -79,19 +79,19 @@ def test_the_fields_are_documented_in_openapi(sqlite_url, make_settings):
     assert "deepening rule" in schemas["Manipulator"]["properties"]["max_depth"]["description"]
 
 
-def test_the_sdk_types_the_fields(sqlite_url, make_settings, seed_analysis, serve):
+def test_the_sdk_types_the_fields(sqlite_url, make_settings, seed_analysis_depth5, serve):
     from service.client import Client
 
-    with serve(_app(sqlite_url, make_settings, seed_analysis)) as server, Client(server.url) as client:
+    with serve(_app(sqlite_url, make_settings, seed_analysis_depth5)) as server, Client(server.url) as client:
         classified = client.classify(SEED_NAME, [START])
         planned = client.plan(SEED_NAME, START, GOAL)
     assert classified.analysis_verified is False and "Failed checks" in classified.analysis_warning
     assert planned.analysis_verified is False and planned.analysis_warning == classified.analysis_warning
 
 
-def test_cli_plan_and_analyze_print_the_verdict(capsys, monkeypatch, sqlite_url, make_settings, seed_analysis):
+def test_cli_plan_and_analyze_print_the_verdict(capsys, monkeypatch, sqlite_url, make_settings, seed_analysis_depth5):
     store = AnalysisStore(sqlite_url)
-    store.save(seed_analysis)
+    store.save(seed_analysis_depth5)
     store.engine.dispose()
     monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", sqlite_url)
     monkeypatch.setenv("ASSEMBLY_MODES_DEFAULT_DEPTH", "5")
@@ -120,13 +120,13 @@ class _StandIn:
 
 
 @pytest.mark.parametrize("verified, tried", [(False, [5, 6]), (True, [5])])
-def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis, verified, tried):
-    analysis = _verified(seed_analysis) if verified else seed_analysis
+def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis_depth5, verified, tried):
+    analysis = _verified(seed_analysis_depth5) if verified else seed_analysis_depth5
     settings = make_settings(sqlite_url, max_depth=6)
     builder = _StandIn(analysis)
     with TestClient(create_app(settings)) as api:
         created = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": "deep"}).json()
-        assert created["id"] == deepening_key(WENGER_CHABLAT, 5, 6) != seed_analysis.key
+        assert created["id"] == deepening_key(WENGER_CHABLAT, 5, 6) != seed_analysis_depth5.key
         assert (created["depth"], created["max_depth"], created["status"]) == (5, 6, "queued")
         worker = worker_from_settings(settings, builder=builder)
         while worker.run_once() is not None:
@@ -140,27 +140,27 @@ def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_an
     assert (ready["status"], ready["depth"], ready["max_depth"]) == ("ready", 5, 6)
     assert ready["summary"]["deepening"] == {"min_depth": 5, "max_depth": 6, "depths_tried": tried}
     assert ready["summary"]["verified"] is verified and answer["analysis_verified"] is verified
-    assert (seed["status"], seed["max_depth"], seed["id"]) == ("ready", None, seed_analysis.key)
+    assert (seed["status"], seed["max_depth"], seed["id"]) == ("ready", None, seed_analysis_depth5.key)
 
 
-def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis):
+def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis_depth5):
     settings = make_settings(sqlite_url, max_depth=6)
-    builder = _StandIn(seed_analysis)
+    builder = _StandIn(seed_analysis_depth5)
     with TestClient(create_app(settings)) as api:
         created = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "depth": 5}).json()
-        assert created["id"] == seed_analysis.key and created["max_depth"] is None
+        assert created["id"] == seed_analysis_depth5.key and created["max_depth"] is None
         worker_from_settings(settings, builder=builder).run_once()
-        ready = api.get(f"/v1/manipulators/{seed_analysis.key}").json()
+        ready = api.get(f"/v1/manipulators/{seed_analysis_depth5.key}").json()
     assert builder.calls == [5] and ready["status"] == "ready" and ready["summary"]["verified"] is False
 
 
-def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis):
+def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis_depth5):
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     readme, analysis = (root / "README.md").read_text(), (root / "docs" / "analysis.md").read_text()
     for text in (readme, analysis):
-        for check in seed_analysis.summary["checks"]:
+        for check in seed_analysis_depth5.summary["checks"]:
             assert f"`{check['name']}`" in text, check["name"]
         for phrase in ("deepening rule", "analysis_verified", "analysis_warning", "depths_tried",
                        "ASSEMBLY_MODES_MAX_DEPTH"):

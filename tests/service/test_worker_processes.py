@@ -9,11 +9,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from kinematics import WENGER_CHABLAT, Geometry
 from octree_store.analysis import MIN_DEPTH, analysis_key
 from octree_store.store import AnalysisStore, make_engine
 from service.jobs import JobQueue
+
+# Each test starts worker or server processes, which build analyses.
+pytestmark = pytest.mark.slow
 
 
 def test_two_workers_race_and_build_each_job_once(database_url, make_settings, helpers):
@@ -40,7 +44,7 @@ def test_two_workers_race_and_build_each_job_once(database_url, make_settings, h
     engine.dispose()
 
 
-def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, seed_analysis, helpers):
+def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, seed_analysis_depth5, helpers):
     settings = make_settings(database_url, lease_seconds=2.0, heartbeat_seconds=0.2)
     engine = make_engine(database_url)
     queue = JobQueue(engine, lease_seconds=settings.lease_seconds)
@@ -67,7 +71,7 @@ def test_killed_worker_is_replaced_after_its_lease(database_url, make_settings, 
     (info,) = store.list()
     assert info.key == key
     loaded = store.load(key).to_arrays()
-    expected = seed_analysis.to_arrays()
+    expected = seed_analysis_depth5.to_arrays()
     assert all(np.array_equal(loaded[name], expected[name]) for name in expected)
     engine.dispose()
 
