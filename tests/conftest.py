@@ -5,6 +5,8 @@ import sqlalchemy as sa
 from kinematics import WENGER_CHABLAT
 from octree_store import build_analysis
 
+from other_geometries import SECOND
+
 
 @pytest.fixture(scope="session")
 def seed_analysis_depth7():
@@ -22,6 +24,12 @@ def seed_analysis_depth7():
 def seed_analysis_depth5():
     """The seed analysis at depth 5, the smallest that builds: a real analysis in seconds, for the fast loop."""
     return build_analysis(WENGER_CHABLAT, 5)
+
+
+@pytest.fixture(scope="session")
+def second_analysis_depth5():
+    """Issue 11's second geometry (tests/other_geometries.py) at depth 5: too coarse to verify, built in seconds."""
+    return build_analysis(SECOND, 5)
 
 
 POSTGRES = "postgresql+psycopg://postgres@127.0.0.1:5432/test"

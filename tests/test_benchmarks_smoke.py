@@ -23,6 +23,7 @@ def bench_analysis():
     return _load("bench_analysis")
 
 
+@pytest.mark.slow
 def test_bench_analysis_quick(bench_analysis, capsys):
     import kinematics.forward
     import octree_store.analysis
@@ -94,6 +95,7 @@ def test_merge_seam_joins_labels_across_phi(bench_analysis):
     assert labels[0, 0, 0] == labels[0, 0, 5] != labels[1, 1, 2]
 
 
+@pytest.mark.slow
 def test_bench_compare_quick(capsys):
     figures = _load("bench_compare").main(["--quick"])
     assert "with two" in capsys.readouterr().out
@@ -103,6 +105,7 @@ def test_bench_compare_quick(capsys):
     assert figures["poll"]["designs"] == 64 and figures["poll"]["poll_ms_median"] > 0
 
 
+@pytest.mark.slow
 def test_bench_figures_quick(capsys):
     from service.figures import FIGURES
 
@@ -166,6 +169,7 @@ def test_runner_refuses_a_page_without_the_markers(runner, tmp_path):
         runner.write(page, {"fk": {}})
 
 
+@pytest.mark.slow
 def test_measure_case3_quick(capsys):
     figures = _load("measure_case3").main(["--depth", "6", "--pairs", "300", "--geometries", "seed"])
     out = capsys.readouterr().out

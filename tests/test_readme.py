@@ -25,7 +25,7 @@ import sqlalchemy as sa
 import uvicorn
 
 from kinematics import SEED_NAME, WENGER_CHABLAT, inverse_kinematics, within_limits
-from octree_store.analysis import analysis_key, build_analysis
+from octree_store.analysis import analysis_key
 from octree_store.store import AnalysisStore
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -66,6 +66,7 @@ def test_the_cli_examples_use_the_virtualenv_entry_point():
     assert ENTRY in block("figures-command") and ENTRY in block("run-command")
 
 
+@pytest.mark.slow
 def test_compare_example(tmp_path):
     script = block("compare-example")
     assert "examples/seed.json" in script and "examples/bigger.json" in script
@@ -83,6 +84,7 @@ def test_compare_example(tmp_path):
     assert len(volumes) == 2 and max(volumes) > min(volumes) > 0
 
 
+@pytest.mark.slow
 def test_postgres_set_up(postgres_admin):
     script = block("postgres-setup")
     assert POSTGRES in script
@@ -110,14 +112,14 @@ def test_a_missing_driver_names_the_extra(monkeypatch, capsys):
 
 
 @pytest.fixture(scope="module")
-def server(tmp_path_factory):
+def server(tmp_path_factory, seed_analysis_depth5):
     """The API on a free port, the seed at depth 5 stored (so the SDK snippet waits briefly)."""
     from service.app import create_app
     from service.settings import Settings
 
     url = f"sqlite:///{tmp_path_factory.mktemp('readme') / 'db.sqlite'}"
     store = AnalysisStore(url)
-    store.save(build_analysis(WENGER_CHABLAT, 5))
+    store.save(seed_analysis_depth5)
     store.engine.dispose()
     app = create_app(Settings(database_url=url, default_depth=5))
     config = uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning")

@@ -192,6 +192,7 @@ def _near_double(fk, index):
     return bool(distance.min() < 3 * SPACING * L)
 
 
+@pytest.mark.slow
 def test_oracle_agrees_with_forward_kinematics(oracle_sample):
     joints, fk, answers = oracle_sample
     checked = 0
@@ -208,6 +209,7 @@ def test_oracle_agrees_with_forward_kinematics(oracle_sample):
     assert checked >= 2000
 
 
+@pytest.mark.slow
 def test_solution_count_shares_match_the_oracle(oracle_sample):
     joints, fk, answers = oracle_sample
     oracle_counts = np.array([len(poses) for poses, _ in answers])

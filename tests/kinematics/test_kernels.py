@@ -149,6 +149,7 @@ def near_singular_joints(geometry, rng, share=2e-3):
 
 
 @GEOMETRIES
+@pytest.mark.slow
 def test_solution_counts_are_the_forward_kinematics_counts(geometry):
     rng = np.random.default_rng(17)
     uniform = geometry.rho_min + rng.random((40000, 3)) * (geometry.rho_max - geometry.rho_min)
@@ -160,6 +161,7 @@ def test_solution_counts_are_the_forward_kinematics_counts(geometry):
     assert len(set(forward_kinematics(geometry, uniform).count.tolist())) >= 3
 
 
+@pytest.mark.slow
 def test_solution_counts_hand_uncertain_vectors_to_the_full_solver():
     """Near double roots the kernel does not certify a count: those rows are a real share near singularities."""
     import kinematics.forward as forward

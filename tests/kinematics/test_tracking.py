@@ -38,6 +38,7 @@ def random_joint_paths(geometry, rng, count):
 
 @pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 200, 4), (SECOND, 60, 5), (THIRD, 60, 6)],
                          ids=["seed", "second", "third"])
+@pytest.mark.slow
 def test_joint_paths_agree_with_an_independent_tracker(geometry, count, seed):
     rng = np.random.default_rng(seed)
     share, outcomes, disagreements = agreement(geometry, random_joint_paths(geometry, rng, count))

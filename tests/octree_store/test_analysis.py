@@ -178,6 +178,7 @@ def test_bad_depth(depth):
         check_depth(depth)
 
 
+@pytest.mark.slow
 def test_a_build_with_no_certified_cell_is_a_clear_error(monkeypatch):
     # When no workspace cell is certified inside one basic region (too
     # coarse a depth for the geometry), the build says so instead of

@@ -4,7 +4,7 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
                         sample_poses, within_limits)
-from octree_store.analysis import INSIDE, OUTSIDE, STRADDLE, _Workspace, build_analysis, det_sign_over_cells
+from octree_store.analysis import INSIDE, OUTSIDE, STRADDLE, _Workspace, det_sign_over_cells
 
 SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
                              "rho_min": 8, "rho_max": 30})
@@ -12,9 +12,10 @@ THIRD = Geometry.from_dict({"base": [[0, 0], [25, 3], [-4, 12]], "platform": [[0
                             "rho_min": [6, 7, 5], "rho_max": [28, 31, 26]})
 
 
-@pytest.fixture(scope="module", params=[SECOND, WENGER_CHABLAT], ids=["second", "seed"])
+@pytest.fixture(scope="module", params=["second", "seed"])
 def small_analysis(request):
-    return build_analysis(request.param, 5)
+    """The second geometry's and the seed's analysis at depth 5 (tests/conftest.py)."""
+    return request.getfixturevalue(f"{request.param}_analysis_depth5")
 
 
 def test_classification_reusing_fk_is_the_classification_solving_it(small_analysis):

@@ -55,6 +55,7 @@ def test_components_match_a_dense_grid(seed_analysis_depth7, dense_regions):
     assert sorted(pairs.values()) == sorted(large.tolist())
 
 
+@pytest.mark.slow
 def test_paper_joint_space_on_the_dense_grid(dense_regions):
     _, counts, labels = dense_regions
     sizes = np.bincount(labels)
@@ -108,6 +109,7 @@ def _singular_poses(geometry, count, rng):
 
 
 @pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND])
+@pytest.mark.slow
 def test_refined_marking_stays_conservative(geometry):
     # Every joint vector of a singular pose lies on the marked image, at the
     # base depth and in the locally refined sub-voxels alike.

@@ -171,6 +171,7 @@ def test_geometry_follows_cell_definition():
                                    np.where(upper_side, high, low))
 
 
+@pytest.mark.slow
 def test_predicate_refinement_tiles_the_box():
     rng = np.random.default_rng(3)
     tree = _adaptive_tree(6)

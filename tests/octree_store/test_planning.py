@@ -307,6 +307,7 @@ def _direct(geometry, start, knots, goal):
 
 @pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (THIRD, 60, 3)],
                          ids=["seed", "second", "third"])
+@pytest.mark.slow
 def test_direct_joint_motion_agrees_with_an_independent_tracker(geometry, count, seed):
     # Same det sign is the same aspect on the seed (two aspects, one per sign).
     pairs = same_sign_pairs(geometry, np.random.default_rng(seed), count)

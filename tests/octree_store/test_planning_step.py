@@ -8,17 +8,14 @@ a geometry nobody tuned for.
 import numpy as np
 import pytest
 
-from kinematics import WENGER_CHABLAT, Geometry, sample_poses
-from octree_store import build_analysis
+from kinematics import sample_poses
 from octree_store.planning import plan, planning_graph, pose_distance
 
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
 
-
-@pytest.fixture(scope="module", params=[WENGER_CHABLAT, SECOND], ids=["seed", "second"])
+@pytest.fixture(scope="module", params=["seed", "second"])
 def analysis(request):
-    return build_analysis(request.param, depth=5)
+    """The seed's and the second geometry's analysis at depth 5 (tests/conftest.py)."""
+    return request.getfixturevalue(f"{request.param}_analysis_depth5")
 
 
 def test_a_larger_max_step_gives_no_more_points(analysis):

@@ -35,9 +35,9 @@ def second_depth6():
 
 
 @pytest.fixture(scope="module")
-def second_depth5():
+def second_depth5(second_analysis_depth5):
     """Too coarse: the octree splits one sign region of det A, and a tenth of the workspace is in no domain."""
-    return build_analysis(SECOND, 5)
+    return second_analysis_depth5
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +99,7 @@ def test_label_periodic_joins_across_the_seam_only_along_phi():
 
 @pytest.mark.parametrize("geometry, expected", [(WENGER_CHABLAT, {1: 1, -1: 1}), (SECOND, {1: 1, -1: 1}),
                                                 (THIRD, {1: 2, -1: 1})])
+@pytest.mark.slow
 def test_grid_aspects_stable_under_resolution(geometry, expected):
     # The paper's two aspects on the seed; the counts must not depend on the grid once it resolves them.
     lower, upper = workspace_box(geometry)
@@ -116,6 +117,7 @@ def test_second_geometry_at_depth_5_is_not_verified(second_depth5):
 
 
 @pytest.mark.parametrize("fixture", ["second_depth6", "third_depth6"])
+@pytest.mark.slow
 def test_checks_shape_and_verdict(fixture, request):
     summary = request.getfixturevalue(fixture).summary
     assert [check["name"] for check in summary["checks"]] == CHECK_NAMES
@@ -152,6 +154,7 @@ def _recheck(analysis, membership):
     return {check["name"]: check for check in checks}, domains
 
 
+@pytest.mark.slow
 def test_the_third_geometry_is_checked_against_its_three_aspects(third_depth6):
     check = _checks(third_depth6)["aspects"]
     assert check["limit"] == 3  # the grid oracle's 2 + 1 (test_grid_aspects_stable_under_resolution)
@@ -159,6 +162,7 @@ def test_the_third_geometry_is_checked_against_its_three_aspects(third_depth6):
     assert check["passed"] == (sorted(a["det_sign"] for a in third_depth6.summary["aspects"]) == [-1, 1, 1])
 
 
+@pytest.mark.slow
 def test_a_domain_holding_two_sheets_fails_injectivity_and_sibling_pairs(second_depth6):
     """Every region of aspect 0 in one domain: poses over its 2-solution component share it with a sibling."""
     regions = second_depth6.regions
@@ -171,6 +175,7 @@ def test_a_domain_holding_two_sheets_fails_injectivity_and_sibling_pairs(second_
     assert not checks["sibling_pairs_off_boundary"]["passed"]
 
 
+@pytest.mark.slow
 def test_a_domain_with_a_second_sheet_fails_covering(second_depth6):
     """A second sheet of one component added to a domain: its joint vectors have two solutions in it."""
     regions, counts = second_depth6.regions, second_depth6.aspect_counts
@@ -186,6 +191,7 @@ def test_a_domain_with_a_second_sheet_fails_covering(second_depth6):
     assert not checks["covering"]["passed"] and "domains 0" in checks["covering"]["detail"]
 
 
+@pytest.mark.slow
 def test_no_domains_fails_unassigned_share(second_depth6):
     checks, domains = _recheck(second_depth6, np.zeros((0, len(second_depth6.regions["volume"])), bool))
     assert domains == [] and checks["unassigned_share"]["value"] == 1.0
@@ -212,6 +218,7 @@ class _Builds:
                                    summary={**self.analysis.summary, "verified": verified})
 
 
+@pytest.mark.slow
 def test_deepening_stops_at_the_first_depth_that_verifies(second_depth6):
     builds = _Builds(second_depth6, verified_from=6)
     reports = []
@@ -225,12 +232,14 @@ def test_deepening_stops_at_the_first_depth_that_verifies(second_depth6):
     assert "deepening" not in second_depth6.summary  # the attempt itself is left as it was
 
 
+@pytest.mark.slow
 def test_deepening_serves_the_deepest_when_none_verifies(second_depth6):
     builds = _Builds(second_depth6, too_coarse_below=6)
     analysis, tried = build_verified_analysis(SECOND, 5, 7, build=builds)
     assert tried == [5, 6, 7] and analysis.depth == 7 and analysis.summary["verified"] is False
 
 
+@pytest.mark.slow
 def test_an_exact_depth_is_one_attempt(second_depth6):
     builds = _Builds(second_depth6)
     analysis, tried = build_verified_analysis(SECOND, 6, 6, build=builds)
@@ -256,6 +265,7 @@ def test_deepening_key():
     assert len(keys) == 5
 
 
+@pytest.mark.slow
 def test_real_deepening_on_the_second_geometry(second_depth5, second_depth6):
     """Depth 5 fails on the second geometry and depth 6 verifies: the rule stops at 6."""
     def build(geometry, depth, progress):

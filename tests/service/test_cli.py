@@ -52,6 +52,7 @@ def test_subcommands_are_exactly_these():
     assert sorted(subparsers.choices) == sorted(COMMANDS)
 
 
+@pytest.mark.slow
 def test_module_entry_point():
     done = subprocess.run([sys.executable, "-m", "service.cli", "--help"], capture_output=True, text=True,
                           timeout=60)
@@ -131,6 +132,7 @@ def test_slice_invalid_input_exits_2(capsys, http):
     assert code == 2 and "body.leg" in err
 
 
+@pytest.mark.slow
 def test_analyze_builds_once_then_matches_get(capsys, environment, make_settings):
     code, out, err = run(capsys, "analyze")
     assert code == 0
@@ -149,6 +151,7 @@ def test_analyze_rejects_a_depth_out_of_range(capsys, environment):
     assert code == 2 and "body.depth" in err
 
 
+@pytest.mark.slow
 def test_plan_json_is_the_http_body(capsys, environment, make_settings):
     start, goal = ["10", "12", "0.5"], ["10.2", "11.9", "0.52"]
     code, out, err = run(capsys, "plan", "--start", *start, "--goal", *goal, "--json")
@@ -197,6 +200,7 @@ def test_track_readable_and_errors(capsys, environment, tmp_path):
     assert code == 2 and "cannot read joint_path" in err
 
 
+@pytest.mark.slow
 def test_compare_prints_the_table_and_json_is_the_http_body(capsys, environment, make_settings, tmp_path):
     from matplotlib.image import imread
 
@@ -224,6 +228,7 @@ def test_compare_prints_the_table_and_json_is_the_http_body(capsys, environment,
     assert lines[3].split()[3] == f"{volumes[0]:.4g}" and volumes[1] > volumes[0]
 
 
+@pytest.mark.slow
 def test_compare_sweep_json_is_the_http_body(capsys, environment, make_settings, seed_analysis_depth5):
     from octree_store.store import AnalysisStore
 

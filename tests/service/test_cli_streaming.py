@@ -112,6 +112,7 @@ def _peak_bytes(monkeypatch, path) -> int:
             monkeypatch.undo()
 
 
+@pytest.mark.slow
 def test_memory_stays_bounded_whatever_the_file_size(monkeypatch, tmp_path):
     rng = np.random.default_rng(8)
     peaks = []

@@ -164,6 +164,7 @@ def _assert_png(png: bytes) -> None:
     assert pixels[..., :3].std() > 0.05  # not blank
 
 
+@pytest.mark.slow
 def test_seed_and_two_variants_end_to_end_through_the_sdk(sqlite_url, make_settings, seed_analysis_depth5):
     settings = make_settings(sqlite_url)
     worker = worker_from_settings(settings)

@@ -95,6 +95,7 @@ def _serve(helpers, settings) -> tuple[subprocess.Popen, Client]:
 
 
 @pytest.mark.parametrize("stop", ["graceful", "crash"])
+@pytest.mark.slow
 def test_api_restarted_mid_build_ends_ready(sqlite_url, make_settings, helpers, seed_analysis_depth5, stop):
     settings = make_settings(sqlite_url, embedded_worker=True)
     engine = make_engine(sqlite_url)
@@ -179,6 +180,7 @@ def test_lock_held_past_the_timeout_is_503_with_retry_after(database_url, make_s
         assert ids.count(created["id"]) == 1
 
 
+@pytest.mark.slow
 def test_worker_gives_the_job_back_when_the_store_is_locked(database_url, make_settings, helpers):
     settings = make_settings(database_url, database_lock_timeout=0.3)
     lock = contextlib.ExitStack()
@@ -220,6 +222,7 @@ def _truncate_and_rehash(blob: bytes, checksum: str) -> tuple[bytes, str]:
 
 
 @pytest.mark.parametrize("corrupt", [_flip_a_byte, _truncate_and_rehash], ids=["flipped", "truncated"])
+@pytest.mark.slow
 def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, seed_analysis_depth5, corrupt):
     settings = make_settings(database_url)
     store = AnalysisStore(engine=make_engine(database_url))
@@ -252,6 +255,7 @@ def test_corrupted_blob_is_detected_and_rebuilt(database_url, make_settings, see
 
 
 # -- a build that raises ----------------------------------------------------------
+@pytest.mark.slow
 def test_build_that_raises_fails_its_job_and_the_service_stays_up(database_url, make_settings, seed_analysis_depth5):
     settings = make_settings(database_url)
     store = AnalysisStore(engine=make_engine(database_url))

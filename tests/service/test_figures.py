@@ -326,6 +326,7 @@ def test_sdk_raises_not_ready_while_queued(sqlite_url, make_settings):
             Client(http_client=client).figure(SEED_NAME, "workspace")
 
 
+@pytest.mark.slow
 def test_cli_writes_every_figure(capsys, monkeypatch, sqlite_url, tmp_path):
     monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", sqlite_url)
     out = tmp_path / "figures"

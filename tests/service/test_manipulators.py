@@ -93,6 +93,7 @@ def test_readiness_counts_jobs(api):
                                          "workers": [], "embedded_worker": None}
 
 
+@pytest.mark.slow
 def test_create_wait_classify_plan_through_the_sdk(database_url, make_settings, seed_analysis_depth5):
     """The whole path with a real worker and a real build."""
     settings = make_settings(database_url)

@@ -23,20 +23,16 @@ from service.client import AsyncClient, Client, NotFound, NotReady
 from service.meshes import AnalysisMeshes, EmptyMesh, UnknownMeshName, export, mesh_names
 from service.schemas import MESH_FORMATS
 
-SECOND_GEOMETRY = {"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12], "rho_min": 8, "rho_max": 30}
 THIRD_GEOMETRY = {"base": [[0, 0], [18, 2], [6, 14]], "platform_sides": [8, 10, 11], "rho_min": 6, "rho_max": 26}
 DEPTH = 5
 
 
-@pytest.fixture(scope="module", params=["seed", "second", "third"])
-def analysis_meshes(request, seed_analysis_depth5):
-    """The meshes of three analyses: the seed, the second geometry, and a third nobody tuned for."""
-    if request.param == "seed":
-        analysis = seed_analysis_depth5
-    else:
-        geometry = SECOND_GEOMETRY if request.param == "second" else THIRD_GEOMETRY
-        analysis = build_analysis(Geometry.from_dict(geometry), DEPTH)
-    return AnalysisMeshes(analysis)
+@pytest.fixture(scope="module", params=["seed", "second", pytest.param("third", marks=pytest.mark.slow)])
+def analysis_meshes(request):
+    """The meshes of three analyses: the seed, the second geometry, and a third nobody tuned for (built here)."""
+    if request.param == "third":
+        return AnalysisMeshes(build_analysis(Geometry.from_dict(THIRD_GEOMETRY), DEPTH))
+    return AnalysisMeshes(request.getfixturevalue(f"{request.param}_analysis_depth5"))
 
 
 def load(data: bytes, file_format: str) -> trimesh.Trimesh:

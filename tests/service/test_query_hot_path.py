@@ -148,6 +148,7 @@ def test_large_requests_are_computed_at_most_n_at_a_time(seed_registry, seed_ana
         seed_analysis_depth5.classify(poses) for poses in requests]
 
 
+@pytest.mark.slow
 def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis_depth5, monkeypatch):
     from kinematics import SEED_NAME
     from octree_store.planning import plan

@@ -8,6 +8,7 @@ import signal
 import time
 
 import httpx
+import pytest
 from fastapi.testclient import TestClient
 
 from kinematics import SEED_NAME, WENGER_CHABLAT
@@ -19,6 +20,7 @@ from service.jobs import JobQueue
 SEED_DEPTH = 5  # the depth of the tests' settings (tests/service/conftest.py)
 
 
+@pytest.mark.slow
 def test_a_killed_embedded_worker_is_restarted_and_its_build_completes(database_url, make_settings, serve,
                                                                        helpers, caplog):
     # The server registers the seed at start-up and its embedded worker builds it.
