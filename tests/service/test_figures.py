@@ -280,6 +280,7 @@ def test_route_errors(api, path, status, loc):
     assert api.get("/v1/manipulators/nobody/figures/workspace.png").status_code == 404
 
 
+@pytest.mark.slow
 def test_route_joint_slice_honours_leg_and_value(api, seed_analysis_depth5):
     # Issue 13: every parameter set used to give the same rho1 = 21 image.
     served = {params: api.get(f"{URL}/joint-slice.png", params=dict(params)).content

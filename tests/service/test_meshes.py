@@ -214,6 +214,7 @@ def test_sdk_mesh_is_the_route_body(api, ready_app):
     assert asyncio.run(scenario()) == body
 
 
+@pytest.mark.slow
 def test_cli_writes_every_mesh(capsys, monkeypatch, seed_stored_url, tmp_path, seed_analysis_depth5):
     monkeypatch.setenv("ASSEMBLY_MODES_DATABASE_URL", seed_stored_url)
     out = tmp_path / "meshes"

@@ -84,6 +84,7 @@ def test_a_job_whose_workers_keep_dying_fails_after_max_attempts(sqlite_url):
     engine.dispose()
 
 
+@pytest.mark.slow
 def test_restarts_back_off_and_are_logged(sqlite_url, make_settings, helpers, caplog):
     from service.jobs import EmbeddedWorker
 
