@@ -32,11 +32,11 @@ def _verified(analysis):
 
 
 @pytest.fixture(scope="module")
-def unverified(seed_analysis):
+def unverified(seed_analysis_depth5):
     """The seed analysis with its last check (``sibling_pairs_off_boundary``) failed."""
-    *kept, last = seed_analysis.summary.checks
+    *kept, last = seed_analysis_depth5.summary.checks
     checks = (*kept, dataclasses.replace(last, value=2, passed=False))
-    return dataclasses.replace(seed_analysis, summary=dataclasses.replace(seed_analysis.summary, checks=checks,
+    return dataclasses.replace(seed_analysis_depth5, summary=dataclasses.replace(seed_analysis_depth5.summary, checks=checks,
                                                                           verified=False))
 
 
@@ -60,17 +60,17 @@ def test_answers_on_an_unverified_analysis_say_so(sqlite_url, make_settings, unv
             assert all(name in answer["analysis_warning"] for name in failed)
 
 
-def test_answers_on_a_verified_analysis_carry_no_warning(sqlite_url, make_settings, seed_analysis):
-    with TestClient(_app(sqlite_url, make_settings, _verified(seed_analysis))) as api:
+def test_answers_on_a_verified_analysis_carry_no_warning(sqlite_url, make_settings, seed_analysis_depth5):
+    with TestClient(_app(sqlite_url, make_settings, _verified(seed_analysis_depth5))) as api:
         assert api.get(f"/v1/manipulators/{SEED_NAME}").json()["summary"]["verified"] is True
         for path, body in (("classify", {"poses": [START]}), ("plan", {"start": START, "goal": GOAL})):
             answer = api.post(f"/v1/manipulators/{SEED_NAME}/{path}", json=body).json()
             assert answer["analysis_verified"] is True and answer["analysis_warning"] is None
 
 
-def test_a_summary_without_checks_is_unverified(seed_analysis):
+def test_a_summary_without_checks_is_unverified(seed_analysis_depth5):
     # A row stored before the checks existed (same algorithm version) reads back without them.
-    stored = {name: value for name, value in seed_analysis.summary.to_dict().items()
+    stored = {name: value for name, value in seed_analysis_depth5.summary.to_dict().items()
               if name not in ("verified", "checks")}
     fields = verification_fields(Summary.from_dict(stored))
     assert fields["analysis_verified"] is False and "no verification checks" in fields["analysis_warning"]
@@ -129,14 +129,14 @@ class _StandIn:
 
 
 @pytest.mark.parametrize("verified, tried", [(False, [5, 6]), (True, [5])])
-def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis, unverified, verified,
+def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_analysis_depth5, unverified, verified,
                                               tried):
-    analysis = _verified(seed_analysis) if verified else unverified
+    analysis = _verified(seed_analysis_depth5) if verified else unverified
     settings = make_settings(sqlite_url, max_depth=6)
     builder = _StandIn(analysis)
     with TestClient(create_app(settings)) as api:
         created = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "name": "deep"}).json()
-        assert created["id"] == deepening_key(WENGER_CHABLAT, 5, 6) != seed_analysis.key
+        assert created["id"] == deepening_key(WENGER_CHABLAT, 5, 6) != seed_analysis_depth5.key
         assert (created["depth"], created["max_depth"], created["status"]) == (5, 6, "queued")
         worker = worker_from_settings(settings, builder=builder)
         while worker.run_once() is not None:
@@ -150,27 +150,27 @@ def test_a_registration_without_depth_deepens(sqlite_url, make_settings, seed_an
     assert (ready["status"], ready["depth"], ready["max_depth"]) == ("ready", 5, 6)
     assert ready["summary"]["deepening"] == {"min_depth": 5, "max_depth": 6, "depths_tried": tried}
     assert ready["summary"]["verified"] is verified and answer["analysis_verified"] is verified
-    assert (seed["status"], seed["max_depth"], seed["id"]) == ("ready", None, seed_analysis.key)
+    assert (seed["status"], seed["max_depth"], seed["id"]) == ("ready", None, seed_analysis_depth5.key)
 
 
-def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis, unverified):
+def test_an_explicit_depth_builds_exactly_it(sqlite_url, make_settings, seed_analysis_depth5, unverified):
     settings = make_settings(sqlite_url, max_depth=6)
     builder = _StandIn(unverified)
     with TestClient(create_app(settings)) as api:
         created = api.post("/v1/manipulators", json={"geometry": SEED_GEOMETRY, "depth": 5}).json()
-        assert created["id"] == seed_analysis.key and created["max_depth"] is None
+        assert created["id"] == seed_analysis_depth5.key and created["max_depth"] is None
         worker_from_settings(settings, builder=builder).run_once()
-        ready = api.get(f"/v1/manipulators/{seed_analysis.key}").json()
+        ready = api.get(f"/v1/manipulators/{seed_analysis_depth5.key}").json()
     assert builder.calls == [5] and ready["status"] == "ready" and ready["summary"]["verified"] is False
 
 
-def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis):
+def test_the_docs_describe_the_checks_the_rule_and_the_ids(seed_analysis_depth5):
     from pathlib import Path
 
     root = Path(__file__).resolve().parents[2]
     readme, analysis = (root / "README.md").read_text(), (root / "docs" / "analysis.md").read_text()
     for text in (readme, analysis):
-        for check in seed_analysis.summary.checks:
+        for check in seed_analysis_depth5.summary.checks:
             assert f"`{check.name}`" in text, check.name
         for phrase in ("deepening rule", "analysis_verified", "analysis_warning", "depths_tried",
                        "ASSEMBLY_MODES_MAX_DEPTH"):
