@@ -61,7 +61,8 @@ except ImportError:  # run from a checkout without installing
 
 import kinematics.forward
 from kinematics import WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
-from octree_store.analysis import MAX_DEPTH, build_analysis, workspace_box
+from octree_store.analysis import MAX_DEPTH, build_analysis
+from octree_store.workspace import workspace_box
 from octree_store.verify import label_periodic
 
 # Modules of octree_store that import forward_kinematics by name.

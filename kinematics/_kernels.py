@@ -254,7 +254,7 @@ def det_signs(base, platform, poses):
 
 
 def cell_det_signs(base, platform, centres, half_sizes, corner_signs):
-    """``analysis.det_sign_over_cells``: the common sign at centre and corners, else 0, int8 (m,)."""
+    """``octree_store.workspace.det_sign_over_cells``: the common sign at centre and corners, else 0, int8 (m,)."""
     return in_row_chunks(lambda start, stop: _cell_det_signs(base, platform, centres[start:stop],
                                                              half_sizes[start:stop], corner_signs), len(centres))
 

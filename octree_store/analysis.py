@@ -40,25 +40,23 @@ from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
-from scipy import sparse
 from scipy.spatial import cKDTree
 
 from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
                         within_limits, wrap_angle)
-from kinematics import _kernels as kernels
 from kinematics.inverse import as_poses
 
-from . import _kernels as octree_kernels
 from .answers import (AspectSummary, DomainEnumeration, DomainSummary, Gluing, JointSpaceRegion, JointSpaceSummary,
                       OctreeSummary, PoseInfo, SafeRegionSummary, Summary, WorkspaceSummary)
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, grow_labels, same_aspect_siblings
-from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
-from .labels import label_components, row_mode, union_find_components
+from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
+from .labels import first_of, label_components, row_mode, union_find_components
 from .octree import LinearOctree
 from .safe_regions import SafeRegions, safe_regions
 from .sheets import adjacent_merges, fragment_merges
 from .verify import verify_analysis
+from .workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, straddling_children
 
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
@@ -67,17 +65,10 @@ ALGORITHM_VERSION = "4"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8
-_START_DEPTH = 3
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
-# Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart.
-_PINCH_HOPS = 8
-
-OUTSIDE, INSIDE, STRADDLE = 0, 1, 2
 
 Progress = Callable[[float, str], None]
-
-_CORNER_SIGNS = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float) * 2 - 1
 
 
 def analysis_key(geometry: Geometry, depth: int) -> str:
@@ -93,201 +84,6 @@ def check_depth(depth) -> int:
     if not MIN_DEPTH <= depth <= MAX_DEPTH:
         raise ValueError(f"depth must be between {MIN_DEPTH} and {MAX_DEPTH}")
     return int(depth)
-
-
-def workspace_box(geometry: Geometry):
-    """Root box of the workspace octree: positions from the geometry, phi in [-pi, pi)."""
-    lower, upper = geometry.position_box()
-    return np.array([lower[0], lower[1], -np.pi]), np.array([upper[0], upper[1], np.pi])
-
-
-def _workspace_status(geometry, centres, half_sizes):
-    """Leg-limit status of cells (OUTSIDE, INSIDE, STRADDLE), int8 (m,): IK at the centre +- the rigorous bound.
-
-    A compiled kernel of ``inverse_kinematics`` and
-    :func:`~octree_store.joint_space.leg_variation` fused, without their
-    temporaries.
-    """
-    return kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
-                                    geometry.rho_min, geometry.rho_max, np.ascontiguousarray(centres, dtype=float),
-                                    np.ascontiguousarray(half_sizes, dtype=float))
-
-
-def det_sign_over_cells(geometry, centres, half_sizes):
-    """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0, int8 shape (m,)."""
-    return kernels.cell_det_signs(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres, dtype=float),
-                                  np.ascontiguousarray(half_sizes, dtype=float), _CORNER_SIGNS)
-
-
-# The 3x3x3 lattice of a cell (corners, edge and face midpoints, centre) holds
-# the corners of all eight children: index of child k's corner j in it.
-_LATTICE = np.array([[i, j, k] for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)], dtype=float)
-_CHILD_CORNERS = np.array([[int(np.nonzero((_LATTICE == (c + d) / 2).all(axis=1))[0][0]) for d in _CORNER_SIGNS]
-                           for c in _CORNER_SIGNS])
-
-
-def _straddling_children(geometry, centres, half):
-    """The children of cells over which ``det A`` may change sign.
-
-    Equivalent to :func:`det_sign_over_cells` on the eight children, with the
-    corners the children share evaluated once (35 evaluations, not 72).
-    """
-    straddle = kernels.straddling_children(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres),
-                                           np.ascontiguousarray(half), _LATTICE, _CHILD_CORNERS, _CORNER_SIGNS)
-    # Only the kept children are built: at depth 8 all eight would take gigabytes.
-    cell, child = np.nonzero(straddle)
-    half = half[cell] / 2
-    return centres[cell] + _CORNER_SIGNS[child] * half, half
-
-
-class _Workspace:
-    """Refinement of the workspace octree, carrying per-leaf labels across splits."""
-
-    def __init__(self, geometry, depth):
-        self.geometry = geometry
-        self.depth = depth
-        lower, upper = workspace_box(geometry)
-        self.tree = LinearOctree.uniform(lower, upper, _START_DEPTH, periodic=(False, False, True),
-                                         max_depth=depth + PINCH_LEVELS)
-        self.joint_space: JointSpace | None = None
-        self.state = self._evaluate(np.arange(self.tree.n_leaves))
-        self._adjacent = (None, None)
-
-    def face_pairs(self):
-        """Face-adjacent leaf pairs of the current tree (:meth:`LinearOctree.face_adjacency`).
-
-        Kept until the tree is split: the last pinch check and the labels
-        ask for the pairs of one tree.
-        """
-        tree, pairs = self._adjacent
-        if tree is not self.tree:
-            pairs = self.tree.face_adjacency()[0]
-            self._adjacent = (self.tree, pairs)
-        return pairs
-
-    def _evaluate(self, index):
-        centres = self.tree.centers(index)
-        half = self.tree.half_sizes(index)
-        workspace = _workspace_status(self.geometry, centres, half)
-        sign = det_sign_over_cells(self.geometry, centres, half)
-        return {"workspace": workspace, "sign": sign, **self._components(centres, half, workspace, sign)}
-
-    def _components(self, centres, half, workspace, sign):
-        """Basic component (-1 if none) and depth limit of cells, from their centres, half sizes and status."""
-        component = np.full(len(centres), -1, dtype=np.int64)
-        limit = np.full(len(centres), self.depth, dtype=np.int64)
-        if self.joint_space is not None:
-            cells = np.nonzero((workspace == INSIDE) & (sign != 0))[0]
-            component[cells], limit[cells] = self._basic_component(centres[cells], half[cells])
-        return {"component": component, "limit": limit}
-
-    def _basic_component(self, centres, half):
-        """Basic component that a cell's centre and corners all map to (else -1), and the cell's depth limit.
-
-        Sampling the corners, not a rigorous box, keeps the bands around the
-        characteristic surfaces thin; the marked image itself is rigorous.
-        Where the joint octree cleared sub-voxels below its base depth (the
-        neck of a pinch of the marked image), the workspace cells that map
-        there may be refined as many levels more, so that the neck has cells
-        of its own in the workspace too.
-        """
-        space = self.joint_space
-        tree = space.tree
-        # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
-        label, deepest = octree_kernels.cell_components(
-            *kernels.geometry_arrays(self.geometry), np.ascontiguousarray(centres), np.ascontiguousarray(half),
-            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, space.component)
-        # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
-        return label, self.depth + np.maximum(deepest - space.depth, 0)
-
-    def _wants_split(self):
-        s = self.state
-        split = (s["workspace"] == STRADDLE) | ((s["workspace"] == INSIDE) & (s["sign"] == 0))
-        if self.joint_space is not None:
-            undecided = (s["workspace"] == INSIDE) & (s["sign"] != 0) & (s["component"] < 0)
-            return (split & (self.tree.levels < self.depth)) | (undecided & (self.tree.levels < s["limit"]))
-        return split & (self.tree.levels < self.depth)
-
-    def refine(self):
-        while True:
-            split = self._wants_split()
-            if not split.any():
-                break
-            self._split(split)
-        for _ in range(PINCH_LEVELS):
-            split = self._aspect_pinches()
-            if not split.any():
-                break
-            self._split(split)
-
-    def _split(self, split):
-        self.tree, parent = self.tree.refine(split)
-        fresh = np.nonzero(split[parent])[0]
-        self.state = {k: v[parent] for k, v in self.state.items()}
-        for k, v in self._evaluate(fresh).items():
-            self.state[k][fresh] = v
-
-    def aspects(self, pairs):
-        """Aspect of each leaf (sign-definite inside leaves, face-connected, specks dropped), -1 elsewhere."""
-        s = self.state
-        in_aspect = (s["workspace"] == INSIDE) & (s["sign"] != 0)
-        aspect = label_components(self.tree.n_leaves, pairs, mask=in_aspect, values=s["sign"])
-        return _drop_specks(aspect, self.tree.volumes(), SPECK_SHARE)
-
-    def _aspect_pinches(self):
-        """Leaves at the depth limit that may cut one sign region of det A into several aspects.
-
-        A leaf over which det A changes sign, or that straddles the
-        workspace boundary, belongs to no aspect; at the depth limit a band
-        of such leaves can cut a thin neck of one sign region (where the
-        singular surface runs close to the workspace boundary).  The leaves
-        of that band within ``_PINCH_HOPS`` face steps of two aspects of one
-        sign are split, up to ``PINCH_LEVELS`` more times: the pieces then
-        join through the decided children, or stay apart because the sign
-        really changes between them.
-        """
-        pairs = self.face_pairs()
-        aspect = self.aspects(pairs)
-        sign = _first_of(aspect, self.state["sign"].astype(np.int64))
-        gap = (self.state["workspace"] != OUTSIDE) & (aspect < 0)
-        pinched = np.zeros(self.tree.n_leaves, bool)
-        # Steps into or within the gap only: reach spreads from an aspect through gap leaves.
-        into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
-        step = sparse.coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
-                                                                  np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
-                                 shape=(self.tree.n_leaves,) * 2).tocsr()
-        for s in (-1, 1):
-            pieces = np.flatnonzero(sign == s)
-            if len(pieces) < 2:
-                continue
-            reach = (aspect[:, None] == pieces[None, :]).astype(float)
-            for _ in range(_PINCH_HOPS):
-                reach = np.maximum(reach, (step @ reach > 0) * gap[:, None])
-            pinched |= gap & ((reach > 0).sum(axis=1) >= 2)
-        # Splitting a sign-definite inside leaf (a speck of an aspect) changes nothing.
-        undecided = (self.state["workspace"] == STRADDLE) | (self.state["sign"] == 0)
-        return pinched & undecided & (self.tree.levels < self.tree.max_depth)
-
-    def singular_cells(self, extra_levels=2):
-        """Finest cells that may hold singular poses, split ``extra_levels`` more times.
-
-        Splitting the straddling leaves further before mapping them to the
-        joint space shrinks the rigorous bound, hence the thickness of the
-        marked singular image; only the sub-cells that still straddle are kept.
-        """
-        s = self.state
-        leaves = np.nonzero((s["sign"] == 0) & (s["workspace"] != OUTSIDE))[0]
-        centres = self.tree.centers()[leaves]
-        half = self.tree.half_sizes()[leaves]
-        for _ in range(extra_levels):
-            centres, half = _straddling_children(self.geometry, centres, half)
-        return centres, half, len(leaves)
-
-    def set_joint_space(self, joint_space):
-        self.joint_space = joint_space
-        # The leg-limit status and the sign of det A do not depend on the joint space.
-        self.state.update(self._components(self.tree.centers(), self.tree.half_sizes(), self.state["workspace"],
-                                           self.state["sign"]))
 
 
 @dataclass
@@ -336,7 +132,7 @@ class Analysis:
     @functools.cached_property
     def aspect_signs(self):
         """Sign of det A on each aspect, shape (a,)."""
-        return _first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
+        return first_of(self.labels["aspect"], self.labels["sign"].astype(np.int64))
 
     @functools.cached_property
     def safe_regions(self) -> SafeRegions:
@@ -755,15 +551,6 @@ def _renumber(labels, weights, groups=None):
     return out, total[order]
 
 
-def _first_of(labels, values):
-    """Value at the first node of each label (the value is constant on a label)."""
-    count = int(labels.max()) + 1 if (labels >= 0).any() else 0
-    out = np.zeros(count, dtype=values.dtype)
-    valid = labels >= 0
-    out[labels[valid]] = values[valid]
-    return out
-
-
 def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Progress | None = None,
                    *, seed: int | None = None) -> Analysis:
     """Build and verify the analysis of a manipulator.
@@ -791,7 +578,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     rng = np.random.default_rng(seed)
 
     report(0.0, "workspace and singular surface")
-    workspace = _Workspace(geometry, depth)
+    workspace = WorkspaceRefinement(geometry, depth)
     workspace.refine()
     report(0.25, "singular image in joint space")
     known_singular = -1
@@ -803,7 +590,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
             break
         known_singular = n_singular
         joint_space = build_joint_space(geometry, depth, centres, half,
-                                        functools.partial(_straddling_children, geometry), rng=rng)
+                                        functools.partial(straddling_children, geometry), rng=rng)
         workspace.set_joint_space(joint_space)
         report(0.4, "basic regions")
         workspace.refine()
@@ -817,7 +604,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     component, component_volume = _renumber(component, volumes)
     aspect, aspect_volume = _renumber(workspace.aspects(pairs), volumes)
     in_aspect = aspect >= 0
-    aspect_sign = _first_of(aspect, state["sign"].astype(np.int64))
+    aspect_sign = first_of(aspect, state["sign"].astype(np.int64))
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
@@ -827,11 +614,11 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     if not labelled.any():
         raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
                          f"basic region; use depth {depth + 1} or more")
-    region_aspect = _first_of(region, aspect)
-    region_component = _first_of(region, basic_component)
+    region_aspect = first_of(region, aspect)
+    region_component = first_of(region, basic_component)
     region, region_volume = _renumber(region, volumes, groups=region_aspect * 10**6 + region_component)
-    region_aspect = _first_of(region, aspect)
-    region_component = _first_of(region, basic_component)
+    region_aspect = first_of(region, aspect)
+    region_component = first_of(region, basic_component)
     labels = {"workspace": state["workspace"], "sign": state["sign"], "component": component,
               "aspect": aspect, "basic_component": basic_component,
               "basic_region": region}
@@ -889,7 +676,7 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
         The FK solutions at their centres, and which are same-aspect siblings.
     """
     seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
-    seed_aspect, seed_component = _first_of(seeds, aspect), _first_of(seeds, state["component"])
+    seed_aspect, seed_component = first_of(seeds, aspect), first_of(seeds, state["component"])
     candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
     same_aspect[candidates], solutions, sibling = same_aspect_siblings(
@@ -987,13 +774,13 @@ def _merge_regions(analysis, same, glue):
     merged = union_find_components(len(regions["volume"]), same)
     valid = old >= 0
     joined = np.where(valid, merged[np.maximum(old, 0)], -1)
-    groups = _first_of(merged, regions["aspect"]) * 10**6 + _first_of(merged, regions["basic_component"])
+    groups = first_of(merged, regions["aspect"]) * 10**6 + first_of(merged, regions["basic_component"])
     region, volume = _renumber(joined, analysis.tree.volumes(), groups=groups)
     old_to_new = np.full(len(regions["volume"]), -1, dtype=np.int64)
     old_to_new[old[valid]] = region[valid]
     labels["basic_region"] = region
-    analysis.regions = {"aspect": _first_of(region, labels["aspect"]),
-                        "basic_component": _first_of(region, labels["basic_component"]),
+    analysis.regions = {"aspect": first_of(region, labels["aspect"]),
+                        "basic_component": first_of(region, labels["basic_component"]),
                         "volume": volume}
     glue = np.unique(np.sort(old_to_new[glue], axis=1), axis=0).reshape(-1, 2)
     return glue[(glue[:, 0] != glue[:, 1]) & (glue[:, 0] >= 0)]

@@ -155,3 +155,12 @@ def row_mode(values):
     votes = agree.sum(axis=2)
     best = np.argmax(votes, axis=1)
     return np.where(valid.any(axis=1), values[np.arange(len(values)), best], -1)
+
+
+def first_of(labels, values):
+    """Value at the first node of each label (the value is constant on a label)."""
+    count = int(labels.max()) + 1 if (labels >= 0).any() else 0
+    out = np.zeros(count, dtype=values.dtype)
+    valid = labels >= 0
+    out[labels[valid]] = values[valid]
+    return out

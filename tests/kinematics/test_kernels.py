@@ -115,7 +115,7 @@ def test_det_sign_kernels_match_normalized_det_a(geometry):
 
 @GEOMETRIES
 def test_straddling_children_is_the_cell_test_on_each_child(geometry):
-    from octree_store.analysis import _CHILD_CORNERS, _LATTICE
+    from octree_store.workspace import _CHILD_CORNERS, _LATTICE
 
     rng = np.random.default_rng(15)
     centres, half = random_cells(geometry, rng, 20000, 3.0)

@@ -4,7 +4,7 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
                         sample_poses, within_limits)
-from octree_store.analysis import INSIDE, OUTSIDE, STRADDLE, _Workspace, det_sign_over_cells
+from octree_store.workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, det_sign_over_cells
 
 SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
                              "rho_min": 8, "rho_max": 30})
@@ -44,7 +44,7 @@ def test_classification_does_not_depend_on_the_batch(small_analysis):
 @pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
 def test_workspace_cells_are_classified_as_ik_on_a_fine_sample_says(geometry):
     """A cell called inside (outside) has every sampled pose inside (outside) the leg limits; det A signs hold."""
-    workspace = _Workspace(geometry, 5)
+    workspace = WorkspaceRefinement(geometry, 5)
     tree, state = workspace.tree, workspace.state
     rng = np.random.default_rng(33)
     centres, half = tree.centers(), tree.half_sizes()

@@ -13,7 +13,7 @@ from scipy import ndimage
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
                         within_limits, wrap_angle)
 from octree_store import DEFAULT_DEPTH, build_analysis
-from octree_store.analysis import workspace_box
+from octree_store.workspace import workspace_box
 from octree_store.labels import union_find_components
 
 from other_geometries import SECOND, THIRD

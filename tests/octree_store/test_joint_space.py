@@ -7,7 +7,7 @@ from scipy import ndimage
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
                         within_limits)
-from octree_store.analysis import _straddling_children, _Workspace
+from octree_store.workspace import WorkspaceRefinement, straddling_children
 from octree_store.joint_space import _boxes_touching, _touched_voxels, build_joint_space, mark_boxes
 
 from other_geometries import SECOND
@@ -120,11 +120,11 @@ def test_refined_marking_stays_conservative(geometry):
     # Every joint vector of a singular pose lies on the marked image, at the
     # base depth and in the locally refined sub-voxels alike.
     depth = 6
-    workspace = _Workspace(geometry, depth)
+    workspace = WorkspaceRefinement(geometry, depth)
     workspace.refine()
     centres, half, _ = workspace.singular_cells()
     rng = np.random.default_rng(7)
-    space = build_joint_space(geometry, depth, centres, half, functools.partial(_straddling_children, geometry),
+    space = build_joint_space(geometry, depth, centres, half, functools.partial(straddling_children, geometry),
                               rng=rng)
     assert (space.tree.levels > depth).any()
     joints = inverse_kinematics(geometry, _singular_poses(geometry, 4000, rng))

@@ -16,7 +16,8 @@ import pytest
 
 from kinematics import WENGER_CHABLAT, Geometry, inverse_kinematics, within_limits
 from octree_store import build_analysis, build_verified_analysis, deepening_key
-from octree_store.analysis import SPECK_SHARE, analysis_key, workspace_box
+from octree_store.analysis import SPECK_SHARE, analysis_key
+from octree_store.workspace import workspace_box
 from octree_store.answers import Deepening
 from octree_store.verify import (DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects, label_periodic,
                                  verify_analysis)
