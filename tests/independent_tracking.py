@@ -7,16 +7,8 @@ of a loss on finer steps, and its own singularity test: the sign of
 """
 import numpy as np
 
-from kinematics import Geometry, normalized_det_a, sample_poses, track_joint_path
+from kinematics import normalized_det_a, sample_poses, track_joint_path
 from kinematics.tracking import ARRIVAL_TOLERANCE, DEFAULT_TRACK_STEP
-
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-"""The second geometry of the issues."""
-
-THIRD = Geometry.from_dict({"base": [[0, 0], [24, 2], [6, 20]], "platform_sides": [7, 11, 9.5],
-                            "rho_min": [6, 7, 6.5], "rho_max": [27, 29, 26]})
-"""A third geometry nobody tuned for: a wide base, a slim platform, per-leg limits."""
 
 
 def _platform(geometry, poses):

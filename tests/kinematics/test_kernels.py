@@ -8,13 +8,9 @@ from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, 
                         inverse_kinematics, normalized_det_a, sample_poses, solution_counts, track_assembly_mode)
 from kinematics import _kernels as kernels
 from kinematics.continuation import _track_numpy
+from other_geometries import OBTUSE_BASE, SECOND
 
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-# A third geometry nobody tuned for: an obtuse base, a long thin platform, per-leg limits.
-THIRD = Geometry.from_dict({"base": [[0, 0], [25, 3], [-4, 12]], "platform": [[0, 0], [14, 1], [3, 4]],
-                            "rho_min": [6, 7, 5], "rho_max": [28, 31, 26]})
-GEOMETRIES = pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
+GEOMETRIES = pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, OBTUSE_BASE], ids=["seed", "second", "third"])
 
 CORNERS = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float) * 2 - 1
 

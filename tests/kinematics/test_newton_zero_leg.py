@@ -10,13 +10,10 @@ import warnings
 import numpy as np
 import pytest
 
-from kinematics import WENGER_CHABLAT, Geometry, inverse_kinematics, newton_polish
+from kinematics import WENGER_CHABLAT, inverse_kinematics, newton_polish
+from other_geometries import OFFSET_BASE, SECOND
 
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-THIRD = Geometry.from_dict({"base": [[3, -2], [25, 1], [9, 19]],
-                            "platform": [[1, 1], [12, 0], [5, 8]], "rho_min": 6, "rho_max": 28})
-GEOMETRIES = pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
+GEOMETRIES = pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, OFFSET_BASE], ids=["seed", "second", "third"])
 
 
 def pose_on_base_point(geometry, leg, phi):

@@ -5,7 +5,8 @@ The straight segments IK(start) -> IK(goal) are tested through
 """
 import numpy as np
 import pytest
-from independent_tracking import SECOND, THIRD, agreement, distance, independent_tracks, same_sign_pairs
+from independent_tracking import agreement, distance, independent_tracks, same_sign_pairs
+from other_geometries import SECOND, WIDE_BASE
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
                         track_joint_path, within_limits)
@@ -36,7 +37,7 @@ def random_joint_paths(geometry, rng, count):
     return cases
 
 
-@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 200, 4), (SECOND, 60, 5), (THIRD, 60, 6)],
+@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 200, 4), (SECOND, 60, 5), (WIDE_BASE, 60, 6)],
                          ids=["seed", "second", "third"])
 @pytest.mark.slow
 def test_joint_paths_agree_with_an_independent_tracker(geometry, count, seed):

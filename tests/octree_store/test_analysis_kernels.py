@@ -2,14 +2,10 @@
 import numpy as np
 import pytest
 
-from kinematics import (WENGER_CHABLAT, Geometry, forward_kinematics, inverse_kinematics, normalized_det_a,
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a,
                         sample_poses, within_limits)
 from octree_store.workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, det_sign_over_cells
-
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-THIRD = Geometry.from_dict({"base": [[0, 0], [25, 3], [-4, 12]], "platform": [[0, 0], [14, 1], [3, 4]],
-                            "rho_min": [6, 7, 5], "rho_max": [28, 31, 26]})
+from other_geometries import OBTUSE_BASE, SECOND
 
 
 @pytest.fixture(scope="module", params=["second", "seed"])
@@ -41,7 +37,7 @@ def test_classification_does_not_depend_on_the_batch(small_analysis):
             assert one[name][0] == batch[name][i], (name, i)
 
 
-@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD], ids=["seed", "second", "third"])
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, OBTUSE_BASE], ids=["seed", "second", "third"])
 def test_workspace_cells_are_classified_as_ik_on_a_fine_sample_says(geometry):
     """A cell called inside (outside) has every sampled pose inside (outside) the leg limits; det A signs hold."""
     workspace = WorkspaceRefinement(geometry, 5)

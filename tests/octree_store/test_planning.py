@@ -11,7 +11,8 @@ kernel of A (Nenchev et al.'s condition).
 """
 import numpy as np
 import pytest
-from independent_tracking import SECOND, THIRD, agreement, same_sign_pairs
+from independent_tracking import agreement, same_sign_pairs
+from other_geometries import SECOND, WIDE_BASE
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, jacobian_matrices,
                         normalized_det_a, sample_poses, track_assembly_mode, track_joint_path, within_limits)
@@ -306,7 +307,7 @@ def _direct(geometry, start, knots, goal):
     return motion.outcome, motion.final_pose
 
 
-@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (THIRD, 60, 3)],
+@pytest.mark.parametrize("geometry, count, seed", [(WENGER_CHABLAT, 300, 1), (SECOND, 60, 2), (WIDE_BASE, 60, 3)],
                          ids=["seed", "second", "third"])
 @pytest.mark.slow
 def test_direct_joint_motion_agrees_with_an_independent_tracker(geometry, count, seed):

@@ -6,14 +6,12 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kinematics import Geometry, forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
+from kinematics import forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
 from octree_store import build_analysis
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
-
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
+from other_geometries import SECOND
 
 
 # -- the graph algorithm, against brute force --------------------------------

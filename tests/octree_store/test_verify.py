@@ -14,19 +14,15 @@ from collections import deque
 import numpy as np
 import pytest
 
-from kinematics import WENGER_CHABLAT, Geometry, inverse_kinematics, within_limits
+from kinematics import WENGER_CHABLAT, inverse_kinematics, within_limits
 from octree_store import build_analysis, build_verified_analysis, deepening_key
 from octree_store.analysis import SPECK_SHARE, analysis_key
 from octree_store.workspace import workspace_box
 from octree_store.answers import Deepening
 from octree_store.verify import (DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects, label_periodic,
                                  verify_analysis)
+from other_geometries import SECOND, THREE_ASPECTS
 
-SECOND = Geometry.from_dict({"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12],
-                             "rho_min": 8, "rho_max": 30})
-# Unlike both: three aspects, two of them with det A > 0.
-THIRD = Geometry.from_dict({"base": [[0, 0], [14, -3], [4, 12]], "platform_sides": [7, 10, 8],
-                            "rho_min": 6, "rho_max": 22})
 CHECK_NAMES = ["aspects", "injectivity", "covering", "unassigned_share", "sibling_pairs",
                "sibling_pairs_off_boundary"]
 
@@ -44,7 +40,7 @@ def second_depth5(second_analysis_depth5):
 
 @pytest.fixture(scope="module")
 def third_depth6():
-    return build_analysis(THIRD, 6)
+    return build_analysis(THREE_ASPECTS, 6)
 
 
 def _checks(analysis):
@@ -100,7 +96,7 @@ def test_label_periodic_joins_across_the_seam_only_along_phi():
 
 
 @pytest.mark.parametrize("geometry, expected", [(WENGER_CHABLAT, {1: 1, -1: 1}), (SECOND, {1: 1, -1: 1}),
-                                                (THIRD, {1: 2, -1: 1})])
+                                                (THREE_ASPECTS, {1: 2, -1: 1})])
 @pytest.mark.slow
 def test_grid_aspects_stable_under_resolution(geometry, expected):
     # The paper's two aspects on the seed; the counts must not depend on the grid once it resolves them.

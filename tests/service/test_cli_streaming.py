@@ -12,8 +12,7 @@ import pytest
 
 from service import cli, operations
 from service.schemas import SEED_GEOMETRY, ForwardRequest, InverseRequest
-
-SECOND = {"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12], "rho_min": 8, "rho_max": 30}
+from other_geometries import SECOND_SPEC
 
 
 @pytest.mark.parametrize("read_chars", [1, 2, 3, 7, 64])
@@ -59,7 +58,7 @@ def run(capsys, *argv):
     return code, out, err
 
 
-@pytest.mark.parametrize("geometry", [SEED_GEOMETRY, SECOND], ids=["seed", "second"])
+@pytest.mark.parametrize("geometry", [SEED_GEOMETRY, SECOND_SPEC], ids=["seed", "second"])
 def test_streamed_json_is_the_body_of_one_request(capsys, monkeypatch, tmp_path, geometry):
     monkeypatch.setattr(cli, "FILE_CHUNK", 100)
     monkeypatch.setenv("ASSEMBLY_MODES_MAX_POSES", "50")  # the HTTP limit does not apply to a file

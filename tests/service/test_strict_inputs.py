@@ -8,8 +8,7 @@ from fastapi.testclient import TestClient
 
 from service.app import create_app
 from service.schemas import SEED_GEOMETRY
-
-SECOND = {"base": [[0, 0], [20, 0], [8, 16]], "platform_sides": [10, 9, 12], "rho_min": 8, "rho_max": 30}
+from other_geometries import SECOND_SPEC
 
 
 @pytest.fixture(scope="module")
@@ -34,9 +33,9 @@ def api(tmp_path_factory):
     ("/v1/kinematics/joint-slice", {"geometry": SEED_GEOMETRY, "leg": 1, "value": "14.98"}, ["body", "value"]),
     ("/v1/kinematics/joint-slice", {"geometry": SEED_GEOMETRY, "leg": 1, "value": 14.98, "resolution": "11"},
      ["body", "resolution"]),
-    ("/v1/manipulators", {"geometry": SECOND, "depth": "7"}, ["body", "depth"]),
-    ("/v1/manipulators", {"geometry": SECOND, "depth": 6.0}, ["body", "depth"]),
-    ("/v1/manipulators", {"geometry": SECOND, "depth": True}, ["body", "depth"]),
+    ("/v1/manipulators", {"geometry": SECOND_SPEC, "depth": "7"}, ["body", "depth"]),
+    ("/v1/manipulators", {"geometry": SECOND_SPEC, "depth": 6.0}, ["body", "depth"]),
+    ("/v1/manipulators", {"geometry": SECOND_SPEC, "depth": True}, ["body", "depth"]),
     ("/v1/designs/compare", {"base": SEED_GEOMETRY, "sweep": [{"parameter": "rho_max", "start": 28, "stop": 36,
                                                                "num": "3"}]}, ["body", "sweep", 0, "num"]),
     ("/v1/designs/compare", {"base": SEED_GEOMETRY, "sweep": [{"parameter": "rho_max", "values": [28, "30"]}]},
@@ -56,7 +55,7 @@ def test_json_integers_are_numbers(api):
     assert api.post("/v1/kinematics/inverse", json={"geometry": SEED_GEOMETRY, "poses": [[5, 12, 0]]}).status_code == 200
     body = {"geometry": SEED_GEOMETRY, "leg": 1, "value": 15, "resolution": 11}
     assert api.post("/v1/kinematics/joint-slice", json=body).status_code == 200
-    assert api.post("/v1/manipulators", json={"geometry": SECOND, "depth": 6}).status_code == 202
+    assert api.post("/v1/manipulators", json={"geometry": SECOND_SPEC, "depth": 6}).status_code == 202
 
 
 @pytest.mark.parametrize("content_type", ["text/plain", "application/x-www-form-urlencoded", None])
