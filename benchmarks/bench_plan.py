@@ -30,6 +30,8 @@ from kinematics import WENGER_CHABLAT, sample_poses  # noqa: E402
 from octree_store import Analysis, analysis_key, build_analysis  # noqa: E402
 from octree_store.answers import Summary  # noqa: E402
 from octree_store.planning import plan, planning_graph  # noqa: E402
+from octree_store.planning.graph import AllowedSet  # noqa: E402
+from octree_store.planning.search import entries, route  # noqa: E402
 
 
 def cached_analysis(depth):
@@ -56,10 +58,10 @@ def cached_analysis(depth):
     return analysis, f"built in {seconds:.1f} s"
 
 
-def flat_route(graph, key, source, target):
+def flat_route(graph, allowed, source, target):
     """Baseline: Dijkstra over every allowed leaf (no coarse corridor)."""
     from scipy.sparse.csgraph import dijkstra
-    mask = graph.mask(key)
+    mask = graph.mask(allowed)
     leaves = np.nonzero(mask)[0]
     local = graph.matrix[leaves][:, leaves]
     s, t = np.searchsorted(leaves, [source, target])
@@ -123,17 +125,17 @@ def main(argv=None):
     same = same[:baseline_pairs]
     hier, flat = [], []
     for i in same.tolist():
-        key = ("aspect", int(arrays["aspect"][i]))
+        allowed = AllowedSet(int(arrays["aspect"][i]))
         leaves = analysis.tree.locate(np.stack([starts[i], goals[i]]))
-        ends = graph.entries(key, (starts[i], goals[i]), leaves)
+        ends = entries(graph, allowed, (starts[i], goals[i]), leaves)
         if ends is None:
             continue
         s, t = ends
         t0 = time.perf_counter()
-        graph.route(key, s, t)
+        route(graph, allowed, s, t)
         hier.append(time.perf_counter() - t0)
         t0 = time.perf_counter()
-        flat_route(graph, key, s, t)
+        flat_route(graph, allowed, s, t)
         flat.append(time.perf_counter() - t0)
     if hier:
         print(f"search only, {len(hier)} same-aspect pairs: hierarchical {percentiles(hier)}")
