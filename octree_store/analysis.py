@@ -42,7 +42,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
+from kinematics import (MAX_SOLUTIONS, Geometry, det_a, forward_kinematics, inverse_kinematics,
                         within_limits, wrap_angle)
 from kinematics.inverse import as_poses
 
@@ -223,7 +223,7 @@ class Analysis:
         inside = np.nonzero(self.labels["workspace"] == INSIDE)[0]
         scale = np.array([1.0, 1.0, self.geometry.characteristic_length])
         lower, upper = self.tree.lower, self.tree.upper
-        points = (self.tree.centers()[inside] - lower) * scale
+        points = (self.tree.centers(inside) - lower) * scale
         # x and y are not periodic: a box twice their extent never wraps a neighbour.
         box = (upper - lower) * scale * np.array([2.0, 2.0, 1.0])
         return cKDTree(points, boxsize=box), inside, scale, lower
@@ -473,7 +473,7 @@ class Analysis:
             _, _, scale, lower = self._nearest_leaves
             members = np.flatnonzero(self.labels["basic_region"] == region)
             box = (self.tree.upper - lower) * scale * np.array([2.0, 2.0, 1.0])
-            trees[region] = (cKDTree((self.tree.centers()[members] - lower) * scale, boxsize=box), members)
+            trees[region] = (cKDTree((self.tree.centers(members) - lower) * scale, boxsize=box), members)
         return trees[region]
 
     def _nearest(self, poses, count=_NEIGHBOURS):
@@ -581,19 +581,23 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     workspace = WorkspaceRefinement(geometry, depth)
     workspace.refine()
     report(0.25, "singular image in joint space")
-    known_singular = -1
-    # Cells split in the second pass may reveal singular cells the first
-    # pass missed; their image must be marked too, so repeat until stable.
+    # Cells split once the joint space is known may reveal singular cells
+    # the first pass missed.  Their image must be marked too, unless the
+    # marked image already holds it (as it usually does): then the joint
+    # space stands as built.
+    refine_singular = functools.partial(straddling_children, geometry)
+    leaves = workspace.singular_leaves()
     for _ in range(3):
-        centres, half, n_singular = workspace.singular_cells()
-        if n_singular == known_singular:
-            break
-        known_singular = n_singular
-        joint_space = build_joint_space(geometry, depth, centres, half,
-                                        functools.partial(straddling_children, geometry), rng=rng)
+        known = workspace.leaf_ids(leaves)
+        joint_space = build_joint_space(geometry, depth, *workspace.singular_cells(leaves), refine_singular,
+                                        rng=rng)
         workspace.set_joint_space(joint_space)
         report(0.4, "basic regions")
         workspace.refine()
+        leaves = workspace.singular_leaves()
+        new = leaves[~np.isin(workspace.leaf_ids(leaves), known)]
+        if not len(new) or joint_space.holds_image_of(*workspace.singular_cells(new), refine_singular):
+            break
     tree, state = workspace.tree, workspace.state
 
     report(0.55, "labels")
@@ -671,23 +675,34 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
     piece, basic_component : array of int, shape (m,)
         -1 where no piece reached.
     grown : array of int, shape (g,)
-        The band cells growth may have labelled.
+        The band cells growth offered a label to: the others keep none.
     siblings : array, shape (g, 6, 3) and array of bool, shape (g, 6)
         The FK solutions at their centres, and which are same-aspect siblings.
     """
     seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
     seed_aspect, seed_component = first_of(seeds, aspect), first_of(seeds, state["component"])
-    candidates = np.nonzero(in_aspect & ~regular)[0]
     same_aspect = np.full(tree.n_leaves, -1)
-    same_aspect[candidates], solutions, sibling = same_aspect_siblings(
-        geometry, tree, aspect, aspect_sign, tree.centers()[candidates], aspect[candidates])
+    solved = np.zeros(tree.n_leaves, bool)
+    offered_cells, solutions, sibling = [], [], []
 
     def accepts(nodes, labels):
-        return ((aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
-                & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]]))
+        ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
+        # n(X) costs an FK solve, so only the band cells growth reaches pay it.
+        fresh = np.unique(nodes[ok & ~solved[nodes]])
+        if len(fresh):
+            same_aspect[fresh], fresh_solutions, fresh_sibling = same_aspect_siblings(
+                geometry, tree, aspect, aspect_sign, tree.centers(fresh), aspect[fresh])
+            solved[fresh] = True
+            offered_cells.append(fresh)
+            solutions.append(fresh_solutions)
+            sibling.append(fresh_sibling)
+        return ok & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]])
 
     piece = grow_labels(pairs, seeds, accepts)
-    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), candidates, (solutions, sibling)
+    grown = np.concatenate(offered_cells) if offered_cells else np.zeros(0, np.int64)
+    siblings = ((np.concatenate(solutions), np.concatenate(sibling)) if offered_cells
+                else (np.zeros((0, MAX_SOLUTIONS, 3)), np.zeros((0, MAX_SOLUTIONS), bool)))
+    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), grown, siblings
 
 
 def _unlabel_contested(analysis, grown, siblings):
@@ -809,7 +824,7 @@ def _summary(analysis, component_volume, aspect_volume, aspect_sign, domains, ve
     inside = labels["workspace"] == INSIDE
     straddle = labels["workspace"] == STRADDLE
     # Straddling leaves count by whether their centre is in the workspace.
-    centre_in = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, tree.centers()[straddle]))
+    centre_in = within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, tree.centers(np.flatnonzero(straddle))))
     volume = float(volumes[inside].sum() + volumes[straddle][centre_in].sum())
     js_volume = np.bincount(np.maximum(js.component, 0), weights=js.tree.volumes() * (js.component >= 0),
                             minlength=js.n_components)

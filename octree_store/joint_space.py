@@ -167,6 +167,9 @@ class JointSpace:
     agreement : array, shape (c,)
         Share of the sampled joint vectors of the component whose FK count
         is ``solutions``.
+    on_image : array of bool, shape (m,), or None
+        Whether each leaf is on the marked image; known only to the build
+        (:meth:`holds_image_of`), not stored.
     """
 
     geometry: Geometry
@@ -175,6 +178,8 @@ class JointSpace:
     component: np.ndarray
     solutions: np.ndarray
     agreement: np.ndarray
+    on_image: np.ndarray | None = None
+
     @property
     def n_components(self):
         return len(self.solutions)
@@ -216,6 +221,56 @@ class JointSpace:
             match = (probed >= 0) & (self.solutions[np.maximum(probed, 0)] == np.asarray(counts)[todo, None])
             found[todo] = row_mode(np.where(match, probed, -1))
         return found
+
+    def holds_image_of(self, centres, half_sizes, refine_singular):
+        """Whether marking the image of more workspace cells would leave this joint space as it is.
+
+        Each check is the one :func:`build_joint_space` would make: the
+        cells' rigorous image boxes touch only marked voxels of the base
+        grid or voxels refined below it, and where they reach a refined
+        voxel, the boxes of their children at each pinch level touch no
+        sub-voxel the finer image cleared.
+
+        Parameters
+        ----------
+        centres, half_sizes : array, shape (k, 3)
+            Workspace cells that may hold singular poses.
+        refine_singular : callable(centres, half_sizes) -> (centres, half_sizes)
+            As for :func:`build_joint_space`.
+
+        Returns
+        -------
+        bool
+        """
+        if self.on_image is None:
+            raise ValueError("the marked image is known only while the joint space is built")
+        geometry, tree, depth = self.geometry, self.tree, self.depth
+        joints = inverse_kinematics(geometry, centres)
+        delta = leg_variation(geometry, half_sizes)
+        lower, upper = joints - delta, joints + delta
+        touched = mark_boxes(geometry, depth, lower, upper)
+        at_base = tree.levels == depth
+        marked = np.zeros(touched.shape, bool)
+        marked[tuple(tree.coords[self.on_image & at_base].T)] = True
+        below = tree.levels > depth
+        refined = np.zeros(touched.shape, bool)
+        refined[tuple((tree.coords[below] >> (tree.levels[below] - depth)[:, None].astype(np.int64)).T)] = True
+        if (touched & ~marked & ~refined).any():
+            return False
+        relevant = _boxes_touching(geometry, depth, touched & refined, lower, upper)
+        centres, half_sizes = centres[relevant], half_sizes[relevant]
+        for level in range(depth + 1, depth + PINCH_LEVELS + 1):
+            if not len(centres):
+                break
+            centres, half_sizes = refine_singular(centres, half_sizes)
+            joints = inverse_kinematics(geometry, centres)
+            delta = leg_variation(geometry, half_sizes)
+            cleared = ~self.on_image & (tree.levels == level)
+            hit, _ = _touched_voxels(geometry, level, joints - delta, joints + delta,
+                                     _level_keys(tree.coords[cleared], level))
+            if hit.any():
+                return False
+        return True
 
     def to_arrays(self):
         arrays = {f"tree_{k}": v for k, v in self.tree.to_arrays().items()}
@@ -326,7 +381,7 @@ def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
     component = _drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE)
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
-    return JointSpace(geometry, depth, tree, component, solutions, agreement)
+    return JointSpace(geometry, depth, tree, component, solutions, agreement, on_image=boundary)
 
 
 def _pinched_voxels(voxel_component, solutions, marked):
@@ -531,7 +586,7 @@ def crossing_rays(space: JointSpace, rng, *, pairs=None, axis=None):
     centres = tree.centers()
     rows = np.arange(len(axis))
     unit = np.eye(3)[axis]
-    voxel = 2 * tree.half_sizes()[band_leaf][rows, axis]
+    voxel = 2 * tree.half_sizes(band_leaf)[rows, axis]
     direction = np.sign(np.einsum("ki,ki->k", centres[band_leaf] - centres[start_leaf], unit))
     step = unit * (direction * voxel)[:, None]
     start = centres[band_leaf] - step

@@ -17,7 +17,7 @@ from kinematics import _kernels as kernels
 from . import _kernels as octree_kernels
 from .joint_space import PINCH_LEVELS, SPECK_SHARE, JointSpace, _drop_specks
 from .labels import first_of, label_components
-from .octree import LinearOctree
+from .octree import MAX_DEPTH_LIMIT, LinearOctree
 
 __all__ = ["INSIDE", "OUTSIDE", "STRADDLE", "WorkspaceRefinement", "det_sign_over_cells", "straddling_children", "workspace_box"]
 
@@ -201,20 +201,33 @@ class WorkspaceRefinement:
         undecided = (self.state["workspace"] == STRADDLE) | (self.state["sign"] == 0)
         return pinched & undecided & (self.tree.levels < self.tree.max_depth)
 
-    def singular_cells(self, extra_levels=2):
-        """Finest cells that may hold singular poses, split ``extra_levels`` more times.
+    def singular_leaves(self):
+        """Leaves that may hold singular poses: det A may change sign over them, inside or straddling."""
+        s = self.state
+        return np.nonzero((s["sign"] == 0) & (s["workspace"] != OUTSIDE))[0]
+
+    def singular_cells(self, leaves=None, extra_levels=2):
+        """Cells of some leaves (default :meth:`singular_leaves`) that may hold singular poses, split
+        ``extra_levels`` more times.
 
         Splitting the straddling leaves further before mapping them to the
         joint space shrinks the rigorous bound, hence the thickness of the
         marked singular image; only the sub-cells that still straddle are kept.
+
+        Returns
+        -------
+        centres, half_sizes : array, shape (k, 3)
         """
-        s = self.state
-        leaves = np.nonzero((s["sign"] == 0) & (s["workspace"] != OUTSIDE))[0]
-        centres = self.tree.centers()[leaves]
-        half = self.tree.half_sizes()[leaves]
+        leaves = self.singular_leaves() if leaves is None else leaves
+        centres = self.tree.centers(leaves)
+        half = self.tree.half_sizes(leaves)
         for _ in range(extra_levels):
             centres, half = straddling_children(self.geometry, centres, half)
-        return centres, half, len(leaves)
+        return centres, half
+
+    def leaf_ids(self, leaves):
+        """Identity of leaves across refinements: a leaf and its first child share a key, not a level."""
+        return self.tree.keys[leaves] * (MAX_DEPTH_LIMIT + 1) + self.tree.levels[leaves]
 
     def set_joint_space(self, joint_space):
         self.joint_space = joint_space

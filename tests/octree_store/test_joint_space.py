@@ -122,7 +122,7 @@ def test_refined_marking_stays_conservative(geometry):
     depth = 6
     workspace = WorkspaceRefinement(geometry, depth)
     workspace.refine()
-    centres, half, _ = workspace.singular_cells()
+    centres, half = workspace.singular_cells()
     rng = np.random.default_rng(7)
     space = build_joint_space(geometry, depth, centres, half, functools.partial(straddling_children, geometry),
                               rng=rng)
