@@ -54,7 +54,7 @@ from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_spac
 from .labels import first_of, label_components, row_mode, union_find_components
 from .octree import LinearOctree
 from .safe_regions import SafeRegions, safe_regions
-from .sheets import adjacent_merges, fragment_merges
+from .sheets import SiblingProbes, adjacent_merges, fragment_merges
 from .verify import verify_analysis
 from .workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, straddling_children
 
@@ -612,7 +612,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     regular = in_aspect & (state["component"] >= 0)
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
-    region, basic_component, grown, siblings = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign,
+    region, basic_component, sibling_of = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign,
                                                             counts, regular, in_aspect)
     labelled = basic_component >= 0
     if not labelled.any():
@@ -633,13 +633,14 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
                         membership=np.zeros((0, len(region_volume)), bool), glue=np.zeros((0, 2), np.int64),
                         aspect_counts=counts)
 
-    pieces = adjacent_merges(analysis, pairs, rng)
+    probes = SiblingProbes(analysis, rng)
+    pieces = adjacent_merges(analysis, pairs, probes)
     if len(pieces):
         _merge_regions(analysis, pieces, np.zeros((0, 2), np.int64))
-    fragments, fragment_report = fragment_merges(analysis, counts, rng)
+    fragments, fragment_report = fragment_merges(analysis, counts, probes)
     if len(fragments):
         _merge_regions(analysis, fragments, np.zeros((0, 2), np.int64))
-    fragment_report["contested_cells"] = _unlabel_contested(analysis, grown, siblings)
+    fragment_report["contested_cells"] = _unlabel_contested(analysis, sibling_of)
     fragment_report["fragments_below_resolution"] = _unlabel_below_resolution(analysis, counts)
     _merge_regions(analysis, np.zeros((0, 2), np.int64), np.zeros((0, 2), np.int64))  # refresh the volumes
 
@@ -674,38 +675,35 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
     -------
     piece, basic_component : array of int, shape (m,)
         -1 where no piece reached.
-    grown : array of int, shape (g,)
-        The band cells growth offered a label to: the others keep none.
-    siblings : array, shape (g, 6, 3) and array of bool, shape (g, 6)
-        The FK solutions at their centres, and which are same-aspect siblings.
+    sibling_of : array of int, shape (s,) and array, shape (s, 3)
+        The same-aspect FK siblings of the centres of the band cells growth
+        offered a label to, and the cell of each.
     """
     seeds = label_components(tree.n_leaves, pairs, mask=regular, values=np.stack([aspect, state["component"]], 1))
     seed_aspect, seed_component = first_of(seeds, aspect), first_of(seeds, state["component"])
     same_aspect = np.full(tree.n_leaves, -1)
     solved = np.zeros(tree.n_leaves, bool)
-    offered_cells, solutions, sibling = [], [], []
+    cells, siblings = [], []
 
     def accepts(nodes, labels):
         ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
         # n(X) costs an FK solve, so only the band cells growth reaches pay it.
         fresh = np.unique(nodes[ok & ~solved[nodes]])
         if len(fresh):
-            same_aspect[fresh], fresh_solutions, fresh_sibling = same_aspect_siblings(
+            same_aspect[fresh], row, fresh_siblings = same_aspect_siblings(
                 geometry, tree, aspect, aspect_sign, tree.centers(fresh), aspect[fresh])
             solved[fresh] = True
-            offered_cells.append(fresh)
-            solutions.append(fresh_solutions)
-            sibling.append(fresh_sibling)
+            cells.append(fresh[row])
+            siblings.append(fresh_siblings)
         return ok & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]])
 
     piece = grow_labels(pairs, seeds, accepts)
-    grown = np.concatenate(offered_cells) if offered_cells else np.zeros(0, np.int64)
-    siblings = ((np.concatenate(solutions), np.concatenate(sibling)) if offered_cells
-                else (np.zeros((0, MAX_SOLUTIONS, 3)), np.zeros((0, MAX_SOLUTIONS), bool)))
-    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), grown, siblings
+    sibling_of = (np.concatenate(cells), np.concatenate(siblings)) if cells else (np.zeros(0, np.int64),
+                                                                                   np.zeros((0, 3)))
+    return piece, np.where(piece >= 0, seed_component[np.maximum(piece, 0)], -1), sibling_of
 
 
-def _unlabel_contested(analysis, grown, siblings):
+def _unlabel_contested(analysis, sibling_of):
     """Unlabel the grown cells whose centre has a same-aspect FK sibling in its own basic region.
 
     A sheet holds one solution of each joint vector, so such a cell was
@@ -713,13 +711,14 @@ def _unlabel_contested(analysis, grown, siblings):
     a band near a fold).  It becomes a boundary leaf; classification then
     gives its poses a point label that avoids their siblings' regions.
     """
-    solutions, sibling = siblings
+    cell, sibling = sibling_of
     region = analysis.labels["basic_region"]
-    own = region[grown]
-    row, slot = np.nonzero(sibling & (own[:, None] >= 0))
-    leaf = analysis.tree.locate(solutions[row, slot])
-    clash = (leaf >= 0) & (region[np.maximum(leaf, 0)] == own[row])
-    contested = grown[np.unique(row[clash])]
+    own = region[cell]
+    labelled = own >= 0
+    cell, sibling, own = cell[labelled], sibling[labelled], own[labelled]
+    leaf = analysis.tree.locate(sibling)
+    clash = (leaf >= 0) & (region[np.maximum(leaf, 0)] == own)
+    contested = np.unique(cell[clash])
     region[contested] = -1
     analysis.labels["basic_component"][contested] = -1
     return len(contested)

@@ -51,10 +51,10 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     -------
     counts : array of int, shape (k,)
         The FK solutions of ``IK(X)`` in X's own aspect, X included.
-    solutions : array, shape (k, 6, 3)
-        The FK solutions.
-    sibling : array of bool, shape (k, 6)
-        The same-aspect solutions other than X itself.
+    pose : array of int, shape (s,)
+        For each same-aspect sibling (a solution other than X itself), the row of its X.
+    siblings : array, shape (s, 3)
+        The siblings.
     """
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
@@ -69,7 +69,9 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     itself = np.argmin(np.where(valid, distance, np.inf), axis=1)
     sibling = same.copy()
     sibling[np.arange(len(poses)), itself] = False
-    return same.sum(axis=1), fk.poses, sibling
+    # Only the siblings are kept: the (k, 6, 3) table over the bands is most of a depth-8 build's memory.
+    pose, slot = np.nonzero(sibling)
+    return same.sum(axis=1), pose, fk.poses[pose, slot]
 
 
 def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, rng,

@@ -64,7 +64,13 @@ def sample_per_group(group, weights, per_group, rng):
     """
     group = np.asarray(group)
     key = np.log(rng.random(len(group))) / np.asarray(weights, dtype=float)
-    order = np.lexsort((-key, group))
+    order = np.argsort(-key)
     sorted_group = group[order]
+    # A stable sort of 16-bit integers is a radix sort, several times faster
+    # than the merge sorts of a lexsort; groups are components or regions, few.
+    narrow = sorted_group.astype(np.int16) if len(group) and -2**15 <= group.min() and group.max() < 2**15 \
+        else sorted_group
+    by_group = np.argsort(narrow, kind="stable")
+    order, sorted_group = order[by_group], sorted_group[by_group]
     rank = np.arange(len(order)) - np.searchsorted(sorted_group, sorted_group)
     return order[rank < per_group]

@@ -16,7 +16,7 @@ from kinematics import forward_kinematics, inverse_kinematics
 
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["adjacent_merges", "fragment_merges"]
+__all__ = ["SiblingProbes", "adjacent_merges", "fragment_merges"]
 
 _SAMPLES_PER_COMPONENT = 400
 _SAMPLES_PER_REGION = 64
@@ -44,45 +44,53 @@ def _probe_joints(analysis, rng):
                            inverse_kinematics(analysis.geometry, points_in_leaves(analysis.tree, in_region, rng))])
 
 
-def _together(analysis, rng):
-    """Which pairs of labelled pieces hold FK solutions of one joint vector (so are distinct sheets).
+class SiblingProbes:
+    """FK solutions of joint vectors that meet every sheet and fragment, located in the workspace octree.
 
-    Returns
-    -------
-    together : array of bool, shape (r, r)
-        Symmetric, over the region ids of ``analysis.regions``.
+    Merging pieces changes only the region each leaf carries, so one set of
+    probes, solved and located once, serves every merge step.
     """
-    regions = analysis.regions
-    joints = _probe_joints(analysis, rng)
-    joint_component = analysis.joint_space.component_of(joints)
-    fk = forward_kinematics(analysis.geometry, joints)
-    sample, slot = np.nonzero(fk.valid)
-    leaf = analysis.tree.locate(fk.poses[sample, slot])
-    region = np.where(leaf >= 0, analysis.labels["basic_region"][np.maximum(leaf, 0)], -1)
-    # Only a joint vector inside a component tells its sheets apart: on the
-    # marked image it may have the solutions of a neighbouring component,
-    # whose sheets continue into this one's across the fold.
-    keep = (region >= 0) & (joint_component[sample] >= 0)
-    keep[keep] &= regions["basic_component"][region[keep]] == joint_component[sample[keep]]
-    sample, region = sample[keep], region[keep]
-    # Regions met by one joint vector: every pair of them is a pair of distinct sheets.
-    order = np.argsort(sample, kind="stable")
-    sample, region = sample[order], region[order]
-    first = np.searchsorted(sample, sample)
-    n_regions = len(regions["volume"])
-    together = np.zeros((n_regions, n_regions), bool)
-    width = np.bincount(sample).max() if len(sample) else 0
-    for offset in range(1, width):
-        partner = first + offset
-        valid = (partner < len(sample))
-        valid[valid] &= sample[partner[valid]] == sample[valid]
-        together[region[valid], region[partner[valid]]] = True
-    together |= together.T
 
-    return together
+    def __init__(self, analysis, rng):
+        joints = _probe_joints(analysis, rng)
+        fk = forward_kinematics(analysis.geometry, joints)
+        self.sample, slot = np.nonzero(fk.valid)
+        self.joint_component = analysis.joint_space.component_of(joints)[self.sample]
+        self.leaf = analysis.tree.locate(fk.poses[self.sample, slot])
+
+    def together(self, analysis):
+        """Which pairs of labelled pieces hold FK solutions of one joint vector (so are distinct sheets).
+
+        Returns
+        -------
+        together : array of bool, shape (r, r)
+            Symmetric, over the region ids of ``analysis.regions``.
+        """
+        regions = analysis.regions
+        leaf = self.leaf
+        region = np.where(leaf >= 0, analysis.labels["basic_region"][np.maximum(leaf, 0)], -1)
+        # Only a joint vector inside a component tells its sheets apart: on the
+        # marked image it may have the solutions of a neighbouring component,
+        # whose sheets continue into this one's across the fold.
+        keep = (region >= 0) & (self.joint_component >= 0)
+        keep[keep] &= regions["basic_component"][region[keep]] == self.joint_component[keep]
+        sample, region = self.sample[keep], region[keep]
+        # Regions met by one joint vector: every pair of them is a pair of distinct sheets.
+        order = np.argsort(sample, kind="stable")
+        sample, region = sample[order], region[order]
+        first = np.searchsorted(sample, sample)
+        n_regions = len(regions["volume"])
+        together = np.zeros((n_regions, n_regions), bool)
+        width = np.bincount(sample).max() if len(sample) else 0
+        for offset in range(1, width):
+            partner = first + offset
+            valid = (partner < len(sample))
+            valid[valid] &= sample[partner[valid]] == sample[valid]
+            together[region[valid], region[partner[valid]]] = True
+        return together | together.T
 
 
-def fragment_merges(analysis, counts, rng):
+def fragment_merges(analysis, counts, probes):
     """Pairs of region ids that are fragments of one sheet.
 
     Parameters
@@ -91,7 +99,7 @@ def fragment_merges(analysis, counts, rng):
         With ``labels["basic_region"]`` and ``regions``.
     counts : array of int, shape (c, a)
         FK solutions of each basic component in each aspect.
-    rng : numpy.random.Generator
+    probes : SiblingProbes
 
     Returns
     -------
@@ -100,7 +108,7 @@ def fragment_merges(analysis, counts, rng):
         How many fragments were joined and how many stayed ambiguous.
     """
     regions = analysis.regions
-    together = _together(analysis, rng)
+    together = probes.together(analysis)
     merges, joined, ambiguous = [], 0, 0
     for aspect in np.unique(regions["aspect"]):
         for comp in np.unique(regions["basic_component"][regions["aspect"] == aspect]):
@@ -121,7 +129,7 @@ def fragment_merges(analysis, counts, rng):
             {"fragments_joined": joined, "fragments_ambiguous": ambiguous})
 
 
-def adjacent_merges(analysis, pairs, rng):
+def adjacent_merges(analysis, pairs, probes):
     """Pairs of adjacent labelled pieces of one sheet.
 
     Growth keeps the piece each labelled cell grew from, so two sheets over
@@ -137,7 +145,7 @@ def adjacent_merges(analysis, pairs, rng):
         With ``labels["basic_region"]`` the grown pieces and ``regions``.
     pairs : array of int, shape (e, 2)
         Face adjacency of the workspace leaves.
-    rng : numpy.random.Generator
+    probes : SiblingProbes
 
     Returns
     -------
@@ -154,7 +162,7 @@ def adjacent_merges(analysis, pairs, rng):
         return np.zeros((0, 2), np.int64)
     contact, count = np.unique(np.sort(np.stack([first[same], second[same]], 1), axis=1), axis=0,
                                return_counts=True)
-    together = _together(analysis, rng)
+    together = probes.together(analysis)
     group = {r: {r} for r in np.unique(contact).tolist()}
     merges = []
     for a, b in contact[np.argsort(-count, kind="stable")].tolist():

@@ -172,3 +172,48 @@ def test_marked_boxes_are_the_voxels_each_box_touches(geometry):
     assert 0 < expected.sum() < expected.size
     np.testing.assert_array_equal(mark_boxes(geometry, depth, lower, upper), expected)
 
+
+
+def _first_pass(geometry, depth):
+    """A workspace refined once with its first joint space, and the singular leaves that pass had."""
+    workspace = WorkspaceRefinement(geometry, depth)
+    workspace.refine()
+    leaves = workspace.singular_leaves()
+    known = workspace.leaf_ids(leaves)
+    space = build_joint_space(geometry, depth, *workspace.singular_cells(leaves),
+                              functools.partial(straddling_children, geometry), rng=np.random.default_rng(3))
+    workspace.set_joint_space(space)
+    workspace.refine()
+    return workspace, space, known
+
+
+@pytest.mark.parametrize("geometry, depth", [
+    pytest.param(WENGER_CHABLAT, 6, id="seed-6"), pytest.param(SECOND, 7, id="second-7", marks=pytest.mark.slow)])
+def test_joint_space_holds_the_new_singular_cells_exactly_when_a_rebuild_changes_nothing(geometry, depth):
+    # The oracle is the rebuild itself: the joint space of every singular
+    # cell, old and new, marked from scratch.  The second geometry at depth 7
+    # has new cells whose image reaches a cleared sub-voxel: it must be rebuilt.
+    workspace, space, known = _first_pass(geometry, depth)
+    leaves = workspace.singular_leaves()
+    new = leaves[~np.isin(workspace.leaf_ids(leaves), known)]
+    refine = functools.partial(straddling_children, geometry)
+    holds = space.holds_image_of(*workspace.singular_cells(new), refine)
+    rebuilt = build_joint_space(geometry, depth, *workspace.singular_cells(leaves), refine,
+                                rng=np.random.default_rng(3))
+    same = (np.array_equal(rebuilt.tree.keys, space.tree.keys) and np.array_equal(rebuilt.tree.levels, space.tree.levels)
+            and np.array_equal(rebuilt.on_image, space.on_image) and np.array_equal(rebuilt.component, space.component))
+    assert holds == same
+    assert holds == (depth == 6)
+
+
+def test_joint_space_does_not_hold_the_image_of_a_cell_inside_a_component():
+    # A workspace cell far from the singular surface: its image lies inside a
+    # basic component, off the marked image, so marking it would change the joint space.
+    workspace, space, _ = _first_pass(WENGER_CHABLAT, 5)
+    regular = np.flatnonzero(workspace.state["component"] >= 0)
+    cell = regular[np.argmax(workspace.tree.volumes()[regular])]
+    assert not space.holds_image_of(workspace.tree.centers([cell]), workspace.tree.half_sizes([cell]) / 8,
+                                    functools.partial(straddling_children, WENGER_CHABLAT))
+    # Its own singular cells are held, by construction.
+    assert space.holds_image_of(*workspace.singular_cells(workspace.singular_leaves()[:50]),
+                                functools.partial(straddling_children, WENGER_CHABLAT))
