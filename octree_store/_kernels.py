@@ -19,7 +19,7 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -172,7 +172,7 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop):
     return hits
 
 
-def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
+def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_units):
     """Pairs of leaves sharing a face patch, sorted, each once (``LinearOctree.face_adjacency``).
 
     Parameters
@@ -182,8 +182,10 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
     coords : array of int64, shape (m, 3)
     max_depth : int
     periodic : array of bool, shape (3,)
-    face_areas : array of float, shape (m, 3)
-        Area of each leaf's faces normal to each axis.
+    face_units : array of float, shape (3,)
+        Area of the root box's faces normal to each axis: a leaf of level
+        ``l`` has ``4**-l`` of it (computed here, not stored per leaf: three
+        arrays of the leaves' size at depth 8).
 
     Returns
     -------
@@ -196,12 +198,12 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_areas):
     """
     hits = in_row_chunks(lambda first, stop: _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop),
                          len(leaf_keys))
-    return _sorted_pairs(hits, face_areas)
+    return _sorted_pairs(hits, levels, face_units)
 
 
 @njit(**_JIT)
-def _sorted_pairs(hits, face_areas):
-    """:func:`face_pairs` from the face hits (int32 (m, 6)) and the face areas (m, 3)."""
+def _sorted_pairs(hits, levels, face_units):
+    """:func:`face_pairs` from the face hits (int32 (m, 6)), the leaf levels and the root's face areas (3,)."""
     m = len(hits)
     # The pairs (low, high) found from low are at hand in low's row; those
     # found from high are bucketed by low, in increasing high since the
@@ -255,7 +257,8 @@ def _sorted_pairs(hits, face_areas):
                 high, source, column = found_from[j], found_from[j], found_column[j]
                 j += 1
             face_axis = column // 2
-            area = face_areas[source, face_axis]
+            # Scaling by a power of two is exact: the product of the leaf's edges.
+            area = math.ldexp(face_units[face_axis], -2 * np.int64(levels[source]))
             if n and pairs[n - 1, 0] == leaf and pairs[n - 1, 1] == high:
                 contact_area[n - 1] += area
                 continue
@@ -345,8 +348,12 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
 
 
 @njit(**_JIT)
-def component_roots(n_nodes, heads, tails):
+def component_roots(n_nodes, pairs, mask, values):
     """Smallest node of each node's connected component (``labels._roots``), by union-find.
+
+    Only the edges whose two nodes are in ``mask`` and have equal rows of
+    ``values`` join: filtering here, edge by edge, spares the copies of the
+    edge list a filter in numpy makes (a few hundred MB at depth 8).
 
     A root always hooks onto the smaller of two roots, so ``parent[i] <= i``
     throughout and each root is the smallest node of its component; one
@@ -355,16 +362,25 @@ def component_roots(n_nodes, heads, tails):
     Parameters
     ----------
     n_nodes : int
-    heads, tails : array of int64, shape (e,)
+    pairs : array of int64, shape (e, 2)
         Edges.
+    mask : array of bool, shape (n_nodes,)
+    values : array of int64, shape (n_nodes, k)
 
     Returns
     -------
     roots : array of int64, shape (n_nodes,)
     """
     parent = np.arange(n_nodes)
-    for edge in range(len(heads)):
-        a, b = heads[edge], tails[edge]
+    for edge in range(len(pairs)):
+        a, b = pairs[edge, 0], pairs[edge, 1]
+        if not (mask[a] and mask[b]):
+            continue
+        same = True
+        for column in range(values.shape[1]):
+            same = same and values[a, column] == values[b, column]
+        if not same:
+            continue
         while parent[a] != a:
             parent[a] = parent[parent[a]]
             a = parent[a]
@@ -378,3 +394,38 @@ def component_roots(n_nodes, heads, tails):
     for node in range(n_nodes):
         parent[node] = parent[parent[node]]
     return parent
+
+
+@njit(**_JIT)
+def neighbour_lists(n_nodes, pairs):
+    """Both ends of each undirected edge as lists of neighbours per node (CSR), by a counting sort.
+
+    Parameters
+    ----------
+    n_nodes : int
+    pairs : array of int64, shape (e, 2)
+        Edges.
+
+    Returns
+    -------
+    start : array of int64, shape (n_nodes + 1,)
+        The neighbours of node ``i`` are ``neighbour[start[i]:start[i + 1]]``.
+    neighbour : array of int32, shape (2 e,)
+        In edge order for each node; 32 bits halve the largest array of a
+        depth-8 growth.
+    """
+    start = np.zeros(n_nodes + 1, np.int64)
+    for edge in range(len(pairs)):
+        start[pairs[edge, 0] + 1] += 1
+        start[pairs[edge, 1] + 1] += 1
+    for node in range(n_nodes):
+        start[node + 1] += start[node]
+    fill = start[:-1].copy()
+    neighbour = np.empty(2 * len(pairs), np.int32)
+    for edge in range(len(pairs)):
+        a, b = pairs[edge, 0], pairs[edge, 1]
+        neighbour[fill[a]] = b
+        fill[a] += 1
+        neighbour[fill[b]] = a
+        fill[b] += 1
+    return start, neighbour

@@ -67,6 +67,8 @@ MIN_DEPTH = 4
 MAX_DEPTH = 8
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
+# Band cells whose n(X) is solved at once while the basic regions grow.
+_GROWTH_CHUNK = 2**17
 
 Progress = Callable[[float, str], None]
 
@@ -689,12 +691,14 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
         ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
         # n(X) costs an FK solve, so only the band cells growth reaches pay it.
         fresh = np.unique(nodes[ok & ~solved[nodes]])
-        if len(fresh):
-            same_aspect[fresh], row, fresh_siblings = same_aspect_siblings(
-                geometry, tree, aspect, aspect_sign, tree.centers(fresh), aspect[fresh])
-            solved[fresh] = True
-            cells.append(fresh[row])
-            siblings.append(fresh_siblings)
+        # In chunks: the FK tables of a first round's million cells would set a depth-8 build's peak.
+        for begin in range(0, len(fresh), _GROWTH_CHUNK):
+            chunk = fresh[begin:begin + _GROWTH_CHUNK]
+            same_aspect[chunk], row, chunk_siblings = same_aspect_siblings(
+                geometry, tree, aspect, aspect_sign, tree.centers(chunk), aspect[chunk])
+            cells.append(chunk[row])
+            siblings.append(chunk_siblings)
+        solved[fresh] = True
         return ok & (same_aspect[nodes] == counts[seed_component[labels], seed_aspect[labels]])
 
     piece = grow_labels(pairs, seeds, accepts)

@@ -18,6 +18,7 @@ import numpy as np
 
 from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics, wrap_angle
 
+from . import _kernels as kernels
 from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
@@ -120,15 +121,13 @@ def grow_labels(pairs, labels, accepts):
         a node offered several labels at once takes the smallest.
     """
     labels = labels.copy()
-    source = np.concatenate([pairs[:, 0], pairs[:, 1]])
-    target = np.concatenate([pairs[:, 1], pairs[:, 0]])
     # Edges grouped by source, so that each round reads only the edges out
     # of the nodes labelled in the round before: an older labelled node's
     # offers were all accepted or refused already, and the answer to an
     # offer never changes.
-    order = np.argsort(source, kind="stable")
-    target = target[order]
-    start = np.searchsorted(source[order], np.arange(len(labels) + 1))
+    if len(pairs) and len(labels) >= 2**31:
+        raise ValueError("grow_labels takes fewer than 2**31 nodes")
+    start, target = kernels.neighbour_lists(len(labels), np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2))
     frontier = np.flatnonzero(labels >= 0)
     while len(frontier):
         count = start[frontier + 1] - start[frontier]

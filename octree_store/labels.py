@@ -22,13 +22,13 @@ def _check_graph(n_nodes, pairs):
         raise ValueError("pairs must be integers")
     if pairs.min() < 0 or pairs.max() >= n_nodes:
         raise ValueError("pairs must index nodes in [0, n_nodes)")
-    return n_nodes, pairs.astype(np.int64)
+    return n_nodes, np.ascontiguousarray(pairs, dtype=np.int64)
 
 
-def _roots(n_nodes, pairs):
-    """Smallest node index of each node's component, shape (n_nodes,),
-    given edges ``pairs`` of shape (e, 2)."""
-    return kernels.component_roots(n_nodes, np.ascontiguousarray(pairs[:, 0]), np.ascontiguousarray(pairs[:, 1]))
+def _roots(n_nodes, pairs, mask, values):
+    """Smallest node index of each node's component, shape (n_nodes,), given
+    edges ``pairs`` of shape (e, 2) that join nodes of ``mask`` with equal ``values`` rows (n_nodes, k)."""
+    return kernels.component_roots(n_nodes, pairs, mask, values)
 
 
 def _number_roots(roots, selected):
@@ -60,7 +60,8 @@ def union_find_components(n_nodes, pairs):
         by node index.
     """
     n_nodes, pairs = _check_graph(n_nodes, pairs)
-    return _number_roots(_roots(n_nodes, pairs), np.ones(n_nodes, dtype=bool))
+    everywhere = np.ones(n_nodes, dtype=bool)
+    return _number_roots(_roots(n_nodes, pairs, everywhere, np.zeros((n_nodes, 0), np.int64)), everywhere)
 
 
 def label_components(n_nodes, pairs, *, mask=None, values=None):
@@ -78,7 +79,7 @@ def label_components(n_nodes, pairs, *, mask=None, values=None):
         Nodes taking part; default all. An edge counts only if both its
         nodes are in the mask.
 
-    values : array-like, shape (n_nodes,) or (n_nodes, k), optional
+    values : array-like of int, shape (n_nodes,) or (n_nodes, k), optional
         If given, an edge counts only if its nodes have equal values (all
         k of them).
 
@@ -94,16 +95,15 @@ def label_components(n_nodes, pairs, *, mask=None, values=None):
     mask = np.asarray(mask)
     if mask.dtype != bool or mask.shape != (n_nodes,):
         raise ValueError("mask must be a boolean array of shape (n_nodes,)")
-    heads, tails = pairs[:, 0], pairs[:, 1]
-    keep = mask[heads] & mask[tails]
-    if values is not None:
-        values = np.asarray(values)
-        if values.ndim not in (1, 2) or len(values) != n_nodes:
-            raise ValueError(
-                "values must have shape (n_nodes,) or (n_nodes, k)")
-        same = values[heads] == values[tails]
-        keep &= same if values.ndim == 1 else same.all(axis=1)
-    return _number_roots(_roots(n_nodes, pairs[keep]), mask)
+    if values is None:
+        values = np.zeros((n_nodes, 0), np.int64)
+    values = np.asarray(values)
+    if values.ndim not in (1, 2) or len(values) != n_nodes:
+        raise ValueError("values must have shape (n_nodes,) or (n_nodes, k)")
+    if not (np.issubdtype(values.dtype, np.integer) or values.dtype == bool):
+        raise ValueError("values must be integers (labels, signs)")
+    values = np.ascontiguousarray(values.reshape(n_nodes, -1), dtype=np.int64)
+    return _number_roots(_roots(n_nodes, pairs, mask, values), mask)
 
 
 def component_sizes(labels, weights=None):

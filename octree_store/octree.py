@@ -424,12 +424,10 @@ class LinearOctree:
         """
         if self.n_leaves >= 2**31:
             raise ValueError("face adjacency needs fewer than 2**31 leaves")
-        leaf_size = self.half_sizes() * 2.0
-        face_areas = np.stack([leaf_size[:, 1] * leaf_size[:, 2],
-                               leaf_size[:, 0] * leaf_size[:, 2],
-                               leaf_size[:, 0] * leaf_size[:, 1]], axis=1)
+        size = self._upper - self._lower
+        face_units = np.array([size[1] * size[2], size[0] * size[2], size[0] * size[1]])
         return kernels.face_pairs(self._keys, self._levels, self._coords,
-                                  self._max_depth, self._periodic, face_areas)
+                                  self._max_depth, self._periodic, face_units)
 
     def check_tiling(self):
         """Whether the leaves tile the box exactly.

@@ -4,6 +4,8 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
+from octree_store import _kernels
+from octree_store.growth import grow_labels
 from octree_store.labels import (
     component_sizes, label_components, union_find_components)
 from octree_store.octree import LinearOctree
@@ -103,6 +105,8 @@ def test_label_components_rejects_bad_mask_and_values():
         label_components(3, pairs, values=np.zeros(2))
     with pytest.raises(ValueError):
         label_components(3, pairs, values=np.zeros((3, 1, 1)))
+    with pytest.raises(ValueError, match="integers"):
+        label_components(3, pairs, values=np.array([0.5, 0.25, 0.5]))
 
 
 def test_component_sizes_sum_weights_per_label():
@@ -215,3 +219,42 @@ def test_octree_components_match_dense_grid_labelling():
     np.testing.assert_allclose(
         np.sort(component_sizes(labels, tree.volumes())),
         np.sort(cell_counts[cell_counts > 0]) * cell_volume)
+
+
+def test_neighbour_lists_hold_both_ends_of_every_edge():
+    rng = np.random.default_rng(21)
+    pairs = rng.integers(0, 300, (2000, 2))
+    start, neighbour = _kernels.neighbour_lists(300, pairs)
+    assert neighbour.dtype == np.int32 and start[-1] == 2 * len(pairs)
+    for node in rng.choice(300, 40, replace=False):
+        expected = np.sort(np.concatenate([pairs[pairs[:, 0] == node, 1], pairs[pairs[:, 1] == node, 0]]))
+        np.testing.assert_array_equal(np.sort(neighbour[start[node]:start[node + 1]]), expected)
+
+
+def test_grow_labels_against_a_breadth_first_oracle():
+    # The oracle grows one round at a time in plain Python: every unlabelled
+    # neighbour of a node labelled in the last round that accepts the label
+    # takes the smallest label offered to it.
+    rng = np.random.default_rng(22)
+    n = 400
+    pairs = rng.integers(0, n, (900, 2))
+    seeds = np.full(n, -1)
+    seeds[rng.choice(n, 6, replace=False)] = np.arange(6)
+    allowed = rng.random((n, 6)) < 0.7
+
+    def accepts(nodes, labels):
+        return allowed[nodes, labels]
+
+    expected = seeds.copy()
+    frontier = set(np.flatnonzero(seeds >= 0).tolist())
+    while frontier:
+        offers = {}
+        for a, b in pairs.tolist():
+            for source, node in ((a, b), (b, a)):
+                if source in frontier and expected[node] < 0 and allowed[node, expected[source]]:
+                    offers[node] = min(offers.get(node, 99), expected[source])
+        for node, label in offers.items():
+            expected[node] = label
+        frontier = set(offers)
+    np.testing.assert_array_equal(grow_labels(pairs, seeds, accepts), expected)
+    assert (expected >= 0).sum() > 50
