@@ -19,7 +19,7 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "refine_leaves"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -429,3 +429,54 @@ def neighbour_lists(n_nodes, pairs):
         neighbour[fill[b]] = a
         fill[b] += 1
     return start, neighbour
+
+
+@njit(**_JIT)
+def refine_leaves(levels, coords, keys, mask, max_depth):
+    """``LinearOctree.refine``: each masked leaf replaced by its eight children, in key order.
+
+    Child ``j`` is offset by bit ``i`` of ``j`` along axis ``i`` and keyed
+    ``j * 8**(max_depth - level)`` after its parent, so the leaves stay
+    sorted; in one pass, without the temporaries of the numpy formulation
+    (a few per leaf of a depth-8 tree, for each of a build's splits).
+
+    Parameters
+    ----------
+    levels : array of uint8, shape (m,)
+    coords : array of int64, shape (m, 3)
+    keys : array of int64, shape (m,)
+    mask : array of bool, shape (m,)
+    max_depth : int
+
+    Returns
+    -------
+    levels, coords, keys : arrays of the refined tree, shapes (m_new,), (m_new, 3), (m_new,)
+    parent : array of int64, shape (m_new,)
+        The leaf each new leaf is or came from.
+    """
+    m = len(levels)
+    total = m + 7 * np.int64(mask.sum())
+    new_levels = np.empty(total, np.uint8)
+    new_coords = np.empty((total, 3), np.int64)
+    new_keys = np.empty(total, np.int64)
+    parent = np.empty(total, np.int64)
+    at = 0
+    for leaf in range(m):
+        if not mask[leaf]:
+            new_levels[at] = levels[leaf]
+            for axis in range(3):
+                new_coords[at, axis] = coords[leaf, axis]
+            new_keys[at] = keys[leaf]
+            parent[at] = leaf
+            at += 1
+            continue
+        level = np.int64(levels[leaf]) + 1
+        span = np.int64(1) << (3 * (max_depth - level))
+        for child in range(8):
+            new_levels[at] = level
+            for axis in range(3):
+                new_coords[at, axis] = 2 * coords[leaf, axis] + ((child >> axis) & 1)
+            new_keys[at] = keys[leaf] + child * span
+            parent[at] = leaf
+            at += 1
+    return new_levels, new_coords, new_keys, parent

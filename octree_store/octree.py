@@ -361,19 +361,8 @@ class LinearOctree:
             raise ValueError("mask must be a boolean array of shape (m,)")
         if np.any(self._levels[mask] >= self._max_depth):
             raise ValueError("cannot refine a leaf at max_depth")
-        counts = np.where(mask, 8, 1)
-        parent = np.repeat(np.arange(self.n_leaves), counts)
-        first = np.cumsum(counts) - counts
-        child = np.arange(len(parent)) - first[parent]
-        split = mask[parent]
-        levels = self._levels[parent] + split
-        coords = np.where(split[:, np.newaxis],
-                          2 * self._coords[parent] + _CHILD_OFFSETS[child],
-                          self._coords[parent])
-        # Children inherit the parent's key, shifted by their Morton rank;
-        # unsplit leaves have child == 0 and keep theirs.
-        keys = self._keys[parent] + child * _key_spans(levels,
-                                                       self._max_depth)
+        levels, coords, keys, parent = kernels.refine_leaves(self._levels, self._coords, self._keys, mask,
+                                                             self._max_depth)
         return self._derive(levels, coords, keys), parent
 
     def locate(self, points):

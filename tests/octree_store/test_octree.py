@@ -204,6 +204,11 @@ def test_refine_parent_carries_leaves_across():
         np.bincount(parent, weights=refined.volumes()), tree.volumes())
     np.testing.assert_array_equal(
         tree.locate(refined.centers()), parent)
+    # The children's keys are those the constructor computes from their coordinates.
+    rebuilt = LinearOctree(LOWER, UPPER, refined.levels, refined.coords,
+                           periodic=refined.periodic, max_depth=refined.max_depth)
+    np.testing.assert_array_equal(rebuilt.keys, refined.keys)
+    np.testing.assert_array_equal(rebuilt.coords, refined.coords)
 
 
 def test_refine_rejects_max_depth_and_bad_mask():
