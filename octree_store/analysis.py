@@ -61,7 +61,7 @@ from .workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, straddlin
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis",
            "analysis_key", "build_analysis"]
 
-ALGORITHM_VERSION = "4"
+ALGORITHM_VERSION = "5"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8

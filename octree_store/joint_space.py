@@ -406,7 +406,9 @@ def _pinched_voxels(voxel_component, solutions, marked):
     pinched = np.zeros(marked.shape, bool)
     absent = np.iinfo(np.int32).max
     count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1)
-    for k in np.unique(solutions):
+    values, components_of_count = np.unique(solutions, return_counts=True)
+    # A count held by one component alone cannot show two components.
+    for k in values[components_of_count >= 2]:
         of_count = np.where(count == k, voxel_component, -1).astype(np.int32)
         highest = ndimage.maximum_filter(of_count, size=_PINCH_WINDOW, mode="constant", cval=-1)
         lowest = ndimage.minimum_filter(np.where(of_count >= 0, of_count, absent), size=_PINCH_WINDOW,
