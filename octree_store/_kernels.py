@@ -323,19 +323,26 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
         first = np.int64(-1)
         agree = True
         deep = np.int64(0)
+        # The corners share their orientations, in runs of four: one cosine per run.
+        last_phi, c, s = np.nan, 0.0, 0.0
+        # The corners' joint vectors lie near the centre's: its leaf starts their searches.
+        hint = np.int64(-1)
         for point in range(9):
             x, y, phi = centres[cell, 0], centres[cell, 1], centres[cell, 2]
             if point:
                 x = x + corner_signs[point - 1, 0] * half_sizes[cell, 0]
                 y = y + corner_signs[point - 1, 1] * half_sizes[cell, 1]
                 phi = phi + corner_signs[point - 1, 2] * half_sizes[cell, 2]
-            c, s = math.cos(phi), math.sin(phi)
+            if phi != last_phi:
+                last_phi, c, s = phi, math.cos(phi), math.sin(phi)
             c0 = _finest_cell(_leg(base, platform, x, y, c, s, 0), joint_lower[0], joint_upper[0], False, n_cells)
             c1 = _finest_cell(_leg(base, platform, x, y, c, s, 1), joint_lower[1], joint_upper[1], False, n_cells)
             c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
             leaf = -1
             if c0 >= 0 and c1 >= 0 and c2 >= 0:
-                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), np.int64(-1))
+                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), hint)
+            if point == 0:
+                hint = leaf
             here = component[leaf] if leaf >= 0 else -1
             if point == 0:
                 first = here
