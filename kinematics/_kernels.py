@@ -1,9 +1,11 @@
-"""Compiled kernels (numba) of the hot loops: continuation, det A signs, leg-length bounds.
+"""Compiled kernels (numba) of the hot loops: continuation, det A signs, leg-length bounds, FK.
 
 Each kernel computes exactly what a numpy function of this package
 computes, one pose or one cell at a time, without the temporaries and the
 per-call overhead of numpy on small arrays; the numpy functions stay the
-reference the tests compare against.  ``cache=True`` keeps the compiled
+reference the tests compare against.  The forward-kinematics fast path
+(:func:`fast_solutions`) has no numpy twin left: the tests hold it to the
+eigenvalue fallback of ``forward`` and to the ``numpy.roots`` baseline.  ``cache=True`` keeps the compiled
 code on disk, so only the first import on a machine pays the compilation.
 The kernels release the GIL (``nogil``): large batches run over chunks of
 rows on all cores (:func:`in_row_chunks`), small ones on the calling thread.
@@ -19,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["geometry_arrays", "in_row_chunks", "track_paths", "det_signs", "cell_det_signs", "straddling_children",
-           "workspace_status", "root_counts"]
+           "workspace_status", "root_counts", "fast_solutions"]
 
 # Rows per chunk of a kernel call run on threads: below twice this a call
 # stays on the calling thread, so a request's few poses never wake the pool.
@@ -28,9 +30,11 @@ _CHUNK_ROWS = 2**13
 # other kernels: fewer rows make a chunk.
 _TRACK_ROWS = 2**8
 
-# The constants of ``forward._newton``, repeated here because a kernel cannot
-# read module globals of another module at run time; the continuation tests
-# compare both paths.
+# Newton's method (``forward._newton`` imports them): it stops once the
+# residual is below _POLISH_TARGET times the largest leg length, a target
+# that shrinks in proportion to the normalized det A below
+# _WELL_CONDITIONED; below _NOISE_FLOOR times the target, a step that does
+# not lower the residual is rounding noise.
 _POLISH_TARGET = 1e-13
 _WELL_CONDITIONED = 1e-2
 _NOISE_FLOOR = 1e3
@@ -86,16 +90,17 @@ def _arm(platform, i, c, s):
 
 
 @njit(**_JIT)
-def _newton_one(base, platform, length_scale, pose, rho, iterations):
-    """``forward._newton`` on one pose: the polished ``(x, y, phi)`` and the leg-length residual."""
-    x, y, phi = pose[0], pose[1], pose[2]
-    c, s = math.cos(phi), math.sin(phi)
-    rho0, rho1, rho2 = rho[0], rho[1], rho[2]
-    target = _POLISH_TARGET * max(max(rho0, max(rho1, rho2)), 1.0)
-    before = 0.0
+def _newton_from(base, platform, length_scale, x, y, phi, c, s, rho0, rho1, rho2, iterations, target):
+    """``forward._newton`` on one pose carrying ``cos phi`` and ``sin phi`` (c, s), to ``target``.
+
+    Returns the polished ``x, y, phi`` (not wrapped), the leg-length
+    residual and ``det A`` at the returned pose, and whether it met its target.
+    """
+    before = before_det = 0.0
     saved_x = saved_y = saved_phi = saved_c = saved_s = 0.0
     resync = False
-    residual = 0.0
+    residual = det = 0.0
+    converged = False
     for iteration in range(iterations + 1):
         # Legs d_i = B_i - A_i and moments R p_i x d_i, unrolled (no arrays).
         arm_x0, arm_y0 = _arm(platform, 0, c, s)
@@ -109,19 +114,21 @@ def _newton_one(base, platform, length_scale, pose, rho, iterations):
         res = max(abs(math.sqrt(n0) - rho0), max(abs(math.sqrt(n1) - rho1), abs(math.sqrt(n2) - rho2)))
         k00, k01, k02 = b1 * c2 - b2 * c1, a2 * c1 - a1 * c2, a1 * b2 - a2 * b1
         det = a0 * k00 + b0 * k01 + c0 * k02
-        conditioning = min(abs(det) / (math.sqrt(n0 * n1 * n2) * length_scale
-                                       * _WELL_CONDITIONED), 1.0)
+        # A leg of zero length zeroes its row of A: conditioning 0, not 0 / 0.
+        scale = math.sqrt(n0 * n1 * n2) * (length_scale * _WELL_CONDITIONED)
+        conditioning = min(abs(det) / scale, 1.0) if scale > 0.0 else 0.0
         stepping = res > target * conditioning
         if iteration > 0 and res >= before and before <= _NOISE_FLOOR * target:
             # A step that did not lower an already small residual reached
             # the rounding floor: undo it and stop there.
             x, y, phi, c, s = saved_x, saved_y, saved_phi, saved_c, saved_s
-            res = before
+            res, det = before, before_det
             stepping = False
         residual = res
+        converged = not stepping
         if iteration == iterations or not stepping:
             break
-        before = res
+        before, before_det = res, det
         saved_x, saved_y, saved_phi, saved_c, saved_s = x, y, phi, c, s
         g0, g1, g2 = 0.5 * (n0 - rho0 * rho0), 0.5 * (n1 - rho1 * rho1), 0.5 * (n2 - rho2 * rho2)
         inv = 1.0 / det if abs(det) > 1e-300 else 0.0
@@ -138,7 +145,18 @@ def _newton_one(base, platform, length_scale, pose, rho, iterations):
         x, y, phi = x - step_x, y - step_y, phi - step_phi
         c, s = c * cos_step + s * sin_step, s * cos_step - c * sin_step
     if resync:
+        # After a large step phi may have lost digits: the rotation is the truth.
         phi = math.atan2(s, c)
+    return x, y, phi, residual, det, converged
+
+
+@njit(**_JIT)
+def _newton_one(base, platform, length_scale, pose, rho, iterations):
+    """``forward._newton`` on one pose: the polished ``(x, y, phi)`` and the leg-length residual."""
+    target = _POLISH_TARGET * max(max(rho[0], max(rho[1], rho[2])), 1.0)
+    x, y, phi, residual, _, _ = _newton_from(base, platform, length_scale, pose[0], pose[1], pose[2],
+                                             math.cos(pose[2]), math.sin(pose[2]), rho[0], rho[1], rho[2],
+                                             iterations, target)
     return x, y, phi, residual
 
 
@@ -346,7 +364,7 @@ def geometry_arrays(geometry):
     return np.array(geometry.base, dtype=float), np.array(geometry.platform, dtype=float)
 
 
-# Certified root counting (``forward._isolate_roots`` without the roots):
+# Certified root counting (the isolation of :func:`fast_solutions` without the roots):
 # intervals still undecided at this many halvings, or holding a root at
 # more halvings than _NARROW_LEVEL (two roots closer than about 1e-3 rad, a
 # near double root where FK would merge or polish poses with care), send
@@ -357,13 +375,36 @@ _MAX_INTERVALS = 256
 
 
 @njit(**_JIT)
-def _interval_roots(b, margin):
-    """0 or 1 certified roots in a Bernstein interval, or -1 when undecided."""
+def _chart_bernstein(real, row, to_bernstein, charts, chart, out, slot):
+    """Bernstein coefficients of one chart's ``P(t)`` from row ``row`` of the real coefficients of E, into ``out[slot]``.
+
+    Arrays and indices rather than row views: a view is reference counted.
+    """
+    for i in range(7):
+        total = 0.0
+        for k in range(7):
+            total += to_bernstein[i * charts + chart, k] * real[row, k]
+        out[slot, i] = total
+
+
+@njit(**_JIT)
+def _halve(b, k, out, left, right):
+    """De Casteljau at the midpoint: the halves of interval ``b[k]`` into ``out[left]`` and ``out[right]``; ``b[k]`` is spent."""
+    out[left, 0], out[right, 6] = b[k, 0], b[k, 6]
+    for step in range(1, 7):
+        for i in range(7 - step):
+            b[k, i] = 0.5 * (b[k, i] + b[k, i + 1])
+        out[left, step], out[right, 6 - step] = b[k, 0], b[k, 6 - step]
+
+
+@njit(**_JIT)
+def _interval_roots(b, k, margin):
+    """0 or 1 certified roots in the Bernstein interval ``b[k]``, or -1 when undecided."""
     changes = 0
     for i in range(7):
-        if abs(b[i]) <= margin:
+        if abs(b[k, i]) <= margin:
             return -1
-        if i and (b[i] > 0.0) != (b[i - 1] > 0.0):
+        if i and (b[k, i] > 0.0) != (b[k, i - 1] > 0.0):
             changes += 1
     return changes if changes <= 1 else -1
 
@@ -398,26 +439,22 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
     undecided = np.zeros(n, dtype=np.bool_)
     stack = np.empty((2 * _COUNT_LEVELS + 2, 7))
     levels = np.empty(2 * _COUNT_LEVELS + 2, dtype=np.int64)
-    b = np.empty(7)
+    b = np.empty((1, 7))
     for row in range(n):
         roots = 0
         visited = 0
         bad = False
         for chart in range(charts):
-            for i in range(7):
-                total = 0.0
-                for k in range(7):
-                    total += to_bernstein[i * charts + chart, k] * real[row, k]
-                stack[0, i] = total
+            _chart_bernstein(real, row, to_bernstein, charts, chart, stack, 0)
             levels[0] = 0
             top = 1
             while top and not bad:
                 top -= 1
                 level = levels[top]
                 for i in range(7):
-                    b[i] = stack[top, i]
+                    b[0, i] = stack[top, i]
                 visited += 1
-                found = _interval_roots(b, margin[row])
+                found = _interval_roots(b, 0, margin[row])
                 if found == 1:
                     roots += 1
                     bad = level > _NARROW_LEVEL
@@ -425,13 +462,7 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
                     if level == _COUNT_LEVELS or visited > _MAX_INTERVALS:
                         bad = True
                         break
-                    # De Casteljau at the midpoint, as forward._split.
-                    left, right = stack[top], stack[top + 1]
-                    left[0], right[6] = b[0], b[6]
-                    for step in range(1, 7):
-                        for i in range(7 - step):
-                            b[i] = 0.5 * (b[i] + b[i + 1])
-                        left[step], right[6 - step] = b[0], b[6 - step]
+                    _halve(b, 0, stack, top, top + 1)
                     levels[top] = levels[top + 1] = level + 1
                     top += 2
             if bad:
@@ -439,3 +470,357 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
         count[row] = roots
         undecided[row] = bad or roots % 2 == 1 or roots > max_solutions
     return count, undecided
+
+
+# The forward-kinematics fast path (``forward._solve``): the certified
+# isolation of the roots of E, their refinement, and the poses.
+# Split levels, and undecided intervals allowed per joint vector and level:
+# beyond either the joint vector goes to the eigenvalue fallback.
+_LEVELS = 40
+_MAX_PENDING = 8
+# Root refinement: plain Newton iterations on every interval and their
+# convergence test, then safeguarded iterations on the rest.
+_PLAIN_ITERATIONS = 5
+_PLAIN_TOLERANCE = 1e-8
+_ROOT_ITERATIONS = 60
+_ROOT_TOLERANCE = 4e-15
+# When |D| is below this share of the larger squared row norm of the linear
+# system the Cramer step is ill-conditioned and skipped; below _LINE_CIRCLE
+# the line-circle candidates are added.
+_CRAMER_TOLERANCE = 1e-9
+_LINE_CIRCLE = 1e-3
+# Newton steps on the fast path's candidates.
+_NEWTON_ITERATIONS = 8
+# Two poses closer than this share of the platform's size (phi weighted by
+# the size) are one pose.
+_MERGE_RADIUS = 1e-6
+# Candidates per root: Cramer's rule and two line-circle intersections.
+_PER_ROOT = 3
+
+
+@njit(**_JIT)
+def _wrap(phi):
+    """``geometry.wrap_angle`` of one angle: into ``[-pi, pi)``."""
+    if -math.pi <= phi < math.pi:
+        return phi
+    wrapped = (phi + math.pi) % (2.0 * math.pi) - math.pi
+    return -math.pi if wrapped >= math.pi else wrapped
+
+
+@njit(**_JIT)
+def _horner(p, u):
+    """P and P' at u; ``p`` (7,) ascending powers."""
+    value, slope = p[6] * u + p[5], p[6]
+    for k in range(4, -1, -1):
+        slope = slope * u + value
+        value = value * u + p[k]
+    return value, slope
+
+
+@njit(**_JIT)
+def _refine_root(b, k, to_centred, p):
+    """The root of P in a one-root interval, in the centred variable u in ``[-1, 1]``.
+
+    ``b[k]`` (7,) holds the interval's Bernstein coefficients; ``p`` (7,)
+    is work space.  Plain Newton's method from the zero of the Bernstein
+    control polygon; an iterate that did not settle inside the interval
+    starts over with Newton's method safeguarded by bisection.
+    """
+    for i in range(7):
+        total = 0.0
+        for j in range(7):
+            total += to_centred[i, j] * b[k, j]
+        p[i] = total
+    # The signs run + ... + - ... - (or the reverse): the polygon crosses zero
+    # after the run of b_0's sign.
+    cross = -1
+    for i in range(7):
+        if (b[k, i] > 0.0) == (b[k, 0] > 0.0):
+            cross += 1
+    left, right = b[k, cross], b[k, cross + 1]
+    start = (cross + left / (left - right)) / 3.0 - 1.0
+    if not abs(start) <= 1.0:
+        start = 0.0
+    u, newton = start, 0.0
+    for _ in range(_PLAIN_ITERATIONS):
+        value, slope = _horner(p, u)
+        newton = value / slope
+        u = u - newton
+    if abs(newton) <= _PLAIN_TOLERANCE and abs(u) <= 1.0:
+        return u
+    negative_lo = b[k, 0] < 0.0
+    lo, hi, u = -1.0, 1.0, start
+    for _ in range(_ROOT_ITERATIONS):
+        value, slope = _horner(p, u)
+        # Shrink the bracket on the side where P has the sign of P(lo).
+        if (value < 0.0) == negative_lo:
+            lo = u
+        else:
+            hi = u
+        newton = value / slope
+        step = u - newton
+        inside = lo <= step <= hi
+        u = step if inside else 0.5 * (lo + hi)
+        if (inside and abs(newton) <= _ROOT_TOLERANCE) or value == 0.0:
+            break
+    return u
+
+
+@njit(**_JIT)
+def _copy_row(source, k, target, slot):
+    """``target[slot] = source[k]`` for rows of seven, without views."""
+    for i in range(7):
+        target[slot, i] = source[k, i]
+
+
+@njit(**_JIT)
+def _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pending, pending_lo, pending_chart,
+                 split, split_lo, split_chart, found, found_lo, found_width, found_chart):
+    """Certified one-root intervals of E for joint vector ``row``; -1 when it needs the fallback.
+
+    Breadth first over the halvings, each level's left halves before its
+    right ones: the order of ``forward``'s batched isolation.  Fills
+    ``found`` (k, 7) with the intervals' Bernstein coefficients, and their
+    left ends, widths and charts; returns k.  ``pending`` and ``split``
+    are work space of ``2 * max(charts, _MAX_PENDING)`` intervals.
+    """
+    roots = 0
+    waiting = 0
+    for chart in range(charts):
+        _chart_bernstein(real, row, to_bernstein, charts, chart, pending, waiting)
+        pending_lo[waiting], pending_chart[waiting] = -tau, chart
+        found_here = _interval_roots(pending, waiting, margin[row])
+        if found_here == 1:
+            if roots == max_solutions:
+                return -1
+            _copy_row(pending, waiting, found, roots)
+            found_lo[roots], found_width[roots], found_chart[roots] = -tau, 2.0 * tau, chart
+            roots += 1
+        elif found_here == -1:
+            waiting += 1
+    width = 2.0 * tau
+    for _ in range(_LEVELS):
+        if not waiting:
+            break
+        width *= 0.5
+        for k in range(waiting):
+            _halve(pending, k, split, k, waiting + k)
+            split_lo[k], split_lo[waiting + k] = pending_lo[k], pending_lo[k] + width
+            split_chart[k] = split_chart[waiting + k] = pending_chart[k]
+        halves, waiting = 2 * waiting, 0
+        for k in range(halves):
+            found_here = _interval_roots(split, k, margin[row])
+            if found_here == 1:
+                if roots == max_solutions:
+                    return -1
+                _copy_row(split, k, found, roots)
+                found_lo[roots], found_width[roots], found_chart[roots] = split_lo[k], width, split_chart[k]
+                roots += 1
+            elif found_here == -1:
+                # A joint vector with many undecided intervals is no longer
+                # worth splitting (E nearly vanishes on a whole arc).
+                if waiting == _MAX_PENDING:
+                    return -1
+                _copy_row(split, k, pending, waiting)
+                pending_lo[waiting], pending_chart[waiting] = split_lo[k], split_chart[k]
+                waiting += 1
+    # Undecided at the last level (a near double root), or an odd count
+    # (E is periodic: its sign changes come in pairs).
+    if waiting or roots % 2 == 1:
+        return -1
+    return roots
+
+
+@njit(**_JIT)
+def _candidates(a, u, rho0, rho1, rho2, c, s, usable_length, out):
+    """Positions ``Q = B_1 - A_1`` at one angle (``forward._candidate_positions``), into ``out`` (3, 2).
+
+    Returns how many: the Cramer position unless ill-conditioned, then,
+    where the two lines are nearly parallel, the better conditioned line's
+    two intersections with the leg-1 circle; and whether those are there.
+    """
+    vx0, vx1 = c * u[0, 0] - s * u[0, 1] - a[0, 0], c * u[1, 0] - s * u[1, 1] - a[1, 0]
+    vy0, vy1 = s * u[0, 0] + c * u[0, 1] - a[0, 1], s * u[1, 0] + c * u[1, 1] - a[1, 1]
+    sq0 = rho0 * rho0
+    norm0, norm1 = vx0 * vx0 + vy0 * vy0, vx1 * vx1 + vy1 * vy1
+    r0, r1 = 0.5 * (rho1 * rho1 - sq0 - norm0), 0.5 * (rho2 * rho2 - sq0 - norm1)
+    det = vx0 * vy1 - vy0 * vx1
+    larger = max(norm0, norm1)
+    conditioning = det * det / max(larger * larger, 1e-300)
+    k = 0
+    if conditioning > _CRAMER_TOLERANCE**2:
+        out[0, 0], out[0, 1] = (r0 * vy1 - vy0 * r1) / det, (vx0 * r1 - r0 * vx1) / det
+        k = 1
+    if not conditioning <= _LINE_CIRCLE**2:
+        return k, False
+    vx, vy, r, norm = (vx0, vy0, r0, norm0) if norm0 >= norm1 else (vx1, vy1, r1, norm1)
+    length = math.sqrt(norm)
+    if not length > usable_length:
+        return k, False
+    unit_x, unit_y, offset = vx / length, vy / length, r / length
+    half = sq0 - offset * offset
+    half = math.sqrt(0.0 if half < 0.0 else half)
+    out[1, 0], out[1, 1] = offset * unit_x - half * unit_y, offset * unit_y + half * unit_x
+    out[2, 0], out[2, 1] = offset * unit_x + half * unit_y, offset * unit_y - half * unit_x
+    return k, True
+
+
+@njit(**_JIT)
+def _duplicates(keys, poses, k, length_scale, dropped):
+    """Mark in ``dropped`` the candidates equal to an earlier one (``forward._keep_distinct``, one row).
+
+    ``poses`` (k, 3) are sorted by phi.  Only a row with two candidates
+    close in phi (the first and last across phi = +-pi) is compared pairwise.
+    """
+    radius = _MERGE_RADIUS * max(length_scale, 1.0)
+    phi_radius = radius / max(length_scale, 1e-300)
+    close = k > 1 and 2.0 * math.pi - (poses[keys[k - 1], 2] - poses[keys[0], 2]) < phi_radius
+    for j in range(1, k):
+        close = close or poses[keys[j], 2] - poses[keys[j - 1], 2] < phi_radius
+    for j in range(k):
+        dropped[j] = False
+        if not close:
+            continue
+        for i in range(j):
+            dx = poses[keys[j], 0] - poses[keys[i], 0]
+            dy = poses[keys[j], 1] - poses[keys[i], 1]
+            dphi = _wrap(poses[keys[j], 2] - poses[keys[i], 2]) * length_scale
+            if math.sqrt(dx * dx + dy * dy + dphi * dphi) < radius:
+                dropped[j] = True
+                break
+
+
+def fast_solutions(real, margin, joints, tol, tables, model_arrays, length_scale, max_solutions):
+    """The fast path of ``forward._solve``: every real assembly mode from the certified roots of E.
+
+    Parameters
+    ----------
+    real : array, shape (n, 7)
+        Real coefficients ``[c0, alpha1, beta1, ...]`` of E.
+    margin : array, shape (n,)
+        Rounding margin of the Bernstein coefficients.
+    joints : array, shape (n, 3)
+    tol : float
+        Largest leg-length error of an accepted solution.
+    tables : tuple
+        ``forward``'s chart tables: to Bernstein form (7 * charts, 7), to
+        the centred monomials (7, 7), the charts' centres, their cosines
+        and sines (charts,), ``tau = tan(h / 4)``.
+    model_arrays : tuple
+        ``base``, ``platform`` (3, 2), ``a = A_i - A_1``, ``u = p_i - p_1``
+        (2, 2), and the length below which a line's row is unusable.
+    length_scale : float
+    max_solutions : int
+
+    Returns
+    -------
+    poses : array, shape (n, max_solutions, 3)
+        Sorted by phi, padded with NaN.
+    count : array of int, shape (n,)
+    det_a, residual : array, shape (n, max_solutions)
+    fallback : array of bool, shape (n,)
+        Rows this path does not answer (no certified isolation, a root
+        without an accepted pose, a pose short of the polishing target);
+        their other outputs are to be replaced.
+    """
+    return in_row_chunks(lambda start, stop: _fast_solutions(real[start:stop], margin[start:stop],
+                                                             joints[start:stop], tol, *tables, *model_arrays,
+                                                             length_scale, max_solutions), len(real))
+
+
+@njit(**_JIT)
+def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres, centre_cos, centre_sin, tau,
+                    base, platform, a, u, usable_length, length_scale, max_solutions):
+    """:func:`fast_solutions` on one chunk of rows."""
+    n, charts = real.shape[0], centres.shape[0]
+    poses = np.full((n, max_solutions, 3), np.nan)
+    count = np.zeros(n, dtype=np.int64)
+    det_a = np.full((n, max_solutions), np.nan)
+    residual = np.full((n, max_solutions), np.nan)
+    fallback = np.zeros(n, dtype=np.bool_)
+    width = 2 * max(charts, _MAX_PENDING)
+    pending, split = np.empty((width, 7)), np.empty((width, 7))
+    pending_lo, split_lo = np.empty(width), np.empty(width)
+    pending_chart, split_chart = np.empty(width, dtype=np.int64), np.empty(width, dtype=np.int64)
+    found = np.empty((max_solutions, 7))
+    found_lo, found_width = np.empty(max_solutions), np.empty(max_solutions)
+    found_chart = np.empty(max_solutions, dtype=np.int64)
+    p = np.empty(7)
+    angles = np.empty((max_solutions, 3))                 # phi, cos, sin per root
+    positions = np.empty((_PER_ROOT, 2))
+    extra = np.empty((max_solutions, 2, 2))               # line-circle positions per root
+    has_extra = np.empty(max_solutions, dtype=np.bool_)
+    accepted = np.empty((_PER_ROOT * max_solutions, 5))   # x, y, phi, det A, residual
+    keys = np.empty(_PER_ROOT * max_solutions, dtype=np.int64)
+    phi_keys = np.empty(_PER_ROOT * max_solutions, dtype=np.int64)
+    dropped = np.empty(_PER_ROOT * max_solutions, dtype=np.bool_)
+    for row in range(n):
+        roots = _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pending,
+                             pending_lo, pending_chart, split, split_lo, split_chart, found, found_lo,
+                             found_width, found_chart)
+        if roots < 0:
+            fallback[row] = True
+            continue
+        rho0, rho1, rho2 = joints[row, 0], joints[row, 1], joints[row, 2]
+        target = min(_POLISH_TARGET * max(max(max(rho0, rho1), rho2), 1.0), tol)
+        kept = 0
+        short = False
+        # Every Cramer candidate first, then the line-circle ones: the
+        # candidates' order in forward, which breaks ties of phi below.
+        for stage in range(_PER_ROOT):
+            for root in range(roots):
+                if stage == 0:
+                    lo, step = found_lo[root], found_width[root]
+                    t = (lo + 0.5 * step) + 0.5 * step * _refine_root(found, root, to_centred, p)
+                    tt = t * t
+                    cos_half, sin_half = (1.0 - tt) / (1.0 + tt), 2.0 * t / (1.0 + tt)
+                    chart = found_chart[root]
+                    cm, sm = centre_cos[chart], centre_sin[chart]
+                    angles[root, 0] = _wrap(centres[chart] + 2.0 * math.atan(t))
+                    angles[root, 1] = cm * cos_half - sm * sin_half
+                    angles[root, 2] = sm * cos_half + cm * sin_half
+                    cramer, has_extra[root] = _candidates(a, u, rho0, rho1, rho2, angles[root, 1],
+                                                          angles[root, 2], usable_length, positions)
+                    extra[root, 0, 0], extra[root, 0, 1] = positions[1, 0], positions[1, 1]
+                    extra[root, 1, 0], extra[root, 1, 1] = positions[2, 0], positions[2, 1]
+                    if not cramer:
+                        continue
+                    qx, qy = positions[0, 0], positions[0, 1]
+                elif has_extra[root]:
+                    qx, qy = extra[root, stage - 1, 0], extra[root, stage - 1, 1]
+                else:
+                    continue
+                c, s = angles[root, 1], angles[root, 2]
+                arm_x, arm_y = _arm(platform, 0, c, s)
+                x, y, phi, res, det, converged = _newton_from(
+                    base, platform, length_scale, base[0, 0] + qx - arm_x, base[0, 1] + qy - arm_y,
+                    angles[root, 0], c, s, rho0, rho1, rho2, _NEWTON_ITERATIONS, target)
+                if res <= tol:
+                    short = short or not converged
+                    accepted[kept, 0], accepted[kept, 1], accepted[kept, 2] = x, y, _wrap(phi)
+                    accepted[kept, 3], accepted[kept, 4] = det, res
+                    kept += 1
+        # Sorted by phi to 2 pi / 2^40 (forward._table's key), stable.
+        for j in range(kept):
+            key = int((accepted[j, 2] + math.pi) * (2.0**40 / (2 * math.pi)))
+            phi_keys[j] = min(max(key, 0), 2**40 - 1)
+            i = j
+            while i > 0 and phi_keys[keys[i - 1]] > phi_keys[j]:
+                keys[i] = keys[i - 1]
+                i -= 1
+            keys[i] = j
+        _duplicates(keys, accepted, kept, length_scale, dropped)
+        slot = 0
+        for j in range(kept):
+            # Six is the proven bound; anything beyond would be numerical noise.
+            if dropped[j] or slot == max_solutions:
+                continue
+            k = keys[j]
+            poses[row, slot, 0], poses[row, slot, 1], poses[row, slot, 2] = accepted[k, 0], accepted[k, 1], accepted[k, 2]
+            det_a[row, slot], residual[row, slot] = accepted[k, 3], accepted[k, 4]
+            slot += 1
+        count[row] = slot
+        # A certified root without an accepted pose, or one that Newton's
+        # method left short of its target (a near double root): fallback.
+        fallback[row] = slot < roots or short
+    return poses, count, det_a, residual, fallback

@@ -14,27 +14,28 @@ degree 6 whose unit-circle roots are the solutions, at most six.  ``E`` is
 quadratic in ``rho^2``: the coefficients of a whole batch are one small
 matrix product (seven monomials of ``rho^2`` times a per-geometry table).
 
-Certified root isolation (``_isolate_roots``).  The circle is cut into
-``_CHARTS`` arcs of width ``h``, the first centred on ``-pi + h``, so that
+Certified root isolation (compiled: ``_kernels.fast_solutions``).  The
+circle is cut into ``_CHARTS`` arcs of width ``h``, the first centred on
+``-pi + h``, so that
 ``phi = +-pi`` is an interior point of the last arc and needs no special
 case.  On the arc centred on ``m`` the half-angle ``t = tan((phi - m) / 2)``
 turns ``E`` into the polynomial ``P(t) = (1 + t^2)^3 E`` of degree 6 on
 ``[-tan(h/4), tan(h/4)]``, and one matrix product gives the Bernstein
-coefficients of every arc of every joint vector.  By Descartes' rule of
+coefficients of every arc of a joint vector.  By Descartes' rule of
 signs (in Bernstein form) an interval whose seven coefficients all have
 one sign holds no root, and one whose coefficients change sign exactly
 once holds exactly one.  A coefficient within the rounding margin of zero
 (``_ROUNDING`` times the natural scale of ``E``) counts as of unknown sign.
 Every other interval is split in two by de Casteljau's algorithm and
-tested again, up to ``_LEVELS`` times; a joint vector left with an
-undecided interval (its roots closer than about ``h / 2^_LEVELS``: a near
+tested again, up to ``_kernels._LEVELS`` times; a joint vector left with an
+undecided interval (its roots closer than about ``h / 2^40``: a near
 double root), with too many of them, or with an odd count goes to the
 fallback.  Each one-root interval is refined on ``P`` in Horner form (no
 trigonometric function): Newton's method from the zero of the Bernstein
 control polygon, then, for the few iterates that did not settle inside
-their interval, Newton's method safeguarded by bisection.  The angle comes
-back as ``m + 2 atan(t)``, its cosine and sine as rational functions of
-``t``.
+their interval, from the same start, Newton's method safeguarded by
+bisection.  The angle comes back as ``m + 2 atan(t)``, its cosine and sine
+as rational functions of ``t``.
 
 The fallback finds the roots of ``z^3 E(z)`` as eigenvalues of batched
 companion matrices and tries every near-unit-circle root.
@@ -65,7 +66,10 @@ from math import comb
 
 import numpy as np
 
+# Newton's method and the fast path's constants are the compiled kernels' (frozen into them).
 from . import _kernels
+from ._kernels import (_CRAMER_TOLERANCE, _LINE_CIRCLE, _MERGE_RADIUS, _NEWTON_ITERATIONS, _NOISE_FLOOR,
+                       _POLISH_TARGET, _WELL_CONDITIONED)
 from .geometry import Geometry, wrap_angle
 from .inverse import as_joints, as_poses
 
@@ -78,43 +82,20 @@ MAX_SOLUTIONS = 6
 # residual check afterwards decides.  Loose on purpose: near a double root
 # the two roots leave the circle by about sqrt(machine epsilon).
 _CIRCLE_TOLERANCE = 1e-3
-# When |D| is below this share of the larger squared row norm of the linear
-# system the Cramer step is ill-conditioned and skipped; below _LINE_CIRCLE
-# the line-circle candidates are added.
-_CRAMER_TOLERANCE = 1e-9
-_LINE_CIRCLE = 1e-3
 # A polynomial whose coefficients are all below this share of their
 # natural scale vanishes identically.
 _IDENTICALLY_ZERO = 1e-11
 # Relative tolerance of the congruence test of base and platform.
 _CONGRUENT = 1e-9
-_NEWTON_ITERATIONS = 8
 _FALLBACK_ITERATIONS = 40
-# Newton's method stops on a candidate once its residual is below this
-# share of the largest leg length.
-_POLISH_TARGET = 1e-13
-# Below this normalized det A the target shrinks in proportion.
-_WELL_CONDITIONED = 1e-2
-# Below this multiple of the target, a step that does not lower the
-# residual is rounding noise.
-_NOISE_FLOOR = 1e3
 
-# The certified isolation: arcs, rounding margin (share of the natural
-# scale of E, about ten times the coefficients' rounding error), split
-# levels, undecided intervals allowed per joint vector and level.
+# The certified isolation (its split levels and the other constants of the
+# fast path are the kernel's): arcs, rounding margin (share of the natural
+# scale of E, about ten times the coefficients' rounding error).
 _CHARTS = 8
 _ROUNDING = 3e-14
-_LEVELS = 40
-_MAX_PENDING = 8
-_CHUNK = 4096
 # forward_kinematics works on blocks of this many joint vectors.
 _BLOCK = 32768
-# Root refinement: plain Newton iterations on every interval and their
-# convergence test, then safeguarded iterations on the rest.
-_PLAIN_ITERATIONS = 5
-_PLAIN_TOLERANCE = 1e-8
-_ROOT_ITERATIONS = 60
-_ROOT_TOLERANCE = 4e-15
 
 
 class ArchitectureSingularityError(ValueError):
@@ -205,6 +186,8 @@ class _Model:
     d_size: float            # sum of |harmonics of D|
     congruent: bool          # R(phi_0) u_i = a_i for some phi_0
     length_scale: float
+    usable_length: float     # a row of the linear system shorter than this is unusable
+    kernel_arrays: tuple     # base, platform, a, u (writable copies), usable_length: for the kernel
 
 
 def build_model(geometry: Geometry) -> _Model:
@@ -235,10 +218,12 @@ def build_model(geometry: Geometry) -> _Model:
     z0 /= abs(z0)
     congruent = bool(np.abs(z0 * uc - ac).max() <= _CONGRUENT * size)
     numerators = np.stack([nx, ny])
+    usable_length = _CRAMER_TOLERANCE * max(float(np.abs(base).max()), 1.0)
     return _Model(base=base, platform=platform, a=a, u=u, table=table, real_table=real_table,
                   numerators=numerators, numerator_sizes=np.abs(numerators).sum(axis=2),
                   d_size=float(np.abs(d).sum()), congruent=congruent,
-                  length_scale=geometry.characteristic_length)
+                  length_scale=geometry.characteristic_length, usable_length=usable_length,
+                  kernel_arrays=tuple(np.array(v, dtype=float) for v in (base, platform, a, u)) + (usable_length,))
 
 
 def _monomials(joints):
@@ -341,171 +326,12 @@ def _chart_tables(charts):
 
 
 _CENTRES, _TAU, _TO_BERNSTEIN, _TO_CENTRED = _chart_tables(_CHARTS)
-_CENTRE_COS, _CENTRE_SIN = np.cos(_CENTRES), np.sin(_CENTRES)
+# What the fast path's kernel takes of them.
+_KERNEL_TABLES = (_TO_BERNSTEIN, _TO_CENTRED, _CENTRES, np.cos(_CENTRES), np.sin(_CENTRES), float(_TAU))
 # The rounding margin grows with the size of the map to Bernstein form.
 _BERNSTEIN_GAIN = float(np.abs(_TO_BERNSTEIN).sum(axis=1).max())
 
 
-def _classify(b, margin):
-    """Roots in each interval from its Bernstein coefficients ``b`` (7, ...).
-
-    Returns ``(none, one)``: certified root-free, certified one root.
-    """
-    positive = b > margin
-    certain = positive | (b < -margin)
-    changes = np.zeros(b.shape[1:], dtype=np.int8)
-    for i in range(6):
-        certain[i + 1] &= certain[i]
-        changes += positive[i] != positive[i + 1]
-    certain = certain[6]
-    return certain & (changes == 0), certain & (changes == 1)
-
-
-def _split(b):
-    """De Casteljau at the midpoint: both halves' Bernstein coefficients, (7, 2m).
-
-    Columns ``[:m]`` are the left halves, ``[m:]`` the right ones.
-    """
-    m = b.shape[1]
-    out = np.empty((7, 2 * m))
-    out[0, :m], out[6, m:] = b[0], b[6]
-    rows = list(b)
-    for level in range(1, 7):
-        rows = [0.5 * (rows[i] + rows[i + 1]) for i in range(7 - level)]
-        out[level, :m], out[6 - level, m:] = rows[0], rows[-1]
-    return out
-
-
-def _isolate_roots(real, scale):
-    """Certified one-root intervals of E, and the rows needing the fallback.
-
-    Returns ``(rows, charts, t_lo, t_hi, b)`` (``b`` (7, m): the Bernstein
-    coefficients of each interval) and the fallback mask.
-    """
-    n = len(real)
-    margin = _ROUNDING * _BERNSTEIN_GAIN * scale
-    real_t = np.ascontiguousarray(real.T)
-    # An interval is keyed by row * _CHARTS + chart; all the intervals of one
-    # level have the same width, so only their left ends are kept.
-    found, pending = [], []  # found: (keys, left ends, width, b)
-    width = 2 * _TAU
-    for start in range(0, n, _CHUNK):
-        stop = min(start + _CHUNK, n)
-        size = stop - start
-        b = np.einsum("ck,kn->cn", _TO_BERNSTEIN, real_t[:, start:stop]).reshape(7, -1)
-        none, one = _classify(b.reshape(7, _CHARTS, size), margin[start:stop])
-        for mask, out in ((one, found), (~(none | one), pending)):
-            flat = np.flatnonzero(mask)            # chart * size + local row
-            keys = (flat % size + start) * _CHARTS + flat // size
-            out.append((keys, np.full(len(flat), -_TAU), width, b[:, flat]))
-    keys = np.concatenate([p[0] for p in pending])
-    lo = np.concatenate([p[1] for p in pending])
-    b = np.concatenate([p[3] for p in pending], axis=1)
-    fallback = np.zeros(n, dtype=bool)
-    for _ in range(_LEVELS):
-        if not len(keys):
-            break
-        width *= 0.5
-        keys, lo, b = np.concatenate([keys, keys]), np.concatenate([lo, lo + width]), _split(b)
-        rows = keys // _CHARTS
-        none, one = _classify(b, margin[rows])
-        found.append((keys[one], lo[one], width, b[:, one]))
-        undecided = ~(none | one)
-        # A joint vector with many undecided intervals is no longer worth
-        # splitting (E nearly vanishes on a whole arc): fallback.
-        crowded = np.bincount(rows[undecided], minlength=n) > _MAX_PENDING
-        if crowded.any():
-            fallback |= crowded
-            undecided &= ~crowded[rows]
-        keys, lo, b = keys[undecided], lo[undecided], b[:, undecided]
-    fallback[keys // _CHARTS] = True
-    keys = np.concatenate([f[0] for f in found])
-    lo = np.concatenate([f[1] for f in found])
-    hi = lo + np.concatenate([np.full(len(f[0]), f[2]) for f in found])
-    b = np.concatenate([f[3] for f in found], axis=1)
-    rows = keys // _CHARTS
-    # E is periodic: its sign changes come in pairs, at most six of them.
-    count = np.bincount(rows, minlength=n)
-    fallback |= (count % 2 == 1) | (count > MAX_SOLUTIONS)
-    keep = ~fallback[rows]
-    if not keep.all():
-        keys, rows, lo, hi, b = keys[keep], rows[keep], lo[keep], hi[keep], b[:, keep]
-    return (rows, keys % _CHARTS, lo, hi, b), fallback
-
-
-def _horner(p, t):
-    """P and P' at t; ``p`` is (7, m), ascending powers."""
-    value, slope = p[6] * t + p[5], p[6]
-    for k in range(4, -1, -1):
-        slope = slope * t + value
-        value = value * t + p[k]
-    return value, slope
-
-
-def _refine(b):
-    """The root of P in each one-root interval, in the centred variable u.
-
-    ``b`` (7, m) holds the Bernstein coefficients of each interval; the
-    interval is ``u`` in ``[-1, 1]``.  Plain Newton's method from the zero of
-    the Bernstein control polygon first, on every interval at once; an
-    iterate that has converged inside its interval is that interval's only
-    root.  The others go on with Newton's method safeguarded by bisection.
-    """
-    p = np.einsum("ij,jm->im", _TO_CENTRED, b)
-    # The signs run + ... + - ... - (or the reverse): the polygon crosses zero
-    # after the run of b_0's sign.
-    positive = b > 0.0
-    cross = np.count_nonzero(positive == positive[0], axis=0) - 1
-    column = np.arange(b.shape[1])
-    left, right = b[cross, column], b[cross + 1, column]
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        start = (cross + left / (left - right)) / 3.0 - 1.0
-        start = np.where(np.abs(start) <= 1.0, start, 0.0)
-        u = start
-        for _ in range(_PLAIN_ITERATIONS):
-            value, slope = _horner(p, u)
-            newton = value / slope
-            u = u - newton
-        done = (np.abs(newton) <= _PLAIN_TOLERANCE) & (np.abs(u) <= 1.0)
-        if done.all():
-            return u
-        rest = np.nonzero(~done)[0]
-        u[rest] = _safeguarded(p[:, rest], b[0, rest], start[rest])
-    return u
-
-
-def _safeguarded(p, p_lo, u):
-    """Newton's method safeguarded by bisection on ``[-1, 1]``, unconverged intervals."""
-    negative_lo = p_lo < 0.0
-    lo, hi = np.full(len(u), -1.0), np.full(len(u), 1.0)
-    active = np.arange(len(u))
-    for _ in range(_ROOT_ITERATIONS):
-        if not len(active):
-            break
-        ua, la, ha = u[active], lo[active], hi[active]
-        value, slope = _horner(p[:, active], ua)
-        # Shrink the bracket on the side where P has the sign of P(lo).
-        below = (value < 0.0) == negative_lo[active]
-        la = np.where(below, ua, la)
-        ha = np.where(below, ha, ua)
-        newton = value / slope
-        step = ua - newton
-        inside = (step >= la) & (step <= ha)
-        step = np.where(inside, step, 0.5 * (la + ha))
-        lo[active], hi[active], u[active] = la, ha, step
-        active = active[~(inside & (np.abs(newton) <= _ROOT_TOLERANCE)) & (value != 0.0)]
-    return u
-
-
-def _fast_roots(real, scale):
-    """Angles of the certified roots: rows, phi, cos phi, sin phi; fallback mask."""
-    (rows, charts, lo, hi, b), fallback = _isolate_roots(real, scale)
-    t = 0.5 * (lo + hi) + 0.5 * (hi - lo) * _refine(b)
-    tt = t * t
-    cos_half, sin_half = (1.0 - tt) / (1.0 + tt), 2.0 * t / (1.0 + tt)
-    cm, sm = _CENTRE_COS[charts], _CENTRE_SIN[charts]
-    phi = wrap_angle(_CENTRES[charts] + 2.0 * np.arctan(t))
-    return rows, phi, cm * cos_half - sm * sin_half, sm * cos_half + cm * sin_half, fallback
 
 
 # --------------------------------------------------------------------------
@@ -578,7 +404,7 @@ def _candidate_positions(model, rho_t, c, s):
     # and keep both points.
     which = np.argmax(norm2[:, ill], axis=0)
     length = np.sqrt(norm2[which, ill])
-    usable = length > _CRAMER_TOLERANCE * max(float(np.abs(model.base).max()), 1.0)
+    usable = length > model.usable_length
     ill, which, length = ill[usable], which[usable], length[usable]
     unit_x, unit_y = vx[which, ill] / length, vy[which, ill] / length
     offset = r[which, ill] / length
@@ -734,7 +560,7 @@ def _keep_distinct(x, y, phi, rows, length_scale):
     keep = np.ones(len(rows), dtype=bool)
     if len(rows) < 2:
         return keep
-    radius = 1e-6 * max(length_scale, 1.0)
+    radius = _MERGE_RADIUS * max(length_scale, 1.0)
     phi_radius = radius / max(length_scale, 1e-300)
     new_row = np.flatnonzero(rows[1:] != rows[:-1]) + 1
     first = np.concatenate([[0], new_row])
@@ -801,12 +627,11 @@ def _table(model, n, rows, state, residual):
 
 # --------------------------------------------------------------------------
 
-def _poses_from_angles(model, joints, rows, phi, c, s, tol, iterations=_NEWTON_ITERATIONS):
+def _poses_from_angles(model, joints, rows, phi, c, s, tol, iterations):
     """Candidate poses at the given angles, polished; the accepted ones.
 
     Returns the accepted rows, their ``[x, y, phi, det A]`` (4, k) and
-    residuals, and the rows with an accepted candidate that did not reach
-    the polishing target.
+    residuals.
     """
     rho_t = np.ascontiguousarray(joints[rows].T)
     positions, source = _candidate_positions(model, rho_t, c, s)
@@ -817,14 +642,13 @@ def _poses_from_angles(model, joints, rows, phi, c, s, tol, iterations=_NEWTON_I
                       model.base[0, 1] + positions[1] - (s * p1x + c * p1y),
                       phi, c, s])
     target = np.minimum(_POLISH_TARGET * np.maximum(_largest(rho_t), 1.0), tol)
-    residual, dets, converged = _newton(model, state, rho_t, iterations, target)
+    residual, dets, _ = _newton(model, state, rho_t, iterations, target)
     state[3] = dets  # cos and sin are no longer needed: carry det A instead
     state[2] = wrap_angle(state[2])
     good = residual <= tol
-    unconverged = np.unique(rows[good & ~converged])
     if good.all():
-        return (rows, state[:4], residual), unconverged
-    return (rows[good], state[:4, good], residual[good]), unconverged
+        return rows, state[:4], residual
+    return rows[good], state[:4, good], residual[good]
 
 
 def forward_kinematics(geometry: Geometry, joints, *, tol=None):
@@ -931,17 +755,14 @@ def _coefficients(model, joints, tol):
 
 def _solve(model, joints, real, scale, tol):
     """Forward kinematics of one block, from the coefficients of E."""
-    n = len(joints)
-    # Fast path: certified isolation, then bracketed refinement.
-    rows, phi, c, s, fallback = _fast_roots(real, scale)
-    roots = np.bincount(rows, minlength=n)
-    accepted, unconverged = _poses_from_angles(model, joints, rows, phi, c, s, tol)
-    result = _table(model, n, *accepted)
-    # A certified root that yields no accepted pose, or one that Newton's
-    # method left short of its target (a near double root), sends its joint
-    # vector to the fallback too.
-    fallback |= result.count < roots
-    fallback[unconverged] = True
+    # Fast path, compiled: certified isolation, bracketed refinement, the
+    # poses.  It flags the joint vectors it does not answer: no certified
+    # isolation, a certified root that yields no accepted pose, or one that
+    # Newton's method left short of its target (a near double root).
+    *arrays, fallback = _kernels.fast_solutions(
+        np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale, np.ascontiguousarray(joints), tol,
+        _KERNEL_TABLES, model.kernel_arrays, model.length_scale, MAX_SOLUTIONS)
+    result = ForwardSolutions(*arrays)
 
     # Fallback: eigenvalues of the companion matrices.
     index = np.nonzero(fallback)[0]
@@ -949,7 +770,7 @@ def _solve(model, joints, real, scale, tol):
         sub_rows, sub_phi, sub_c, sub_s = _unit_circle_roots(_to_complex(real[index]),
                                                               scale[index])
         # Near multiple roots Newton's method converges only linearly: more steps.
-        more, _ = _poses_from_angles(model, joints[index], sub_rows, sub_phi, sub_c, sub_s,
+        more = _poses_from_angles(model, joints[index], sub_rows, sub_phi, sub_c, sub_s,
                                      tol, _FALLBACK_ITERATIONS)
         extra = _table(model, len(index), *more)
         for name in ("poses", "count", "det_a", "residual"):

@@ -1,11 +1,14 @@
 """The compiled kernels against the numpy functions they replace, on seeded random input."""
+import importlib.util
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, forward_kinematics,
-                        inverse_kinematics, normalized_det_a, sample_poses, solution_counts, track_assembly_mode)
+from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, det_a, fk_polynomial,
+                        forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses, solution_counts,
+                        track_assembly_mode)
 from kinematics import _kernels as kernels
 from kinematics.continuation import _track_numpy
 from other_geometries import OBTUSE_BASE, SECOND
@@ -140,9 +143,9 @@ def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
     np.testing.assert_array_equal(status, expected)
 
 
-def near_singular_joints(geometry, rng, share=2e-3):
+def near_singular_joints(geometry, rng, share=2e-3, samples=600000):
     """Joint vectors of poses close to the singular surface: where roots of E nearly coincide."""
-    poses = sample_poses(geometry, 600000, rng)
+    poses = sample_poses(geometry, samples, rng)
     return inverse_kinematics(geometry, poses[np.abs(normalized_det_a(geometry, poses)) < share])
 
 
@@ -183,6 +186,85 @@ def test_solution_counts_raise_as_forward_kinematics_does():
     with pytest.raises(ValueError, match="joints"):
         solution_counts(WENGER_CHABLAT, [[1.0, -2.0, 3.0]])
     assert solution_counts(WENGER_CHABLAT, np.zeros((0, 3))).shape == (0,)
+
+
+def _bench_fk():
+    """benchmarks/bench_fk.py, whose numpy.roots baseline is the oracle here."""
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "bench_fk.py"
+    spec = importlib.util.spec_from_file_location("bench_fk", path)
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    return bench
+
+
+def _eigenvalue_path(geometry, joints, tol):
+    """The fallback of forward._solve on every joint vector: companion eigenvalues, then poses."""
+    import kinematics.forward as forward
+
+    model = geometry.solver_model
+    real, scale = forward._coefficients(model, joints, tol)
+    rows, phi, c, s = forward._unit_circle_roots(forward._to_complex(real), scale)
+    accepted = forward._poses_from_angles(model, joints, rows, phi, c, s, tol, forward._FALLBACK_ITERATIONS)
+    return forward._table(model, len(joints), *accepted)
+
+
+def _matched(geometry, found, reference):
+    """Whether every pose of ``reference`` (k, 3) has one in ``found`` (m, 3) within 1e-9 of the platform's size."""
+    if not len(reference):
+        return True
+    if not len(found):
+        return False
+    length = geometry.characteristic_length
+    delta = reference[:, None, :] - found[None, :, :]
+    delta[..., 2] = np.angle(np.exp(1j * delta[..., 2])) * length
+    return bool(np.linalg.norm(delta, axis=-1).min(axis=1).max() < 1e-9 * max(length, 1.0))
+
+
+@GEOMETRIES
+def test_fast_path_kernel_matches_the_eigenvalue_path_and_the_numpy_roots_oracle(geometry):
+    import kinematics.forward as forward
+
+    rng = np.random.default_rng(23)
+    uniform = geometry.rho_min + rng.random((3000, 3)) * (geometry.rho_max - geometry.rho_min)
+    near = near_singular_joints(geometry, rng, samples=100000)
+    assert len(near) > 50
+    joints = np.concatenate([uniform, near])
+    tol = 1e-9 * joints.max()
+    model = geometry.solver_model
+    real, scale = forward._coefficients(model, joints, tol)
+    *arrays, fallback = kernels.fast_solutions(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale, joints, tol,
+                                               forward._KERNEL_TABLES, model.kernel_arrays, model.length_scale, 6)
+    fast = forward.ForwardSolutions(*arrays)
+    # The kernel answers nearly every uniform vector itself.
+    assert fallback[: len(uniform)].mean() < 0.01
+    answered = np.nonzero(~fallback)[0]
+    # Each solution meets its leg lengths (IK is independent of FK), sorted by phi, det A at the pose.
+    valid = fast.valid[answered]
+    poses = fast.poses[answered][valid]
+    legs = inverse_kinematics(geometry, poses)
+    assert np.abs(legs - np.repeat(joints[answered], fast.count[answered], axis=0)).max() < tol
+    assert (np.diff(fast.poses[answered, :, 2], axis=1)[valid[:, 1:]] > 0).all()
+    np.testing.assert_allclose(fast.det_a[answered][valid], det_a(geometry, poses), rtol=1e-9, atol=1e-9)
+    assert np.isnan(fast.poses[answered][~valid]).all()
+    # The eigenvalue path: the same counts, the same poses wherever they are not near a double root.
+    eigen = _eigenvalue_path(geometry, joints[answered], tol)
+    np.testing.assert_array_equal(fast.count[answered], eigen.count)
+    conditioning = np.full(valid.shape, np.inf)
+    conditioning[valid] = np.abs(normalized_det_a(geometry, poses))
+    assert conditioning.min() < 1e-4  # the answered vectors do reach near-singular poses
+    regular = conditioning.min(axis=1) > 1e-4
+    for index in np.nonzero(regular)[0]:
+        assert _matched(geometry, fast.solutions(answered[index]), eigen.solutions(index)), joints[answered[index]]
+    # numpy.roots one vector at a time (the benchmark's baseline) on a subsample.
+    bench = _bench_fk()
+    sample = np.concatenate([answered[answered < len(uniform)][:150], answered[answered >= len(uniform)][:50]])
+    coefficients, _ = fk_polynomial(geometry, joints[sample])
+    for index, rho, row in zip(sample, joints[sample], coefficients):
+        reference = bench.naive_forward(geometry, rho, row)
+        mine = fast.solutions(index)
+        if np.abs(normalized_det_a(geometry, mine)).min(initial=1.0) > 1e-4:
+            assert len(mine) == len(reference), rho
+            assert _matched(geometry, mine, reference), rho
 
 
 def test_row_chunks_on_threads_give_the_one_call_answer():
