@@ -472,7 +472,7 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
     return count, undecided
 
 
-# The forward-kinematics fast path (``forward._solve``): the certified
+# The forward-kinematics fast path (``forward.forward_kinematics``): the certified
 # isolation of the roots of E, their refinement, and the poses.
 # Split levels, and undecided intervals allowed per joint vector and level:
 # beyond either the joint vector goes to the eigenvalue fallback.
@@ -508,50 +508,58 @@ def _wrap(phi):
 
 
 @njit(**_JIT)
-def _horner(p, u):
-    """P and P' at u; ``p`` (7,) ascending powers."""
-    value, slope = p[6] * u + p[5], p[6]
-    for k in range(4, -1, -1):
+def _horner(p, k, u):
+    """P and P' at u; ``p[k]`` (7,) ascending powers."""
+    value, slope = p[k, 6] * u + p[k, 5], p[k, 6]
+    for i in range(4, -1, -1):
         slope = slope * u + value
-        value = value * u + p[k]
+        value = value * u + p[k, i]
     return value, slope
 
 
 @njit(**_JIT)
-def _refine_root(b, k, to_centred, p):
-    """The root of P in a one-root interval, in the centred variable u in ``[-1, 1]``.
+def _refine_roots(b, roots, to_centred, p, work):
+    """The root of P in each one-root interval, in the centred variable u in ``[-1, 1]``.
 
-    ``b[k]`` (7,) holds the interval's Bernstein coefficients; ``p`` (7,)
-    is work space.  Plain Newton's method from the zero of the Bernstein
-    control polygon; an iterate that did not settle inside the interval
-    starts over with Newton's method safeguarded by bisection.
+    ``b[:roots]`` (roots, 7) holds the intervals' Bernstein coefficients;
+    ``p`` (roots, 7) and ``work`` (3, roots) are work space, and the roots
+    come back in ``work[0]``.  Plain Newton's method from the zero of the
+    Bernstein control polygon, on all intervals in lockstep (independent
+    chains the processor overlaps); an iterate that did not settle inside
+    its interval starts over with Newton's method safeguarded by bisection.
     """
-    for i in range(7):
-        total = 0.0
-        for j in range(7):
-            total += to_centred[i, j] * b[k, j]
-        p[i] = total
-    # The signs run + ... + - ... - (or the reverse): the polygon crosses zero
-    # after the run of b_0's sign.
-    cross = -1
-    for i in range(7):
-        if (b[k, i] > 0.0) == (b[k, 0] > 0.0):
-            cross += 1
-    left, right = b[k, cross], b[k, cross + 1]
-    start = (cross + left / (left - right)) / 3.0 - 1.0
-    if not abs(start) <= 1.0:
-        start = 0.0
-    u, newton = start, 0.0
+    u, start, newton = work[0], work[1], work[2]
+    for k in range(roots):
+        for i in range(7):
+            total = 0.0
+            for j in range(7):
+                total += to_centred[i, j] * b[k, j]
+            p[k, i] = total
+        # The signs run + ... + - ... - (or the reverse): the polygon crosses
+        # zero after the run of b_0's sign.
+        cross = -1
+        for i in range(7):
+            if (b[k, i] > 0.0) == (b[k, 0] > 0.0):
+                cross += 1
+        left, right = b[k, cross], b[k, cross + 1]
+        begin = (cross + left / (left - right)) / 3.0 - 1.0
+        start[k] = u[k] = begin if abs(begin) <= 1.0 else 0.0
     for _ in range(_PLAIN_ITERATIONS):
-        value, slope = _horner(p, u)
-        newton = value / slope
-        u = u - newton
-    if abs(newton) <= _PLAIN_TOLERANCE and abs(u) <= 1.0:
-        return u
-    negative_lo = b[k, 0] < 0.0
-    lo, hi, u = -1.0, 1.0, start
+        for k in range(roots):
+            value, slope = _horner(p, k, u[k])
+            newton[k] = value / slope
+            u[k] = u[k] - newton[k]
+    for k in range(roots):
+        if not (abs(newton[k]) <= _PLAIN_TOLERANCE and abs(u[k]) <= 1.0):
+            u[k] = _safeguarded(p, k, b[k, 0] < 0.0, start[k])
+
+
+@njit(**_JIT)
+def _safeguarded(p, k, negative_lo, u):
+    """Newton's method safeguarded by bisection on ``[-1, 1]`` from u, on ``p[k]``."""
+    lo, hi = -1.0, 1.0
     for _ in range(_ROOT_ITERATIONS):
-        value, slope = _horner(p, u)
+        value, slope = _horner(p, k, u)
         # Shrink the bracket on the side where P has the sign of P(lo).
         if (value < 0.0) == negative_lo:
             lo = u
@@ -691,7 +699,7 @@ def _duplicates(keys, poses, k, length_scale, dropped):
 
 
 def fast_solutions(real, margin, joints, tol, tables, model_arrays, length_scale, max_solutions):
-    """The fast path of ``forward._solve``: every real assembly mode from the certified roots of E.
+    """The fast path of ``forward.forward_kinematics``: every real assembly mode from the certified roots of E.
 
     Parameters
     ----------
@@ -745,7 +753,7 @@ def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres
     found = np.empty((max_solutions, 7))
     found_lo, found_width = np.empty(max_solutions), np.empty(max_solutions)
     found_chart = np.empty(max_solutions, dtype=np.int64)
-    p = np.empty(7)
+    p, work = np.empty((max_solutions, 7)), np.empty((3, max_solutions))
     angles = np.empty((max_solutions, 3))                 # phi, cos, sin per root
     positions = np.empty((_PER_ROOT, 2))
     extra = np.empty((max_solutions, 2, 2))               # line-circle positions per root
@@ -765,13 +773,14 @@ def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres
         target = min(_POLISH_TARGET * max(max(max(rho0, rho1), rho2), 1.0), tol)
         kept = 0
         short = False
+        _refine_roots(found, roots, to_centred, p, work)
         # Every Cramer candidate first, then the line-circle ones: the
         # candidates' order in forward, which breaks ties of phi below.
         for stage in range(_PER_ROOT):
             for root in range(roots):
                 if stage == 0:
                     lo, step = found_lo[root], found_width[root]
-                    t = (lo + 0.5 * step) + 0.5 * step * _refine_root(found, root, to_centred, p)
+                    t = (lo + 0.5 * step) + 0.5 * step * work[0, root]
                     tt = t * t
                     cos_half, sin_half = (1.0 - tt) / (1.0 + tt), 2.0 * t / (1.0 + tt)
                     chart = found_chart[root]

@@ -94,7 +94,7 @@ _FALLBACK_ITERATIONS = 40
 # scale of E, about ten times the coefficients' rounding error).
 _CHARTS = 8
 _ROUNDING = 3e-14
-# forward_kinematics works on blocks of this many joint vectors.
+# The fallback works on blocks of this many joint vectors.
 _BLOCK = 32768
 
 
@@ -680,13 +680,19 @@ def forward_kinematics(geometry: Geometry, joints, *, tol=None):
     real, scale = _coefficients(model, joints, tol)
     if not n:
         return _table(model, 0, np.zeros(0, int), np.zeros((4, 0)), np.zeros(0))
-    if n <= _BLOCK:
-        return _solve(model, joints, real, scale, tol)
-    # Blocks keep the working arrays in cache.
-    parts = [_solve(model, joints[a : a + _BLOCK], real[a : a + _BLOCK], scale[a : a + _BLOCK], tol)
-             for a in range(0, n, _BLOCK)]
-    return ForwardSolutions(*(np.concatenate([getattr(p, name) for p in parts])
-                              for name in ("poses", "count", "det_a", "residual")))
+    # Fast path, compiled: certified isolation, bracketed refinement, the
+    # poses.  It flags the joint vectors it does not answer: no certified
+    # isolation, a certified root that yields no accepted pose, or one that
+    # Newton's method left short of its target (a near double root).
+    *arrays, fallback = _kernels.fast_solutions(
+        np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale, np.ascontiguousarray(joints), tol,
+        _KERNEL_TABLES, model.kernel_arrays, model.length_scale, MAX_SOLUTIONS)
+    result = ForwardSolutions(*arrays)
+    index = np.nonzero(fallback)[0]
+    # Blocks keep the fallback's working arrays in cache.
+    for start in range(0, len(index), _BLOCK):
+        _fallback(model, joints, real, scale, tol, index[start : start + _BLOCK], result)
+    return result
 
 
 def solution_counts(geometry: Geometry, joints, *, tol=None):
@@ -753,26 +759,11 @@ def _coefficients(model, joints, tol):
     return real, scale
 
 
-def _solve(model, joints, real, scale, tol):
-    """Forward kinematics of one block, from the coefficients of E."""
-    # Fast path, compiled: certified isolation, bracketed refinement, the
-    # poses.  It flags the joint vectors it does not answer: no certified
-    # isolation, a certified root that yields no accepted pose, or one that
-    # Newton's method left short of its target (a near double root).
-    *arrays, fallback = _kernels.fast_solutions(
-        np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale, np.ascontiguousarray(joints), tol,
-        _KERNEL_TABLES, model.kernel_arrays, model.length_scale, MAX_SOLUTIONS)
-    result = ForwardSolutions(*arrays)
-
-    # Fallback: eigenvalues of the companion matrices.
-    index = np.nonzero(fallback)[0]
-    if len(index):
-        sub_rows, sub_phi, sub_c, sub_s = _unit_circle_roots(_to_complex(real[index]),
-                                                              scale[index])
-        # Near multiple roots Newton's method converges only linearly: more steps.
-        more = _poses_from_angles(model, joints[index], sub_rows, sub_phi, sub_c, sub_s,
-                                     tol, _FALLBACK_ITERATIONS)
-        extra = _table(model, len(index), *more)
-        for name in ("poses", "count", "det_a", "residual"):
-            getattr(result, name)[index] = getattr(extra, name)
-    return result
+def _fallback(model, joints, real, scale, tol, index, result):
+    """Solve the joint vectors ``index`` (k,) again from the eigenvalues of the companion matrices, into ``result``."""
+    rows, phi, c, s = _unit_circle_roots(_to_complex(real[index]), scale[index])
+    # Near multiple roots Newton's method converges only linearly: more steps.
+    accepted = _poses_from_angles(model, joints[index], rows, phi, c, s, tol, _FALLBACK_ITERATIONS)
+    extra = _table(model, len(index), *accepted)
+    for name in ("poses", "count", "det_a", "residual"):
+        getattr(result, name)[index] = getattr(extra, name)

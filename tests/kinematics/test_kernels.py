@@ -198,14 +198,16 @@ def _bench_fk():
 
 
 def _eigenvalue_path(geometry, joints, tol):
-    """The fallback of forward._solve on every joint vector: companion eigenvalues, then poses."""
+    """forward_kinematics's fallback on every joint vector: companion eigenvalues, then poses."""
     import kinematics.forward as forward
 
     model = geometry.solver_model
     real, scale = forward._coefficients(model, joints, tol)
-    rows, phi, c, s = forward._unit_circle_roots(forward._to_complex(real), scale)
-    accepted = forward._poses_from_angles(model, joints, rows, phi, c, s, tol, forward._FALLBACK_ITERATIONS)
-    return forward._table(model, len(joints), *accepted)
+    n = len(joints)
+    result = forward.ForwardSolutions(poses=np.full((n, 6, 3), np.nan), count=np.zeros(n, dtype=int),
+                                      det_a=np.full((n, 6), np.nan), residual=np.full((n, 6), np.nan))
+    forward._fallback(model, joints, real, scale, tol, np.arange(n), result)
+    return result
 
 
 def _matched(geometry, found, reference):
