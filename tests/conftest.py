@@ -1,23 +1,72 @@
 """Fixtures shared by every test package."""
+import fcntl
+import json
+
+import numpy as np
 import pytest
 import sqlalchemy as sa
 
 from kinematics import WENGER_CHABLAT
 from octree_store import build_analysis
+from octree_store.analysis import analysis_key
+from octree_store.store import AnalysisStore
 
 from other_geometries import SECOND
 
 
 @pytest.fixture(scope="session")
-def seed_analysis_depth7():
-    """The seed analysis at depth 7, the default, built once per session (30-60 s), with its progress stages.
+def shared_analysis(tmp_path_factory, worker_id):
+    """``shared_analysis(geometry, depth)``: an analysis built once per test run, whichever xdist worker asks first.
+
+    Several test files need the same depth-6 and depth-7 analyses (30-60 s each) and the two
+    xdist workers would each build them.  The first to ask builds it under a file lock and saves
+    it in a SQLite store of the run's temp base; every caller, the builder too, gets it loaded
+    back from that store, as the service serves analyses, with ``stages``: the build's progress
+    ``(fraction, stage)`` pairs.  Each call loads a fresh copy, so a module fixture's copy is freed
+    with its module.  Round trips through the store are tested on fresh depth-5 builds
+    (tests/octree_store/test_store.py).
+    """
+    root = tmp_path_factory.getbasetemp()
+    if worker_id != "master":
+        root = root.parent  # the run's temp base, which both workers' own bases sit under
+    folder = root / "shared-analyses"
+    folder.mkdir(exist_ok=True)
+
+    def analysis(geometry, depth):
+        key = analysis_key(geometry, depth)
+        stages_path = folder / f"{key}.stages.json"
+        # One database per key: the two workers never wait on each other's writes.
+        store = AnalysisStore(f"sqlite:///{folder / key}.db")
+        try:
+            with open(folder / f"{key}.lock", "w") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)
+                if not stages_path.exists():
+                    stages = []
+                    built = build_analysis(geometry, depth, progress=lambda f, s: stages.append((f, s)))
+                    store.save(built)
+                    loaded = store.load(key)
+                    # The copy the tests see is the build itself.
+                    assert loaded.summary == built.summary
+                    arrays, expected = loaded.to_arrays(), built.to_arrays()
+                    assert arrays.keys() == expected.keys()
+                    assert all(np.array_equal(arrays[name], expected[name]) for name in expected)
+                    stages_path.write_text(json.dumps(stages))
+                else:
+                    loaded = store.load(key)
+        finally:
+            store.engine.dispose()
+        loaded.stages = [tuple(stage) for stage in json.loads(stages_path.read_text())]
+        return loaded
+    return analysis
+
+
+@pytest.fixture(scope="session")
+def seed_analysis_depth7(shared_analysis):
+    """The seed analysis at depth 7, the default, built once per test run (30-60 s), with its progress stages.
 
     Every test that uses it is marked slow (checked at collection, below).
     """
-    stages = []
-    analysis = build_analysis(WENGER_CHABLAT, 7, progress=lambda f, s: stages.append((f, s)))
-    analysis.stages = stages
-    return analysis
+    return shared_analysis(WENGER_CHABLAT, 7)
 
 
 @pytest.fixture(scope="session")

@@ -12,7 +12,7 @@ from scipy import ndimage
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
                         within_limits, wrap_angle)
-from octree_store import DEFAULT_DEPTH, build_analysis
+from octree_store import DEFAULT_DEPTH
 from octree_store.workspace import workspace_box
 from octree_store.labels import union_find_components
 
@@ -26,14 +26,14 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD}
 
 
 @pytest.fixture(scope="module")
-def analyses(request):
-    """The analysis of a geometry at the default depth, built once per module (the seed's once per session)."""
+def analyses(request, shared_analysis):
+    """The analysis of a geometry at the default depth, built once per run (the seed's is the session's)."""
     built = {}
 
     def analysis(name):
         if name not in built:
             built[name] = (request.getfixturevalue("seed_analysis_depth7") if name == "seed"
-                           else build_analysis(GEOMETRIES[name], DEFAULT_DEPTH))
+                           else shared_analysis(GEOMETRIES[name], DEFAULT_DEPTH))
         return built[name]
     return analysis
 
@@ -169,8 +169,8 @@ def test_aspects_are_the_sign_regions_of_a_dense_grid(analyses, name):
     assert sorted(a.det_sign for a in analysis.summary.aspects) == large_sign_regions(analysis.geometry)
 
 
-def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified():
-    analysis = build_analysis(SECOND, 6)
+def test_second_geometry_at_depth_6_has_two_aspects_or_says_it_is_unverified(shared_analysis):
+    analysis = shared_analysis(SECOND, 6)
     assert large_sign_regions(SECOND) == [-1, 1]
     if analysis.summary.verified:
         assert sorted(a.det_sign for a in analysis.summary.aspects) == [-1, 1]

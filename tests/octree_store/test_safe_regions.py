@@ -7,7 +7,6 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from kinematics import forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
-from octree_store import build_analysis
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
@@ -115,9 +114,9 @@ def test_bad_input_is_a_value_error(kwargs, message):
 
 # -- on built analyses --------------------------------------------------------
 @pytest.fixture(scope="module")
-def second_analysis():
-    """The second geometry at depth 7 (about 40 s on an idle core)."""
-    return build_analysis(SECOND, 7)
+def second_analysis(shared_analysis):
+    """The second geometry at depth 7 (about 40 s on an idle core, built once per run)."""
+    return shared_analysis(SECOND, 7)
 
 
 @pytest.fixture(params=["seed", "second"])

@@ -28,8 +28,8 @@ CHECK_NAMES = ["aspects", "injectivity", "covering", "unassigned_share", "siblin
 
 
 @pytest.fixture(scope="module")
-def second_depth6():
-    return build_analysis(SECOND, 6)
+def second_depth6(shared_analysis):
+    return shared_analysis(SECOND, 6)
 
 
 @pytest.fixture(scope="module")
