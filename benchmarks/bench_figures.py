@@ -3,11 +3,13 @@
 Usage::
 
     python benchmarks/bench_figures.py            # depth 7 (the default depth)
-    python benchmarks/bench_figures.py --quick    # depth 5 (smoke run)
+    python benchmarks/bench_figures.py --quick    # depth 5, one file per figure (smoke run)
 
 The figures: for every file ``assembly-modes figures`` writes, the time of
 :func:`service.figures.render` (resampling, isosurfaces, drawing, PNG
 encoding) and the PNG size.  The goal: every figure within 3 s at depth 7.
+The smoke run renders only the first file of each figure: the other files
+(one per aspect, the sections) draw the same figure with other parameters.
 The baseline in the same run is the obvious 3-D alternative to the shaded
 isosurfaces: matplotlib's ``Axes3D.voxels`` on the same resampled aspect
 labels, at a coarser grid (24 cells per axis) and still slower.
@@ -57,7 +59,7 @@ def voxel_baseline(analysis, cells=VOXEL_CELLS):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="depth 5")
+    parser.add_argument("--quick", action="store_true", help="depth 5, one file per figure")
     parser.add_argument("--depth", type=int, default=None)
     parser.add_argument("--phi", type=float, default=0.5)
     args = parser.parse_args(argv)
@@ -65,8 +67,14 @@ def main(argv=None):
     analysis, origin = cached_analysis(depth)
     print(f"analysis: depth {depth}, {analysis.tree.n_leaves} leaves ({origin})")
     figures.render(analysis, "workspace", SEED_NAME, phi=args.phi)  # first call: imports, font cache
+    files = figures.figure_files(analysis, phi=args.phi)
+    if args.quick:
+        first = {}
+        for entry in files:
+            first.setdefault(entry[1], entry)
+        files = list(first.values())
     results = {}
-    for file_name, name, params in figures.figure_files(analysis, phi=args.phi):
+    for file_name, name, params in files:
         started = time.perf_counter()
         png = figures.render(analysis, name, SEED_NAME, **params)
         seconds = time.perf_counter() - started

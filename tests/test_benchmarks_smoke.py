@@ -114,7 +114,7 @@ def test_bench_figures_quick(capsys):
     assert "baseline: aspects as" in out and "goal:" in out
     assert figures["depth"] == 5 and figures["goal_met"] is None  # the goal is for depth 7 only
     rendered = {name for name in FIGURES if any(f.startswith(name) for f in figures["figures"])}
-    assert rendered == set(FIGURES)
+    assert rendered == set(FIGURES) and len(figures["figures"]) == len(FIGURES)  # quick: one file each
     assert all(r["bytes"] > 0 and r["seconds"] > 0 for r in figures["figures"].values())
     assert figures["baseline"]["voxel_bytes"] > 0
 
