@@ -1,6 +1,7 @@
 """Fixtures shared by every test package."""
 import fcntl
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -98,8 +99,31 @@ def postgres_admin():
     engine.dispose()
 
 
+TESTS = Path(__file__).resolve().parent
+SLOWEST_FILES = [
+    "service/test_figures.py", "service/test_worker_processes.py", "service/test_faults.py",
+    "test_benchmarks_smoke.py", "service/test_explorer.py", "octree_store/test_safe_regions.py",
+    "octree_store/test_correctness_targets.py", "octree_store/test_planning.py", "service/test_cli.py",
+    "service/test_meshes.py", "service/test_worker_supervision.py", "service/test_designs.py",
+    "octree_store/test_verify.py", "test_readme.py", "service/test_manipulators.py",
+]
+"""The slowest test files, slowest first (measured with --durations on the 2-core machine: 30-190 s each).
+
+They run first, every other file after them in collection order.  The README's command hands whole
+files to the two xdist workers in this order (--dist loadfile --no-loadscope-reorder): taken last,
+as xdist's own order (most tests first) did, a slow file kept one worker busy for minutes after the
+other had finished.
+"""
+
+
 def pytest_collection_modifyitems(config, items):
-    """Refuse a test on the depth-7 build that is not marked slow: it would make the fast loop wait for that build."""
+    """Run the slowest files first; refuse a test on the depth-7 build that is not marked slow (it would make
+    the fast loop wait for that build)."""
+    missing = [name for name in SLOWEST_FILES if not (TESTS / name).is_file()]
+    if missing:
+        raise pytest.UsageError(f"SLOWEST_FILES in {__file__} names files that are not there: {', '.join(missing)}")
+    rank = {TESTS / name: k for k, name in enumerate(SLOWEST_FILES)}
+    items.sort(key=lambda item: rank.get(Path(item.path), len(rank)))
     unmarked = [item.nodeid for item in items
                 if "seed_analysis_depth7" in getattr(item, "fixturenames", ()) and item.get_closest_marker("slow") is None]
     if unmarked:
