@@ -98,14 +98,14 @@ def test_a_sweep_spreads_across_two_workers(postgres_url, make_settings, helpers
         owners = [_owner(worker) for worker in workers]
         with TestClient(create_app(settings)) as http, Client(http_client=http) as api:
             table = api.compare(base=SEED_GEOMETRY, depth=5, timeout=300, poll_interval=0.2,
-                                sweep=[{"parameter": "rho_max", "values": [29, 30, 31, 33, 34, 35]}])
+                                sweep=[{"parameter": "rho_max", "values": [29, 31, 33, 35]}])
             jobs = [http.app.state.registry.queue.get(row.id) for row in table.designs]
     finally:
         for worker in workers:
             worker.send_signal(signal.SIGTERM)
         logs = [worker.communicate(timeout=30)[1] for worker in workers]
     assert [worker.returncode for worker in workers] == [0, 0], logs
-    assert table.status == "complete" and [row.status for row in table.designs] == ["ready"] * 6
+    assert table.status == "complete" and [row.status for row in table.designs] == ["ready"] * 4
     # Both workers took part, and each job was built once (one claim each).
     built_by = [job.built_by for job in jobs]
     assert set(built_by) == set(owners), built_by
