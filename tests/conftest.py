@@ -107,7 +107,7 @@ SLOWEST_FILES = [
     "service/test_meshes.py", "service/test_worker_supervision.py", "service/test_designs.py",
     "octree_store/test_verify.py", "test_readme.py", "service/test_manipulators.py",
 ]
-"""The slowest test files, slowest first (measured with --durations on the 2-core machine: 30-190 s each).
+"""The slowest test files, slowest first (measured with --durations on the 2-core machine: 20-190 s each).
 
 They run first, every other file after them in collection order.  The README's command hands whole
 files to the two xdist workers in this order (--dist loadfile --no-loadscope-reorder): taken last,
