@@ -195,7 +195,7 @@ def test_a_build_with_no_certified_cell_is_a_clear_error(monkeypatch):
 
     def nothing(geometry, tree, *args):
         none = np.full(tree.n_leaves, -1)
-        return none, none, np.zeros(0, np.int64), (np.zeros((0, 6, 3)), np.zeros((0, 6), bool))
+        return none, none, (np.zeros(0, np.int64), np.zeros((0, 3)))
 
     monkeypatch.setattr(module, "_grow_pieces", nothing)
     with pytest.raises(ValueError, match="too coarse"):
