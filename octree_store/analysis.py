@@ -615,7 +615,7 @@ def build_analysis(geometry: Geometry, depth: int = DEFAULT_DEPTH, progress: Pro
     report(0.6, "growing basic regions")
     counts = aspect_counts_per_component(geometry, joint_space, tree, aspect, aspect_sign, rng)
     region, basic_component, sibling_of = _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign,
-                                                            counts, regular, in_aspect)
+                                                       counts, regular, in_aspect)
     labelled = basic_component >= 0
     if not labelled.any():
         raise ValueError(f"depth {depth} is too coarse for this manipulator: no cell lies inside one "
