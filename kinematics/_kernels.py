@@ -261,9 +261,14 @@ def _track_paths(base, platform, length_scale, starts, paths, tol, signs, check_
     return poses, lost_at
 
 
-@njit(**_JIT)
 def det_signs(base, platform, poses):
     """Sign of ``det A`` at each pose, int8 shape (n,)."""
+    return in_row_chunks(lambda start, stop: _det_signs(base, platform, poses[start:stop]), len(poses))
+
+
+@njit(**_JIT)
+def _det_signs(base, platform, poses):
+    """:func:`det_signs` on one chunk of poses."""
     n = poses.shape[0]
     out = np.empty(n, dtype=np.int8)
     for i in range(n):

@@ -170,6 +170,10 @@ class JointSpace:
     on_image : array of bool, shape (m,), or None
         Whether each leaf is on the marked image; known only to the build
         (:meth:`holds_image_of`), not stored.
+    image_faces : tuple of arrays, shapes (f, 2) and (f,), or None
+        The face-adjacent leaf pairs with one leaf unlabelled (component
+        -1) and the other labelled, and the axis of each shared face; known
+        only to the build (:func:`crossing_rays`), not stored.
     """
 
     geometry: Geometry
@@ -179,6 +183,7 @@ class JointSpace:
     solutions: np.ndarray
     agreement: np.ndarray
     on_image: np.ndarray | None = None
+    image_faces: tuple[np.ndarray, np.ndarray] | None = None
 
     @property
     def n_components(self):
@@ -356,7 +361,7 @@ def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half
     lower, upper = joints - delta, joints + delta
     marked = mark_boxes(geometry, depth, lower, upper)
     tree, boundary = _tree_from_marked(geometry, marked, depth, depth + PINCH_LEVELS)
-    pairs, _, _ = tree.face_adjacency()
+    pairs, axis, _ = tree.face_adjacency()
     component = label_components(tree.n_leaves, pairs, mask=~boundary)
     solutions, _ = _count_solutions(geometry, tree, component, rng, samples_per_component)
     pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked)
@@ -377,11 +382,19 @@ def build_joint_space(geometry: Geometry, depth, singular_centres, singular_half
             centres, half = centres[keep], half[keep]
             split = np.zeros(tree.n_leaves, bool)
             split[fresh] = boundary[fresh]
-        pairs, _, _ = tree.face_adjacency()
+        pairs, axis, _ = tree.face_adjacency()
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
     component = _drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE)
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
-    return JointSpace(geometry, depth, tree, component, solutions, agreement, on_image=boundary)
+    return JointSpace(geometry, depth, tree, component, solutions, agreement, on_image=boundary,
+                      image_faces=_image_faces(component, pairs, axis))
+
+
+def _image_faces(component, pairs, axis):
+    """The pairs, and their face axes, that cross from a labelled leaf to an unlabelled one."""
+    unlabelled = component < 0
+    across = unlabelled[pairs[:, 0]] != unlabelled[pairs[:, 1]]
+    return pairs[across], axis[across]
 
 
 def _pinched_voxels(voxel_component, solutions, marked):
@@ -557,7 +570,7 @@ class CrossingRays:
     constant_count: np.ndarray
 
 
-def crossing_rays(space: JointSpace, rng, *, pairs=None, axis=None):
+def crossing_rays(space: JointSpace, rng):
     """Paths across the marked image, from every side of it.
 
     Rays start in an unmarked leaf next to a marked one and march along the
@@ -575,11 +588,9 @@ def crossing_rays(space: JointSpace, rng, *, pairs=None, axis=None):
     CrossingRays
     """
     tree, component = space.tree, space.component
-    if pairs is None or axis is None:
-        pairs, axis, _ = tree.face_adjacency()
+    # The build keeps the faces across the image; a loaded joint space finds them again.
+    pairs, axis = space.image_faces or _image_faces(component, *tree.face_adjacency()[:2])
     marked = component < 0
-    across = marked[pairs[:, 0]] != marked[pairs[:, 1]]
-    pairs, axis = pairs[across], axis[across]
     start_leaf = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
     band_leaf = np.where(marked[pairs[:, 0]], pairs[:, 0], pairs[:, 1])
     if len(start_leaf) > _RAYS:

@@ -40,10 +40,12 @@ from scipy import ndimage
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kinematics import forward_kinematics, inverse_kinematics, normalized_det_a, within_limits, wrap_angle
+from kinematics import _kernels as kernels
+from kinematics import forward_kinematics, inverse_kinematics, within_limits, wrap_angle
 
 from .answers import Check, Covering, DomainVerification, Injectivity, Verification
 from .sampling import sample_leaves
+from .workspace import INSIDE, _workspace_status
 
 __all__ = ["ASPECT_GRID", "DOMAIN_RATE_LIMIT", "JOINT_SAMPLES", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT",
            "WORKSPACE_SAMPLES",
@@ -140,8 +142,10 @@ def grid_aspects(geometry, lower, upper, grid, speck_share):
     """
     axes = [lower[a] + (np.arange(grid) + 0.5) * (upper[a] - lower[a]) / grid for a in range(3)]
     poses = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    inside = within_limits(geometry, inverse_kinematics(geometry, poses)).reshape((grid,) * 3)
-    sign = np.sign(normalized_det_a(geometry, poses)).reshape((grid,) * 3)
+    # The octree's cell kernels on cells of size 0: within_limits of the inverse kinematics, and the
+    # sign of det A, on both cores and without numpy's temporaries of a million poses.
+    inside = (_workspace_status(geometry, poses, np.zeros_like(poses)) == INSIDE).reshape((grid,) * 3)
+    sign = kernels.det_signs(*kernels.geometry_arrays(geometry), poses).reshape((grid,) * 3)
     total = max(int(inside.sum()), 1)
     counts = {}
     for s in (1, -1):

@@ -8,7 +8,7 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, det_a, fk_polynomial,
                         forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses, solution_counts,
-                        track_assembly_mode)
+                        track_assembly_mode, within_limits)
 from kinematics import _kernels as kernels
 from kinematics.continuation import _track_numpy
 from other_geometries import OBTUSE_BASE, SECOND
@@ -141,6 +141,11 @@ def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
     status = kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
                                       geometry.rho_min, geometry.rho_max, centres, half)
     np.testing.assert_array_equal(status, expected)
+    # Cells of size 0 are points: inside exactly where within_limits says (verify.grid_aspects).
+    points = kernels.workspace_status(*kernels.geometry_arrays(geometry), geometry.platform_radii,
+                                      geometry.rho_min, geometry.rho_max, centres, np.zeros_like(half))
+    assert set(points.tolist()) == {0, 1}
+    np.testing.assert_array_equal(points == 1, within_limits(geometry, joints))
 
 
 def near_singular_joints(geometry, rng, share=2e-3, samples=600000):
