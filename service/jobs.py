@@ -57,6 +57,7 @@ from octree_store.analysis import Analysis, analysis_key, build_analysis
 from octree_store.deepening import build_verified_analysis
 from octree_store.store import AnalysisStore, CorruptAnalysisError, create_tables, make_engine, write_transaction
 
+from . import warmup
 from .json_types import JSONObject
 from .settings import Settings
 
@@ -588,11 +589,15 @@ class Worker:
     stop : Event-like, optional
         ``threading.Event`` or ``multiprocessing.Event``; setting it makes
         :meth:`run` return and gives a build in progress back to the queue.
+    compile_ahead : bool
+        When :meth:`run` starts on a machine whose numba cache lacks the
+        slowest kernels, compile them in a second process
+        (:mod:`service.warmup`).
     """
 
     def __init__(self, queue: JobQueue, store: AnalysisStore, *, builder: Builder = build_analysis,
                  owner: str | None = None, heartbeat_seconds: float = 5.0, poll_seconds: float = 1.0,
-                 stop: _StopFlag | None = None):
+                 stop: _StopFlag | None = None, compile_ahead: bool = False):
         self.queue = queue
         self.store = store
         self.builder = builder
@@ -601,6 +606,7 @@ class Worker:
         self.poll_seconds = poll_seconds
         self.stop_flag: _StopFlag = stop if stop is not None else threading.Event()
         self.started_at = time.time()
+        self.compile_ahead = compile_ahead
 
     def run_once(self) -> Job | None:
         """Claim and process one job; the job as it ended, or None if idle."""
@@ -658,6 +664,8 @@ class Worker:
         ``should_continue`` is polled between jobs (e.g. the parent is alive).
         """
         done = 0
+        # On a machine's first run, the kernels a first build needs last compile meanwhile on the other core.
+        compiling = warmup.start() if self.compile_ahead else None
         presence = _Periodic(self.heartbeat_seconds, self._beat, f"presence-{self.owner[-8:]}").start()
         try:
             while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
@@ -676,6 +684,9 @@ class Worker:
             presence.stop()
             with contextlib.suppress(SQLAlchemyError):
                 self.queue.forget_worker(self.owner)
+            if compiling is not None and compiling.poll() is None:
+                compiling.terminate()  # numba writes its cache files whole: nothing is left half written
+                compiling.wait()
         return done
 
     def _beat(self) -> None:
@@ -691,7 +702,8 @@ def worker_from_settings(settings: Settings, *, stop: _StopFlag | None = None, o
     engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
     return Worker(JobQueue(engine, lease_seconds=settings.lease_seconds, max_attempts=settings.max_attempts),
                   AnalysisStore(engine=engine), builder=builder, owner=owner,
-                  heartbeat_seconds=settings.heartbeat_seconds, poll_seconds=settings.poll_seconds, stop=stop)
+                  heartbeat_seconds=settings.heartbeat_seconds, poll_seconds=settings.poll_seconds, stop=stop,
+                  compile_ahead=settings.compile_ahead)
 
 
 def _embedded_worker_main(settings_data: dict, stop, owner: str, parent_pid: int) -> None:

@@ -50,8 +50,9 @@ def database_url(request):
 
 
 def _make_settings(url: str, **overrides) -> Settings:
+    # compile_ahead off: the tests' workers start by the dozen, and their kernels compile once per run anyway.
     values = dict(database_url=url, default_depth=SEED_DEPTH, lease_seconds=2.0, heartbeat_seconds=0.2,
-                  poll_seconds=0.05, max_poses=1000)
+                  poll_seconds=0.05, max_poses=1000, compile_ahead=False)
     values.update(overrides)
     return Settings(**values)
 

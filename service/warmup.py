@@ -1,0 +1,69 @@
+"""The slowest numba kernels compiled in a second process while a machine's first build starts.
+
+The kernels are compiled once per machine and kept in numba's on-disk cache
+(``cache=True``).  The first build on a machine compiles them as it reaches
+them, one after another on one core: on two cores, about 20 s of a 35 s
+build.  The forward kinematics, its root counts and the continuation are
+reached last and take more than half of that.  A second process compiling
+them from the start (:func:`start`), on the core the build leaves idle, has
+them in the cache by the time the build calls them, and the build loads
+them instead.
+
+Should the build get there first, it compiles the kernel itself, as without
+the second process: the result is the same kernel, from the same source.
+"""
+from __future__ import annotations
+
+import logging
+import subprocess
+import sys
+
+import numpy as np
+
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses, solution_counts,
+                        straight_joint_paths, track_assembly_mode)
+from kinematics import _kernels as kernels
+
+__all__ = ["compile_late_kernels", "late_kernels_cached", "start"]
+
+log = logging.getLogger(__name__)
+
+# In the order the build needs them.
+_LATE_KERNELS = (kernels._fast_solutions, kernels._root_counts, kernels._track_paths)
+
+
+def late_kernels_cached() -> bool:
+    """Whether numba's cache holds a compiled version of every late kernel's current source."""
+    try:
+        # numba's cache index for the source as it is now: empty when never compiled or stale.
+        return all(kernel._cache._cache_file._load_index() for kernel in _LATE_KERNELS)
+    except (AttributeError, OSError, EOFError):
+        # Another numba keeps its cache otherwise, or the index is being written: compile ahead anyway.
+        return False
+
+
+def compile_late_kernels() -> None:
+    """Compile (or load) the late kernels, through the functions a build calls them from.
+
+    The calls go through the public functions, so the kernels are compiled
+    for the argument types a build passes them: one signature each.
+    """
+    geometry = WENGER_CHABLAT
+    poses = sample_poses(geometry, 4, np.random.default_rng(0))
+    joints = inverse_kinematics(geometry, poses)
+    forward_kinematics(geometry, joints)
+    solution_counts(geometry, joints)
+    track_assembly_mode(geometry, poses, straight_joint_paths(joints, joints + 0.01, 4))
+
+
+def start() -> subprocess.Popen | None:
+    """Compile the late kernels in a new process, unless they are cached already; the process, or None."""
+    if late_kernels_cached():
+        return None
+    log.info("compiling the forward-kinematics and continuation kernels ahead, in a second process")
+    # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
+    return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL)
+
+
+if __name__ == "__main__":
+    compile_late_kernels()
