@@ -1,6 +1,8 @@
 """Fixtures shared by every test package."""
 import fcntl
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,6 +15,30 @@ from octree_store.analysis import analysis_key
 from octree_store.store import AnalysisStore
 
 from other_geometries import SECOND
+
+
+_COMPILE_KERNELS = [
+    # Every kernel a build calls, and the late ones from the start beside it (service.warmup).
+    [sys.executable, "-c", "from kinematics import WENGER_CHABLAT; from octree_store import build_analysis; "
+                           "build_analysis(WENGER_CHABLAT, 5)"],
+    [sys.executable, "-m", "service.warmup"],
+]
+
+
+def pytest_configure(config):
+    """Under xdist, fill numba's cache before the workers start.
+
+    On a fresh clone (CI) the cache is empty, and each xdist worker, and each
+    worker or server process a test starts in the first minute, would
+    compile the same kernels at once: minutes of CPU on two cores.  Two
+    processes fill it first instead (about 15 s; a few when it is full).
+    """
+    if getattr(config, "workerinput", None) is not None or not config.getoption("numprocesses", None):
+        return
+    processes = [subprocess.Popen(command, cwd=TESTS.parent, stdout=subprocess.DEVNULL) for command in _COMPILE_KERNELS]
+    for process in processes:
+        if process.wait(600):
+            raise pytest.UsageError(f"compiling the kernels failed: {process.args}")
 
 
 @pytest.fixture(scope="session")
