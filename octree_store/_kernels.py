@@ -19,7 +19,8 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "refine_leaves"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "refine_leaves",
+           "two_labels_near"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -487,3 +488,64 @@ def refine_leaves(levels, coords, keys, mask, max_depth):
             parent[at] = leaf
             at += 1
     return new_levels, new_coords, new_keys, parent
+
+
+_NO_LABEL = np.iinfo(np.int32).max
+
+
+def two_labels_near(labels, radius):
+    """Whether the box of ``2 * radius + 1`` voxels around each voxel holds two different labels.
+
+    What ``scipy.ndimage.maximum_filter`` and ``minimum_filter`` of size
+    ``2 * radius + 1`` (the grid's outside holding no label) say where they
+    differ, with the two filters fused in one pass per axis and without the
+    GIL: the callers run several of them on the cores at once.
+
+    Parameters
+    ----------
+    labels : array of int32, shape (nx, ny, nz)
+        A label >= 0, or -1 for none.
+    radius : int
+
+    Returns
+    -------
+    array of bool, shape (nx, ny, nz)
+    """
+    return _two_labels_near(np.ascontiguousarray(labels, dtype=np.int32), np.int64(radius))
+
+
+@njit(**_JIT)
+def _two_labels_near(labels, radius):
+    """:func:`two_labels_near`: the box filter one axis after the other, the innermost loop along contiguous rows."""
+    nx, ny, nz = labels.shape
+    high, low = np.empty_like(labels), np.empty_like(labels)
+    for i in range(nx):
+        for j in range(ny):
+            for k in range(nz):
+                h, l = np.int32(-1), np.int32(_NO_LABEL)
+                for q in range(max(k - radius, 0), min(k + radius + 1, nz)):
+                    h = max(h, labels[i, j, q])
+                    if labels[i, j, q] >= 0:
+                        l = min(l, labels[i, j, q])
+                high[i, j, k], low[i, j, k] = h, l
+    plane_high, plane_low = np.empty((ny, nz), np.int32), np.empty((ny, nz), np.int32)
+    for i in range(nx):
+        plane_high[:], plane_low[:] = high[i], low[i]
+        for j in range(ny):
+            high[i, j, :], low[i, j, :] = -1, _NO_LABEL
+            for q in range(max(j - radius, 0), min(j + radius + 1, ny)):
+                for k in range(nz):
+                    high[i, j, k] = max(high[i, j, k], plane_high[q, k])
+                    low[i, j, k] = min(low[i, j, k], plane_low[q, k])
+    near = np.empty(labels.shape, np.bool_)
+    for i in range(nx):
+        plane_high[:], plane_low[:] = -1, _NO_LABEL
+        for q in range(max(i - radius, 0), min(i + radius + 1, nx)):
+            for j in range(ny):
+                for k in range(nz):
+                    plane_high[j, k] = max(plane_high[j, k], high[q, j, k])
+                    plane_low[j, k] = min(plane_low[j, k], low[q, j, k])
+        for j in range(ny):
+            for k in range(nz):
+                near[i, j, k] = plane_high[j, k] >= 0 and plane_low[j, k] != plane_high[j, k]
+    return near

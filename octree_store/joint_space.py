@@ -20,11 +20,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from scipy import ndimage
 
 from kinematics import (MAX_SOLUTIONS, Geometry, forward_kinematics, inverse_kinematics, solution_counts,
                         straight_joint_paths, track_assembly_mode, wrap_angle)
 
+from . import _kernels as octree_kernels
 from .labels import label_components, row_mode
 from .octree import LinearOctree
 from .sampling import points_in_leaves, sample_per_group
@@ -417,16 +417,11 @@ def _pinched_voxels(voxel_component, solutions, marked):
     pinched : array of bool, shape (n, n, n)
     """
     pinched = np.zeros(marked.shape, bool)
-    absent = np.iinfo(np.int32).max
     count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1)
     values, components_of_count = np.unique(solutions, return_counts=True)
     # A count held by one component alone cannot show two components.
     for k in values[components_of_count >= 2]:
-        of_count = np.where(count == k, voxel_component, -1).astype(np.int32)
-        highest = ndimage.maximum_filter(of_count, size=_PINCH_WINDOW, mode="constant", cval=-1)
-        lowest = ndimage.minimum_filter(np.where(of_count >= 0, of_count, absent), size=_PINCH_WINDOW,
-                                        mode="constant", cval=absent)
-        pinched |= (highest >= 0) & (lowest != highest)
+        pinched |= octree_kernels.two_labels_near(np.where(count == k, voxel_component, -1), _PINCH_WINDOW // 2)
     return pinched & marked
 
 

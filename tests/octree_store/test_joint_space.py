@@ -217,3 +217,18 @@ def test_joint_space_does_not_hold_the_image_of_a_cell_inside_a_component():
     # Its own singular cells are held, by construction.
     assert space.holds_image_of(*workspace.singular_cells(workspace.singular_leaves()[:50]),
                                 functools.partial(straddling_children, WENGER_CHABLAT))
+
+
+@pytest.mark.parametrize("shape, radius, share", [((5, 7, 9), 1, 0.3), ((16, 12, 20), 3, 0.05), ((33, 20, 11), 2, 0.02)])
+def test_two_labels_near_is_where_scipy_max_and_min_filters_differ(shape, radius, share):
+    from octree_store._kernels import two_labels_near
+
+    rng = np.random.default_rng(21)
+    labels = np.where(rng.random(shape) < share, rng.integers(0, 4, shape), -1)
+    absent = np.iinfo(np.int32).max
+    size = 2 * radius + 1
+    highest = ndimage.maximum_filter(labels, size=size, mode="constant", cval=-1)
+    lowest = ndimage.minimum_filter(np.where(labels >= 0, labels, absent), size=size, mode="constant", cval=absent)
+    expected = (highest >= 0) & (lowest != highest)
+    assert 0 < expected.sum() < expected.size
+    np.testing.assert_array_equal(two_labels_near(labels, radius), expected)
