@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["geometry_arrays", "in_row_chunks", "track_paths", "det_signs", "cell_det_signs", "straddling_children",
-           "workspace_status", "root_counts", "fast_solutions"]
+           "leg_lengths", "workspace_status", "root_counts", "fast_solutions"]
 
 # Rows per chunk of a kernel call run on threads: below twice this a call
 # stays on the calling thread, so a request's few poses never wake the pool.
@@ -327,6 +327,32 @@ def _straddling_children(base, platform, centres, half_sizes, lattice, child_cor
                     straddle = True
                     break
             out[cell, child] = straddle
+    return out
+
+
+def leg_lengths(base, platform, poses):
+    """``inverse.inverse_kinematics``: the leg lengths of each pose, shape (n, 3), the same floats.
+
+    Parameters
+    ----------
+    base, platform : array, shape (3, 2)
+    poses : array, shape (n, 3)
+    """
+    return in_row_chunks(lambda start, stop: _leg_lengths(base, platform, poses[start:stop]), len(poses))
+
+
+@njit(**_JIT)
+def _leg_lengths(base, platform, poses):
+    """:func:`leg_lengths` on one chunk of poses."""
+    n = poses.shape[0]
+    out = np.empty((n, 3))
+    for row in range(n):
+        x, y = poses[row, 0], poses[row, 1]
+        c, s = math.cos(poses[row, 2]), math.sin(poses[row, 2])
+        for i in range(3):
+            # The operations of platform_points and then of the difference to A_i, in their order.
+            out[row, i] = math.hypot(x + c * platform[i, 0] - s * platform[i, 1] - base[i, 0],
+                                     y + s * platform[i, 0] + c * platform[i, 1] - base[i, 1])
     return out
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _kernels
 from .errors import InputError
 from .geometry import Geometry
 
@@ -70,8 +71,9 @@ def inverse_kinematics(geometry: Geometry, poses):
     joints : array, shape (n, 3)
         ``rho_i = |B_i - A_i|``.
     """
-    legs = platform_points(geometry, poses) - geometry.base
-    return np.hypot(legs[..., 0], legs[..., 1])
+    # A compiled kernel: numpy's temporaries of (n, 3, 2) cost three times as much.  A writable
+    # C-ordered copy whatever the input: one compiled signature.
+    return _kernels.leg_lengths(*_kernels.geometry_arrays(geometry), np.array(as_poses(poses), order="C"))
 
 
 def within_limits(geometry: Geometry, joints, tol=0.0):

@@ -148,6 +148,21 @@ def test_workspace_status_matches_ik_and_the_leg_bound(geometry):
     np.testing.assert_array_equal(points == 1, within_limits(geometry, joints))
 
 
+@GEOMETRIES
+def test_inverse_kinematics_is_the_platform_points_formula_to_the_last_bit(geometry):
+    from kinematics import platform_points
+
+    rng = np.random.default_rng(17)
+    # More poses than one chunk (the kernel runs on threads), orientations over several turns.
+    poses = np.column_stack([rng.uniform(-40, 40, (40000, 2)), rng.uniform(-20, 20, 40000)])
+    legs = platform_points(geometry, poses) - geometry.base
+    np.testing.assert_array_equal(inverse_kinematics(geometry, poses), np.hypot(legs[..., 0], legs[..., 1]))
+    # A strided, read-only view gives the same numbers.
+    view = np.repeat(poses, 2, axis=0)[::2]
+    view.flags.writeable = False
+    np.testing.assert_array_equal(inverse_kinematics(geometry, view), inverse_kinematics(geometry, poses))
+
+
 def near_singular_joints(geometry, rng, share=2e-3, samples=600000):
     """Joint vectors of poses close to the singular surface: where roots of E nearly coincide."""
     poses = sample_poses(geometry, samples, rng)
