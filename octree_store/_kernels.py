@@ -44,28 +44,8 @@ def _morton(c0, c1, c2):
 
 
 @njit(**_JIT)
-def _leaf_of(leaf_keys, levels, max_depth, key, hint):
-    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key.
-
-    From a ``hint`` index (-1 for none) the search gallops outwards first: a face
-    neighbour is mostly close to the leaf in Morton order, and a few steps
-    near the hint stay in cache where a search over all keys would not.
-    """
-    low, high = 0, len(leaf_keys)
-    if hint >= 0:
-        step = 1
-        if leaf_keys[hint] <= key:
-            low = hint
-            while low + step < high and leaf_keys[low + step] <= key:
-                low += step
-                step *= 2
-            high = min(low + step, high)
-        else:
-            high = hint
-            while high - step >= 0 and leaf_keys[high - step] > key:
-                high -= step
-                step *= 2
-            low = max(high - step, 0)
+def _leaf_in(leaf_keys, levels, max_depth, key, low, high):
+    """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key, sought in ``[low, high)``."""
     while low < high:
         middle = (low + high) >> 1
         if leaf_keys[middle] <= key:
@@ -78,7 +58,44 @@ def _leaf_of(leaf_keys, levels, max_depth, key, hint):
     return -1
 
 
-def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
+@njit(**_JIT)
+def _leaf_near(leaf_keys, levels, max_depth, key, hint):
+    """:func:`_leaf_in` over all leaves, galloping outwards from the ``hint`` index first.
+
+    A face neighbour is mostly close to the leaf in Morton order, and a few
+    steps near the hint stay in cache where a search over all keys would not.
+    """
+    low, high = 0, len(leaf_keys)
+    step = 1
+    if leaf_keys[hint] <= key:
+        low = hint
+        while low + step < high and leaf_keys[low + step] <= key:
+            low += step
+            step *= 2
+        high = min(low + step, high)
+    else:
+        high = hint
+        while high - step >= 0 and leaf_keys[high - step] > key:
+            high -= step
+            step *= 2
+        low = max(high - step, 0)
+    return _leaf_in(leaf_keys, levels, max_depth, key, low, high)
+
+
+@njit(**_JIT)
+def _leaf_of(leaf_keys, levels, max_depth, key, first, shift):
+    """:func:`_leaf_in` over the leaves that can hold ``key``, from the tree's directory.
+
+    ``first[c]`` is the first leaf whose key is at least ``c << shift``
+    (``LinearOctree.directory``): the leaf holding a key of coarse cell
+    ``c`` is the last one before ``first[c]`` or one of the cell's own, a
+    few where a search over all keys would take twenty steps out of cache.
+    """
+    coarse = key >> shift
+    return _leaf_in(leaf_keys, levels, max_depth, key, max(first[coarse] - 1, 0), first[coarse + 1])
+
+
+def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, points):
     """Leaf containing each point (``LinearOctree.locate``).
 
     Parameters
@@ -90,6 +107,9 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
         Increasing Morton keys of the leaves.
     levels : array of uint8, shape (m,)
     max_depth : int
+    first : array of int64, shape (8**l + 1,)
+    shift : int
+        The tree's directory (``LinearOctree.directory``).
     points : array, shape (k, 3)
 
     Returns
@@ -98,12 +118,12 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, points):
         Leaf index, -1 outside the box on a non-periodic axis, for a NaN or
         infinite periodic coordinate and in gaps.
     """
-    return in_row_chunks(lambda start, stop: _locate(lower, upper, periodic, leaf_keys, levels, max_depth,
-                                                     points[start:stop]), len(points))
+    return in_row_chunks(lambda start, stop: _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first,
+                                                     shift, points[start:stop]), len(points))
 
 
 @njit(**_JIT)
-def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, points):
+def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, points):
     """Leaf of each point, -1 outside (:func:`locate_points` on one chunk), int64 (k,)."""
     n_cells = np.int64(1) << max_depth
     indices = np.empty(len(points), np.int64)
@@ -113,7 +133,7 @@ def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, points):
         c1 = _finest_cell(points[i, 1], lower[1], upper[1], periodic[1], n_cells)
         c2 = _finest_cell(points[i, 2], lower[2], upper[2], periodic[2], n_cells)
         if c0 >= 0 and c1 >= 0 and c2 >= 0:
-            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), np.int64(-1))
+            indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), first, shift)
     return indices
 
 
@@ -165,7 +185,7 @@ def _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop):
                 middle = extent >> 1
                 key = _morton(probe if axis == 0 else lowest[0] + middle, probe if axis == 1 else lowest[1] + middle,
                               probe if axis == 2 else lowest[2] + middle)
-                hit = _leaf_of(leaf_keys, levels, max_depth, key, np.int64(leaf))
+                hit = _leaf_near(leaf_keys, levels, max_depth, key, np.int64(leaf))
                 if hit < 0 or hit == leaf:
                     continue
                 if levels[hit] < levels[leaf] or (levels[hit] == levels[leaf] and direction == 0):
@@ -278,7 +298,7 @@ def _leg(base, platform, x, y, c, s, leg):
 
 
 def cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
-                    max_depth, component):
+                    max_depth, first, shift, component):
     """Basic component that the centre and the corners of each workspace cell all map to, and their deepest leaf.
 
     ``inverse_kinematics`` of the nine points and ``LinearOctree.locate`` in
@@ -295,8 +315,8 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
         Corner j at ``centre + corner_signs[j] * half_size``.
     joint_lower, joint_upper : array, shape (3,)
         Box of the joint octree.
-    leaf_keys, levels, max_depth
-        Its leaves (:func:`locate_points`).
+    leaf_keys, levels, max_depth, first, shift
+        Its leaves and directory (:func:`locate_points`).
     component : array of int, shape (n,)
         Basic component of each joint leaf, -1 on the marked image.
 
@@ -309,19 +329,19 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
     """
     return in_row_chunks(lambda start, stop: _cell_components(
         base, platform, centres[start:stop], half_sizes[start:stop], corner_signs, joint_lower, joint_upper,
-        leaf_keys, levels, max_depth, component), len(centres))
+        leaf_keys, levels, max_depth, first, shift, component), len(centres))
 
 
 @njit(**_JIT)
 def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
-                     max_depth, component):
+                     max_depth, first, shift, component):
     """:func:`cell_components` on one chunk of cells."""
     n_cells = np.int64(1) << max_depth
     m = len(centres)
     label = np.empty(m, np.int64)
     deepest = np.empty(m, np.int64)
     for cell in range(m):
-        first = np.int64(-1)
+        centre_label = np.int64(-1)
         agree = True
         deep = np.int64(0)
         # The corners share their orientations, in runs of four: one cosine per run.
@@ -341,16 +361,18 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
             c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
             leaf = -1
             if c0 >= 0 and c1 >= 0 and c2 >= 0:
-                leaf = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), hint)
+                key = _morton(c0, c1, c2)
+                leaf = (_leaf_near(leaf_keys, levels, max_depth, key, hint) if hint >= 0
+                        else _leaf_of(leaf_keys, levels, max_depth, key, first, shift))
             if point == 0:
                 hint = leaf
             here = component[leaf] if leaf >= 0 else -1
             if point == 0:
-                first = here
-            agree = agree and here == first
+                centre_label = here
+            agree = agree and here == centre_label
             if here >= 0:
                 deep = max(deep, np.int64(levels[leaf]))
-        label[cell] = first if agree else -1
+        label[cell] = centre_label if agree else -1
         deepest[cell] = deep
     return label, deepest
 

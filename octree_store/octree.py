@@ -6,6 +6,7 @@ covers the half-open box ``lower + (upper - lower) * [c, c + 1) / 2**l``.
 Leaves are kept sorted by their Morton key, so that point location is a
 binary search over the keys.
 """
+import math
 import operator
 
 import numpy as np
@@ -158,7 +159,7 @@ class LinearOctree:
 
     __slots__ = (
         "_lower", "_upper", "_periodic", "_max_depth", "_levels", "_coords",
-        "_keys",
+        "_keys", "_directory",
     )
 
     def __init__(self, lower, upper, levels, coords, *,
@@ -191,6 +192,7 @@ class LinearOctree:
         (self._lower, self._upper, self._periodic, self._levels,
          self._coords, self._keys) = arrays
         self._max_depth = max_depth
+        self._directory = None
 
     def _derive(self, levels, coords, keys):
         """Tree on the same box from leaves already sorted by key."""
@@ -265,6 +267,27 @@ class LinearOctree:
         """Integer coordinates of each leaf at its level, array, shape (m, 3),
         dtype int64."""
         return self._coords
+
+    @property
+    def directory(self):
+        """Where the leaves of each cell of a coarse level start, for the searches by key.
+
+        Returns
+        -------
+        first : array of int64, shape (8**l + 1,)
+            Index of the first leaf whose key is at least ``c << shift``,
+            for each cell ``c`` of level ``l``, and the number of leaves.
+        shift : int
+            ``3 * (max_depth - l)``; level ``l`` has at most as many cells as
+            there are leaves, so a key's search starts among a few leaves.
+        """
+        if self._directory is None:
+            level = min(self._max_depth, max(1, int(math.log(max(len(self._keys), 8), 8))))
+            shift = 3 * (self._max_depth - level)
+            first = np.searchsorted(self._keys, np.arange(8**level + 1, dtype=np.int64) << shift)
+            first.flags.writeable = False
+            self._directory = (first, shift)
+        return self._directory
 
     @property
     def keys(self):
@@ -389,7 +412,7 @@ class LinearOctree:
         # One memory layout, one compiled signature.
         return kernels.locate_points(self._lower, self._upper, self._periodic,
                                      self._keys, self._levels,
-                                     self._max_depth,
+                                     self._max_depth, *self.directory,
                                      np.ascontiguousarray(points))
 
     def face_adjacency(self):

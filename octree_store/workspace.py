@@ -129,7 +129,8 @@ class WorkspaceRefinement:
         # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
         label, deepest = octree_kernels.cell_components(
             *kernels.geometry_arrays(self.geometry), np.ascontiguousarray(centres), np.ascontiguousarray(half),
-            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, space.component)
+            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, *tree.directory,
+            space.component)
         # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
         return label, self.depth + np.maximum(deepest - space.depth, 0)
 
