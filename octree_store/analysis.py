@@ -69,6 +69,10 @@ MAX_DEPTH = 8
 _NEIGHBOURS = 64
 # Band cells whose n(X) is solved at once while the basic regions grow.
 _GROWTH_CHUNK = 2**17
+# The KD-trees of leaf centres split at the middle of each box, not at the median: built in less
+# than half the time (the centres lie on a dyadic lattice, so the middle splits them evenly),
+# queried as fast, and a nearest neighbour is the nearest whatever the splits.
+_KD_TREE = {"balanced_tree": False, "compact_nodes": False}
 
 Progress = Callable[[float, str], None]
 
@@ -228,7 +232,7 @@ class Analysis:
         points = (self.tree.centers(inside) - lower) * scale
         # x and y are not periodic: a box twice their extent never wraps a neighbour.
         box = (upper - lower) * scale * np.array([2.0, 2.0, 1.0])
-        return cKDTree(points, boxsize=box), inside, scale, lower
+        return cKDTree(points, boxsize=box, **_KD_TREE), inside, scale, lower
 
     @functools.cached_property
     def planning_graph(self):
@@ -475,7 +479,7 @@ class Analysis:
             _, _, scale, lower = self._nearest_leaves
             members = np.flatnonzero(self.labels["basic_region"] == region)
             box = (self.tree.upper - lower) * scale * np.array([2.0, 2.0, 1.0])
-            trees[region] = (cKDTree((self.tree.centers(members) - lower) * scale, boxsize=box), members)
+            trees[region] = (cKDTree((self.tree.centers(members) - lower) * scale, boxsize=box, **_KD_TREE), members)
         return trees[region]
 
     def _nearest(self, poses, count=_NEIGHBOURS):
