@@ -15,6 +15,7 @@ the second process: the result is the same kernel, from the same source.
 from __future__ import annotations
 
 import logging
+import pickle
 import subprocess
 import sys
 
@@ -37,7 +38,7 @@ def late_kernels_cached() -> bool:
     try:
         # numba's cache index for the source as it is now: empty when never compiled or stale.
         return all(kernel._cache._cache_file._load_index() for kernel in _LATE_KERNELS)
-    except (AttributeError, OSError, EOFError):
+    except (AttributeError, OSError, EOFError, ValueError, pickle.UnpicklingError):
         # Another numba keeps its cache otherwise, or the index is being written: compile ahead anyway.
         return False
 
@@ -61,8 +62,13 @@ def start() -> subprocess.Popen | None:
     if late_kernels_cached():
         return None
     log.info("compiling the forward-kinematics and continuation kernels ahead, in a second process")
-    # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
-    return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL)
+    try:
+        # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
+        return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL)
+    except OSError as error:
+        # Only the first build's time depends on it: the build compiles what it needs itself.
+        log.warning("could not compile the kernels ahead: %s", error)
+        return None
 
 
 if __name__ == "__main__":
