@@ -6,7 +6,7 @@ canvas, no pyplot state), so the server can render from worker threads.
 
 3-D views resample the octree labels on a regular grid (one vectorised
 :meth:`LinearOctree.locate` call) and draw each labelled solid as a shaded
-isosurface of its smoothed indicator (marching tetrahedra, below).  Given
+isosurface of its smoothed indicator (marching cubes, below).  Given
 ``phi``, the space figures draw the ``(x, y)`` section at that orientation
 instead, at a finer resolution.
 
@@ -31,6 +31,7 @@ from matplotlib.patches import Patch
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 from scipy import ndimage
+from skimage.measure import marching_cubes
 
 from kinematics import (forward_kinematics, inverse_kinematics, joint_slice, normalized_det_a, within_limits,
                         wrap_angle)
@@ -71,20 +72,13 @@ class FigureParameterError(ValueError):
 # --------------------------------------------------------------------------
 # Isosurfaces.
 
-# The Kuhn triangulation of a cube: six tetrahedra around the diagonal from
-# corner 0 to corner 7.  Neighbouring cubes split their shared face the same
-# way, so the extracted surface has no cracks.
-_CUBE = np.array([[(corner >> axis) & 1 for axis in range(3)] for corner in range(8)])
-_TETRAHEDRA = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
-
-
 def isosurface(values, axes, level=0.5):
-    """Triangles of the surface ``values == level`` (marching tetrahedra).
+    """Triangles of the surface ``values == level`` (marching cubes, Lorensen's cases).
 
     Parameters
     ----------
     values : array, shape (nx, ny, nz)
-        A scalar field at the nodes of a rectilinear grid.
+        A scalar field at the nodes of a rectilinear grid, each ``n >= 2``.
     axes : sequence of 3 arrays, shapes (nx,), (ny,), (nz,)
         Node coordinates along each axis, increasing.
     level : float
@@ -92,41 +86,23 @@ def isosurface(values, axes, level=0.5):
     Returns
     -------
     triangles : array, shape (t, 3, 3)
-        Vertices of each triangle, linearly interpolated along the grid edges.
+        Vertices of each triangle, linearly interpolated along the grid
+        edges; each wound so that its right-hand normal points to where
+        ``values`` exceed ``level``.  A surface the field encloses is closed.
     """
-    field = np.asarray(values, dtype=float) - level
-    nx, ny, nz = field.shape
-    corners = np.stack([field[i:nx - 1 + i, j:ny - 1 + j, k:nz - 1 + k] for i, j, k in _CUBE], axis=-1)
-    above = corners > 0
-    # Only cubes the surface passes through are split into tetrahedra.
-    mixed = above.any(axis=-1) & ~above.all(axis=-1)
-    cube_origin = np.argwhere(mixed)
-    tet_values = corners[mixed][:, _TETRAHEDRA].reshape(-1, 4)
-    tet_nodes = (cube_origin[:, None, None, :] + _CUBE[_TETRAHEDRA][None]).reshape(-1, 4, 3)
-    tet_points = np.stack([np.asarray(axes[a], float)[tet_nodes[..., a]] for a in range(3)], axis=-1)
-    tet_above = tet_values > 0
-    n_above = tet_above.sum(axis=1)
-
-    def crossing(rows, a, b):
-        va, vb = tet_values[rows, a], tet_values[rows, b]
-        t = va / (va - vb)
-        pa, pb = tet_points[rows, a], tet_points[rows, b]
-        return pa + t[:, None] * (pb - pa)
-
-    triangles = []
-    # One vertex on its own side: one triangle across its three edges.
-    for count, lone_side in ((1, True), (3, False)):
-        rows = np.nonzero(n_above == count)[0]
-        order = np.argsort(tet_above[rows] != lone_side, axis=1, kind="stable")
-        lone = order[:, 0]
-        triangles.append(np.stack([crossing(rows, lone, order[:, m]) for m in (1, 2, 3)], axis=1))
-    # Two and two: a quadrilateral a-c, a-d, b-d, b-c, as two triangles.
-    rows = np.nonzero(n_above == 2)[0]
-    a, b, c, d = np.argsort(~tet_above[rows], axis=1, kind="stable").T
-    quad = [crossing(rows, a, c), crossing(rows, a, d), crossing(rows, b, d), crossing(rows, b, c)]
-    triangles.append(np.stack(quad[:3], axis=1))
-    triangles.append(np.stack([quad[0], quad[2], quad[3]], axis=1))
-    return np.concatenate(triangles)
+    field = np.asarray(values, dtype=float)
+    if field.ndim != 3 or min(field.shape) < 2 or [len(a) for a in axes] != list(field.shape):
+        raise ValueError("isosurface: values must be 3-D, at least 2 nodes per axis, one axis array per dimension")
+    if not field.min() <= level < field.max():
+        return np.empty((0, 3, 3))
+    # Lorensen's cases keep two sheets touching across an ambiguous cube face
+    # apart (Lewiner's join them by an edge of four faces): closed stays closed.
+    index_vertices, faces, _, _ = marching_cubes(field, level, method="lorensen", allow_degenerate=False)
+    # Vertices lie on grid edges, so interpolating each index coordinate
+    # along its axis is the linear interpolation along the edge.
+    vertices = np.column_stack([np.interp(index_vertices[:, a], np.arange(len(axes[a])), axes[a])
+                                for a in range(3)])
+    return vertices[faces]
 
 
 def _shade(triangles, colour, scale):

@@ -146,9 +146,10 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     radius = np.sqrt(x**2 + y**2 + z**2)
     triangles = figures.isosurface(radius, [axis] * 3, level=1.0)
     assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
-                                axis=1).sum()
-    assert area == pytest.approx(4 * np.pi, rel=0.02)
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    assert 0.5 * np.linalg.norm(normals, axis=1).sum() == pytest.approx(4 * np.pi, rel=0.02)
+    # Wound towards the values above the level: outwards here.
+    assert np.all(np.einsum("ij,ij->i", normals, triangles.mean(axis=1)) > 0)
     # Watertight: every edge is shared by exactly two triangles.
     _, vertex = np.unique(np.round(triangles.reshape(-1, 3), 9), axis=0, return_inverse=True)
     vertex = vertex.reshape(-1, 3)
@@ -156,6 +157,13 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     _, counts = np.unique(edges, axis=0, return_counts=True)
     assert np.all(counts == 2)
     assert len(figures.isosurface(radius + 10.0, [axis] * 3, level=1.0)) == 0
+    # Axes need not be evenly spaced: the vertices still lie on the sphere.
+    uneven = np.sign(axis) * np.abs(axis) ** 1.3 * 1.5 ** -0.3
+    x, y, z = np.meshgrid(uneven, uneven, uneven, indexing="ij")
+    triangles = figures.isosurface(np.sqrt(x**2 + y**2 + z**2), [uneven] * 3, level=1.0)
+    assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
+    with pytest.raises(ValueError):
+        figures.isosurface(radius, [axis] * 2, level=1.0)
 
 
 @pytest.mark.slow
