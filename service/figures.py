@@ -126,13 +126,20 @@ def _slice_grid(analysis, phi):
 
 
 def _solid(indicator, axes, periodic_axis=None):
-    """Isosurface of a boolean volume, smoothed, closed by a zero layer beyond every side."""
+    """Isosurface of a boolean volume, smoothed, closed by a zero layer beyond every side.
+
+    Returns
+    -------
+    triangles : array, shape (t, 3, 3)
+        Wound so that their right-hand normals point out of the volume.
+    """
     modes = ["nearest"] * 3
     if periodic_axis is not None:
         modes[periodic_axis] = "wrap"
     smooth = ndimage.gaussian_filter(indicator.astype(float), _SMOOTHING, mode=modes)
     padded_axes = [np.concatenate([[a[0] - (a[1] - a[0])], a, [a[-1] + (a[-1] - a[-2])]]) for a in axes]
-    return isosurface(np.pad(smooth, 1), padded_axes)
+    # isosurface winds towards the inside, where the indicator exceeds 0.5.
+    return isosurface(np.pad(smooth, 1), padded_axes)[:, ::-1]
 
 
 # --------------------------------------------------------------------------
@@ -200,16 +207,36 @@ def _joint_axes_3d(figure, position, geometry, title):
     return ax
 
 
-def _draw_solids(ax, solids, extent_scale, alpha=1.0):
-    """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them."""
+def _draw_solids(ax, solids, extent_scale, alpha=1.0, closed=True):
+    """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them.
+
+    ``closed``: each solid's triangles close a volume and are wound outwards
+    (as :func:`_solid`'s).  Opaque, such a solid hides every triangle of its
+    that faces away from the viewer (a line of sight meets a facing one
+    first), so those are not drawn: about half the triangles, and mplot3d's
+    cost is per triangle.
+    """
     solids = [(t, c) for t, c in solids if len(t)]
     if not solids:
         return
     triangles = np.concatenate([t for t, _ in solids])
     colours = np.concatenate([_shade(t, c, extent_scale) for t, c in solids])
     colours[:, 3] = alpha
+    if closed and alpha == 1.0:
+        visible = _facing_viewer(ax, triangles)
+        triangles, colours = triangles[visible], colours[visible]
     ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolors="none", linewidths=0,
                                            antialiased=False))
+
+
+def _facing_viewer(ax, triangles):
+    """Whether each triangle, of shape (t, 3, 3), is counter-clockwise as ``ax`` projects it; shape (t,)."""
+    # The projection depends only on the view, the limits and the box aspect,
+    # all set before anything is drawn, not on the figure's pixels.
+    homogeneous = np.concatenate([triangles, np.ones(triangles.shape[:2] + (1,))], axis=2) @ ax.get_proj().T
+    screen = homogeneous[..., :2] / homogeneous[..., 3:]
+    edges = screen[:, 1:] - screen[:, :1]
+    return edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0] > 0
 
 
 def _scale(grid):
@@ -313,7 +340,7 @@ def _singular_surface(analysis, name, *, phi=None):
         centroids = surface.mean(axis=1)
         keep = within_limits(geometry, inverse_kinematics(geometry, centroids))
         workspace = _solid(inside.reshape(grid.shape), grid.axes, 2)
-        _draw_solids(ax, [(surface[keep], "#c0392b")], _scale(grid))
+        _draw_solids(ax, [(surface[keep], "#c0392b")], _scale(grid), closed=False)
         _draw_solids(ax, [(workspace, (0.6, 0.6, 0.6))], _scale(grid), alpha=0.07)
         _legend(ax, [_swatch("#c0392b", "det A = 0 in the workspace"),
                      _swatch((0.6, 0.6, 0.6, 0.3), "workspace (translucent)")], loc="upper left")
