@@ -28,6 +28,7 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 from scipy import ndimage
@@ -193,7 +194,16 @@ def _pose_axes_3d(figure, position, xy_extent, title, small=False):
     ax.set_xlabel(f"x{unit}", fontsize=8, labelpad=-4 if small else 4)
     ax.set_ylabel(f"y{unit}", fontsize=8, labelpad=-4 if small else 4)
     ax.set_zlabel("φ (rad)", fontsize=8, labelpad=-4 if small else 4)
-    ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
+    if small:
+        # A small panel has room for about three labels an axis (seven run
+        # together), and mplot3d's drawing time grows with the ticks.  Steps
+        # of 1.5 and 3 let the outer ticks, whose grid lines outline the box,
+        # stay near the limits.
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(MaxNLocator(3, steps=[1, 1.5, 3, 5, 10]))
+        ax.set_zticks([-np.pi, 0, np.pi], ["-π", "0", "π"])
+    else:
+        ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
     ax.tick_params(labelsize=7)
     return ax
 
@@ -489,6 +499,13 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
                 ax.set_xlabel("")
                 ax.set_ylabel("")
                 ax.tick_params(labelsize=6)
+                # Every panel shows the same frame, so the outer ones carry its
+                # ticks: inner tick labels ran into the titles below them, and
+                # each axis's ticks cost as much to draw as its image.
+                if k + columns < len(panels):
+                    ax.set_xticks([])
+                if k % columns:
+                    ax.set_yticks([])
             _draw_section(ax, grid, *_region_section(analysis, grid, inside, aspect, members), analysis)
         ax.title.set_fontsize(8)
     colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)
