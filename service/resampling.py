@@ -7,6 +7,7 @@ hold workspace poses and, in ``phi``, the orientations asked for.
 """
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -51,13 +52,31 @@ def locate_grid(tree, axes):
 
 
 def workspace_extent(analysis):
-    """(x, y) bounds of the leaves that may hold workspace poses, with a small margin; (2,), (2,)."""
+    """(x, y) bounds of the leaves that may hold workspace poses, with a small margin; (2,), (2,).
+
+    Computed once per analysis (a pass over every leaf, about as long as
+    resampling a figure's grid) and returned read-only.
+    """
+    cached = _EXTENTS.get(id(analysis))
+    if cached is not None and cached[0]() is analysis:
+        return cached[1]
     tree = analysis.tree
     maybe = analysis.labels["workspace"] != 0
     centres, half = tree.centers()[maybe], tree.half_sizes()[maybe]
     lower, upper = (centres - half).min(axis=0)[:2], (centres + half).max(axis=0)[:2]
     margin = 0.03 * (upper - lower)
-    return np.maximum(lower - margin, tree.lower[:2]), np.minimum(upper + margin, tree.upper[:2])
+    extent = np.maximum(lower - margin, tree.lower[:2]), np.minimum(upper + margin, tree.upper[:2])
+    for bound in extent:
+        bound.setflags(write=False)
+    # Keyed by identity (an Analysis is not hashable); the weak reference
+    # drops the entry with the analysis, so a later object at the same id
+    # never sees it.
+    key = id(analysis)
+    _EXTENTS[key] = (weakref.ref(analysis, lambda _, key=key: _EXTENTS.pop(key, None)), extent)
+    return extent
+
+
+_EXTENTS: dict[int, tuple[weakref.ref, tuple[np.ndarray, np.ndarray]]] = {}
 
 
 def workspace_grid(analysis, n_xy, phis):
