@@ -156,8 +156,10 @@ def to_png(figure):
     canvas.draw()
     image = Image.fromarray(np.asarray(canvas.buffer_rgba())[:, :, :3])
     buffer = io.BytesIO()
+    # zlib's default level: optimize=True (level 9) took 70-130 ms a figure,
+    # five to seven times as long, for files 5-8 % smaller.
     image.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
-        buffer, format="png", optimize=True)
+        buffer, format="png", compress_level=6)
     return buffer.getvalue()
 
 
