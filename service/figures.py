@@ -204,9 +204,10 @@ def _pose_axes_3d(figure, position, xy_extent, title, small=False):
         for axis in (ax.xaxis, ax.yaxis):
             axis.set_major_locator(MaxNLocator(3, steps=[1, 1.5, 3, 5, 10]))
         ax.set_zticks([-np.pi, 0, np.pi], ["-π", "0", "π"])
+        ax.tick_params(labelsize=5, pad=-2)
     else:
         ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
-    ax.tick_params(labelsize=7)
+        ax.tick_params(labelsize=7)
     return ax
 
 
@@ -490,8 +491,6 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
     for k, (title, members) in enumerate(panels):
         if phi is None:
             ax = _workspace_axes_3d(figure, (rows, columns, k + 1), grid, title, small)
-            if small:
-                ax.tick_params(labelsize=5, pad=-2)
             # An aspect without labelled regions is drawn whole, in grey.
             _draw_solids(ax, [solids[r] for r in members.tolist()] or [aspect_solid], _scale(grid))
         else:

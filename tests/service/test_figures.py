@@ -10,6 +10,7 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.image import imread
@@ -164,6 +165,29 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
     with pytest.raises(ValueError):
         figures.isosurface(radius, [axis] * 2, level=1.0)
+
+
+def test_hidden_triangles_of_a_closed_solid_are_skipped_without_changing_the_picture():
+    # Two overlapping balls, one in front of the other from the default view.
+    axis = np.linspace(-1.0, 1.0, 24)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    balls = [np.hypot(np.hypot(x - dx, y - dy), z) < 0.45 for dx, dy in ((-0.3, -0.3), (0.3, 0.3))]
+    solids = [(figures._solid(ball, [axis] * 3), colour) for ball, colour in zip(balls, ("#1f77b4", "#d62728"))]
+
+    def drawn(closed):
+        figure = Figure(figsize=(4, 4), dpi=figures.DPI)
+        ax = figures._axes_3d(figure, (1, 1, 1), [(-1, 1)] * 3, "")
+        figures._draw_solids(ax, solids, np.full(3, 2.0), closed=closed)
+        canvas = FigureCanvasAgg(figure)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].astype(int), len(ax.collections[0].get_paths())
+
+    culled, kept = drawn(True)
+    whole, total = drawn(False)
+    assert total == sum(len(t) for t, _ in solids)
+    assert 0.35 * total < kept < 0.65 * total
+    # A few silhouette pixels may differ (depth-sort ties), no more.
+    assert np.mean(np.abs(culled - whole).sum(axis=2) > 30) < 0.002
 
 
 @pytest.mark.slow
