@@ -224,9 +224,9 @@ def _draw_solids(ax, solids, extent_scale, alpha=1.0, closed=True):
     """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them.
 
     ``closed``: each solid's triangles close a volume and are wound outwards
-    (as :func:`_solid`'s).  Opaque, such a solid hides every triangle of its
-    that faces away from the viewer (a line of sight meets a facing one
-    first), so those are not drawn: about half the triangles, and mplot3d's
+    (as :func:`_solid`'s).  An opaque closed solid hides those of its
+    triangles that face away from the viewer (a line of sight meets a facing
+    one first), so they are not drawn: about half of them, and mplot3d's
     cost is per triangle.
     """
     solids = [(t, c) for t, c in solids if len(t)]
@@ -502,7 +502,7 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
                 ax.tick_params(labelsize=6)
                 # Every panel shows the same frame, so the outer ones carry its
                 # ticks: inner tick labels ran into the titles below them, and
-                # each axis's ticks cost as much to draw as its image.
+                # the ticks took two thirds of the figure's drawing time.
                 if k + columns < len(panels):
                     ax.set_xticks([])
                 if k % columns:
