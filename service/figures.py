@@ -6,7 +6,7 @@ canvas, no pyplot state), so the server can render from worker threads.
 
 3-D views resample the octree labels on a regular grid (one vectorised
 :meth:`LinearOctree.locate` call) and draw each labelled solid as a shaded
-isosurface of its smoothed indicator (marching tetrahedra, below).  Given
+isosurface of its smoothed indicator (marching cubes, below).  Given
 ``phi``, the space figures draw the ``(x, y)`` section at that orientation
 instead, at a finer resolution.
 
@@ -28,9 +28,11 @@ from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 from PIL import Image
 from scipy import ndimage
+from skimage.measure import marching_cubes
 
 from kinematics import (forward_kinematics, inverse_kinematics, joint_slice, normalized_det_a, within_limits,
                         wrap_angle)
@@ -71,20 +73,13 @@ class FigureParameterError(ValueError):
 # --------------------------------------------------------------------------
 # Isosurfaces.
 
-# The Kuhn triangulation of a cube: six tetrahedra around the diagonal from
-# corner 0 to corner 7.  Neighbouring cubes split their shared face the same
-# way, so the extracted surface has no cracks.
-_CUBE = np.array([[(corner >> axis) & 1 for axis in range(3)] for corner in range(8)])
-_TETRAHEDRA = np.array([[0, 1, 3, 7], [0, 1, 5, 7], [0, 2, 3, 7], [0, 2, 6, 7], [0, 4, 5, 7], [0, 4, 6, 7]])
-
-
 def isosurface(values, axes, level=0.5):
-    """Triangles of the surface ``values == level`` (marching tetrahedra).
+    """Triangles of the surface ``values == level`` (marching cubes, Lorensen's cases).
 
     Parameters
     ----------
     values : array, shape (nx, ny, nz)
-        A scalar field at the nodes of a rectilinear grid.
+        A scalar field at the nodes of a rectilinear grid, each ``n >= 2``.
     axes : sequence of 3 arrays, shapes (nx,), (ny,), (nz,)
         Node coordinates along each axis, increasing.
     level : float
@@ -92,41 +87,23 @@ def isosurface(values, axes, level=0.5):
     Returns
     -------
     triangles : array, shape (t, 3, 3)
-        Vertices of each triangle, linearly interpolated along the grid edges.
+        Vertices of each triangle, linearly interpolated along the grid
+        edges; each wound so that its right-hand normal points to where
+        ``values`` exceed ``level``.  A surface the field encloses is closed.
     """
-    field = np.asarray(values, dtype=float) - level
-    nx, ny, nz = field.shape
-    corners = np.stack([field[i:nx - 1 + i, j:ny - 1 + j, k:nz - 1 + k] for i, j, k in _CUBE], axis=-1)
-    above = corners > 0
-    # Only cubes the surface passes through are split into tetrahedra.
-    mixed = above.any(axis=-1) & ~above.all(axis=-1)
-    cube_origin = np.argwhere(mixed)
-    tet_values = corners[mixed][:, _TETRAHEDRA].reshape(-1, 4)
-    tet_nodes = (cube_origin[:, None, None, :] + _CUBE[_TETRAHEDRA][None]).reshape(-1, 4, 3)
-    tet_points = np.stack([np.asarray(axes[a], float)[tet_nodes[..., a]] for a in range(3)], axis=-1)
-    tet_above = tet_values > 0
-    n_above = tet_above.sum(axis=1)
-
-    def crossing(rows, a, b):
-        va, vb = tet_values[rows, a], tet_values[rows, b]
-        t = va / (va - vb)
-        pa, pb = tet_points[rows, a], tet_points[rows, b]
-        return pa + t[:, None] * (pb - pa)
-
-    triangles = []
-    # One vertex on its own side: one triangle across its three edges.
-    for count, lone_side in ((1, True), (3, False)):
-        rows = np.nonzero(n_above == count)[0]
-        order = np.argsort(tet_above[rows] != lone_side, axis=1, kind="stable")
-        lone = order[:, 0]
-        triangles.append(np.stack([crossing(rows, lone, order[:, m]) for m in (1, 2, 3)], axis=1))
-    # Two and two: a quadrilateral a-c, a-d, b-d, b-c, as two triangles.
-    rows = np.nonzero(n_above == 2)[0]
-    a, b, c, d = np.argsort(~tet_above[rows], axis=1, kind="stable").T
-    quad = [crossing(rows, a, c), crossing(rows, a, d), crossing(rows, b, d), crossing(rows, b, c)]
-    triangles.append(np.stack(quad[:3], axis=1))
-    triangles.append(np.stack([quad[0], quad[2], quad[3]], axis=1))
-    return np.concatenate(triangles)
+    field = np.asarray(values, dtype=float)
+    if field.ndim != 3 or min(field.shape) < 2 or [len(a) for a in axes] != list(field.shape):
+        raise ValueError("isosurface: values must be 3-D, at least 2 nodes per axis, one axis array per dimension")
+    if not field.min() <= level < field.max():
+        return np.empty((0, 3, 3))
+    # Lorensen's cases keep two sheets touching across an ambiguous cube face
+    # apart (Lewiner's join them by an edge of four faces): closed stays closed.
+    index_vertices, faces, _, _ = marching_cubes(field, level, method="lorensen", allow_degenerate=False)
+    # Vertices lie on grid edges, so interpolating each index coordinate
+    # along its axis is the linear interpolation along the edge.
+    vertices = np.column_stack([np.interp(index_vertices[:, a], np.arange(len(axes[a])), axes[a])
+                                for a in range(3)])
+    return vertices[faces]
 
 
 def _shade(triangles, colour, scale):
@@ -150,13 +127,20 @@ def _slice_grid(analysis, phi):
 
 
 def _solid(indicator, axes, periodic_axis=None):
-    """Isosurface of a boolean volume, smoothed, closed by a zero layer beyond every side."""
+    """Isosurface of a boolean volume, smoothed, closed by a zero layer beyond every side.
+
+    Returns
+    -------
+    triangles : array, shape (t, 3, 3)
+        Wound so that their right-hand normals point out of the volume.
+    """
     modes = ["nearest"] * 3
     if periodic_axis is not None:
         modes[periodic_axis] = "wrap"
     smooth = ndimage.gaussian_filter(indicator.astype(float), _SMOOTHING, mode=modes)
     padded_axes = [np.concatenate([[a[0] - (a[1] - a[0])], a, [a[-1] + (a[-1] - a[-2])]]) for a in axes]
-    return isosurface(np.pad(smooth, 1), padded_axes)
+    # isosurface winds towards the inside, where the indicator exceeds 0.5.
+    return isosurface(np.pad(smooth, 1), padded_axes)[:, ::-1]
 
 
 # --------------------------------------------------------------------------
@@ -172,8 +156,10 @@ def to_png(figure):
     canvas.draw()
     image = Image.fromarray(np.asarray(canvas.buffer_rgba())[:, :, :3])
     buffer = io.BytesIO()
+    # zlib's default level: optimize=True (level 9) took 70-130 ms a figure,
+    # five to seven times as long, for files 5-8 % smaller.
     image.quantize(colors=256, method=Image.Quantize.FASTOCTREE, dither=Image.Dither.NONE).save(
-        buffer, format="png", optimize=True)
+        buffer, format="png", compress_level=6)
     return buffer.getvalue()
 
 
@@ -210,8 +196,18 @@ def _pose_axes_3d(figure, position, xy_extent, title, small=False):
     ax.set_xlabel(f"x{unit}", fontsize=8, labelpad=-4 if small else 4)
     ax.set_ylabel(f"y{unit}", fontsize=8, labelpad=-4 if small else 4)
     ax.set_zlabel("φ (rad)", fontsize=8, labelpad=-4 if small else 4)
-    ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
-    ax.tick_params(labelsize=7)
+    if small:
+        # A small panel has room for about three labels an axis (seven run
+        # together), and mplot3d's drawing time grows with the ticks.  Steps
+        # of 1.5 and 3 let the outer ticks, whose grid lines outline the box,
+        # stay near the limits.
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_locator(MaxNLocator(3, steps=[1, 1.5, 3, 5, 10]))
+        ax.set_zticks([-np.pi, 0, np.pi], ["-π", "0", "π"])
+        ax.tick_params(labelsize=5, pad=-2)
+    else:
+        ax.set_zticks([-np.pi, -np.pi / 2, 0, np.pi / 2, np.pi], ["-π", "-π/2", "0", "π/2", "π"])
+        ax.tick_params(labelsize=7)
     return ax
 
 
@@ -224,16 +220,36 @@ def _joint_axes_3d(figure, position, geometry, title):
     return ax
 
 
-def _draw_solids(ax, solids, extent_scale, alpha=1.0):
-    """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them."""
+def _draw_solids(ax, solids, extent_scale, alpha=1.0, closed=True):
+    """Draw (triangles, colour) pairs as one collection, so depth sorting spans all of them.
+
+    ``closed``: each solid's triangles close a volume and are wound outwards
+    (as :func:`_solid`'s).  An opaque closed solid hides those of its
+    triangles that face away from the viewer (a line of sight meets a facing
+    one first), so they are not drawn: about half of them, and mplot3d's
+    cost is per triangle.
+    """
     solids = [(t, c) for t, c in solids if len(t)]
     if not solids:
         return
     triangles = np.concatenate([t for t, _ in solids])
     colours = np.concatenate([_shade(t, c, extent_scale) for t, c in solids])
     colours[:, 3] = alpha
+    if closed and alpha == 1.0:
+        visible = _facing_viewer(ax, triangles)
+        triangles, colours = triangles[visible], colours[visible]
     ax.add_collection3d(Poly3DCollection(triangles, facecolors=colours, edgecolors="none", linewidths=0,
                                            antialiased=False))
+
+
+def _facing_viewer(ax, triangles):
+    """Whether each triangle, of shape (t, 3, 3), is counter-clockwise as ``ax`` projects it; shape (t,)."""
+    # The projection depends only on the view, the limits and the box aspect,
+    # all set before anything is drawn, not on the figure's pixels.
+    homogeneous = np.concatenate([triangles, np.ones(triangles.shape[:2] + (1,))], axis=2) @ ax.get_proj().T
+    screen = homogeneous[..., :2] / homogeneous[..., 3:]
+    edges = screen[:, 1:] - screen[:, :1]
+    return edges[:, 0, 0] * edges[:, 1, 1] - edges[:, 0, 1] * edges[:, 1, 0] > 0
 
 
 def _scale(grid):
@@ -337,7 +353,7 @@ def _singular_surface(analysis, name, *, phi=None):
         centroids = surface.mean(axis=1)
         keep = within_limits(geometry, inverse_kinematics(geometry, centroids))
         workspace = _solid(inside.reshape(grid.shape), grid.axes, 2)
-        _draw_solids(ax, [(surface[keep], "#c0392b")], _scale(grid))
+        _draw_solids(ax, [(surface[keep], "#c0392b")], _scale(grid), closed=False)
         _draw_solids(ax, [(workspace, (0.6, 0.6, 0.6))], _scale(grid), alpha=0.07)
         _legend(ax, [_swatch("#c0392b", "det A = 0 in the workspace"),
                      _swatch((0.6, 0.6, 0.6, 0.3), "workspace (translucent)")], loc="upper left")
@@ -475,8 +491,6 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
     for k, (title, members) in enumerate(panels):
         if phi is None:
             ax = _workspace_axes_3d(figure, (rows, columns, k + 1), grid, title, small)
-            if small:
-                ax.tick_params(labelsize=5, pad=-2)
             # An aspect without labelled regions is drawn whole, in grey.
             _draw_solids(ax, [solids[r] for r in members.tolist()] or [aspect_solid], _scale(grid))
         else:
@@ -486,6 +500,13 @@ def _uniqueness_domains(analysis, name, *, aspect=0, phi=None):
                 ax.set_xlabel("")
                 ax.set_ylabel("")
                 ax.tick_params(labelsize=6)
+                # Every panel shows the same frame, so the outer ones carry its
+                # ticks: inner tick labels ran into the titles below them, and
+                # the ticks took two thirds of the figure's drawing time.
+                if k + columns < len(panels):
+                    ax.set_xticks([])
+                if k % columns:
+                    ax.set_yticks([])
             _draw_section(ax, grid, *_region_section(analysis, grid, inside, aspect, members), analysis)
         ax.title.set_fontsize(8)
     colours = _cycle(_COMPONENT_COLOURS, analysis.joint_space.n_components)

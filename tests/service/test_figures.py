@@ -10,6 +10,7 @@ import httpx
 import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.colors import to_rgba
 from matplotlib.figure import Figure
 from matplotlib.image import imread
@@ -146,9 +147,10 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     radius = np.sqrt(x**2 + y**2 + z**2)
     triangles = figures.isosurface(radius, [axis] * 3, level=1.0)
     assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
-    area = 0.5 * np.linalg.norm(np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0]),
-                                axis=1).sum()
-    assert area == pytest.approx(4 * np.pi, rel=0.02)
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    assert 0.5 * np.linalg.norm(normals, axis=1).sum() == pytest.approx(4 * np.pi, rel=0.02)
+    # Wound towards the values above the level: outwards here.
+    assert np.all(np.einsum("ij,ij->i", normals, triangles.mean(axis=1)) > 0)
     # Watertight: every edge is shared by exactly two triangles.
     _, vertex = np.unique(np.round(triangles.reshape(-1, 3), 9), axis=0, return_inverse=True)
     vertex = vertex.reshape(-1, 3)
@@ -156,6 +158,36 @@ def test_isosurface_of_a_sphere_is_closed_and_on_the_sphere():
     _, counts = np.unique(edges, axis=0, return_counts=True)
     assert np.all(counts == 2)
     assert len(figures.isosurface(radius + 10.0, [axis] * 3, level=1.0)) == 0
+    # Axes need not be evenly spaced: the vertices still lie on the sphere.
+    uneven = np.sign(axis) * np.abs(axis) ** 1.3 * 1.5 ** -0.3
+    x, y, z = np.meshgrid(uneven, uneven, uneven, indexing="ij")
+    triangles = figures.isosurface(np.sqrt(x**2 + y**2 + z**2), [uneven] * 3, level=1.0)
+    assert np.abs(np.linalg.norm(triangles.reshape(-1, 3), axis=1) - 1.0).max() < 0.01
+    with pytest.raises(ValueError):
+        figures.isosurface(radius, [axis] * 2, level=1.0)
+
+
+def test_hidden_triangles_of_a_closed_solid_are_skipped_without_changing_the_picture():
+    # Two overlapping balls, one in front of the other from the default view.
+    axis = np.linspace(-1.0, 1.0, 24)
+    x, y, z = np.meshgrid(axis, axis, axis, indexing="ij")
+    balls = [np.hypot(np.hypot(x - dx, y - dy), z) < 0.45 for dx, dy in ((-0.3, -0.3), (0.3, 0.3))]
+    solids = [(figures._solid(ball, [axis] * 3), colour) for ball, colour in zip(balls, ("#1f77b4", "#d62728"))]
+
+    def drawn(closed):
+        figure = Figure(figsize=(4, 4), dpi=figures.DPI)
+        ax = figures._axes_3d(figure, (1, 1, 1), [(-1, 1)] * 3, "")
+        figures._draw_solids(ax, solids, np.full(3, 2.0), closed=closed)
+        canvas = FigureCanvasAgg(figure)
+        canvas.draw()
+        return np.asarray(canvas.buffer_rgba())[..., :3].astype(int), len(ax.collections[0].get_paths())
+
+    culled, kept = drawn(True)
+    whole, total = drawn(False)
+    assert total == sum(len(t) for t, _ in solids)
+    assert 0.35 * total < kept < 0.65 * total
+    # A few silhouette pixels may differ (depth-sort ties), no more.
+    assert np.mean(np.abs(culled - whole).sum(axis=2) > 30) < 0.002
 
 
 @pytest.mark.slow
