@@ -15,7 +15,6 @@ the second process: the result is the same kernel, from the same source.
 from __future__ import annotations
 
 import logging
-import pickle
 import subprocess
 import sys
 
@@ -38,8 +37,7 @@ def late_kernels_cached() -> bool:
     try:
         # numba's cache index for the source as it is now: empty when never compiled or stale.
         return all(kernel._cache._cache_file._load_index() for kernel in _LATE_KERNELS)
-    except (AttributeError, OSError, EOFError, ValueError, pickle.UnpicklingError):
-        # Another numba keeps its cache otherwise, or the index is being written: compile ahead anyway.
+    except Exception:  # noqa: BLE001 - a probe that fails (another numba's cache, an index being written) says no
         return False
 
 
