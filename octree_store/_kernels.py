@@ -538,7 +538,11 @@ def two_labels_near(labels, radius):
 
 @njit(**_JIT)
 def _two_labels_near(labels, radius):
-    """:func:`two_labels_near`: the box filter one axis after the other, the innermost loop along contiguous rows."""
+    """:func:`two_labels_near`: the box filter one axis after the other, the innermost loop along contiguous rows.
+
+    Element loops only, no slice assignments: numba compiles those into
+    broadcasting code several times slower to compile.
+    """
     nx, ny, nz = labels.shape
     high, low = np.empty_like(labels), np.empty_like(labels)
     for i in range(nx):
@@ -552,16 +556,21 @@ def _two_labels_near(labels, radius):
                 high[i, j, k], low[i, j, k] = h, l
     plane_high, plane_low = np.empty((ny, nz), np.int32), np.empty((ny, nz), np.int32)
     for i in range(nx):
-        plane_high[:], plane_low[:] = high[i], low[i]
         for j in range(ny):
-            high[i, j, :], low[i, j, :] = -1, _NO_LABEL
+            for k in range(nz):
+                plane_high[j, k], plane_low[j, k] = high[i, j, k], low[i, j, k]
+        for j in range(ny):
+            for k in range(nz):
+                high[i, j, k], low[i, j, k] = -1, _NO_LABEL
             for q in range(max(j - radius, 0), min(j + radius + 1, ny)):
                 for k in range(nz):
                     high[i, j, k] = max(high[i, j, k], plane_high[q, k])
                     low[i, j, k] = min(low[i, j, k], plane_low[q, k])
     near = np.empty(labels.shape, np.bool_)
     for i in range(nx):
-        plane_high[:], plane_low[:] = -1, _NO_LABEL
+        for j in range(ny):
+            for k in range(nz):
+                plane_high[j, k], plane_low[j, k] = -1, _NO_LABEL
         for q in range(max(i - radius, 0), min(i + radius + 1, nx)):
             for j in range(ny):
                 for k in range(nz):

@@ -46,6 +46,33 @@ def _workspace_status(geometry, centres, half_sizes):
                                     np.ascontiguousarray(half_sizes, dtype=float))
 
 
+def cell_components(geometry, joint_tree, joint_component, centres, half_sizes):
+    """The label of the joint leaves that a cell's centre and corners all map to, and the deepest of them.
+
+    Parameters
+    ----------
+    geometry : Geometry
+    joint_tree : LinearOctree
+        The joint-space octree.
+    joint_component : array of int, shape (n,)
+        A label of each of its leaves, -1 for none.
+    centres, half_sizes : array, shape (m, 3)
+        Workspace cells.
+
+    Returns
+    -------
+    label, deepest : array of int64, shape (m,)
+        The common label (-1 where the nine points disagree), and the deepest
+        level of a labelled joint leaf among the nine (0 if none).
+    """
+    tree = joint_tree
+    # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
+    return octree_kernels.cell_components(
+        *kernels.geometry_arrays(geometry), np.ascontiguousarray(centres, dtype=float),
+        np.ascontiguousarray(half_sizes, dtype=float), _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels,
+        tree.max_depth, *tree.directory, joint_component)
+
+
 def det_sign_over_cells(geometry, centres, half_sizes):
     """Sign of ``det A`` over cells: +-1 where the centre and corners agree, else 0, int8 shape (m,)."""
     return kernels.cell_det_signs(*kernels.geometry_arrays(geometry), np.ascontiguousarray(centres, dtype=float),
@@ -125,12 +152,7 @@ class WorkspaceRefinement:
         of its own in the workspace too.
         """
         space = self.joint_space
-        tree = space.tree
-        # Inverse kinematics and location fused: the nine joint vectors per cell are never stored.
-        label, deepest = octree_kernels.cell_components(
-            *kernels.geometry_arrays(self.geometry), np.ascontiguousarray(centres), np.ascontiguousarray(half),
-            _CORNER_SIGNS, tree.lower, tree.upper, tree.keys, tree.levels, tree.max_depth, *tree.directory,
-            space.component)
+        label, deepest = cell_components(self.geometry, space.tree, space.component, centres, half)
         # Only the cleared sub-voxels of a pinch, not the marked ones, call for finer workspace cells.
         return label, self.depth + np.maximum(deepest - space.depth, 0)
 

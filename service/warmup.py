@@ -2,9 +2,9 @@
 
 The kernels are compiled once per machine and kept in numba's on-disk cache
 (``cache=True``).  The first build on a machine compiles them as it reaches
-them, one after another on one core: on two cores, about 20 s of a 35 s
-build.  The forward kinematics, its root counts and the continuation are
-reached last and take more than half of that.  A second process compiling
+them, one after another on one core: about 25 s of its 40 s on two cores.
+The kernels it reaches after its first ten seconds (the forward kinematics
+above all) take more than half of that.  A second process compiling
 them from the start (:func:`start`), on the core the build leaves idle, has
 them in the cache by the time the build calls them, and the build loads
 them instead.
@@ -20,16 +20,22 @@ import sys
 
 import numpy as np
 
-from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses, solution_counts,
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses,
                         straight_joint_paths, track_assembly_mode)
 from kinematics import _kernels as kernels
+from octree_store import LinearOctree
+from octree_store import _kernels as octree_kernels
+from octree_store import joint_space
+from octree_store.workspace import cell_components
 
 __all__ = ["compile_late_kernels", "late_kernels_cached", "start"]
 
 log = logging.getLogger(__name__)
 
-# In the order the build needs them.
-_LATE_KERNELS = (kernels._fast_solutions, kernels._root_counts, kernels._track_paths)
+# The FK's first, then in the order the build needs them.  The kernels it needs in its first
+# fifteen seconds it compiles before a second process could, once the FK's twelve are done.
+_LATE_KERNELS = (kernels._fast_solutions, joint_space._touch_sorted, octree_kernels._cell_components,
+                 octree_kernels.neighbour_lists, kernels._track_paths, kernels._det_signs)
 
 
 def late_kernels_cached() -> bool:
@@ -44,15 +50,20 @@ def late_kernels_cached() -> bool:
 def compile_late_kernels() -> None:
     """Compile (or load) the late kernels, through the functions a build calls them from.
 
-    The calls go through the public functions, so the kernels are compiled
-    for the argument types a build passes them: one signature each.
+    So the kernels are compiled for the argument types a build passes them,
+    one signature each (tests/service/test_warmup.py checks it).
     """
     geometry = WENGER_CHABLAT
     poses = sample_poses(geometry, 4, np.random.default_rng(0))
     joints = inverse_kinematics(geometry, poses)
     forward_kinematics(geometry, joints)
-    solution_counts(geometry, joints)
+    joint_space._touched_voxels(geometry, 5, joints, joints, np.arange(3))
+    # A joint octree of one leaf: no refinement (compiled by the build at once).
+    joint_tree = LinearOctree.uniform(geometry.rho_min, geometry.rho_max, 0, max_depth=5)
+    cell_components(geometry, joint_tree, np.zeros(joint_tree.n_leaves, np.int64), poses, np.full_like(poses, 0.1))
+    octree_kernels.neighbour_lists(2, np.zeros((1, 2), np.int64))
     track_assembly_mode(geometry, poses, straight_joint_paths(joints, joints + 0.01, 4))
+    kernels.det_signs(*kernels.geometry_arrays(geometry), poses)
 
 
 def start() -> subprocess.Popen | None:

@@ -32,9 +32,10 @@ def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled
         warm = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
         build_analysis(WENGER_CHABLAT, 5)
         built = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
-        print([len(s) for s in warm], warm == built)
+        print(*[len(s) for s in warm], warm == built)
     """)
-    assert printed.split() == ["[1,", "1,", "1]", "True"]
+    *counts, same = printed.split()
+    assert len(counts) >= 3 and set(counts) == {"1"} and same == "True"
 
 
 @pytest.mark.slow
