@@ -29,6 +29,9 @@ _CHUNK_ROWS = 2**13
 # Continuation tracks cost about 30 us each, a hundred times a row of the
 # other kernels: fewer rows make a chunk.
 _TRACK_ROWS = 2**8
+# A joint vector's FK or root count costs a few microseconds: the growth's
+# rounds of a few thousand band cells are worth both cores too.
+_FK_ROWS = 2**9
 
 # Newton's method (``forward._newton`` imports them): it stops once the
 # residual is below _POLISH_TARGET times the largest leg length, a target
@@ -459,7 +462,7 @@ def root_counts(real, margin, to_bernstein, charts, max_solutions):
         Rows whose count this kernel does not certify (the full solver decides).
     """
     return in_row_chunks(lambda start, stop: _root_counts(real[start:stop], margin[start:stop], to_bernstein,
-                                                          charts, max_solutions), len(real))
+                                                          charts, max_solutions), len(real), _FK_ROWS)
 
 
 @njit(**_JIT)
@@ -764,7 +767,7 @@ def fast_solutions(real, margin, joints, tol, tables, model_arrays, length_scale
     """
     return in_row_chunks(lambda start, stop: _fast_solutions(real[start:stop], margin[start:stop],
                                                              joints[start:stop], tol, *tables, *model_arrays,
-                                                             length_scale, max_solutions), len(real))
+                                                             length_scale, max_solutions), len(real), _FK_ROWS)
 
 
 @njit(**_JIT)
