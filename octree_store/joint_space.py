@@ -23,6 +23,7 @@ from numba import njit
 
 from kinematics import (MAX_SOLUTIONS, Geometry, forward_kinematics, inverse_kinematics, solution_counts,
                         straight_joint_paths, track_assembly_mode, wrap_angle)
+from kinematics._kernels import in_row_chunks
 
 from . import _kernels as octree_kernels
 from .labels import label_components, row_mode
@@ -416,12 +417,16 @@ def _pinched_voxels(voxel_component, solutions, marked):
     -------
     pinched : array of bool, shape (n, n, n)
     """
-    pinched = np.zeros(marked.shape, bool)
     count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1)
     values, components_of_count = np.unique(solutions, return_counts=True)
     # A count held by one component alone cannot show two components.
-    for k in values[components_of_count >= 2]:
-        pinched |= octree_kernels.two_labels_near(np.where(count == k, voxel_component, -1), _PINCH_WINDOW // 2)
+    shared = values[components_of_count >= 2]
+
+    def near(start, stop):
+        return np.stack([octree_kernels.two_labels_near(np.where(count == k, voxel_component, -1), _PINCH_WINDOW // 2)
+                         for k in shared[start:stop]] or [np.zeros(marked.shape, bool)])
+    # One count per chunk: the counts' filters run on both cores.
+    pinched = in_row_chunks(near, len(shared), 1).any(axis=0) if len(shared) else np.zeros(marked.shape, bool)
     return pinched & marked
 
 
