@@ -417,13 +417,15 @@ def _pinched_voxels(voxel_component, solutions, marked):
     -------
     pinched : array of bool, shape (n, n, n)
     """
-    count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1)
+    # Small integer types: at depth 8 the grid has 16.8 million voxels, and two counts are filtered at once.
+    count = np.where(voxel_component >= 0, solutions[np.maximum(voxel_component, 0)], -1).astype(np.int8)
+    component = voxel_component.astype(np.int32)
     values, components_of_count = np.unique(solutions, return_counts=True)
     # A count held by one component alone cannot show two components.
     shared = values[components_of_count >= 2]
 
     def near(start, stop):
-        return np.stack([octree_kernels.two_labels_near(np.where(count == k, voxel_component, -1), _PINCH_WINDOW // 2)
+        return np.stack([octree_kernels.two_labels_near(np.where(count == k, component, np.int32(-1)), _PINCH_WINDOW // 2)
                          for k in shared[start:stop]] or [np.zeros(marked.shape, bool)])
     # One count per chunk: the counts' filters run on both cores.
     pinched = in_row_chunks(near, len(shared), 1).any(axis=0) if len(shared) else np.zeros(marked.shape, bool)

@@ -35,8 +35,6 @@ the marked singular image.
 """
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
-
 import numpy as np
 from scipy import ndimage
 from scipy.sparse import coo_matrix
@@ -90,18 +88,10 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
     Verification
         The checks, and one :class:`DomainVerification` per domain.
     """
-    # The random draws first, in their order, so that the verification is reproducible; then
-    # the three labellings at once: their kernels and much of their numpy work release the GIL.
-    poses = _workspace_samples(analysis, rng, samples)
-    geometry = analysis.geometry
-    joint_samples = geometry.rho_min + rng.random((JOINT_SAMPLES, 3)) * (geometry.rho_max - geometry.rho_min)
-    with ThreadPoolExecutor(max_workers=2, thread_name_prefix="verification") as pool:
-        joint_table = pool.submit(_joint_table, analysis, joint_samples)
-        aspect_check = pool.submit(_aspect_check, analysis, speck_share, grid)
-        table = _sibling_table(analysis, poses)
-        joints = joint_table.result()
+    table = _sibling_table(analysis, rng, samples)
+    joints = _joint_table(analysis, rng, JOINT_SAMPLES)
     domains = tuple(_domain_figures(analysis, table, joints, d) for d in range(len(analysis.membership)))
-    checks = (aspect_check.result(),
+    checks = (_aspect_check(analysis, speck_share, grid),
               _domain_check("injectivity", [entry.injectivity for entry in domains], "violation_rate", "violations"),
               _domain_check("covering", [entry.covering for entry in domains], "error_rate", "errors"),
               _unassigned_check(table),
@@ -180,16 +170,8 @@ def _aspect_check(analysis, speck_share, grid):
         f"above {speck_share:.1%} of the workspace.")
 
 
-def _workspace_samples(analysis, rng, samples):
-    """Uniform poses of the leaves that are not outside, within the leg limits, shape (n, 3)."""
-    tree, labels = analysis.tree, analysis.labels
-    candidate = np.nonzero(labels["workspace"] != 0)[0]
-    poses = sample_leaves(tree, candidate, samples, rng) if len(candidate) else np.zeros((0, 3))
-    return poses[within_limits(analysis.geometry, inverse_kinematics(analysis.geometry, poses))]
-
-
-def _sibling_table(analysis, poses):
-    """Workspace poses (shape (n, 3)), their same-aspect FK siblings and the labels of both.
+def _sibling_table(analysis, rng, samples):
+    """Uniform workspace poses, their same-aspect FK siblings and the labels of both.
 
     Returns
     -------
@@ -199,8 +181,12 @@ def _sibling_table(analysis, poses):
     ``sibling_on_boundary``, ``sibling_labelled_leaf``, and
     ``sibling_domains (n, 6, d)``; ``self_found``.
     """
-    geometry = analysis.geometry
+    geometry, tree, labels = analysis.geometry, analysis.tree, analysis.labels
+    candidate = np.nonzero(labels["workspace"] != 0)[0]
+    poses = sample_leaves(tree, candidate, samples, rng) if len(candidate) else np.zeros((0, 3))
     joints = inverse_kinematics(geometry, poses)
+    inside = within_limits(geometry, joints)
+    poses, joints = poses[inside], joints[inside]
     # One FK solve serves the pose and every sibling: they share the joint vector.
     fk = forward_kinematics(geometry, joints)
     own = analysis.classify_arrays(poses, fk=fk)
@@ -243,8 +229,8 @@ def _on_labelled_leaf(analysis, poses):
     return (leaf >= 0) & (analysis.labels["basic_region"][np.maximum(leaf, 0)] >= 0)
 
 
-def _joint_table(analysis, joints):
-    """Joint vectors (shape (n, 3)), the classification of their FK solutions and their basic component.
+def _joint_table(analysis, rng, samples):
+    """Uniform joint vectors, the classification of their FK solutions and their basic component.
 
     Returns
     -------
@@ -253,6 +239,7 @@ def _joint_table(analysis, joints):
     and ``domains (n, 6, d)``.
     """
     geometry = analysis.geometry
+    joints = geometry.rho_min + rng.random((samples, 3)) * (geometry.rho_max - geometry.rho_min)
     fk = forward_kinematics(geometry, joints)
     valid = fk.valid
     solutions = analysis.classify_arrays(fk.poses[valid], fk=fk.take(np.nonzero(valid)[0]))
