@@ -665,28 +665,25 @@ class Worker:
         """
         done = 0
         # On a machine's first run, the kernels a first build needs last compile meanwhile on the other core.
-        compiling = warmup.start() if self.compile_ahead else None
-        presence = _Periodic(self.heartbeat_seconds, self._beat, f"presence-{self.owner[-8:]}").start()
-        try:
-            while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
-                try:
-                    job = self.run_once()
-                except SQLAlchemyError:
-                    log.exception("worker %s: database error, retrying", self.owner)
-                    job = None
-                if job is not None:
-                    done += 1
-                    continue
-                if exit_when_idle:
-                    break
-                self.stop_flag.wait(self.poll_seconds)
-        finally:
-            presence.stop()
-            with contextlib.suppress(SQLAlchemyError):
-                self.queue.forget_worker(self.owner)
-            if compiling is not None and compiling.poll() is None:
-                compiling.terminate()  # numba writes its cache files whole: nothing is left half written
-                compiling.wait()
+        with warmup.compiling_ahead(self.compile_ahead):
+            presence = _Periodic(self.heartbeat_seconds, self._beat, f"presence-{self.owner[-8:]}").start()
+            try:
+                while not self.stop_flag.is_set() and (should_continue is None or should_continue()):
+                    try:
+                        job = self.run_once()
+                    except SQLAlchemyError:
+                        log.exception("worker %s: database error, retrying", self.owner)
+                        job = None
+                    if job is not None:
+                        done += 1
+                        continue
+                    if exit_when_idle:
+                        break
+                    self.stop_flag.wait(self.poll_seconds)
+            finally:
+                presence.stop()
+                with contextlib.suppress(SQLAlchemyError):
+                    self.queue.forget_worker(self.owner)
         return done
 
     def _beat(self) -> None:

@@ -22,7 +22,7 @@ from octree_store.deepening import build_verified_analysis, deepening_key
 from octree_store.planning import plan
 from octree_store.store import AnalysisStore, CorruptAnalysisError, make_engine
 
-from . import figures, meshes
+from . import figures, meshes, warmup
 from .designs import Design, design_metrics, expand_designs
 from .errors import (InvalidRequest, ManipulatorNotReady, NameConflict, QueueFull, UnknownFigure,
                      UnknownManipulator, UnknownMesh)
@@ -396,8 +396,10 @@ class Registry:
         failure, built_by = None, None
         if not stored:
             try:
-                analysis, _ = build_verified_analysis(request.geometry.to_kinematics(), depth, deepest, progress,
-                                                      build=stored_or_built(self.store, self.builder))
+                # The CLI's first build on a machine compiles its late kernels in a second process, as a worker's.
+                with warmup.compiling_ahead(self.settings.compile_ahead):
+                    analysis, _ = build_verified_analysis(request.geometry.to_kinematics(), depth, deepest,
+                                                          progress, build=stored_or_built(self.store, self.builder))
             except Exception as error:  # noqa: BLE001 - recorded as a worker records a failed build
                 failure = f"{type(error).__name__}: {error}"
             else:

@@ -14,6 +14,7 @@ the second process: the result is the same kernel, from the same source.
 """
 from __future__ import annotations
 
+import contextlib
 import logging
 import subprocess
 import sys
@@ -28,7 +29,7 @@ from octree_store import _kernels as octree_kernels
 from octree_store import joint_space
 from octree_store.workspace import cell_components
 
-__all__ = ["compile_late_kernels", "late_kernels_cached", "start"]
+__all__ = ["compile_late_kernels", "compiling_ahead", "late_kernels_cached", "start"]
 
 log = logging.getLogger(__name__)
 
@@ -78,6 +79,24 @@ def start() -> subprocess.Popen | None:
         # Only the first build's time depends on it: the build compiles what it needs itself.
         log.warning("could not compile the kernels ahead: %s", error)
         return None
+
+
+
+@contextlib.contextmanager
+def compiling_ahead(enabled: bool = True):
+    """While the body runs (a worker's life, a CLI build), the late kernels compile in a second process.
+
+    Only when ``enabled`` and numba's cache lacks them; the process is
+    stopped at the end if it still runs (numba writes its cache files whole:
+    nothing is left half written).
+    """
+    process = start() if enabled else None
+    try:
+        yield process
+    finally:
+        if process is not None and process.poll() is None:
+            process.terminate()
+            process.wait()
 
 
 if __name__ == "__main__":
