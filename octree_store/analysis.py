@@ -51,7 +51,7 @@ from .answers import (AspectSummary, DomainEnumeration, DomainSummary, Gluing, J
 from .domains import glue_sheets, uniqueness_domains
 from .growth import aspect_counts_per_component, grow_labels, same_aspect_siblings
 from .joint_space import SPECK_SHARE, JointSpace, _drop_specks, build_joint_space
-from .labels import first_of, label_components, row_mode, union_find_components
+from .labels import first_of, label_components, row_mode, sorted_unique, union_find_components
 from .octree import LinearOctree
 from .safe_regions import SafeRegions, safe_regions
 from .sheets import SiblingProbes, adjacent_merges, fragment_merges
@@ -524,7 +524,7 @@ class _NearestLeaves:
 
     def of(self, rows):
         """The nearest leaves of the poses ``rows``, shape (len(rows), k), nearest first."""
-        missing = np.unique(rows[self.position[rows] < 0])
+        missing = sorted_unique(rows[self.position[rows] < 0])
         if len(missing):
             self.position[missing] = len(self.near) + np.arange(len(missing))
             self.near = np.concatenate([self.near, self.analysis._nearest(self.poses[missing])])
@@ -694,7 +694,7 @@ def _grow_pieces(geometry, tree, pairs, state, aspect, aspect_sign, counts, regu
     def accepts(nodes, labels):
         ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
         # n(X) costs an FK solve, so only the band cells growth reaches pay it.
-        fresh = np.unique(nodes[ok & ~solved[nodes]])
+        fresh = sorted_unique(nodes[ok & ~solved[nodes]])
         # In chunks: the FK tables of a first round's million cells would set a depth-8 build's peak.
         for begin in range(0, len(fresh), _GROWTH_CHUNK):
             chunk = fresh[begin:begin + _GROWTH_CHUNK]
@@ -726,7 +726,7 @@ def _unlabel_contested(analysis, sibling_of):
     cell, sibling, own = cell[labelled], sibling[labelled], own[labelled]
     leaf = analysis.tree.locate(sibling)
     clash = (leaf >= 0) & (region[np.maximum(leaf, 0)] == own)
-    contested = np.unique(cell[clash])
+    contested = sorted_unique(cell[clash])
     region[contested] = -1
     analysis.labels["basic_component"][contested] = -1
     return len(contested)

@@ -19,6 +19,7 @@ import numpy as np
 from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics, wrap_angle
 
 from . import _kernels as kernels
+from .labels import sorted_unique
 from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
@@ -139,6 +140,6 @@ def grow_labels(pairs, labels, accepts):
         nodes, offered = nodes[ok], offered[ok]
         best = np.full(len(labels), np.iinfo(np.int64).max)
         np.minimum.at(best, nodes, offered)
-        frontier = np.unique(nodes)
+        frontier = sorted_unique(nodes)
         labels[frontier] = best[frontier]
     return labels

@@ -164,3 +164,22 @@ def first_of(labels, values):
     valid = labels >= 0
     out[labels[valid]] = values[valid]
     return out
+
+
+def sorted_unique(values):
+    """``np.unique(values)`` of a 1-D array, by a sort.
+
+    numpy 2.4's ``unique`` of integers goes through a hash table, 15-35
+    times slower than a sort on the growth's hundreds of thousands of nodes.
+
+    Parameters
+    ----------
+    values : array, shape (n,)
+
+    Returns
+    -------
+    array, shape (u,)
+        The distinct values, increasing, of the input's dtype.
+    """
+    ordered = np.sort(values)
+    return ordered[np.concatenate(([True], ordered[1:] != ordered[:-1]))] if len(ordered) else ordered

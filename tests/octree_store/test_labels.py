@@ -7,7 +7,7 @@ from scipy.sparse.csgraph import connected_components
 from octree_store import _kernels
 from octree_store.growth import grow_labels
 from octree_store.labels import (
-    component_sizes, label_components, union_find_components)
+    component_sizes, label_components, sorted_unique, union_find_components)
 from octree_store.octree import LinearOctree
 
 
@@ -258,3 +258,13 @@ def test_grow_labels_against_a_breadth_first_oracle():
         frontier = set(offers)
     np.testing.assert_array_equal(grow_labels(pairs, seeds, accepts), expected)
     assert (expected >= 0).sum() > 50
+
+
+@pytest.mark.parametrize("dtype", [np.int32, np.int64, np.float64])
+def test_sorted_unique_is_numpys_unique(dtype):
+    rng = np.random.default_rng(23)
+    for values in (rng.integers(-5, 1000, 5000).astype(dtype), np.zeros(0, dtype), np.array([7], dtype)):
+        expected = np.unique(values)
+        found = sorted_unique(values)
+        assert found.dtype == expected.dtype
+        np.testing.assert_array_equal(found, expected)
