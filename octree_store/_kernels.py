@@ -19,8 +19,8 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "refine_leaves",
-           "two_labels_near"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "open_offers",
+           "refine_leaves", "two_labels_near"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -459,6 +459,42 @@ def neighbour_lists(n_nodes, pairs):
         neighbour[fill[b]] = a
         fill[b] += 1
     return start, neighbour
+
+
+@njit(**_JIT)
+def open_offers(start, neighbour, frontier, labels):
+    """The offers of one round of region growth: each unlabelled neighbour of a frontier node, with its label.
+
+    Parameters
+    ----------
+    start, neighbour : arrays of int64 and int32
+        The graph (:func:`neighbour_lists`).
+    frontier : array of int64, shape (f,)
+        The nodes labelled in the round before.
+    labels : array of int64, shape (n,)
+        -1 for unlabelled nodes.
+
+    Returns
+    -------
+    nodes : array of int32, shape (k,)
+        The unlabelled neighbours, in the order of the frontier and of each node's neighbours.
+    offered : array of int64, shape (k,)
+        The label of the frontier node each offer comes from.
+    """
+    total = 0
+    for f in range(len(frontier)):
+        for edge in range(start[frontier[f]], start[frontier[f] + 1]):
+            total += labels[neighbour[edge]] < 0
+    nodes = np.empty(total, np.int32)
+    offered = np.empty(total, np.int64)
+    at = 0
+    for f in range(len(frontier)):
+        node = frontier[f]
+        for edge in range(start[node], start[node + 1]):
+            if labels[neighbour[edge]] < 0:
+                nodes[at], offered[at] = neighbour[edge], labels[node]
+                at += 1
+    return nodes, offered
 
 
 @njit(**_JIT)

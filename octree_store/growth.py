@@ -131,11 +131,7 @@ def grow_labels(pairs, labels, accepts):
     start, target = kernels.neighbour_lists(len(labels), np.ascontiguousarray(pairs, dtype=np.int64).reshape(-1, 2))
     frontier = np.flatnonzero(labels >= 0)
     while len(frontier):
-        count = start[frontier + 1] - start[frontier]
-        edge = np.repeat(start[frontier] - np.cumsum(count) + count, count) + np.arange(count.sum())
-        offered_by = np.repeat(frontier, count)
-        open_ = labels[target[edge]] < 0
-        nodes, offered = target[edge[open_]], labels[offered_by[open_]]
+        nodes, offered = kernels.open_offers(start, target, frontier.astype(np.int64), labels)
         ok = accepts(nodes, offered)
         nodes, offered = nodes[ok], offered[ok]
         best = np.full(len(labels), np.iinfo(np.int64).max)

@@ -36,7 +36,7 @@ log = logging.getLogger(__name__)
 # The FK's first, then in the order the build needs them.  The kernels it needs in its first
 # fifteen seconds it compiles before a second process could, once the FK's twelve are done.
 _LATE_KERNELS = (kernels._fast_solutions, joint_space._touch_sorted, octree_kernels._cell_components,
-                 octree_kernels.neighbour_lists, kernels._track_paths, kernels._det_signs)
+                 octree_kernels.neighbour_lists, octree_kernels.open_offers, kernels._track_paths, kernels._det_signs)
 
 
 def late_kernels_cached() -> bool:
@@ -62,7 +62,8 @@ def compile_late_kernels() -> None:
     # A joint octree of one leaf: no refinement (compiled by the build at once).
     joint_tree = LinearOctree.uniform(geometry.rho_min, geometry.rho_max, 0, max_depth=5)
     cell_components(geometry, joint_tree, np.zeros(joint_tree.n_leaves, np.int64), poses, np.full_like(poses, 0.1))
-    octree_kernels.neighbour_lists(2, np.zeros((1, 2), np.int64))
+    start, neighbour = octree_kernels.neighbour_lists(2, np.zeros((1, 2), np.int64))
+    octree_kernels.open_offers(start, neighbour, np.zeros(1, np.int64), np.full(2, -1))
     track_assembly_mode(geometry, poses, straight_joint_paths(joints, joints + 0.01, 4))
     kernels.det_signs(*kernels.geometry_arrays(geometry), poses)
 
