@@ -159,7 +159,7 @@ class LinearOctree:
 
     __slots__ = (
         "_lower", "_upper", "_periodic", "_max_depth", "_levels", "_coords",
-        "_keys", "_directory",
+        "_keys", "_directory", "_volumes",
     )
 
     def __init__(self, lower, upper, levels, coords, *,
@@ -192,7 +192,7 @@ class LinearOctree:
         (self._lower, self._upper, self._periodic, self._levels,
          self._coords, self._keys) = arrays
         self._max_depth = max_depth
-        self._directory = None
+        self._directory = self._volumes = None
 
     def _derive(self, levels, coords, keys):
         """Tree on the same box from leaves already sorted by key."""
@@ -346,9 +346,14 @@ class LinearOctree:
         Returns
         -------
         volumes : array, shape (m,)
+            Read-only: computed once per tree (a build asks for them a
+            dozen times).
         """
-        return np.prod(self._upper - self._lower) * np.ldexp(
-            1.0, -3 * self._levels.astype(np.int64))
+        if self._volumes is None:
+            self._volumes = np.prod(self._upper - self._lower) * np.ldexp(
+                1.0, -3 * self._levels.astype(np.int64))
+            self._volumes.flags.writeable = False
+        return self._volumes
 
     def corners(self):
         """Eight corners of each leaf.
