@@ -72,7 +72,7 @@ def start() -> subprocess.Popen | None:
     """Compile the late kernels in a new process, unless they are cached already; the process, or None."""
     if late_kernels_cached():
         return None
-    log.info("compiling the forward-kinematics and continuation kernels ahead, in a second process")
+    log.info("compiling the kernels a build needs last (FK first) ahead, in a second process")
     try:
         # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
         return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL)
