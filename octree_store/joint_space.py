@@ -425,8 +425,9 @@ def _pinched_voxels(voxel_component, solutions, marked):
     shared = values[components_of_count >= 2]
 
     def near(start, stop):
-        return np.stack([octree_kernels.two_labels_near(np.where(count == k, component, np.int32(-1)), _PINCH_WINDOW // 2)
-                         for k in shared[start:stop]] or [np.zeros(marked.shape, bool)])
+        of_count = (np.where(count == k, component, np.int32(-1)) for k in shared[start:stop])
+        return np.stack([octree_kernels.two_labels_near(labels, _PINCH_WINDOW // 2) for labels in of_count]
+                        or [np.zeros(marked.shape, bool)])
     # One count per chunk: the counts' filters run on both cores.
     pinched = in_row_chunks(near, len(shared), 1).any(axis=0) if len(shared) else np.zeros(marked.shape, bool)
     return pinched & marked
