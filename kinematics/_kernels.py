@@ -87,9 +87,15 @@ def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
 
 
 @njit(**_JIT)
-def _arm(platform, i, c, s):
-    """``R(phi) p_i`` from ``cos phi`` and ``sin phi``."""
-    return c * platform[i, 0] - s * platform[i, 1], s * platform[i, 0] + c * platform[i, 1]
+def _arms(platform, c, s):
+    """``R(phi) p_i`` of the three platform points from ``cos phi`` and ``sin phi``: x0, y0, x1, y1, x2, y2.
+
+    One function for the three, not one called with each index: numba
+    compiles a callee once per literal argument.
+    """
+    return (c * platform[0, 0] - s * platform[0, 1], s * platform[0, 0] + c * platform[0, 1],
+            c * platform[1, 0] - s * platform[1, 1], s * platform[1, 0] + c * platform[1, 1],
+            c * platform[2, 0] - s * platform[2, 1], s * platform[2, 0] + c * platform[2, 1])
 
 
 @njit(**_JIT)
@@ -106,9 +112,7 @@ def _newton_from(base, platform, length_scale, x, y, phi, c, s, rho0, rho1, rho2
     converged = False
     for iteration in range(iterations + 1):
         # Legs d_i = B_i - A_i and moments R p_i x d_i, unrolled (no arrays).
-        arm_x0, arm_y0 = _arm(platform, 0, c, s)
-        arm_x1, arm_y1 = _arm(platform, 1, c, s)
-        arm_x2, arm_y2 = _arm(platform, 2, c, s)
+        arm_x0, arm_y0, arm_x1, arm_y1, arm_x2, arm_y2 = _arms(platform, c, s)
         a0, b0 = x + arm_x0 - base[0, 0], y + arm_y0 - base[0, 1]
         a1, b1 = x + arm_x1 - base[1, 0], y + arm_y1 - base[1, 1]
         a2, b2 = x + arm_x2 - base[2, 0], y + arm_y2 - base[2, 1]
@@ -167,9 +171,7 @@ def _newton_one(base, platform, length_scale, pose, rho, iterations):
 def _det_sign(base, platform, x, y, phi):
     """Sign of ``det[B_i - A_i, A_i x B_i]`` at one pose (``jacobian._det_and_legs``)."""
     c, s = math.cos(phi), math.sin(phi)
-    arm_x0, arm_y0 = _arm(platform, 0, c, s)
-    arm_x1, arm_y1 = _arm(platform, 1, c, s)
-    arm_x2, arm_y2 = _arm(platform, 2, c, s)
+    arm_x0, arm_y0, arm_x1, arm_y1, arm_x2, arm_y2 = _arms(platform, c, s)
     bx0, by0 = x + arm_x0, y + arm_y0
     bx1, by1 = x + arm_x1, y + arm_y1
     bx2, by2 = x + arm_x2, y + arm_y2
@@ -474,12 +476,15 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
     stack = np.empty((2 * _COUNT_LEVELS + 2, 7))
     levels = np.empty(2 * _COUNT_LEVELS + 2, dtype=np.int64)
     b = np.empty((1, 7))
+    # Indices passed to the shared callees are int64, never literals: numba
+    # compiles a callee again for each literal argument (here and below).
+    first = np.int64(0)
     for row in range(n):
         roots = 0
         visited = 0
         bad = False
         for chart in range(charts):
-            _chart_bernstein(real, row, to_bernstein, charts, chart, stack, 0)
+            _chart_bernstein(real, row, to_bernstein, charts, chart, stack, first)
             levels[0] = 0
             top = 1
             while top and not bad:
@@ -488,7 +493,7 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
                 for i in range(7):
                     b[0, i] = stack[top, i]
                 visited += 1
-                found = _interval_roots(b, 0, margin[row])
+                found = _interval_roots(b, first, margin[row])
                 if found == 1:
                     roots += 1
                     bad = level > _NARROW_LEVEL
@@ -496,7 +501,7 @@ def _root_counts(real, margin, to_bernstein, charts, max_solutions):
                     if level == _COUNT_LEVELS or visited > _MAX_INTERVALS:
                         bad = True
                         break
-                    _halve(b, 0, stack, top, top + 1)
+                    _halve(b, first, stack, top, top + 1)
                     levels[top] = levels[top + 1] = level + 1
                     top += 2
             if bad:
@@ -626,8 +631,8 @@ def _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pe
     left ends, widths and charts; returns k.  ``pending`` and ``split``
     are work space of ``2 * max(charts, _MAX_PENDING)`` intervals.
     """
-    roots = 0
-    waiting = 0
+    roots = np.int64(0)
+    waiting = np.int64(0)
     for chart in range(charts):
         _chart_bernstein(real, row, to_bernstein, charts, chart, pending, waiting)
         pending_lo[waiting], pending_chart[waiting] = -tau, chart
@@ -649,7 +654,7 @@ def _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pe
             _halve(pending, k, split, k, waiting + k)
             split_lo[k], split_lo[waiting + k] = pending_lo[k], pending_lo[k] + width
             split_chart[k] = split_chart[waiting + k] = pending_chart[k]
-        halves, waiting = 2 * waiting, 0
+        halves, waiting = 2 * waiting, np.int64(0)
         for k in range(halves):
             found_here = _interval_roots(split, k, margin[row])
             if found_here == 1:
@@ -805,7 +810,7 @@ def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres
             continue
         rho0, rho1, rho2 = joints[row, 0], joints[row, 1], joints[row, 2]
         target = min(_POLISH_TARGET * max(max(max(rho0, rho1), rho2), 1.0), tol)
-        kept = 0
+        kept = np.int64(0)
         short = False
         _refine_roots(found, roots, to_centred, p, work)
         # Every Cramer candidate first, then the line-circle ones: the
@@ -834,10 +839,10 @@ def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres
                 else:
                     continue
                 c, s = angles[root, 1], angles[root, 2]
-                arm_x, arm_y = _arm(platform, 0, c, s)
+                arm_x, arm_y = _arms(platform, c, s)[:2]
                 x, y, phi, res, det, converged = _newton_from(
                     base, platform, length_scale, base[0, 0] + qx - arm_x, base[0, 1] + qy - arm_y,
-                    angles[root, 0], c, s, rho0, rho1, rho2, _NEWTON_ITERATIONS, target)
+                    angles[root, 0], c, s, rho0, rho1, rho2, np.int64(_NEWTON_ITERATIONS), target)
                 if res <= tol:
                     short = short or not converged
                     accepted[kept, 0], accepted[kept, 1], accepted[kept, 2] = x, y, _wrap(phi)

@@ -291,10 +291,18 @@ def _sorted_pairs(hits, levels, face_units):
 
 
 @njit(**_JIT)
-def _leg(base, platform, x, y, c, s, leg):
-    """Length of one leg at a pose, as ``inverse_kinematics``: ``|(x, y) + R(phi) p_i - A_i|``."""
-    return math.hypot(x + c * platform[leg, 0] - s * platform[leg, 1] - base[leg, 0],
-                      y + s * platform[leg, 0] + c * platform[leg, 1] - base[leg, 1])
+def _legs(base, platform, x, y, c, s):
+    """Lengths of the three legs at a pose, as ``inverse_kinematics``: ``|(x, y) + R(phi) p_i - A_i|``.
+
+    One function for the three, not one called with each index: numba
+    compiles a callee once per literal argument.
+    """
+    return (math.hypot(x + c * platform[0, 0] - s * platform[0, 1] - base[0, 0],
+                       y + s * platform[0, 0] + c * platform[0, 1] - base[0, 1]),
+            math.hypot(x + c * platform[1, 0] - s * platform[1, 1] - base[1, 0],
+                       y + s * platform[1, 0] + c * platform[1, 1] - base[1, 1]),
+            math.hypot(x + c * platform[2, 0] - s * platform[2, 1] - base[2, 0],
+                       y + s * platform[2, 0] + c * platform[2, 1] - base[2, 1]))
 
 
 def cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
@@ -337,6 +345,8 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
                      max_depth, first, shift, component):
     """:func:`cell_components` on one chunk of cells."""
     n_cells = np.int64(1) << max_depth
+    # A bool, not the literal False: _finest_cell is then the one _locate compiles.
+    aperiodic = np.bool_(False)
     m = len(centres)
     label = np.empty(m, np.int64)
     deepest = np.empty(m, np.int64)
@@ -356,9 +366,10 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
                 phi = phi + corner_signs[point - 1, 2] * half_sizes[cell, 2]
             if phi != last_phi:
                 last_phi, c, s = phi, math.cos(phi), math.sin(phi)
-            c0 = _finest_cell(_leg(base, platform, x, y, c, s, 0), joint_lower[0], joint_upper[0], False, n_cells)
-            c1 = _finest_cell(_leg(base, platform, x, y, c, s, 1), joint_lower[1], joint_upper[1], False, n_cells)
-            c2 = _finest_cell(_leg(base, platform, x, y, c, s, 2), joint_lower[2], joint_upper[2], False, n_cells)
+            rho0, rho1, rho2 = _legs(base, platform, x, y, c, s)
+            c0 = _finest_cell(rho0, joint_lower[0], joint_upper[0], aperiodic, n_cells)
+            c1 = _finest_cell(rho1, joint_lower[1], joint_upper[1], aperiodic, n_cells)
+            c2 = _finest_cell(rho2, joint_lower[2], joint_upper[2], aperiodic, n_cells)
             leaf = -1
             if c0 >= 0 and c1 >= 0 and c2 >= 0:
                 key = _morton(c0, c1, c2)

@@ -525,17 +525,22 @@ def _cmd_meshes(args, settings: Settings) -> None:
 
 
 def _cmd_serve(args, settings: Settings) -> None:
-    import uvicorn
-
-    from .app import create_app
+    from . import warmup
 
     embedded = args.worker
     if embedded is None:
         # The environment decides when it says something; serve's own
         # default is an embedded worker.
         embedded = settings.embedded_worker if "embedded_worker" in settings.model_fields_set else True
-    app = create_app(settings.model_copy(update={"embedded_worker": embedded}))
-    uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level)
+    # Started before the API's imports and the worker's spawn, the compile
+    # ahead gains their seconds; the worker must not start a second one.
+    with warmup.compiling_ahead(embedded and settings.compile_ahead):
+        import uvicorn
+
+        from .app import create_app
+
+        app = create_app(settings.model_copy(update={"embedded_worker": embedded, "compile_ahead": False}))
+        uvicorn.run(app, host=args.host, port=args.port, log_level=args.log_level)
 
 
 def _cmd_worker(args, settings: Settings) -> None:

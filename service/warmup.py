@@ -11,6 +11,10 @@ them instead.
 
 Should the build get there first, it compiles the kernel itself, as without
 the second process: the result is the same kernel, from the same source.
+
+``assembly-modes serve`` starts it first of all, before the API's imports
+and the spawn of its worker, whose seconds it gains; a worker or a CLI build
+on its own starts it as it starts.
 """
 from __future__ import annotations
 
@@ -21,7 +25,7 @@ import sys
 
 import numpy as np
 
-from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses,
+from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses, solution_counts,
                         straight_joint_paths, track_assembly_mode)
 from kinematics import _kernels as kernels
 from octree_store import LinearOctree
@@ -34,9 +38,10 @@ __all__ = ["compile_late_kernels", "compiling_ahead", "late_kernels_cached", "st
 log = logging.getLogger(__name__)
 
 # The FK's first, then in the order the build needs them.  The kernels it needs in its first
-# fifteen seconds it compiles before a second process could, once the FK's twelve are done.
-_LATE_KERNELS = (kernels._fast_solutions, joint_space._touch_sorted, octree_kernels._cell_components,
-                 octree_kernels.neighbour_lists, octree_kernels.open_offers, kernels._track_paths, kernels._det_signs)
+# ten seconds (the workspace refinement's) it compiles before a second process could, once the FK's twelve are done.
+_LATE_KERNELS = (kernels._fast_solutions, kernels._root_counts, octree_kernels._two_labels_near,
+                 joint_space._touch_sorted, octree_kernels._cell_components, octree_kernels.neighbour_lists,
+                 octree_kernels.open_offers, kernels._track_paths, kernels._det_signs)
 
 
 def late_kernels_cached() -> bool:
@@ -58,6 +63,8 @@ def compile_late_kernels() -> None:
     poses = sample_poses(geometry, 4, np.random.default_rng(0))
     joints = inverse_kinematics(geometry, poses)
     forward_kinematics(geometry, joints)
+    solution_counts(geometry, joints)
+    octree_kernels.two_labels_near(np.zeros((4, 4, 4), np.int32), 1)
     joint_space._touched_voxels(geometry, 5, joints, joints, np.arange(3))
     # A joint octree of one leaf: no refinement (compiled by the build at once).
     joint_tree = LinearOctree.uniform(geometry.rho_min, geometry.rho_max, 0, max_depth=5)

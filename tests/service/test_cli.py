@@ -257,3 +257,18 @@ def test_compare_sweep_json_is_the_http_body(capsys, environment, make_settings,
 def test_compare_refuses_bad_input(capsys, environment, argv, message):
     code, _, err = run(capsys, "compare", *argv)
     assert code == 2 and message in err, err
+
+
+@pytest.mark.parametrize("argv, compiled_ahead", [(["serve"], True), (["serve", "--no-worker"], False)])
+def test_serve_compiles_ahead_before_the_api_and_its_worker_start(environment, monkeypatch, argv, compiled_ahead):
+    import uvicorn
+
+    from service import warmup
+
+    events = []
+    monkeypatch.setattr(warmup, "start", lambda: events.append("compile ahead"))
+    # The worker that serve's app starts must not compile ahead a second time.
+    monkeypatch.setattr(uvicorn, "run", lambda app, **_: events.append(
+        ("app", app.state.settings.embedded_worker, app.state.settings.compile_ahead)))
+    assert main(argv) == 0
+    assert events == ["compile ahead"] * compiled_ahead + [("app", compiled_ahead, False)]

@@ -22,20 +22,30 @@ def run_python(code, **env):
 
 
 @pytest.mark.slow
-def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled():
-    # A fresh process: the only signatures are those of the warm-up, then the build's.
+def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled(tmp_path):
+    # A fresh process and an empty cache: every kernel and every callee is
+    # compiled here, so each signature it has is one it was compiled for.
     printed = run_python("""
+        import numba
         from kinematics import WENGER_CHABLAT
-        from octree_store import build_analysis
+        from kinematics import _kernels
+        from octree_store import _kernels as octree_kernels, build_analysis, joint_space
         from service import warmup
         warmup.compile_late_kernels()
         warm = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
         build_analysis(WENGER_CHABLAT, 5)
         built = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
-        print(*[len(s) for s in warm], warm == built)
-    """)
-    *counts, same = printed.split()
+        kernels = [kernel for module in (_kernels, octree_kernels, joint_space) for kernel in vars(module).values()
+                   if isinstance(kernel, numba.core.registry.CPUDispatcher)]
+        twice = [kernel.__name__ for kernel in kernels if len(kernel.signatures) > 1]
+        print(*[len(s) for s in warm], warm == built, len(kernels), "twice:", *twice)
+    """, NUMBA_CACHE_DIR=str(tmp_path))
+    counts, twice = printed.split("twice:")
+    *counts, same, n_kernels = counts.split()
     assert len(counts) >= 3 and set(counts) == {"1"} and same == "True"
+    # A callee called with a literal argument (an index, a flag) is compiled
+    # once per literal: seconds of a machine's first build each.
+    assert int(n_kernels) > 30 and twice.split() == []
 
 
 @pytest.mark.slow
