@@ -450,8 +450,13 @@ def _boxes_touching(geometry, depth, voxels, lower, upper):
     touches : array of bool, shape (m,)
     """
     n = 2**depth
-    table = np.zeros((n + 1,) * 3, dtype=np.int64)
-    table[1:, 1:, 1:] = voxels.cumsum(0).cumsum(1).cumsum(2)
+    # int32 holds the 8**depth voxels of every allowed depth; summed in place, the
+    # table has no temporaries (three of 130 MB each at depth 8 in int64).
+    table = np.zeros((n + 1,) * 3, dtype=np.int32)
+    summed = table[1:, 1:, 1:]
+    summed[...] = voxels
+    for axis in (2, 1, 0):
+        np.cumsum(summed, axis=axis, out=summed)
     first, last, hit = _voxel_range(geometry, depth, lower, upper)
     last = last + 1
     total = np.zeros(len(lower), dtype=np.int64)
@@ -496,9 +501,16 @@ def _touched_voxels(geometry, level, lower, upper, voxels):
     """
     first, last, hit = _voxel_range(geometry, level, lower, upper)
     order = np.argsort(voxels)
-    touched_sorted, touching = _touch_sorted(first, last, hit, 2**level, voxels[order])
+    in_order = voxels[order]
+
+    def touch(start, stop):
+        touched_sorted, touching = _touch_sorted(first[start:stop], last[start:stop], hit[start:stop], 2**level,
+                                                 in_order)
+        return touched_sorted[np.newaxis], touching
+    # Half the boxes on each core, each half marking its own copy of the voxels.
+    touched_sorted, touching = in_row_chunks(touch, len(first), max(len(first) // 2, 1))
     touched = np.empty(len(voxels), bool)
-    touched[order] = touched_sorted
+    touched[order] = touched_sorted.any(axis=0)
     return touched, touching
 
 
