@@ -42,7 +42,10 @@ _POLISH_TARGET = 1e-13
 _WELL_CONDITIONED = 1e-2
 _NOISE_FLOOR = 1e3
 
-_JIT = {"cache": True, "nogil": True, "error_model": "numpy"}
+# The options of every kernel of the product, octree_store's too: numba compiles
+# the numpy functions a kernel calls (np.empty, np.zeros) once per set of
+# options, a tenth of a second each on a machine's first run.
+JIT_OPTIONS = {"cache": True, "nogil": True, "error_model": "numpy"}
 
 
 @functools.cache
@@ -86,7 +89,7 @@ def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
     return np.concatenate(parts)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _arms(platform, c, s):
     """``R(phi) p_i`` of the three platform points from ``cos phi`` and ``sin phi``: x0, y0, x1, y1, x2, y2.
 
@@ -98,7 +101,7 @@ def _arms(platform, c, s):
             c * platform[2, 0] - s * platform[2, 1], s * platform[2, 0] + c * platform[2, 1])
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _newton_from(base, platform, length_scale, x, y, phi, c, s, rho0, rho1, rho2, iterations, target):
     """``forward._newton`` on one pose carrying ``cos phi`` and ``sin phi`` (c, s), to ``target``.
 
@@ -157,7 +160,7 @@ def _newton_from(base, platform, length_scale, x, y, phi, c, s, rho0, rho1, rho2
     return x, y, phi, residual, det, converged
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _newton_one(base, platform, length_scale, pose, rho, iterations):
     """``forward._newton`` on one pose: the polished ``(x, y, phi)`` and the leg-length residual."""
     target = _POLISH_TARGET * max(max(rho[0], max(rho[1], rho[2])), 1.0)
@@ -167,7 +170,7 @@ def _newton_one(base, platform, length_scale, pose, rho, iterations):
     return x, y, phi, residual
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _det_sign(base, platform, x, y, phi):
     """Sign of ``det[B_i - A_i, A_i x B_i]`` at one pose (``jacobian._det_and_legs``)."""
     c, s = math.cos(phi), math.sin(phi)
@@ -188,7 +191,7 @@ def _det_sign(base, platform, x, y, phi):
     return 0
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _offset_sign(base, platform, centres, half_sizes, cell, offset, scale):
     """Sign of ``det A`` at ``centre + offset * (half_size * scale)`` of one cell."""
     return _det_sign(base, platform, centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * scale),
@@ -196,7 +199,7 @@ def _offset_sign(base, platform, centres, half_sizes, cell, offset, scale):
                      centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * scale))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _track_one(base, platform, length_scale, start, path, tol, sign, check_sign, max_jump, iterations,
                out):
     """Follow one track; fills ``out`` (s, 3), NaN from the step where it was lost, and returns that step."""
@@ -254,7 +257,7 @@ def track_paths(base, platform, length_scale, starts, paths, tol, signs, check_s
                                                           max_jump, iterations), len(starts), _TRACK_ROWS)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _track_paths(base, platform, length_scale, starts, paths, tol, signs, check_sign, max_jump, iterations):
     """:func:`track_paths` on one chunk of tracks."""
     k, steps = paths.shape[0], paths.shape[1]
@@ -271,7 +274,7 @@ def det_signs(base, platform, poses):
     return in_row_chunks(lambda start, stop: _det_signs(base, platform, poses[start:stop]), len(poses))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _det_signs(base, platform, poses):
     """:func:`det_signs` on one chunk of poses."""
     n = poses.shape[0]
@@ -287,7 +290,7 @@ def cell_det_signs(base, platform, centres, half_sizes, corner_signs):
                                                              half_sizes[start:stop], corner_signs), len(centres))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _cell_det_signs(base, platform, centres, half_sizes, corner_signs):
     """:func:`cell_det_signs` on one chunk of cells."""
     m = centres.shape[0]
@@ -315,7 +318,7 @@ def straddling_children(base, platform, centres, half_sizes, lattice, child_corn
         len(centres))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _straddling_children(base, platform, centres, half_sizes, lattice, child_corners, corner_signs):
     """:func:`straddling_children` on one chunk of cells."""
     m = centres.shape[0]
@@ -346,7 +349,7 @@ def leg_lengths(base, platform, poses):
     return in_row_chunks(lambda start, stop: _leg_lengths(base, platform, poses[start:stop]), len(poses))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _leg_lengths(base, platform, poses):
     """:func:`leg_lengths` on one chunk of poses."""
     n = poses.shape[0]
@@ -373,7 +376,7 @@ def workspace_status(base, platform, radii, rho_min, rho_max, centres, half_size
                          len(centres))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _workspace_status(base, platform, radii, rho_min, rho_max, centres, half_sizes):
     """:func:`workspace_status` on one chunk of cells."""
     m = centres.shape[0]
@@ -410,7 +413,7 @@ _NARROW_LEVEL = 10
 _MAX_INTERVALS = 256
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _chart_bernstein(real, row, to_bernstein, charts, chart, out, slot):
     """Bernstein coefficients of one chart's ``P(t)`` from row ``row`` of the real coefficients of E, into ``out[slot]``.
 
@@ -423,7 +426,7 @@ def _chart_bernstein(real, row, to_bernstein, charts, chart, out, slot):
         out[slot, i] = total
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _halve(b, k, out, left, right):
     """De Casteljau at the midpoint: the halves of interval ``b[k]`` into ``out[left]`` and ``out[right]``; ``b[k]`` is spent."""
     out[left, 0], out[right, 6] = b[k, 0], b[k, 6]
@@ -433,7 +436,7 @@ def _halve(b, k, out, left, right):
         out[left, step], out[right, 6 - step] = b[k, 0], b[k, 6 - step]
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _interval_roots(b, k, margin):
     """0 or 1 certified roots in the Bernstein interval ``b[k]``, or -1 when undecided."""
     changes = 0
@@ -467,7 +470,7 @@ def root_counts(real, margin, to_bernstein, charts, max_solutions):
                                                           charts, max_solutions), len(real), _FK_ROWS)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _root_counts(real, margin, to_bernstein, charts, max_solutions):
     """:func:`root_counts` on one chunk of rows."""
     n = real.shape[0]
@@ -537,7 +540,7 @@ _MERGE_RADIUS = 1e-6
 _PER_ROOT = 3
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _wrap(phi):
     """``geometry.wrap_angle`` of one angle: into ``[-pi, pi)``."""
     if -math.pi <= phi < math.pi:
@@ -546,7 +549,7 @@ def _wrap(phi):
     return -math.pi if wrapped >= math.pi else wrapped
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _horner(p, k, u):
     """P and P' at u; ``p[k]`` (7,) ascending powers."""
     value, slope = p[k, 6] * u + p[k, 5], p[k, 6]
@@ -556,7 +559,7 @@ def _horner(p, k, u):
     return value, slope
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _refine_roots(b, roots, to_centred, p, work):
     """The root of P in each one-root interval, in the centred variable u in ``[-1, 1]``.
 
@@ -593,7 +596,7 @@ def _refine_roots(b, roots, to_centred, p, work):
             u[k] = _safeguarded(p, k, b[k, 0] < 0.0, start[k])
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _safeguarded(p, k, negative_lo, u):
     """Newton's method safeguarded by bisection on ``[-1, 1]`` from u, on ``p[k]``."""
     lo, hi = -1.0, 1.0
@@ -613,14 +616,14 @@ def _safeguarded(p, k, negative_lo, u):
     return u
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _copy_row(source, k, target, slot):
     """``target[slot] = source[k]`` for rows of seven, without views."""
     for i in range(7):
         target[slot, i] = source[k, i]
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pending, pending_lo, pending_chart,
                  split, split_lo, split_chart, found, found_lo, found_width, found_chart):
     """Certified one-root intervals of E for joint vector ``row``; -1 when it needs the fallback.
@@ -678,7 +681,7 @@ def _isolate_row(real, row, margin, to_bernstein, charts, tau, max_solutions, pe
     return roots
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _candidates(a, u, rho0, rho1, rho2, c, s, usable_length, out):
     """Positions ``Q = B_1 - A_1`` at one angle (``forward._candidate_positions``), into ``out`` (3, 2).
 
@@ -712,7 +715,7 @@ def _candidates(a, u, rho0, rho1, rho2, c, s, usable_length, out):
     return k, True
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _duplicates(keys, poses, k, length_scale, dropped):
     """Mark in ``dropped`` the candidates equal to an earlier one (``forward._keep_distinct``, one row).
 
@@ -775,7 +778,7 @@ def fast_solutions(real, margin, joints, tol, tables, model_arrays, length_scale
                                                              length_scale, max_solutions), len(real), _FK_ROWS)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _fast_solutions(real, margin, joints, tol, to_bernstein, to_centred, centres, centre_cos, centre_sin, tau,
                     base, platform, a, u, usable_length, length_scale, max_solutions):
     """:func:`fast_solutions` on one chunk of rows."""

@@ -17,15 +17,13 @@ import math
 import numpy as np
 from numba import njit
 
-from kinematics._kernels import in_row_chunks
+from kinematics._kernels import JIT_OPTIONS, in_row_chunks
 
 __all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "open_offers",
            "refine_leaves", "two_labels_near"]
 
-_JIT = {"cache": True, "nogil": True}
 
-
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _spread(value):
     """Two zero bits inserted above each of the lowest 21 bits (``octree._spread_bits``)."""
     value &= 0x1FFFFF
@@ -37,13 +35,13 @@ def _spread(value):
     return value
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _morton(c0, c1, c2):
     """Morton key of finest-level coordinates, axis 0 in the lowest bit (``octree.morton_keys``)."""
     return _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _leaf_in(leaf_keys, levels, max_depth, key, low, high):
     """Index of the leaf whose key range holds ``key``, -1 in a gap: the last leaf key <= key, sought in ``[low, high)``."""
     while low < high:
@@ -58,7 +56,7 @@ def _leaf_in(leaf_keys, levels, max_depth, key, low, high):
     return -1
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _leaf_near(leaf_keys, levels, max_depth, key, hint):
     """:func:`_leaf_in` over all leaves, galloping outwards from the ``hint`` index first.
 
@@ -82,7 +80,7 @@ def _leaf_near(leaf_keys, levels, max_depth, key, hint):
     return _leaf_in(leaf_keys, levels, max_depth, key, low, high)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _leaf_of(leaf_keys, levels, max_depth, key, first, shift):
     """:func:`_leaf_in` over the leaves that can hold ``key``, from the tree's directory.
 
@@ -122,7 +120,7 @@ def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, first, s
                                                      shift, points[start:stop]), len(points))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, points):
     """Leaf of each point, -1 outside (:func:`locate_points` on one chunk), int64 (k,)."""
     n_cells = np.int64(1) << max_depth
@@ -137,7 +135,7 @@ def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, 
     return indices
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _finest_cell(value, lower, upper, periodic, n_cells):
     """Cell at the finest level holding one coordinate, -1 outside: the float steps of the numpy formulation."""
     size = upper - lower
@@ -153,7 +151,7 @@ def _finest_cell(value, lower, upper, periodic, n_cells):
     return np.int64(min(max(math.floor(unit * n_cells), 0.0), n_cells - 1.0))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _face_hits(leaf_keys, levels, coords, max_depth, periodic, first, stop):
     """The neighbour each leaf ``first:stop`` keeps through each of its six faces, -1 for none.
 
@@ -222,7 +220,7 @@ def face_pairs(leaf_keys, levels, coords, max_depth, periodic, face_units):
     return _sorted_pairs(hits, levels, face_units)
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _sorted_pairs(hits, levels, face_units):
     """:func:`face_pairs` from the face hits (int32 (m, 6)), the leaf levels and the root's face areas (3,)."""
     m = len(hits)
@@ -290,7 +288,7 @@ def _sorted_pairs(hits, levels, face_units):
     return pairs[:n], axis[:n], contact_area[:n]
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _legs(base, platform, x, y, c, s):
     """Lengths of the three legs at a pose, as ``inverse_kinematics``: ``|(x, y) + R(phi) p_i - A_i|``.
 
@@ -340,7 +338,7 @@ def cell_components(base, platform, centres, half_sizes, corner_signs, joint_low
         leaf_keys, levels, max_depth, first, shift, component), len(centres))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lower, joint_upper, leaf_keys, levels,
                      max_depth, first, shift, component):
     """:func:`cell_components` on one chunk of cells."""
@@ -388,7 +386,7 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
     return label, deepest
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def component_roots(n_nodes, pairs, mask, values):
     """Smallest node of each node's connected component (``labels._roots``), by union-find.
 
@@ -437,7 +435,7 @@ def component_roots(n_nodes, pairs, mask, values):
     return parent
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def neighbour_lists(n_nodes, pairs):
     """Both ends of each undirected edge as lists of neighbours per node (CSR), by a counting sort.
 
@@ -472,7 +470,7 @@ def neighbour_lists(n_nodes, pairs):
     return start, neighbour
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def open_offers(start, neighbour, frontier, labels):
     """The offers of one round of region growth: each unlabelled neighbour of a frontier node, with its label.
 
@@ -508,7 +506,7 @@ def open_offers(start, neighbour, frontier, labels):
     return nodes, offered
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def refine_leaves(levels, coords, keys, mask, max_depth):
     """``LinearOctree.refine``: each masked leaf replaced by its eight children, in key order.
 
@@ -583,7 +581,7 @@ def two_labels_near(labels, radius):
     return _two_labels_near(np.ascontiguousarray(labels, dtype=np.int32), np.int64(radius))
 
 
-@njit(**_JIT)
+@njit(**JIT_OPTIONS)
 def _two_labels_near(labels, radius):
     """:func:`two_labels_near`: the box filter one axis after the other, the innermost loop along contiguous rows.
 

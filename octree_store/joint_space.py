@@ -23,7 +23,7 @@ from numba import njit
 
 from kinematics import (MAX_SOLUTIONS, Geometry, forward_kinematics, inverse_kinematics, solution_counts,
                         straight_joint_paths, track_assembly_mode, wrap_angle)
-from kinematics._kernels import in_row_chunks
+from kinematics._kernels import JIT_OPTIONS, in_row_chunks
 
 from . import _kernels as octree_kernels
 from .labels import label_components, row_mode
@@ -104,7 +104,7 @@ def mark_boxes(geometry: Geometry, depth, lower, upper):
                     geometry.rho_min, (geometry.rho_max - geometry.rho_min) / n, n)
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT_OPTIONS)
 def _covered(lower, upper, rho_min, size, n):
     """Voxels of an ``n**3`` grid of voxel edges ``size`` from ``rho_min`` that boxes ``[lower, upper]`` touch.
 
@@ -514,7 +514,7 @@ def _touched_voxels(geometry, level, lower, upper, voxels):
     return touched, touching
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT_OPTIONS)
 def _touch_sorted(first, last, hit, n, voxels):
     """:func:`_touched_voxels` on voxel indices sorted increasingly, each box's voxel range walked in place.
 
@@ -538,7 +538,7 @@ def _touch_sorted(first, last, hit, n, voxels):
     return touched, touching
 
 
-@njit(cache=True, nogil=True)
+@njit(**JIT_OPTIONS)
 def _first_at_least(values, value):
     """``np.searchsorted(values, value)`` on increasing values, by bisection (far less to compile)."""
     low, high = 0, len(values)
