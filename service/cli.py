@@ -534,7 +534,7 @@ def _cmd_serve(args, settings: Settings) -> None:
         embedded = settings.embedded_worker if "embedded_worker" in settings.model_fields_set else True
     # Started before the API's imports and the worker's spawn, the compile
     # ahead gains their seconds; the worker must not start a second one.
-    with warmup.compiling_ahead(embedded and settings.compile_ahead):
+    with warmup.compiling_ahead(embedded and settings.compile_ahead, early=True):
         import uvicorn
 
         from .app import create_app

@@ -39,6 +39,7 @@ import contextlib
 import logging
 import multiprocessing
 import os
+import signal
 import socket
 import threading
 import time
@@ -705,6 +706,8 @@ def worker_from_settings(settings: Settings, *, stop: _StopFlag | None = None, o
 
 def _embedded_worker_main(settings_data: dict, stop, owner: str, parent_pid: int) -> None:
     # Runs in a spawned process: nothing is inherited but these arguments.
+    # A terminal's Ctrl-C reaches the whole process group; the API stops this process through ``stop``.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s worker %(levelname)s %(message)s")
     worker = worker_from_settings(Settings(**settings_data), stop=stop, owner=owner)
     # Exit with the API process even when it is killed without a goodbye.

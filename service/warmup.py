@@ -13,13 +13,16 @@ Should the build get there first, it compiles the kernel itself, as without
 the second process: the result is the same kernel, from the same source.
 
 ``assembly-modes serve`` starts it first of all, before the API's imports
-and the spawn of its worker, whose seconds it gains; a worker or a CLI build
-on its own starts it as it starts.
+and the spawn of its worker: with those seconds ahead it first compiles the
+face adjacency's kernels too, which the build reaches about four seconds
+into its compiling (``early``).  A worker or a CLI build on its own starts
+it as it starts, without them: the build would be there first.
 """
 from __future__ import annotations
 
 import contextlib
 import logging
+import signal
 import subprocess
 import sys
 
@@ -31,7 +34,8 @@ from kinematics import _kernels as kernels
 from octree_store import LinearOctree
 from octree_store import _kernels as octree_kernels
 from octree_store import joint_space
-from octree_store.workspace import cell_components
+from octree_store.labels import label_components
+from octree_store.workspace import cell_components, workspace_box
 
 __all__ = ["compile_late_kernels", "compiling_ahead", "late_kernels_cached", "start"]
 
@@ -42,24 +46,31 @@ log = logging.getLogger(__name__)
 _LATE_KERNELS = (kernels._fast_solutions, kernels._root_counts, octree_kernels._two_labels_near,
                  joint_space._touch_sorted, octree_kernels._cell_components, octree_kernels.neighbour_lists,
                  octree_kernels.open_offers, kernels._track_paths, kernels._det_signs)
+# The first pinch check's face adjacency and labels, five seconds of compiling.
+_EARLY_KERNELS = (octree_kernels._face_hits, octree_kernels._sorted_pairs, octree_kernels.component_roots)
 
 
-def late_kernels_cached() -> bool:
-    """Whether numba's cache holds a compiled version of every late kernel's current source."""
+def late_kernels_cached(early: bool = False) -> bool:
+    """Whether numba's cache holds a compiled version of every late (and early) kernel's current source."""
     try:
         # numba's cache index for the source as it is now: empty when never compiled or stale.
-        return all(kernel._cache._cache_file._load_index() for kernel in _LATE_KERNELS)
+        return all(kernel._cache._cache_file._load_index()
+                   for kernel in _LATE_KERNELS + _EARLY_KERNELS * early)
     except Exception:  # noqa: BLE001 - a probe that fails (another numba's cache, an index being written) says no
         return False
 
 
-def compile_late_kernels() -> None:
-    """Compile (or load) the late kernels, through the functions a build calls them from.
+def compile_late_kernels(early: bool = False) -> None:
+    """Compile (or load) the late kernels, and the early ones first, through the functions a build calls them from.
 
     So the kernels are compiled for the argument types a build passes them,
     one signature each (tests/service/test_warmup.py checks it).
     """
     geometry = WENGER_CHABLAT
+    if early:
+        lower, upper = workspace_box(geometry)
+        tree = LinearOctree.uniform(lower, upper, 1, periodic=(False, False, True), max_depth=5)
+        label_components(tree.n_leaves, tree.face_adjacency()[0], mask=np.ones(tree.n_leaves, bool))
     poses = sample_poses(geometry, 4, np.random.default_rng(0))
     joints = inverse_kinematics(geometry, poses)
     forward_kinematics(geometry, joints)
@@ -75,14 +86,14 @@ def compile_late_kernels() -> None:
     kernels.det_signs(*kernels.geometry_arrays(geometry), poses)
 
 
-def start() -> subprocess.Popen | None:
-    """Compile the late kernels in a new process, unless they are cached already; the process, or None."""
-    if late_kernels_cached():
+def start(early: bool = False) -> subprocess.Popen | None:
+    """Compile the late (and early) kernels in a new process, unless they are cached already; the process, or None."""
+    if late_kernels_cached(early):
         return None
     log.info("compiling the kernels a build needs last (FK first) ahead, in a second process")
     try:
         # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
-        return subprocess.Popen([sys.executable, "-m", __name__], stdin=subprocess.DEVNULL)
+        return subprocess.Popen([sys.executable, "-m", __name__, *["--early"] * early], stdin=subprocess.DEVNULL)
     except OSError as error:
         # Only the first build's time depends on it: the build compiles what it needs itself.
         log.warning("could not compile the kernels ahead: %s", error)
@@ -91,14 +102,14 @@ def start() -> subprocess.Popen | None:
 
 
 @contextlib.contextmanager
-def compiling_ahead(enabled: bool = True):
-    """While the body runs (a worker's life, a CLI build), the late kernels compile in a second process.
+def compiling_ahead(enabled: bool = True, *, early: bool = False):
+    """While the body runs (a worker's life, a CLI build), the late (and early) kernels compile in a second process.
 
     Only when ``enabled`` and numba's cache lacks them; the process is
     stopped at the end if it still runs (numba writes its cache files whole:
     nothing is left half written).
     """
-    process = start() if enabled else None
+    process = start(early) if enabled else None
     try:
         yield process
     finally:
@@ -108,4 +119,6 @@ def compiling_ahead(enabled: bool = True):
 
 
 if __name__ == "__main__":
-    compile_late_kernels()
+    # A terminal's Ctrl-C reaches the whole process group; the process that started this one stops it.
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    compile_late_kernels(early="--early" in sys.argv[1:])

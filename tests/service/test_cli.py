@@ -266,9 +266,9 @@ def test_serve_compiles_ahead_before_the_api_and_its_worker_start(environment, m
     from service import warmup
 
     events = []
-    monkeypatch.setattr(warmup, "start", lambda: events.append("compile ahead"))
+    monkeypatch.setattr(warmup, "start", lambda early: events.append(("compile ahead", early)))
     # The worker that serve's app starts must not compile ahead a second time.
     monkeypatch.setattr(uvicorn, "run", lambda app, **_: events.append(
         ("app", app.state.settings.embedded_worker, app.state.settings.compile_ahead)))
     assert main(argv) == 0
-    assert events == ["compile ahead"] * compiled_ahead + [("app", compiled_ahead, False)]
+    assert events == [("compile ahead", True)] * compiled_ahead + [("app", compiled_ahead, False)]

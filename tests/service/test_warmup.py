@@ -31,10 +31,11 @@ def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled
         from kinematics import _kernels
         from octree_store import _kernels as octree_kernels, build_analysis, joint_space
         from service import warmup
-        warmup.compile_late_kernels()
-        warm = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
+        warmup.compile_late_kernels(early=True)
+        ahead = warmup._EARLY_KERNELS + warmup._LATE_KERNELS
+        warm = [list(kernel.signatures) for kernel in ahead]
         build_analysis(WENGER_CHABLAT, 5)
-        built = [list(kernel.signatures) for kernel in warmup._LATE_KERNELS]
+        built = [list(kernel.signatures) for kernel in ahead]
         kernels = [kernel for module in (_kernels, octree_kernels, joint_space) for kernel in vars(module).values()
                    if isinstance(kernel, numba.core.registry.CPUDispatcher)]
         twice = [kernel.__name__ for kernel in kernels if len(kernel.signatures) > 1]
@@ -55,7 +56,8 @@ def test_a_cold_cache_is_filled_by_the_second_process(tmp_path):
         before = warmup.late_kernels_cached()
         process = warmup.start()
         code = process.wait(600)
-        print(before, code, warmup.late_kernels_cached(), warmup.start())
+        print(before, code, warmup.late_kernels_cached(), warmup.start(), warmup.late_kernels_cached(early=True))
     """, NUMBA_CACHE_DIR=str(tmp_path))
-    assert printed.split() == ["False", "0", "True", "None"]
+    # The early kernels are compiled only when asked for.
+    assert printed.split() == ["False", "0", "True", "None", "False"]
     assert any(tmp_path.rglob("*_fast_solutions*.nbi"))

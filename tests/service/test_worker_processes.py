@@ -1,6 +1,7 @@
 """Real worker processes (``assembly-modes worker``) sharing one queue."""
 from __future__ import annotations
 
+import os
 import re
 import signal
 import subprocess
@@ -119,15 +120,17 @@ def _children(pid: int) -> set[int]:
     return found
 
 
+@pytest.mark.parametrize("ctrl_c", [False, True], ids=["sigterm", "ctrl-c"])
 def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_settings, free_port_number,
-                                                             helpers):
+                                                             helpers, ctrl_c):
     from service.client import Client
 
     environment = helpers.settings_environment(make_settings(sqlite_url))
     del environment["ASSEMBLY_MODES_EMBEDDED_WORKER"]  # serve's own default: a worker
     server = subprocess.Popen([sys.executable, "-m", "service.cli", "serve", "--port", str(free_port_number),
                                "--log-level", "warning"], env=environment,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              start_new_session=True)
     try:
         with Client(f"http://127.0.0.1:{free_port_number}", retries=8, backoff=0.25, timeout=10) as api:
             api.health()  # retried until the server listens
@@ -146,9 +149,14 @@ def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_se
             # (a blocked API would stall for the whole build, several seconds).
             assert len(latencies) > 5 and max(latencies) < 2.5, latencies
     finally:
-        server.send_signal(signal.SIGTERM)
+        if ctrl_c:
+            # A terminal's Ctrl-C reaches every process of the foreground group, the worker too.
+            os.killpg(server.pid, signal.SIGINT)
+        else:
+            server.send_signal(signal.SIGTERM)
         _, log = server.communicate(timeout=30)
     # uvicorn shuts down gracefully, then re-raises SIGTERM on itself.
     assert server.returncode in (0, -signal.SIGTERM), log
+    assert "Traceback" not in log
     # The worker (and multiprocessing's helper) exit with the server.
     helpers.wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in worker_pids), 10, "the worker to exit")
