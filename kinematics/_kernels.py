@@ -21,7 +21,7 @@ import numpy as np
 from numba import njit
 
 __all__ = ["geometry_arrays", "in_row_chunks", "track_paths", "det_signs", "cell_det_signs", "straddling_children",
-           "leg_lengths", "workspace_status", "root_counts", "fast_solutions"]
+           "leg_lengths", "workspace_status", "root_counts", "fast_solutions", "own_solutions"]
 
 # Rows per chunk of a kernel call run on threads: below twice this a call
 # stays on the calling thread, so a request's few poses never wake the pool.
@@ -535,6 +535,8 @@ _NEWTON_ITERATIONS = 8
 _MERGE_RADIUS = 1e-6
 # Candidates per root: Cramer's rule and two line-circle intersections.
 _PER_ROOT = 3
+# What numpy.nan_to_num makes of an infinity.
+_LARGEST = float(np.finfo(np.float64).max)
 
 
 @njit(**_JIT)
@@ -544,6 +546,56 @@ def _wrap(phi):
         return phi
     wrapped = (phi + math.pi) % (2.0 * math.pi) - math.pi
     return -math.pi if wrapped >= math.pi else wrapped
+
+
+@njit(**_JIT)
+def _finite(value):
+    """``numpy.nan_to_num(value, nan=1e9)`` of one value: infinities to the largest floats."""
+    if math.isnan(value):
+        return 1e9
+    if math.isinf(value):
+        return _LARGEST if value > 0 else -_LARGEST
+    return value
+
+
+def own_solutions(solutions, valid, poses):
+    """Slot of each pose itself among the FK solutions of its joint vector: the nearest valid one.
+
+    Bit for bit the numpy formulation of ``growth.same_aspect_siblings``:
+    the distance over x, y and the wrapped phi gap, each gap's NaN taken
+    as 1e9 (``numpy.nan_to_num``), and the first slot of the smallest distance.
+
+    Parameters
+    ----------
+    solutions : array, shape (k, s, 3)
+        FK solutions, NaN where invalid.
+    valid : array of bool, shape (k, s)
+    poses : array, shape (k, 3)
+
+    Returns
+    -------
+    slot : array of int64, shape (k,)
+        0 where no solution is valid.
+    """
+    return in_row_chunks(lambda start, stop: _own_solutions(solutions[start:stop], valid[start:stop],
+                                                            poses[start:stop]), len(poses))
+
+
+@njit(**_JIT)
+def _own_solutions(solutions, valid, poses):
+    """:func:`own_solutions` on one chunk of rows, int64 (k,)."""
+    slot = np.zeros(len(poses), np.int64)
+    for i in range(len(poses)):
+        nearest = np.inf
+        for j in range(solutions.shape[1]):
+            if valid[i, j]:
+                dx = _finite(solutions[i, j, 0] - poses[i, 0])
+                dy = _finite(solutions[i, j, 1] - poses[i, 1])
+                dphi = _wrap(_finite(solutions[i, j, 2] - poses[i, 2]))
+                distance = math.sqrt(dx * dx + dy * dy + dphi * dphi)
+                if distance < nearest:
+                    nearest, slot[i] = distance, j
+    return slot
 
 
 @njit(**_JIT)

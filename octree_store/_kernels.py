@@ -19,8 +19,8 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "open_offers",
-           "refine_leaves", "two_labels_near"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "leaf_centres", "locate_points", "neighbour_lists",
+           "open_offers", "refine_leaves", "take_smallest_offers", "two_labels_near"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -93,6 +93,49 @@ def _leaf_of(leaf_keys, levels, max_depth, key, first, shift):
     """
     coarse = key >> shift
     return _leaf_in(leaf_keys, levels, max_depth, key, max(first[coarse] - 1, 0), first[coarse + 1])
+
+
+def leaf_centres(lower, upper, levels, coords, leaves):
+    """Centre of each given leaf (``LinearOctree.centers``), bit for bit the numpy formulation's.
+
+    Parameters
+    ----------
+    lower, upper : array, shape (3,)
+        The box.
+    levels : array of uint8, shape (m,)
+    coords : array of int64, shape (m, 3)
+    leaves : array of int64, shape (k,)
+        Leaf indices, negative ones counted from the end as numpy does.
+
+    Returns
+    -------
+    centres : array, shape (k, 3)
+
+    Raises
+    ------
+    IndexError
+        For an index outside ``[-m, m)``.
+    """
+    span = upper - lower
+    return in_row_chunks(lambda start, stop: _leaf_centres(lower, span, levels, coords, leaves[start:stop]),
+                         len(leaves))
+
+
+@njit(**_JIT)
+def _leaf_centres(lower, span, levels, coords, leaves):
+    """Centres of some leaves (:func:`leaf_centres` on one chunk), shape (k, 3)."""
+    n_leaves = len(levels)
+    centres = np.empty((len(leaves), 3))
+    for i in range(len(leaves)):
+        leaf = leaves[i] + n_leaves if leaves[i] < 0 else leaves[i]
+        if leaf < 0 or leaf >= n_leaves:
+            raise IndexError("leaf index out of range")
+        # A power of two's reciprocal is exact, so the scaling is numpy's ldexp;
+        # the sum and product round in numpy's order (numba fuses no multiply-add).
+        scale = 1.0 / (np.int64(1) << np.int64(levels[leaf]))
+        for axis in range(3):
+            centres[i, axis] = lower[axis] + span[axis] * ((coords[leaf, axis] + 0.5) * scale)
+    return centres
 
 
 def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, points):
@@ -506,6 +549,38 @@ def open_offers(start, neighbour, frontier, labels):
                 nodes[at], offered[at] = neighbour[edge], labels[node]
                 at += 1
     return nodes, offered
+
+
+@njit(**_JIT)
+def take_smallest_offers(nodes, offered, labels):
+    """The accepted offers of one round of region growth taken: each node the smallest label offered to it.
+
+    Parameters
+    ----------
+    nodes : array of int32, shape (k,)
+        Unlabelled nodes (:func:`open_offers`), some several times.
+    offered : array of int64, shape (k,)
+        The label offered to each, non-negative.
+    labels : array of int64, shape (n,)
+        Updated in place.
+
+    Returns
+    -------
+    labelled : array of int32, shape (u,)
+        The distinct nodes, in the order of their first offer.
+    """
+    labelled = np.empty(len(nodes), np.int32)
+    count = 0
+    for i in range(len(nodes)):
+        node = nodes[i]
+        # A node is unlabelled until its first offer of the round.
+        if labels[node] < 0:
+            labelled[count] = node
+            count += 1
+            labels[node] = offered[i]
+        elif offered[i] < labels[node]:
+            labels[node] = offered[i]
+    return labelled[:count]
 
 
 @njit(**_JIT)

@@ -16,10 +16,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics, wrap_angle
+from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics
+from kinematics._kernels import own_solutions
 
 from . import _kernels as kernels
-from .labels import sorted_unique
 from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
@@ -63,12 +63,8 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     aspect = np.full(valid.shape, -1)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
     same = aspect == pose_aspect[:, None]
-    # The distance to each solution one coordinate at a time: (k, 6) temporaries,
-    # not (k, 6, 3) ones (a gigabyte over the bands at depth 8).
-    gap = [np.nan_to_num(fk.poses[..., axis] - poses[:, None, axis], nan=1e9) for axis in range(3)]
-    gap[2] = wrap_angle(gap[2])
-    distance = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
-    itself = np.argmin(np.where(valid, distance, np.inf), axis=1)
+    # Without the (k, 6, 3) distance temporaries (a gigabyte over the bands at depth 8).
+    itself = own_solutions(np.ascontiguousarray(fk.poses), np.ascontiguousarray(valid), np.ascontiguousarray(poses))
     sibling = same.copy()
     sibling[np.arange(len(poses)), itself] = False
     # Only the siblings are kept: the (k, 6, 3) table over the bands is most of a depth-8 build's memory.
@@ -133,9 +129,5 @@ def grow_labels(pairs, labels, accepts):
     while len(frontier):
         nodes, offered = kernels.open_offers(start, target, frontier.astype(np.int64), labels)
         ok = accepts(nodes, offered)
-        nodes, offered = nodes[ok], offered[ok]
-        best = np.full(len(labels), np.iinfo(np.int64).max)
-        np.minimum.at(best, nodes, offered)
-        frontier = sorted_unique(nodes)
-        labels[frontier] = best[frontier]
+        frontier = np.sort(kernels.take_smallest_offers(nodes[ok], offered[ok], labels))
     return labels

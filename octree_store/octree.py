@@ -321,9 +321,14 @@ class LinearOctree:
         -------
         centers : array, shape (k, 3)
         """
-        # ldexp scales by 2**-level exactly: cell bounds stay dyadic.
-        exponents = -self._levels[index].astype(np.int64)[:, np.newaxis]
-        return self._physical(np.ldexp(self._coords[index] + 0.5, exponents))
+        # One pass over the leaves, without the four (k, 3) temporaries of
+        # the numpy formulation: whole-tree centres are asked for a dozen times a build.
+        leaves = np.arange(self.n_leaves)[index] if isinstance(index, slice) else np.asarray(index)
+        if leaves.dtype == bool:
+            leaves = np.flatnonzero(leaves)
+        # One dtype and layout, one compiled signature.
+        leaves = np.require(leaves, np.int64, ("C", "W"))
+        return kernels.leaf_centres(self._lower, self._upper, self._levels, self._coords, leaves)
 
     def half_sizes(self, index=slice(None)):
         """Half of each leaf's edge length per axis.

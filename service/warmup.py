@@ -41,7 +41,8 @@ log = logging.getLogger(__name__)
 # ten seconds (the workspace refinement's) it compiles before a second process could, once the FK's twelve are done.
 _LATE_KERNELS = (kernels._fast_solutions, kernels._root_counts, octree_kernels._two_labels_near,
                  joint_space._touch_sorted, octree_kernels._cell_components, octree_kernels.neighbour_lists,
-                 octree_kernels.open_offers, kernels._track_paths, kernels._det_signs)
+                 octree_kernels.open_offers, octree_kernels.take_smallest_offers, kernels._own_solutions,
+                 kernels._track_paths, kernels._det_signs)
 
 
 def late_kernels_cached() -> bool:
@@ -62,7 +63,8 @@ def compile_late_kernels() -> None:
     geometry = WENGER_CHABLAT
     poses = sample_poses(geometry, 4, np.random.default_rng(0))
     joints = inverse_kinematics(geometry, poses)
-    forward_kinematics(geometry, joints)
+    fk = forward_kinematics(geometry, joints)
+    kernels.own_solutions(fk.poses, fk.valid, poses)
     solution_counts(geometry, joints)
     octree_kernels.two_labels_near(np.zeros((4, 4, 4), np.int32), 1)
     joint_space._touched_voxels(geometry, 5, joints, joints, np.arange(3))
@@ -70,7 +72,8 @@ def compile_late_kernels() -> None:
     joint_tree = LinearOctree.uniform(geometry.rho_min, geometry.rho_max, 0, max_depth=5)
     cell_components(geometry, joint_tree, np.zeros(joint_tree.n_leaves, np.int64), poses, np.full_like(poses, 0.1))
     start, neighbour = octree_kernels.neighbour_lists(2, np.zeros((1, 2), np.int64))
-    octree_kernels.open_offers(start, neighbour, np.zeros(1, np.int64), np.full(2, -1))
+    nodes, offered = octree_kernels.open_offers(start, neighbour, np.zeros(1, np.int64), np.full(2, -1))
+    octree_kernels.take_smallest_offers(nodes, offered, np.full(2, -1))
     track_assembly_mode(geometry, poses, straight_joint_paths(joints, joints + 0.01, 4))
     kernels.det_signs(*kernels.geometry_arrays(geometry), poses)
 

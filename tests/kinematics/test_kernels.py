@@ -8,7 +8,7 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, det_a, fk_polynomial,
                         forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses, solution_counts,
-                        track_assembly_mode, within_limits)
+                        track_assembly_mode, within_limits, wrap_angle)
 from kinematics import _kernels as kernels
 from kinematics.continuation import _track_numpy
 from other_geometries import OBTUSE_BASE, SECOND
@@ -318,3 +318,30 @@ def test_row_chunks_run_in_a_forked_child_after_the_parent_used_its_threads():
     if child.is_alive():
         child.kill()
     assert child.exitcode == 0
+
+
+@GEOMETRIES
+def test_own_solutions_is_the_numpy_nearest_solution_to_the_last_bit(geometry):
+    rng = np.random.default_rng(13)
+    poses = sample_poses(geometry, 20000, rng)
+    fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
+    solutions, valid = fk.poses.copy(), fk.valid.copy()
+    # Rows the FK never gives: infinite and NaN gaps of valid slots, ties, NaN poses, no valid slot.
+    solutions[:50, 0] = np.inf
+    solutions[50:100, 0, 1] = -np.inf
+    solutions[100:150, 0, 2] = np.nan
+    solutions[150:200, 1] = solutions[150:200, 0]
+    valid[:200, :2] = True
+    poses[200:250] = np.nan
+    valid[250:300] = False
+
+    with np.errstate(invalid="ignore", over="ignore"):
+        gap = [np.nan_to_num(solutions[..., axis] - poses[:, None, axis], nan=1e9) for axis in range(3)]
+        gap[2] = wrap_angle(gap[2])
+        distance = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
+    expected = np.argmin(np.where(valid, distance, np.inf), axis=1)
+    np.testing.assert_array_equal(kernels.own_solutions(solutions, valid, poses), expected)
+    # On the FK's own rows the pose finds itself: a distance of rounding size.
+    mine = kernels.own_solutions(fk.poses, fk.valid, poses)[300:]
+    rows = np.flatnonzero(fk.valid[300:].any(axis=1))
+    assert np.abs(fk.poses[300:][rows, mine[rows], :2] - poses[300:][rows, :2]).max() < 1e-6

@@ -268,3 +268,20 @@ def test_sorted_unique_is_numpys_unique(dtype):
         found = sorted_unique(values)
         assert found.dtype == expected.dtype
         np.testing.assert_array_equal(found, expected)
+
+
+def test_take_smallest_offers_is_the_minimum_at_formulation():
+    rng = np.random.default_rng(23)
+    n = 5000
+    labels = np.where(rng.random(n) < 0.3, rng.integers(0, 50, n), -1)
+    open_nodes = np.flatnonzero(labels < 0)
+    nodes = rng.choice(open_nodes, 20000).astype(np.int32)
+    offered = rng.integers(0, 50, len(nodes))
+    best = np.full(n, np.iinfo(np.int64).max)
+    np.minimum.at(best, nodes, offered)
+    expected = labels.copy()
+    expected[sorted_unique(nodes)] = best[sorted_unique(nodes)]
+    taken = _kernels.take_smallest_offers(nodes, offered, labels)
+    np.testing.assert_array_equal(labels, expected)
+    np.testing.assert_array_equal(np.sort(taken), sorted_unique(nodes))
+    assert taken.dtype == np.int32

@@ -382,3 +382,26 @@ def test_arrays_round_trip_bit_exact():
     del stored["coords"]
     with pytest.raises(ValueError):
         LinearOctree.from_arrays(stored)
+
+
+@pytest.mark.parametrize("lower, upper", [(LOWER, UPPER), ([-17.3, 0.1, -np.pi], [23.9, 31.7, np.pi])],
+                         ids=["dyadic", "workspace-like"])
+def test_centers_kernel_is_the_numpy_formulation_to_the_last_bit(lower, upper):
+    # More leaves than one chunk, so the kernel runs on threads too.
+    tree = LinearOctree.uniform(lower, upper, 1, periodic=PERIODIC, max_depth=8)
+    rng = np.random.default_rng(5)
+    for _ in range(6):
+        tree, _ = tree.refine((rng.random(tree.n_leaves) < 0.5) & (tree.levels < 8))
+    assert tree.n_leaves > 2**15
+
+    def numpy_centers(index):
+        exponents = -tree.levels[index].astype(np.int64)[:, np.newaxis]
+        unit = np.ldexp(tree.coords[index] + 0.5, exponents)
+        return tree.lower + (tree.upper - tree.lower) * unit
+
+    some = rng.integers(0, tree.n_leaves, 5000)
+    for index in (slice(None), slice(3, None, 7), some, -1 - some, some.astype(np.int32),
+                  tree.levels > 5, np.zeros(0, np.int64)):
+        np.testing.assert_array_equal(tree.centers(index), numpy_centers(index))
+    with pytest.raises(IndexError):
+        tree.centers(np.array([tree.n_leaves]))
