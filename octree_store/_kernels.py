@@ -20,7 +20,8 @@ from numba import njit
 from kinematics._kernels import in_row_chunks
 
 __all__ = ["cell_components", "component_roots", "face_pairs", "leaf_centres", "locate_points", "neighbour_lists",
-           "open_offers", "refine_leaves", "take_smallest_offers", "two_labels_near"]
+           "open_offers", "refine_leaves", "spread_through", "take_smallest_offers", "two_labels_near",
+           "values_by_label"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -549,6 +550,58 @@ def open_offers(start, neighbour, frontier, labels):
                 nodes[at], offered[at] = neighbour[edge], labels[node]
                 at += 1
     return nodes, offered
+
+
+@njit(**_JIT)
+def spread_through(start, neighbour, nodes, reach, steps):
+    """Sets of seeds spread through some nodes, one face step a round, all nodes at once.
+
+    Parameters
+    ----------
+    start, neighbour : arrays of int64 and int32
+        The graph (:func:`neighbour_lists`); it must hold every edge of ``nodes``.
+    nodes : array of int64, shape (g,)
+        The nodes a set may spread into.
+    reach : array of bool, shape (n, p)
+        Whether each node is in each of ``p`` sets at the start.
+    steps : int
+        Rounds; in each, each of ``nodes`` joins every set one of its
+        neighbours was in after the round before.
+
+    Returns
+    -------
+    reach : array of bool, shape (n, p)
+        The sets after the last round.
+    """
+    current = reach.copy()
+    joined = reach.copy()
+    for _ in range(steps):
+        for i in range(len(nodes)):
+            node = nodes[i]
+            for edge in range(start[node], start[node + 1]):
+                other = neighbour[edge]
+                for s in range(current.shape[1]):
+                    if current[other, s]:
+                        joined[node, s] = True
+        for i in range(len(nodes)):
+            for s in range(current.shape[1]):
+                current[nodes[i], s] = joined[nodes[i], s]
+    return current
+
+
+@njit(**_JIT)
+def values_by_label(labels, values):
+    """``labels.first_of`` in one pass, its arguments and result: the last node's value of each label,
+    as numpy's scatter gives, 0 for a label no node has; ``labels`` of int64.
+    """
+    count = 0
+    for i in range(len(labels)):
+        count = max(count, labels[i] + 1)
+    by_label = np.zeros(count, values.dtype)
+    for i in range(len(labels)):
+        if labels[i] >= 0:
+            by_label[labels[i]] = values[i]
+    return by_label
 
 
 @njit(**_JIT)

@@ -544,16 +544,17 @@ def _renumber(labels, weights, groups=None):
     no empty region is left standing for a component.
     """
     valid = labels >= 0
-    count = max(int(labels.max()) + 1 if valid.any() else 0, 0 if groups is None else len(groups))
-    total = np.bincount(labels[valid], weights=weights[valid], minlength=count)
-    members = np.bincount(labels[valid], minlength=count) > 0
+    labelled = labels[valid]
+    count = max(int(labelled.max()) + 1 if len(labelled) else 0, 0 if groups is None else len(groups))
+    total = np.bincount(labelled, weights=weights[valid], minlength=count)
+    members = np.bincount(labelled, minlength=count) > 0
     group = np.zeros(count) if groups is None else groups
     order = np.lexsort((-total, group))
     order = order[members[order]]
     new = np.full(count, -1, dtype=np.int64)
     new[order] = np.arange(len(order))
     out = np.full(labels.shape, -1, dtype=np.int64)
-    out[valid] = new[labels[valid]]
+    out[valid] = new[labelled]
     return out, total[order]
 
 

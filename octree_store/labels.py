@@ -158,12 +158,21 @@ def row_mode(values):
 
 
 def first_of(labels, values):
-    """Value at the first node of each label (the value is constant on a label)."""
-    count = int(labels.max()) + 1 if (labels >= 0).any() else 0
-    out = np.zeros(count, dtype=values.dtype)
-    valid = labels >= 0
-    out[labels[valid]] = values[valid]
-    return out
+    """Value at the first node of each label (the value is constant on a label).
+
+    Parameters
+    ----------
+    labels : array of int, shape (n,)
+        -1 for unlabelled nodes.
+    values : array, shape (n,)
+
+    Returns
+    -------
+    array, shape (max(labels) + 1,)
+        Of the dtype of ``values``.
+    """
+    # One pass instead of numpy's five over the labels (a build asks twenty times, over all leaves).
+    return kernels.values_by_label(np.require(labels, np.int64, ("C", "W")), np.require(values, None, ("C", "W")))
 
 
 def sorted_unique(values):

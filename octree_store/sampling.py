@@ -72,5 +72,7 @@ def sample_per_group(group, weights, per_group, rng):
         else sorted_group
     by_group = np.argsort(narrow, kind="stable")
     order, sorted_group = order[by_group], sorted_group[by_group]
-    rank = np.arange(len(order)) - np.searchsorted(sorted_group, sorted_group)
+    # Each item's rank in its group's run: the runs' starts repeated, not a binary search per item.
+    starts = np.flatnonzero(np.concatenate(([True], sorted_group[1:] != sorted_group[:-1])))
+    rank = np.arange(len(order)) - np.repeat(starts, np.diff(np.append(starts, len(order))))
     return order[rank < per_group]

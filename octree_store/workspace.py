@@ -9,7 +9,6 @@ Leaves are split until each is decided or reaches its depth limit.
 from __future__ import annotations
 
 import numpy as np
-from scipy import sparse
 
 from kinematics import Geometry
 from kinematics import _kernels as kernels
@@ -209,17 +208,16 @@ class WorkspaceRefinement:
         pinched = np.zeros(self.tree.n_leaves, bool)
         # Steps into or within the gap only: reach spreads from an aspect through gap leaves.
         into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
-        step = sparse.coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
-                                                                  np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
-                                 shape=(self.tree.n_leaves,) * 2).tocsr()
+        start, neighbour = octree_kernels.neighbour_lists(self.tree.n_leaves,
+                                                          np.ascontiguousarray(pairs[into_gap], dtype=np.int64))
+        gap_leaves = np.flatnonzero(gap)
         for s in (-1, 1):
             pieces = np.flatnonzero(sign == s)
             if len(pieces) < 2:
                 continue
-            reach = (aspect[:, None] == pieces[None, :]).astype(float)
-            for _ in range(_PINCH_HOPS):
-                reach = np.maximum(reach, (step @ reach > 0) * gap[:, None])
-            pinched |= gap & ((reach > 0).sum(axis=1) >= 2)
+            reach = octree_kernels.spread_through(start, neighbour, gap_leaves, aspect[:, None] == pieces[None, :],
+                                                  _PINCH_HOPS)
+            pinched |= gap & (reach.sum(axis=1) >= 2)
         # Splitting a sign-definite inside leaf (a speck of an aspect) changes nothing.
         undecided = (self.state["workspace"] == STRADDLE) | (self.state["sign"] == 0)
         return pinched & undecided & (self.tree.levels < self.tree.max_depth)

@@ -7,7 +7,7 @@ from scipy.sparse.csgraph import connected_components
 from octree_store import _kernels
 from octree_store.growth import grow_labels
 from octree_store.labels import (
-    component_sizes, label_components, sorted_unique, union_find_components)
+    component_sizes, first_of, label_components, sorted_unique, union_find_components)
 from octree_store.octree import LinearOctree
 
 
@@ -285,3 +285,38 @@ def test_take_smallest_offers_is_the_minimum_at_formulation():
     np.testing.assert_array_equal(labels, expected)
     np.testing.assert_array_equal(np.sort(taken), sorted_unique(nodes))
     assert taken.dtype == np.int32
+
+
+@pytest.mark.parametrize("n", [0, 1, 300000])
+def test_first_of_is_the_numpy_scatter(n):
+    rng = np.random.default_rng(24)
+    labels = np.where(rng.random(n) < 0.2, -1, rng.integers(0, max(n // 50, 1), n))
+    # Values constant on a label, as the build's are, and values that are not: the last node's wins.
+    for values in (labels * 7 - 3, rng.integers(-5, 5, n)):
+        valid = labels >= 0
+        expected = np.zeros(int(labels.max()) + 1 if valid.any() else 0, dtype=values.dtype)
+        expected[labels[valid]] = values[valid]
+        np.testing.assert_array_equal(first_of(labels, values), expected)
+    assert first_of(np.full(4, -1), np.arange(4)).shape == (0,)
+
+
+def test_spread_through_is_the_sparse_step_formulation():
+    # The formulation it replaced: sets as float columns, a sparse step matrix of
+    # the edges into the gap, each round the union of the neighbours' columns.
+    rng = np.random.default_rng(25)
+    n, steps = 3000, 5
+    pairs = rng.integers(0, n, (7000, 2))
+    gap = rng.random(n) < 0.6
+    seeds = np.where(gap, -1, rng.integers(-1, 3, n))
+    into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
+    step = coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
+                                                     np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
+                      shape=(n, n)).tocsr()
+    expected = (seeds[:, None] == np.arange(3)[None, :]).astype(float)
+    for _ in range(steps):
+        expected = np.maximum(expected, (step @ expected > 0) * gap[:, None])
+    start, neighbour = _kernels.neighbour_lists(n, np.ascontiguousarray(pairs[into_gap]))
+    reach = _kernels.spread_through(start, neighbour, np.flatnonzero(gap), seeds[:, None] == np.arange(3)[None, :],
+                                    steps)
+    np.testing.assert_array_equal(reach, expected > 0)
+    assert 0 < (reach.sum(axis=1) >= 2).sum() < gap.sum()

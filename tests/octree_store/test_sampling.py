@@ -17,3 +17,8 @@ def test_sample_per_group_is_the_largest_keys_of_each_group(n_groups):
     expected = [np.flatnonzero(group == g)[np.argsort(-key[group == g])[:6]] for g in np.unique(group)]
     assert np.array_equal(chosen, np.concatenate(expected))
     assert np.all(np.diff(group[chosen]) >= 0)
+
+
+def test_sample_per_group_of_no_items_is_empty():
+    chosen = sample_per_group(np.zeros(0, np.int64), np.zeros(0), 6, np.random.default_rng(9))
+    assert chosen.shape == (0,) and chosen.dtype == np.intp
