@@ -19,16 +19,16 @@ from numba import njit
 
 from kinematics._kernels import in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "leaf_centres", "locate_points", "neighbour_lists",
-           "open_offers", "refine_leaves", "spread_through", "take_smallest_offers", "two_labels_near",
-           "values_by_label"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "finest_keys", "leaf_centres", "locate_points",
+           "neighbour_lists", "open_offers", "refine_leaves", "spread_through", "take_smallest_offers",
+           "two_labels_near", "values_by_label"]
 
 _JIT = {"cache": True, "nogil": True}
 
 
 @njit(**_JIT)
 def _spread(value):
-    """Two zero bits inserted above each of the lowest 21 bits (``octree._spread_bits``)."""
+    """Two zero bits inserted above each of the lowest 21 bits."""
     value &= 0x1FFFFF
     value = (value | (value << 32)) & 0x001F00000000FFFF
     value = (value | (value << 16)) & 0x001F0000FF0000FF
@@ -40,8 +40,31 @@ def _spread(value):
 
 @njit(**_JIT)
 def _morton(c0, c1, c2):
-    """Morton key of finest-level coordinates, axis 0 in the lowest bit (``octree.morton_keys``)."""
+    """Morton key of finest-level coordinates, axis 0 in the lowest bit."""
     return _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
+
+
+@njit(**_JIT)
+def finest_keys(levels, coords, max_depth):
+    """Morton key of each leaf's lowest corner at the finest level (``LinearOctree.keys``).
+
+    Parameters
+    ----------
+    levels : array of int64, shape (m,)
+    coords : array of int64, shape (m, 3)
+        In ``[0, 2**level)``.
+    max_depth : int
+        At most 20: the 63 bits of a key.
+
+    Returns
+    -------
+    keys : array of int64, shape (m,)
+    """
+    keys = np.empty(len(levels), np.int64)
+    for i in range(len(levels)):
+        shift = max_depth - levels[i]
+        keys[i] = _morton(coords[i, 0] << shift, coords[i, 1] << shift, coords[i, 2] << shift)
+    return keys
 
 
 @njit(**_JIT)

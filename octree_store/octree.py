@@ -21,71 +21,7 @@ MAX_DEPTH_LIMIT = 20
 # child j is the parent's key + j * 8**(max_depth - level - 1).
 _CHILD_OFFSETS = (np.arange(8)[:, np.newaxis] >> np.arange(3)) & 1
 
-_SPREAD_STEPS = tuple(
-    (np.uint64(shift), np.uint64(mask))
-    for shift, mask in (
-        (32, 0x001F00000000FFFF),
-        (16, 0x001F0000FF0000FF),
-        (8, 0x100F00F00F00F00F),
-        (4, 0x10C30C30C30C30C3),
-        (2, 0x1249249249249249),
-    )
-)
-
 _ARRAY_NAMES = ("lower", "upper", "periodic", "max_depth", "levels", "coords")
-
-
-def _spread_bits(values):
-    """Insert two zero bits above each of the lowest 21 bits.
-
-    Parameters
-    ----------
-    values : array, shape (n,), dtype uint64
-
-    Returns
-    -------
-    spread : array, shape (n,), dtype uint64
-    """
-    values = values & np.uint64(0x1FFFFF)
-    for shift, mask in _SPREAD_STEPS:
-        values = (values | (values << shift)) & mask
-    return values
-
-
-def _axis_keys(values, axis):
-    """Bits of one coordinate placed where a Morton key holds that axis.
-
-    Parameters
-    ----------
-    values : array, shape (n,)
-        Non-negative integers below 2**21.
-
-    axis : int
-        Axis 0, 1 or 2.
-
-    Returns
-    -------
-    bits : array, shape (n,), dtype int64
-    """
-    return _spread_bits(values.astype(np.uint64)).astype(np.int64) << axis
-
-
-def morton_keys(finest):
-    """Morton codes of integer coordinates at the finest level.
-
-    Parameters
-    ----------
-    finest : array, shape (n, 3)
-        Non-negative integer coordinates below 2**21.
-
-    Returns
-    -------
-    keys : array, shape (n,), dtype int64
-        Bit-interleaved codes, axis 0 in the lowest bit.
-    """
-    finest = np.asarray(finest)
-    return (_axis_keys(finest[:, 0], 0) | _axis_keys(finest[:, 1], 1)
-            | _axis_keys(finest[:, 2], 2))
 
 
 def _as_index(value, name):
@@ -122,7 +58,8 @@ def _as_int_array(values, name):
     # An empty list arrives as float64; it carries no value to misread.
     if values.size and not np.issubdtype(values.dtype, np.integer):
         raise ValueError(f"{name} must be integers")
-    return values.astype(np.int64)
+    # No copy of an int64 array: the tree keeps copies sorted by key, not the arrays given.
+    return np.require(values, np.int64, ("C", "W"))
 
 
 class LinearOctree:
@@ -177,8 +114,7 @@ class LinearOctree:
         if np.any(coords < 0) or np.any(
                 coords >= np.left_shift(1, levels)[:, np.newaxis]):
             raise ValueError("coords must be in [0, 2**level)")
-        keys = morton_keys(
-            coords << (max_depth - levels)[:, np.newaxis])
+        keys = kernels.finest_keys(levels, coords, max_depth)
         order = np.argsort(keys, kind="stable")
         self._set_fields(lower, upper, periodic, max_depth,
                          levels[order], coords[order], keys[order])

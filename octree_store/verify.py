@@ -90,7 +90,8 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
     """
     table = _sibling_table(analysis, rng, samples)
     joints = _joint_table(analysis, rng, JOINT_SAMPLES)
-    domains = tuple(_domain_figures(analysis, table, joints, d) for d in range(len(analysis.membership)))
+    by_domain = _by_domain(table, joints)
+    domains = tuple(_domain_figures(analysis, table, joints, by_domain, d) for d in range(len(analysis.membership)))
     checks = (_aspect_check(analysis, speck_share, grid),
               _domain_check("injectivity", [entry.injectivity for entry in domains], "violation_rate", "violations"),
               _domain_check("covering", [entry.covering for entry in domains], "error_rate", "errors"),
@@ -260,15 +261,34 @@ def _joint_table(analysis, rng, samples):
     }
 
 
-def _domain_figures(analysis, table, joints, d):
-    """Injectivity (from the pose–sibling table) and covering (from the joint table) of domain ``d``."""
+def _by_domain(table, joints):
+    """The domain columns of the two tables, domain first: one domain's are contiguous.
+
+    Returns
+    -------
+    dict of arrays of bool: ``pose_in`` (d, n), ``sibling_in`` (d, n, 6) (a
+    same-aspect sibling in the domain) and ``joint_in`` (d, k, 6) (an FK
+    solution of a joint vector in the domain).
+    """
+    sibling_in = table["sibling"][:, :, None] & table["sibling_domains"]
+    return {"pose_in": np.ascontiguousarray(table["domains"].T),
+            "sibling_in": np.ascontiguousarray(np.moveaxis(sibling_in, 2, 0)),
+            "joint_in": np.ascontiguousarray(np.moveaxis(joints["domains"], 2, 0))}
+
+
+def _domain_figures(analysis, table, joints, by_domain, d):
+    """Injectivity (from the pose–sibling table) and covering (from the joint table) of domain ``d``.
+
+    ``by_domain`` holds the tables' domain columns (:func:`_by_domain`): a
+    column of a table (n, d) is strided, and a build has dozens of domains.
+    """
     members = analysis.membership[d]
     region_aspect = analysis.regions["aspect"]
     aspect = int(region_aspect[members][0]) if members.any() else -1
     components = np.unique(analysis.regions["basic_component"][members])
 
-    pose_in = table["domains"][:, d]
-    sibling_in = table["sibling"] & table["sibling_domains"][:, :, d]
+    pose_in = by_domain["pose_in"][d]
+    sibling_in = by_domain["sibling_in"][d]
     violation = pose_in & sibling_in.any(axis=1)
     boundary = table["on_boundary"] | (sibling_in & table["sibling_on_boundary"]).any(axis=1)
     n_in = int(pose_in.sum())
@@ -283,7 +303,7 @@ def _domain_figures(analysis, table, joints, d):
 
     same_aspect = joints["valid"] & (joints["aspect"] == aspect)
     reachable = same_aspect.any(axis=1) & np.isin(joints["component"], components)
-    count = (same_aspect & joints["domains"][:, :, d]).sum(axis=1)
+    count = (same_aspect & by_domain["joint_in"][d]).sum(axis=1)
     error = reachable & (count != 1)
     attributable = (same_aspect & (joints["region"] < 0)).any(axis=1) | joints["on_image"]
     n_reachable = int(reachable.sum())
