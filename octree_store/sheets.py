@@ -160,8 +160,12 @@ def adjacent_merges(analysis, pairs, probes):
             & (regions["basic_component"][first] == regions["basic_component"][second]))
     if not same.any():
         return np.zeros((0, 2), np.int64)
-    contact, count = np.unique(np.sort(np.stack([first[same], second[same]], 1), axis=1), axis=0,
-                               return_counts=True)
+    # Each contact's (smaller, larger) piece as one int64 key: a sort of integers, not numpy's unique of rows.
+    n_pieces = len(regions["aspect"])
+    key = np.sort(np.minimum(first[same], second[same]) * n_pieces + np.maximum(first[same], second[same]))
+    distinct = np.concatenate(([True], key[1:] != key[:-1]))
+    count = np.diff(np.append(np.flatnonzero(distinct), len(key)))
+    contact = np.stack([key[distinct] // n_pieces, key[distinct] % n_pieces], 1)
     together = probes.together(analysis)
     group = {r: {r} for r in np.unique(contact).tolist()}
     merges = []
