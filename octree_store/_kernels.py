@@ -20,8 +20,8 @@ from numba import njit
 from kinematics._kernels import in_row_chunks
 
 __all__ = ["cell_components", "component_roots", "face_pairs", "finest_keys", "leaf_centres", "locate_points",
-           "neighbour_lists", "open_offers", "refine_leaves", "spread_through", "take_smallest_offers",
-           "two_labels_near", "values_by_label"]
+           "neighbour_lists", "number_roots", "open_offers", "refine_leaves", "spread_through",
+           "take_smallest_offers", "two_labels_near", "values_by_label"]
 
 _JIT = {"cache": True, "nogil": True}
 
@@ -453,6 +453,35 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
         label[cell] = centre_label if agree else -1
         deepest[cell] = deep
     return label, deepest
+
+
+@njit(**_JIT)
+def number_roots(roots, selected):
+    """Components numbered 0..k-1 by their smallest node, -1 off ``selected``.
+
+    A component with a selected node must consist of selected nodes only.
+
+    Parameters
+    ----------
+    roots : array of int64, shape (n,)
+        Smallest node of each node's component (:func:`component_roots`).
+    selected : array of bool, shape (n,)
+
+    Returns
+    -------
+    labels : array of int64, shape (n,)
+        The number of a node's root among the selected roots up to it.
+    """
+    rank = np.empty(len(roots), np.int64)
+    count = 0
+    for node in range(len(roots)):
+        if selected[node] and roots[node] == node:
+            count += 1
+        rank[node] = count - 1
+    labels = np.empty(len(roots), np.int64)
+    for node in range(len(roots)):
+        labels[node] = rank[roots[node]] if selected[node] else -1
+    return labels
 
 
 @njit(**_JIT)

@@ -31,16 +31,6 @@ def _roots(n_nodes, pairs, mask, values):
     return kernels.component_roots(n_nodes, pairs, mask, values)
 
 
-def _number_roots(roots, selected):
-    """Renumber components 0..k-1 by their smallest node, -1 off selected.
-
-    Components with a selected node must consist of selected nodes only.
-    """
-    is_root = (roots == np.arange(len(roots))) & selected
-    rank = np.cumsum(is_root) - 1
-    return np.where(selected, rank[roots], -1)
-
-
 def union_find_components(n_nodes, pairs):
     """Connected components of an undirected graph.
 
@@ -61,7 +51,7 @@ def union_find_components(n_nodes, pairs):
     """
     n_nodes, pairs = _check_graph(n_nodes, pairs)
     everywhere = np.ones(n_nodes, dtype=bool)
-    return _number_roots(_roots(n_nodes, pairs, everywhere, np.zeros((n_nodes, 0), np.int64)), everywhere)
+    return kernels.number_roots(_roots(n_nodes, pairs, everywhere, np.zeros((n_nodes, 0), np.int64)), everywhere)
 
 
 def label_components(n_nodes, pairs, *, mask=None, values=None):
@@ -103,7 +93,7 @@ def label_components(n_nodes, pairs, *, mask=None, values=None):
     if not (np.issubdtype(values.dtype, np.integer) or values.dtype == bool):
         raise ValueError("values must be integers (labels, signs)")
     values = np.ascontiguousarray(values.reshape(n_nodes, -1), dtype=np.int64)
-    return _number_roots(_roots(n_nodes, pairs, mask, values), mask)
+    return kernels.number_roots(_roots(n_nodes, pairs, mask, values), mask)
 
 
 def component_sizes(labels, weights=None):

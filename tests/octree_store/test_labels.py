@@ -320,3 +320,14 @@ def test_spread_through_is_the_sparse_step_formulation():
                                     steps)
     np.testing.assert_array_equal(reach, expected > 0)
     assert 0 < (reach.sum(axis=1) >= 2).sum() < gap.sum()
+
+
+def test_number_roots_is_the_cumsum_formulation():
+    rng = np.random.default_rng(26)
+    n = 20000
+    pairs = rng.integers(0, n, (15000, 2))
+    mask = rng.random(n) < 0.7
+    roots = _kernels.component_roots(n, pairs, mask, np.zeros((n, 0), np.int64))
+    is_root = (roots == np.arange(n)) & mask
+    expected = np.where(mask, (np.cumsum(is_root) - 1)[roots], -1)
+    np.testing.assert_array_equal(_kernels.number_roots(roots, mask), expected)
