@@ -19,13 +19,14 @@ from numba import njit
 
 from kinematics._kernels import JIT_OPTIONS, in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "face_pairs", "locate_points", "neighbour_lists", "open_offers",
-           "refine_leaves", "two_labels_near"]
+__all__ = ["cell_components", "component_roots", "face_pairs", "finest_keys", "leaf_centres", "locate_points",
+           "neighbour_lists", "number_roots", "open_offers", "refine_leaves", "spread_through",
+           "take_smallest_offers", "two_labels_near", "values_by_label"]
 
 
 @njit(**JIT_OPTIONS)
 def _spread(value):
-    """Two zero bits inserted above each of the lowest 21 bits (``octree._spread_bits``)."""
+    """Two zero bits inserted above each of the lowest 21 bits."""
     value &= 0x1FFFFF
     value = (value | (value << 32)) & 0x001F00000000FFFF
     value = (value | (value << 16)) & 0x001F0000FF0000FF
@@ -37,8 +38,31 @@ def _spread(value):
 
 @njit(**JIT_OPTIONS)
 def _morton(c0, c1, c2):
-    """Morton key of finest-level coordinates, axis 0 in the lowest bit (``octree.morton_keys``)."""
+    """Morton key of finest-level coordinates, axis 0 in the lowest bit."""
     return _spread(c0) | (_spread(c1) << 1) | (_spread(c2) << 2)
+
+
+@njit(**JIT_OPTIONS)
+def finest_keys(levels, coords, max_depth):
+    """Morton key of each leaf's lowest corner at the finest level (``LinearOctree.keys``).
+
+    Parameters
+    ----------
+    levels : array of int64, shape (m,)
+    coords : array of int64, shape (m, 3)
+        In ``[0, 2**level)``.
+    max_depth : int
+        At most 20: the 63 bits of a key.
+
+    Returns
+    -------
+    keys : array of int64, shape (m,)
+    """
+    keys = np.empty(len(levels), np.int64)
+    for i in range(len(levels)):
+        shift = max_depth - levels[i]
+        keys[i] = _morton(coords[i, 0] << shift, coords[i, 1] << shift, coords[i, 2] << shift)
+    return keys
 
 
 @njit(**JIT_OPTIONS)
@@ -91,6 +115,49 @@ def _leaf_of(leaf_keys, levels, max_depth, key, first, shift):
     """
     coarse = key >> shift
     return _leaf_in(leaf_keys, levels, max_depth, key, max(first[coarse] - 1, 0), first[coarse + 1])
+
+
+def leaf_centres(lower, upper, levels, coords, leaves):
+    """Centre of each given leaf (``LinearOctree.centers``), bit for bit the numpy formulation's.
+
+    Parameters
+    ----------
+    lower, upper : array, shape (3,)
+        The box.
+    levels : array of uint8, shape (m,)
+    coords : array of int64, shape (m, 3)
+    leaves : array of int64, shape (k,)
+        Leaf indices, negative ones counted from the end as numpy does.
+
+    Returns
+    -------
+    centres : array, shape (k, 3)
+
+    Raises
+    ------
+    IndexError
+        For an index outside ``[-m, m)``.
+    """
+    span = upper - lower
+    return in_row_chunks(lambda start, stop: _leaf_centres(lower, span, levels, coords, leaves[start:stop]),
+                         len(leaves))
+
+
+@njit(**JIT_OPTIONS)
+def _leaf_centres(lower, span, levels, coords, leaves):
+    """Centres of some leaves (:func:`leaf_centres` on one chunk), shape (k, 3)."""
+    n_leaves = len(levels)
+    centres = np.empty((len(leaves), 3))
+    for i in range(len(leaves)):
+        leaf = leaves[i] + n_leaves if leaves[i] < 0 else leaves[i]
+        if leaf < 0 or leaf >= n_leaves:
+            raise IndexError("leaf index out of range")
+        # A power of two's reciprocal is exact, so the scaling is numpy's ldexp;
+        # the sum and product round in numpy's order (numba fuses no multiply-add).
+        scale = 1.0 / (np.int64(1) << np.int64(levels[leaf]))
+        for axis in range(3):
+            centres[i, axis] = lower[axis] + span[axis] * ((coords[leaf, axis] + 0.5) * scale)
+    return centres
 
 
 def locate_points(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, points):
@@ -387,6 +454,35 @@ def _cell_components(base, platform, centres, half_sizes, corner_signs, joint_lo
 
 
 @njit(**JIT_OPTIONS)
+def number_roots(roots, selected):
+    """Components numbered 0..k-1 by their smallest node, -1 off ``selected``.
+
+    A component with a selected node must consist of selected nodes only.
+
+    Parameters
+    ----------
+    roots : array of int64, shape (n,)
+        Smallest node of each node's component (:func:`component_roots`).
+    selected : array of bool, shape (n,)
+
+    Returns
+    -------
+    labels : array of int64, shape (n,)
+        The number of a node's root among the selected roots up to it.
+    """
+    rank = np.empty(len(roots), np.int64)
+    count = 0
+    for node in range(len(roots)):
+        if selected[node] and roots[node] == node:
+            count += 1
+        rank[node] = count - 1
+    labels = np.empty(len(roots), np.int64)
+    for node in range(len(roots)):
+        labels[node] = rank[roots[node]] if selected[node] else -1
+    return labels
+
+
+@njit(**JIT_OPTIONS)
 def component_roots(n_nodes, pairs, mask, values):
     """Smallest node of each node's connected component (``labels._roots``), by union-find.
 
@@ -504,6 +600,90 @@ def open_offers(start, neighbour, frontier, labels):
                 nodes[at], offered[at] = neighbour[edge], labels[node]
                 at += 1
     return nodes, offered
+
+
+@njit(**JIT_OPTIONS)
+def spread_through(start, neighbour, nodes, reach, steps):
+    """Sets of seeds spread through some nodes, one face step a round, all nodes at once.
+
+    Parameters
+    ----------
+    start, neighbour : arrays of int64 and int32
+        The graph (:func:`neighbour_lists`); it must hold every edge of ``nodes``.
+    nodes : array of int64, shape (g,)
+        The nodes a set may spread into.
+    reach : array of bool, shape (n, p)
+        Whether each node is in each of ``p`` sets at the start.
+    steps : int
+        Rounds; in each, each of ``nodes`` joins every set one of its
+        neighbours was in after the round before.
+
+    Returns
+    -------
+    reach : array of bool, shape (n, p)
+        The sets after the last round.
+    """
+    current = reach.copy()
+    joined = reach.copy()
+    for _ in range(steps):
+        for i in range(len(nodes)):
+            node = nodes[i]
+            for edge in range(start[node], start[node + 1]):
+                other = neighbour[edge]
+                for s in range(current.shape[1]):
+                    if current[other, s]:
+                        joined[node, s] = True
+        for i in range(len(nodes)):
+            for s in range(current.shape[1]):
+                current[nodes[i], s] = joined[nodes[i], s]
+    return current
+
+
+@njit(**JIT_OPTIONS)
+def values_by_label(labels, values):
+    """``labels.first_of`` in one pass, its arguments and result: the last node's value of each label,
+    as numpy's scatter gives, 0 for a label no node has; ``labels`` of int64.
+    """
+    count = 0
+    for i in range(len(labels)):
+        count = max(count, labels[i] + 1)
+    by_label = np.zeros(count, values.dtype)
+    for i in range(len(labels)):
+        if labels[i] >= 0:
+            by_label[labels[i]] = values[i]
+    return by_label
+
+
+@njit(**JIT_OPTIONS)
+def take_smallest_offers(nodes, offered, labels):
+    """The accepted offers of one round of region growth taken: each node the smallest label offered to it.
+
+    Parameters
+    ----------
+    nodes : array of int32, shape (k,)
+        Unlabelled nodes (:func:`open_offers`), some several times.
+    offered : array of int64, shape (k,)
+        The label offered to each, non-negative.
+    labels : array of int64, shape (n,)
+        Updated in place.
+
+    Returns
+    -------
+    labelled : array of int32, shape (u,)
+        The distinct nodes, in the order of their first offer.
+    """
+    labelled = np.empty(len(nodes), np.int32)
+    count = 0
+    for i in range(len(nodes)):
+        node = nodes[i]
+        # A node is unlabelled until its first offer of the round.
+        if labels[node] < 0:
+            labelled[count] = node
+            count += 1
+            labels[node] = offered[i]
+        elif offered[i] < labels[node]:
+            labels[node] = offered[i]
+    return labelled[:count]
 
 
 @njit(**JIT_OPTIONS)

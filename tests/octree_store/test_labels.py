@@ -7,7 +7,7 @@ from scipy.sparse.csgraph import connected_components
 from octree_store import _kernels
 from octree_store.growth import grow_labels
 from octree_store.labels import (
-    component_sizes, label_components, sorted_unique, union_find_components)
+    component_sizes, first_of, label_components, sorted_unique, union_find_components)
 from octree_store.octree import LinearOctree
 
 
@@ -268,3 +268,66 @@ def test_sorted_unique_is_numpys_unique(dtype):
         found = sorted_unique(values)
         assert found.dtype == expected.dtype
         np.testing.assert_array_equal(found, expected)
+
+
+def test_take_smallest_offers_is_the_minimum_at_formulation():
+    rng = np.random.default_rng(23)
+    n = 5000
+    labels = np.where(rng.random(n) < 0.3, rng.integers(0, 50, n), -1)
+    open_nodes = np.flatnonzero(labels < 0)
+    nodes = rng.choice(open_nodes, 20000).astype(np.int32)
+    offered = rng.integers(0, 50, len(nodes))
+    best = np.full(n, np.iinfo(np.int64).max)
+    np.minimum.at(best, nodes, offered)
+    expected = labels.copy()
+    expected[sorted_unique(nodes)] = best[sorted_unique(nodes)]
+    taken = _kernels.take_smallest_offers(nodes, offered, labels)
+    np.testing.assert_array_equal(labels, expected)
+    np.testing.assert_array_equal(np.sort(taken), sorted_unique(nodes))
+    assert taken.dtype == np.int32
+
+
+@pytest.mark.parametrize("n", [0, 1, 300000])
+def test_first_of_is_the_numpy_scatter(n):
+    rng = np.random.default_rng(24)
+    labels = np.where(rng.random(n) < 0.2, -1, rng.integers(0, max(n // 50, 1), n))
+    # Values constant on a label, as the build's are, and values that are not: the last node's wins.
+    for values in (labels * 7 - 3, rng.integers(-5, 5, n)):
+        valid = labels >= 0
+        expected = np.zeros(int(labels.max()) + 1 if valid.any() else 0, dtype=values.dtype)
+        expected[labels[valid]] = values[valid]
+        np.testing.assert_array_equal(first_of(labels, values), expected)
+    assert first_of(np.full(4, -1), np.arange(4)).shape == (0,)
+
+
+def test_spread_through_is_the_sparse_step_formulation():
+    # The formulation it replaced: sets as float columns, a sparse step matrix of
+    # the edges into the gap, each round the union of the neighbours' columns.
+    rng = np.random.default_rng(25)
+    n, steps = 3000, 5
+    pairs = rng.integers(0, n, (7000, 2))
+    gap = rng.random(n) < 0.6
+    seeds = np.where(gap, -1, rng.integers(-1, 3, n))
+    into_gap = gap[pairs[:, 0]] | gap[pairs[:, 1]]
+    step = coo_matrix((np.ones(2 * into_gap.sum()), (np.concatenate([pairs[into_gap, 0], pairs[into_gap, 1]]),
+                                                     np.concatenate([pairs[into_gap, 1], pairs[into_gap, 0]]))),
+                      shape=(n, n)).tocsr()
+    expected = (seeds[:, None] == np.arange(3)[None, :]).astype(float)
+    for _ in range(steps):
+        expected = np.maximum(expected, (step @ expected > 0) * gap[:, None])
+    start, neighbour = _kernels.neighbour_lists(n, np.ascontiguousarray(pairs[into_gap]))
+    reach = _kernels.spread_through(start, neighbour, np.flatnonzero(gap), seeds[:, None] == np.arange(3)[None, :],
+                                    steps)
+    np.testing.assert_array_equal(reach, expected > 0)
+    assert 0 < (reach.sum(axis=1) >= 2).sum() < gap.sum()
+
+
+def test_number_roots_is_the_cumsum_formulation():
+    rng = np.random.default_rng(26)
+    n = 20000
+    pairs = rng.integers(0, n, (15000, 2))
+    mask = rng.random(n) < 0.7
+    roots = _kernels.component_roots(n, pairs, mask, np.zeros((n, 0), np.int64))
+    is_root = (roots == np.arange(n)) & mask
+    expected = np.where(mask, (np.cumsum(is_root) - 1)[roots], -1)
+    np.testing.assert_array_equal(_kernels.number_roots(roots, mask), expected)
