@@ -42,7 +42,7 @@ from typing import Callable
 import numpy as np
 from scipy.spatial import cKDTree
 
-from kinematics import (MAX_SOLUTIONS, Geometry, det_a, forward_kinematics, inverse_kinematics,
+from kinematics import (Geometry, det_a, forward_kinematics, inverse_kinematics,
                         within_limits, wrap_angle)
 from kinematics.inverse import as_poses
 
