@@ -55,8 +55,8 @@ def late_kernels_cached(early: bool = False) -> bool:
     """Whether numba's cache holds a compiled version of every late (and early) kernel's current source."""
     try:
         # numba's cache index for the source as it is now: empty when never compiled or stale.
-        return all(kernel._cache._cache_file._load_index()
-                   for kernel in _LATE_KERNELS + _EARLY_KERNELS * early)
+        kernels_ahead = _LATE_KERNELS + (_EARLY_KERNELS if early else ())
+        return all(kernel._cache._cache_file._load_index() for kernel in kernels_ahead)
     except Exception:  # noqa: BLE001 - a probe that fails (another numba's cache, an index being written) says no
         return False
 
@@ -96,7 +96,8 @@ def start(early: bool = False) -> subprocess.Popen | None:
     log.info("compiling the kernels a build needs last (FK first) ahead, in a second process")
     try:
         # The child inherits the environment, NUMBA_CACHE_DIR included: it fills the cache this process reads.
-        return subprocess.Popen([sys.executable, "-m", __name__, *["--early"] * early], stdin=subprocess.DEVNULL)
+        command = [sys.executable, "-m", __name__] + (["--early"] if early else [])
+        return subprocess.Popen(command, stdin=subprocess.DEVNULL)
     except OSError as error:
         # Only the first build's time depends on it: the build compiles what it needs itself.
         log.warning("could not compile the kernels ahead: %s", error)
