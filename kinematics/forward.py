@@ -475,6 +475,9 @@ def _legs(model, x, y, c, s):
     return x + arm_x - model.base[:, 0, None], y + arm_y - model.base[:, 1, None], arm_x, arm_y
 
 
+# A start far from any root can throw Newton's method out to inf: that column's residual is then NaN, it
+# never converges and is dropped, so the overflow it passes through is no error to report.
+@np.errstate(over="ignore", invalid="ignore")
 def _newton(model, state, rho_t, iterations, target):
     """Newton's method on ``|d_i|^2 = rho_i^2``, only on unconverged columns.
 

@@ -46,7 +46,8 @@ def working_modes(geometry, joints, poses):
 def _position(knees, platform, phi, lengths):
     """Position P solving the two leg-difference equations at each phi, and the first leg's residual.
 
-    ``knees`` (n, 3, 2), ``phi`` (n, m).  Returns P (n, m, 2) and
+    ``knees`` (n, 3, 2), ``phi`` (n, m), or (1, m) for one sweep shared by every row (its sines and
+    cosines computed once).  Returns P (n, m, 2) and
     ``|P + R p_1 - C_1|^2 - b_1^2`` (n, m).
     """
     c, s = np.cos(phi), np.sin(phi)
@@ -116,8 +117,7 @@ def solve(geometry, joints, chunk=500):
     for start in range(0, len(joints), chunk):
         q = joints[start:start + chunk]
         knees = elbows(geometry, q)
-        phi = np.broadcast_to(grid, (len(q), len(grid)))
-        _, residual = _position(knees, platform, phi, lengths)
+        _, residual = _position(knees, platform, grid[None, :], lengths)
         value = np.where(np.isfinite(residual), residual, np.nan)
         row, k = np.nonzero(np.sign(value[:, :-1]) * np.sign(value[:, 1:]) < 0)
         lo, hi, f_lo = grid[k], grid[k + 1], value[row, k]
