@@ -702,7 +702,13 @@ def _manipulator(analysis, name, *, pose=None):
     elbows = np.broadcast_to(geometry.joint_elbows(joints), (1, 3, 2))[0]
     fk = forward_kinematics(geometry, joints, every_working_mode=True)
     solutions, tags = fk.poses[0, :fk.count[0]], fk.working_mode[0, :fk.count[0]]
-    mode_index = {tuple(mode): k for k, mode in enumerate(geometry.working_modes.tolist())}
+    # One colour per assembly mode (two of one working mode would look alike if coloured by mode), the
+    # pose's own in the left panel's colour; the line style tells the geometry's working mode from another.
+    gaps = np.abs(wrap_angle(solutions[:, 2] - pose[2])) + np.abs(solutions[:, :2] - pose[:2]).sum(axis=1)
+    own = int(np.argmin(gaps)) if len(gaps) else -1
+    colours = {own: _MODE_COLOURS[0]}
+    colours.update({k: _MODE_COLOURS[(rank + 1) % len(_MODE_COLOURS)]
+                    for rank, k in enumerate(k for k in range(len(solutions)) if k != own)})
     here, every = figure.add_subplot(1, 2, 1), figure.add_subplot(1, 2, 2)
     for ax in (here, every):
         _draw_joints(ax, geometry)
@@ -712,16 +718,16 @@ def _manipulator(analysis, name, *, pose=None):
     _draw_manipulator(here, geometry, pose, elbows, _MODE_COLOURS[0], labels=True)
     here.set_title(f"in its working mode {list(geometry.working_mode)}: legs A_i, C_i, B_i", fontsize=10)
     handles = []
-    for solution, tag in zip(solutions, tags.tolist(), strict=True):
+    for k, (solution, tag) in enumerate(zip(solutions, tags.tolist(), strict=True)):
         mine = tuple(tag) == tuple(geometry.working_mode)
-        colour = _MODE_COLOURS[mode_index.get(tuple(tag), 0) % len(_MODE_COLOURS)]
+        colour = colours[k]
         _draw_manipulator(every, geometry, solution, elbows, colour, style="-" if mine else "--",
                           alpha=1.0 if mine else 0.7)
         handles.append(Line2D([], [], color=colour, linestyle="-" if mine else "--",
                               label=f"φ = {solution[2]:.2f}, working mode {list(tag)}"
-                                    + (" (the geometry's)" if mine else "")))
+                                    + (" (the geometry's)" if mine else "") + (", this pose" if k == own else "")))
     every.set_title(f"its {len(solutions)} assembly mode(s) at the same joints (the same elbows)", fontsize=10)
-    _legend(every, handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2)
+    _section_legend(figure, handles)
     return figure
 
 

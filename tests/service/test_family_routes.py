@@ -463,6 +463,24 @@ def test_the_manipulator_figure_draws_the_legs_through_the_elbows(family_analysi
     assert error.value.param == "pose"
 
 
+def test_the_manipulator_figure_tells_every_assembly_mode_apart(family_analysis):
+    """Each assembly mode its own colour, two of one working mode included; the pose's own in the left panel's."""
+    from matplotlib.colors import to_hex
+
+    from kinematics import forward_kinematics, inverse_kinematics
+    from service import figures
+
+    geometry = family_analysis.geometry
+    pose = np.array(_default_pose_pair(family_analysis)[0])
+    figure = figures.FIGURES["manipulator"].draw(family_analysis, "family", pose=pose)
+    here, every = figure.axes[:2]
+    count = forward_kinematics(geometry, inverse_kinematics(geometry, pose[None]), every_working_mode=True).count[0]
+    platforms = [to_hex(patch.get_edgecolor()) for patch in every.patches]
+    assert count >= 2 and len(platforms) == count and len(set(platforms)) == count
+    own = [p for p in every.patches if np.allclose(p.get_xy()[:3], here.patches[0].get_xy()[:3])]
+    assert [to_hex(p.get_edgecolor()) for p in own] == [to_hex(here.patches[0].get_edgecolor())]
+
+
 def test_meshes_of_the_families_hold_the_analysis_volumes(family_analysis):
     from service.meshes import AnalysisMeshes
 
