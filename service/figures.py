@@ -746,7 +746,10 @@ def default_path_poses(analysis: Analysis):
     A pose deep inside the largest basic region whose component has several
     FK solutions in its aspect, and its nearest same-aspect FK sibling in
     another uniqueness domain (a case-2 pair).  Failing that, a sibling in
-    another aspect (case 1).
+    another aspect of the same connected component (case 1); failing that,
+    poses deep in the two largest regions of two aspects of one component
+    (case 1 without a common joint vector), and only then a sibling in
+    another component (case 0: no path to draw, but the two poses).
 
     Returns
     -------
@@ -763,7 +766,12 @@ def default_path_poses(analysis: Analysis):
     by_volume = np.argsort(-regions.volume, kind="stable")
     region_label = analysis.labels.basic_region
     levels = analysis.tree.levels
-    for same_aspect in (True, False):
+    # A same-aspect sibling is in the pose's connected component; one of another aspect may not be.
+    for same_aspect, connected in ((True, True), (False, True), (False, False)):
+        if not connected:
+            pair = _two_aspects(analysis)
+            if pair is not None:
+                return pair
         # A same-aspect sibling needs a component with several solutions in the aspect.
         candidates = [r for r in by_volume if counts[r] >= 2] if same_aspect else list(by_volume)
         for r in candidates[:4]:
@@ -771,14 +779,40 @@ def default_path_poses(analysis: Analysis):
             leaves = np.nonzero(region_label == r)[0]
             leaves = leaves[np.argsort(levels[leaves], kind="stable")[:8]]
             for pose in analysis.tree.centers()[leaves]:
-                pair = _sibling(analysis, geometry, pose, same_aspect)
+                pair = _sibling(analysis, geometry, pose, same_aspect, connected)
                 if pair is not None:
                     return pose, pair
     raise FigureParameterError("start", "this manipulator has no pose with a labelled FK sibling: "
                                         "give start and goal")
 
 
-def _sibling(analysis, geometry, pose, same_aspect):
+def _two_aspects(analysis):
+    """Poses of the two largest aspects of one component, or None: each its coarsest leaf's centre, in its
+    largest basic region where it has one."""
+    labels, levels = analysis.labels, analysis.tree.levels
+    inside = np.flatnonzero((labels.aspect >= 0) & (labels.component >= 0))
+    for component in np.unique(labels.component[inside]):
+        mine = inside[labels.component[inside] == component]
+        aspects = np.unique(labels.aspect[mine])
+        if len(aspects) < 2:
+            continue
+        volume = analysis.tree.volumes()[mine]
+        # The two aspects of the component's largest volume, each at its coarsest leaf in its largest region.
+        by_aspect = np.bincount(labels.aspect[mine], weights=volume)
+        first, second = np.argsort(-by_aspect, kind="stable")[:2]
+        poses = []
+        for aspect in (first, second):
+            leaves = mine[labels.aspect[mine] == aspect]
+            labelled = leaves[labels.basic_region[leaves] >= 0]
+            if len(labelled):  # else a thin aspect of band leaves only: its coarsest leaf
+                regions = np.bincount(labels.basic_region[labelled], weights=analysis.tree.volumes()[labelled])
+                leaves = labelled[labels.basic_region[labelled] == np.argmax(regions)]
+            poses.append(analysis.tree.centers()[leaves[np.argmin(levels[leaves])]])
+        return poses[0], poses[1]
+    return None
+
+
+def _sibling(analysis, geometry, pose, same_aspect, connected):
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, pose[None]))
     solutions = fk.poses[0, :fk.count[0]]
     info = analysis.classify_arrays(np.vstack([pose[None], solutions]))
@@ -792,6 +826,8 @@ def _sibling(analysis, geometry, pose, same_aspect):
     shared = (info["domains"][1:] & info["domains"][me]).any(axis=1)
     ok = ((distance > 1e-6 * geometry.characteristic_length) & (info["basic_region"][1:] >= 0)
           & ~info["on_boundary"][1:] & (same == same_aspect) & ~shared)
+    if connected:
+        ok &= info["component"][1:] == info["component"][me]
     if not ok.any():
         return None
     return solutions[np.argmin(np.where(ok, distance, np.inf))]

@@ -203,6 +203,21 @@ def test_default_path_poses_are_a_same_aspect_sibling_pair(seed_analysis_depth7)
     assert not (info["domains"][0] & info["domains"][1]).any()
 
 
+@pytest.mark.parametrize("name", ["seed", "second"])
+def test_without_a_connected_sibling_the_path_figure_takes_two_aspects_of_one_component(
+        name, seed_analysis_depth5, second_analysis_depth5):
+    analysis = {"seed": seed_analysis_depth5, "second": second_analysis_depth5}[name]
+    start, goal = figures._two_aspects(analysis)
+    info = analysis.classify_arrays(np.stack([start, goal]))
+    assert info["in_workspace"].all() and info["component"][0] == info["component"][1] >= 0
+    assert info["aspect"][0] != info["aspect"][1] and (info["aspect"] >= 0).all()
+    # The two largest aspects of that component, by the leaves' volume.
+    labels, volume = analysis.labels, analysis.tree.volumes()
+    mine = labels.component == info["component"][0]
+    by_aspect = np.bincount(labels.aspect[mine & (labels.aspect >= 0)], weights=volume[mine & (labels.aspect >= 0)])
+    assert set(info["aspect"].tolist()) == set(np.argsort(-by_aspect)[:2].tolist())
+
+
 @pytest.mark.parametrize("params, param", [
     ({"phi": "nan"}, "phi"), ({"phi": "abc"}, "phi"), ({"phi": float("inf")}, "phi"),
     ({"aspect": 9}, "aspect"), ({"aspect": 0.5}, "aspect"),
