@@ -233,10 +233,11 @@ def test_claim_uses_skip_locked_on_postgresql(postgres_url):
     for i in range(2):
         queue.submit(f"{i:064x}", WENGER_CHABLAT.to_dict(), 5)
     # Hold a row lock on the oldest job, as a claimer in mid-transaction does:
-    # another claim must skip it, not wait for it.
+    # another claim must skip it, not wait for it (a claim that waited would
+    # raise OperationalError at the engine's lock timeout: the holder lets go
+    # only after the claim returns).
     with queue.engine.connect() as holder, holder.begin():
         holder.execute(sa.select(jobs.c.id).where(jobs.c.id == f"{0:064x}").with_for_update())
-        started = time.monotonic()
         job = queue.claim("other")
-        assert job.id == f"{1:064x}" and time.monotonic() - started < 1
+        assert job.id == f"{1:064x}"
     queue.engine.dispose()
