@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kinematics import InputError, inverse_kinematics, normalized_det_a
+from kinematics import InputError
 from kinematics.tracking import START_TOLERANCE
 
 from ..answers import PoseInfo
@@ -24,6 +24,7 @@ from .search import entries, nearest, route
 from .smoothing import (MAX_PATH_POINTS, MIN_STEP_FRACTION, Checker, PathTooLong, chord_pieces, discretise,
                         keep_inside, polyline, refine_near_singular, shortcut)
 from .types import CrossingCondition, EventKind, Plan, PlanEvent, SingularCrossing
+from .unchecked import joints_of, normalized_det
 from .verify import SINGULAR, verify
 
 __all__ = ["plan"]
@@ -212,7 +213,7 @@ def _plan_case(analysis, graph, arrays, step) -> _Answer:
     if snapped:
         note = (f" ({' and '.join(snapped)} pose in an unlabelled boundary leaf: labels taken from the "
                 "nearest labelled leaf)")
-    singular = np.abs(normalized_det_a(geometry, np.stack([start, goal]))) <= SINGULAR
+    singular = np.abs(normalized_det(geometry, np.stack([start, goal]))) <= SINGULAR
     if singular.any():
         which = " and ".join(w for w, flag in zip(("start", "goal"), singular) if flag)
         note += f" (the {which} pose is singular, so its assembly mode is not defined)"
@@ -305,7 +306,7 @@ def _plan_regular(graph, start, goal, leaf, aspect, lab, step, note, siblings) -
             continue
         points, event_idx, _ = characteristic_events(graph, points, None)
         points = _finish(points, start, goal, graph.period)
-        joints = inverse_kinematics(graph.geometry, points)
+        joints = joints_of(graph.geometry, points)
         ok, why = verify(graph, points, joints, sign)
         if best is None or ok:
             best = _Path(points, joints, tuple((k, "characteristic_surface") for k in event_idx), ok, why,
@@ -339,7 +340,7 @@ def _plan_singular(graph, start, goal, leaf, aspects, step, note) -> _Answer:
             points, event_idx, old_to_new = characteristic_events(graph, points, (c - 1, c + 1))
             c = int(old_to_new[c])
             points = _finish(points, start, goal, graph.period)
-            joints = inverse_kinematics(graph.geometry, points)
+            joints = joints_of(graph.geometry, points)
             ok, why = verify(graph, points, joints, signs[0], crossing=c)
             if best is None or ok:
                 crossings: list[tuple[int, EventKind]] = [(k, "characteristic_surface") for k in event_idx if k != c]

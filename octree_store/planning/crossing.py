@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import det_a, inverse_kinematics, jacobian_matrices, normalized_det_a, within_limits
+from kinematics import det_a, jacobian_matrices
 
 from .graph import AllowedSet
 from .metric import near, unwrap
 from .search import candidates, corridor_route, crossing_route
 from .smoothing import Checker, discretise, keep_inside, polyline, refine_near_singular, shortcut
 from .types import NENCHEV, SingularCrossing
+from .unchecked import det_signs, joints_of
 
 __all__ = ["crossing_paths", "singular_crossing"]
 
@@ -37,7 +38,7 @@ def _bisect_singular(geometry, lo, hi, sign_lo):
     for _ in range(4):
         t = np.linspace(0.0, 1.0, 33)
         points = lo + t[:, None] * (hi - lo)
-        signs = np.sign(normalized_det_a(geometry, points))
+        signs = det_signs(geometry, points)
         if np.any(signs == 0):
             return points[int(np.nonzero(signs == 0)[0][0])]
         k = int(np.nonzero(signs != sign_lo)[0][0])
@@ -52,7 +53,7 @@ def _crossing(graph, chain, sign_before, step):
     """
     geometry, length = graph.geometry, graph.length
     samples = discretise(chain, 0.125 * graph.finest_edge, length)
-    signs = np.sign(normalized_det_a(geometry, samples))
+    signs = det_signs(geometry, samples)
     if signs[0] != sign_before or not np.any(signs == -sign_before):
         return None
     k = int(np.nonzero(signs != sign_before)[0][0])
@@ -71,8 +72,8 @@ def _crossing(graph, chain, sign_before, step):
                   for e in (epsilon, 0.5 * epsilon, 0.25 * epsilon)]
     candidates.append((singular - epsilon * unit, singular + epsilon * unit, False))
     both = np.array([p for qa, qb, _ in candidates for p in (qa, qb)])
-    signs = np.sign(normalized_det_a(geometry, both)).reshape(-1, 2)
-    inside = within_limits(geometry, inverse_kinematics(geometry, both)).reshape(-1, 2)
+    signs = det_signs(geometry, both).reshape(-1, 2)
+    inside = graph.limits.inside(joints_of(geometry, both)).reshape(-1, 2)
     for (qa, qb, along), s, ins in zip(candidates, signs, inside):
         if s[0] == sign_before and s[1] == -sign_before and ins.all():
             return qa, singular, qb, along, (1.0 if along else alignment)

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import inverse_kinematics, normalized_det_a, same_aspect_counts
+from kinematics import same_aspect_counts
 
 from .smoothing import pull_inside
+from .unchecked import det_signs, joints_of
 
 __all__ = ["characteristic_events"]
 
@@ -70,9 +71,9 @@ def characteristic_events(graph, points, protect):
     usable = np.ones(len(points) - 1, bool)
     if protect is not None:
         usable[max(protect[0], 0):protect[1]] = False
-    component = graph.joint_space.component_of(inverse_kinematics(geometry, points))
+    component = graph.joint_space.component_of(joints_of(geometry, points))
     counts = np.full(len(points), -1, np.int64)
-    aspect = graph.aspect_of_sign(np.sign(normalized_det_a(geometry, points)))
+    aspect = graph.aspect_of_sign(det_signs(geometry, points))
     known = (component >= 0) & (aspect >= 0) & (component < graph.aspect_counts.shape[0])
     counts[known] = graph.aspect_counts[component[known], aspect[known]]
     # A point whose two steps are both left out is never compared (the singular crossing
@@ -96,13 +97,13 @@ def characteristic_events(graph, points, protect):
     fine = points[k] + np.tile(t, len(closer))[:, None] * (points[k + 1] - points[k])
     batch = np.vstack([points[unknown], fine])
     if len(batch):
-        joints = inverse_kinematics(geometry, batch)
+        joints = joints_of(geometry, batch)
         # A pose out of the working mode's reach (the 3-PRR's and 3-RRR's) has no joint vector,
         # so no FK count: it stays unknown (-1), and no crossing is counted next to it.
         reached = np.isfinite(joints).all(axis=1)
         found = np.full(len(batch), -1, np.int64)
         found[reached] = same_aspect_counts(geometry, joints[reached],
-                                            np.sign(normalized_det_a(geometry, batch[reached])))
+                                            det_signs(geometry, batch[reached]))
         counts[unknown] = found[:len(unknown)]
         fine_counts = found[len(unknown):].reshape(len(closer), sub - 1)
     plain = usable.copy()

@@ -29,6 +29,7 @@ from .. import _kernels as kernels
 from kinematics import inverse_kinematics, normalized_det_a, within_limits
 
 from .metric import metric
+from .unchecked import JointLimits
 
 __all__ = ["AllowedSet", "LeafMask", "PlanningGraph", "planning_graph", "DEFAULT_STEP_FRACTION", "INSIDE"]
 
@@ -144,6 +145,7 @@ class PlanningGraph:
         self.tree = tree
         self.n = tree.n_leaves
         self.length = float(analysis.geometry.characteristic_length)
+        self.limits = JointLimits(analysis.geometry)
         self.period = float(tree.upper[2] - tree.lower[2])
         # The face adjacency as neighbour lists (a counting sort, int32 neighbours); the edge
         # weights, the metric between the centres, are computed where a search needs them.

@@ -10,10 +10,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from kinematics import inverse_kinematics, jacobian_matrices, normalized_det_a, within_limits
+from kinematics import jacobian_matrices
 
 from .metric import unwrap
 from .search import entry_point
+from .unchecked import joints_of, normalized_det
 
 __all__ = ["Checker", "PathTooLong", "shortcut", "discretise", "chord_lengths", "chord_pieces", "pull_inside",
            "keep_inside", "refine_near_singular", "polyline", "MIN_STEP_FRACTION", "MAX_PATH_POINTS"]
@@ -60,8 +61,8 @@ class Checker:
     def _passes(self, points):
         """The point check of points in unlabelled leaves, shape (m,) bool."""
         geometry = self.graph.geometry
-        return within_limits(geometry, inverse_kinematics(geometry, points)) & (
-            np.sign(normalized_det_a(geometry, points)) == self.sign)
+        return self.graph.limits.inside(joints_of(geometry, points)) & (
+            np.sign(normalized_det(geometry, points)) == self.sign)
 
     def segments(self, a, b, pieces=None):
         """Whether each segment a[k] -> b[k] (unwrapped) is valid at its samples.
@@ -163,7 +164,7 @@ def pull_inside(geometry, points, length, iterations=4):
     lo, hi = lower + margin, upper - margin
     scale = np.array([1.0, 1.0, 1.0 / length])
     for _ in range(iterations):
-        joints = inverse_kinematics(geometry, points)
+        joints = joints_of(geometry, points)
         # Without inverse kinematics in the working mode (NaN) there is no gradient to follow.
         bad = np.nonzero(np.any((joints < lower) | (joints > upper), axis=1) & np.isfinite(joints).all(axis=1))[0]
         if not len(bad):
@@ -194,7 +195,7 @@ def _fill_gaps(geometry, points, step, length):
 
 def keep_inside(geometry, points, step, length):
     """Points all within the joint limits, at most ``step`` apart."""
-    inside = within_limits(geometry, inverse_kinematics(geometry, points))
+    inside = geometry.within_limits(joints_of(geometry, points))
     if inside.all():
         return points
     return _fill_gaps(geometry, pull_inside(geometry, points, length), step, length)
@@ -207,7 +208,7 @@ def _det_gradient(geometry, points, length):
     for k in range(3):
         h = delta / (length if k == 2 else 1.0)
         offsets[1 + 2 * k, k], offsets[2 + 2 * k, k] = h, -h
-    values = normalized_det_a(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
+    values = normalized_det(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
     grad = (values[:, 1::2] - values[:, 2::2]) / (2 * delta)
     return values[:, 0], np.linalg.norm(grad, axis=1)
 

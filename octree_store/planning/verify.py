@@ -15,10 +15,11 @@ import math
 
 import numpy as np
 
-from kinematics import newton_polish, normalized_det_a, straight_joint_paths, track_assembly_mode, within_limits
+from kinematics import newton_polish, straight_joint_paths, track_assembly_mode
 
 from ..joint_space import voxel_edge
 from .metric import metric
+from .unchecked import det_signs, normalized_det
 
 __all__ = ["track_segments", "verify", "SINGULAR"]
 
@@ -64,10 +65,10 @@ def verify(graph, points, joints, sign, crossing=None):
     geometry, length = graph.geometry, graph.length
     if len(points) < 2:
         return False, "the path is empty"
-    inside = within_limits(geometry, joints)
+    inside = graph.limits.inside(joints)
     if not inside.all():
         return False, f"joint vector {int(np.nonzero(~inside)[0][0])} is outside the limits"
-    signs = np.sign(normalized_det_a(geometry, points))
+    signs = det_signs(geometry, points)
     steps = np.arange(len(points) - 1)
     if crossing is None:
         if not np.all(signs == sign):
@@ -79,7 +80,7 @@ def verify(graph, points, joints, sign, crossing=None):
         steps = steps[(steps != c - 1) & (steps != c)]
         if not (np.all(signs[:c] == sign) and np.all(signs[c + 1:] == -sign)):
             return False, "det A does not change sign exactly once"
-        if abs(float(normalized_det_a(geometry, points[c:c + 1])[0])) > SINGULAR:
+        if abs(float(normalized_det(geometry, points[c:c + 1])[0])) > SINGULAR:
             return False, "the crossing pose is not singular"
         around = metric(points[c - 1:c + 1], points[c:c + 2], length, graph.period)
         if np.any(around > metric(points[:-1], points[1:], length, graph.period).max() + 1e-12):

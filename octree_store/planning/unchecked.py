@@ -1,0 +1,51 @@
+"""The kinematics of the planner's own arrays, without the public functions' argument checks.
+
+A plan asks the kinematics of its path points some hundred times (IK, the
+normalised det A, the joint limits), most calls on a few points, where the
+validation and dispatch layers of :func:`kinematics.inverse_kinematics`,
+:func:`kinematics.normalized_det_a` and :func:`kinematics.within_limits`
+(about 3 to 5 us a call, as much as the compiled arithmetic of a few hundred
+points) cost more than the answer.  The planner's arrays are finite float
+arrays of shape (n, 3) that it built itself, so these call the geometry's
+methods directly, with the arguments the public functions would pass: the
+same floats (tests/octree_store/test_planning_unchecked.py holds them to the
+public functions).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["joints_of", "normalized_det", "det_signs", "JointLimits"]
+
+
+def joints_of(geometry, points):
+    """IK of poses (n, 3) in the geometry's working mode, shape (n, 3): ``kinematics.inverse_kinematics``."""
+    return geometry.inverse_kinematics(np.ascontiguousarray(points, dtype=float))
+
+
+def normalized_det(geometry, points):
+    """Normalised det A of poses (n, 3), shape (n,): ``kinematics.normalized_det_a``."""
+    return geometry.det_values(np.ascontiguousarray(points, dtype=float))[1]
+
+
+def det_signs(geometry, points):
+    """The sign of det A at poses (n, 3), float (n,) of -1, 0, 1: ``np.sign(normalized_det_a(...))``."""
+    return np.sign(normalized_det(geometry, points))
+
+
+class JointLimits:
+    """A geometry's joint limits, read once: ``inside(joints)`` is ``kinematics.within_limits(geometry, joints)``."""
+
+    def __init__(self, geometry):
+        lower, upper = geometry.joint_box()
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+        self.periodic = np.array(geometry.joint_periodic, bool)
+        self._any_periodic = bool(self.periodic.any())
+
+    def inside(self, joints):
+        """Whether each joint vector (n, 3) is within the limits (a wrapping joint when finite), bool (n,)."""
+        joints = np.asarray(joints, dtype=float).reshape(-1, 3)
+        inside = (joints >= self.lower) & (joints <= self.upper)
+        if self._any_periodic:
+            inside[:, self.periodic] = np.isfinite(joints[:, self.periodic])
+        return inside.all(axis=1)
