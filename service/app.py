@@ -1,6 +1,7 @@
 """The FastAPI application (``create_app``)."""
 from __future__ import annotations
 
+import gc
 import logging
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -67,9 +68,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         janitor = LeaseJanitor(registry.queue, settings.heartbeat_seconds).start()
         worker = EmbeddedWorker(settings).start() if settings.embedded_worker else None
         app.state.embedded_worker = worker
+        # Everything alive now (the modules, the app, its models' schemas: some 150 000 objects) lives
+        # as long as the process: out of the collector's generations, a full collection no longer
+        # walks them.  Under load those collections ran every few dozen plan requests (each answer's
+        # thousands of path tuples promoted while 50 requests are in flight), at about 1 ms of CPU
+        # per request (docs/performance.md, "Plan requests' own cost").  Given back at shutdown, so
+        # that a process running many apps (the tests) does not keep their garbage for good.
+        gc.freeze()
         try:
             yield
         finally:
+            gc.unfreeze()
             if worker is not None:
                 worker.stop()
             janitor.stop()
