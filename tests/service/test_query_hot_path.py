@@ -1,7 +1,9 @@
 """The classify hot path: concurrent small requests share one vectorised call, with the same
-answers; a manipulator seen ready is trusted for a moment without a database query."""
+answers; a manipulator seen ready is trusted for a moment without a database query; the objects
+alive at startup are kept out of the collector's generations while the app runs."""
 from __future__ import annotations
 
+import gc
 import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
@@ -9,7 +11,10 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 
+from fastapi.testclient import TestClient
+
 from kinematics import sample_poses
+from service.app import create_app
 from service.registry import ClassifyBatcher
 
 
@@ -166,3 +171,16 @@ def test_plans_are_computed_at_most_n_at_a_time(seed_registry, seed_analysis_dep
             SEED_NAME, PlanRequest(start=pair[0].tolist(), goal=pair[1].tolist())), pairs))
     assert counting.most == 2
     assert [answer.case for answer in answers] == [plan(seed_analysis_depth5, *pair).case for pair in pairs]
+
+
+def test_the_app_freezes_its_startup_objects_while_it_runs_and_gives_them_back(sqlite_url, make_settings):
+    app = create_app(make_settings(sqlite_url))
+    gc.unfreeze()
+    with TestClient(app) as http:
+        frozen = gc.get_freeze_count()
+        assert http.get("/healthz").status_code == 200
+        # The modules, the app and its schemas at least: tens of thousands of objects.
+        assert frozen > 10_000
+        # What comes later (each request's objects) is not frozen: it stays collectable.
+        assert gc.get_freeze_count() <= frozen
+    assert gc.get_freeze_count() == 0
