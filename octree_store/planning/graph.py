@@ -25,6 +25,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .. import _kernels as kernels
+from ..joint_space import voxel_edge
 
 from kinematics import inverse_kinematics, normalized_det_a, within_limits
 
@@ -146,6 +147,8 @@ class PlanningGraph:
         self.n = tree.n_leaves
         self.length = float(analysis.geometry.characteristic_length)
         self.limits = JointLimits(analysis.geometry)
+        # The joint-space voxel at the analysis' depth: the verification's sub-step.
+        self.voxel = voxel_edge(analysis.geometry, self.depth)
         self.period = float(tree.upper[2] - tree.lower[2])
         # The face adjacency as neighbour lists (a counting sort, int32 neighbours); the edge
         # weights, the metric between the centres, are computed where a search needs them.

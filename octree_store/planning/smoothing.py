@@ -8,6 +8,8 @@ continuous), so chord lengths need no wrapping.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from kinematics import jacobian_matrices
@@ -201,14 +203,22 @@ def keep_inside(geometry, points, step, length):
     return _fill_gaps(geometry, pull_inside(geometry, points, length), step, length)
 
 
-def _det_gradient(geometry, points, length):
-    """Normalized det A and the norm of its gradient in the metric coordinates (x, y, L phi)."""
+@functools.lru_cache(maxsize=16)
+def _gradient_offsets(length):
+    """The pose itself and its central differences along x, y and phi (``1e-4 L`` in the metric), shape (7, 3)."""
     delta = 1e-4 * length
     offsets = np.zeros((7, 3))
     for k in range(3):
         h = delta / (length if k == 2 else 1.0)
         offsets[1 + 2 * k, k], offsets[2 + 2 * k, k] = h, -h
-    values = normalized_det(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
+    offsets.flags.writeable = False
+    return offsets
+
+
+def _det_gradient(geometry, points, length):
+    """Normalized det A and the norm of its gradient in the metric coordinates (x, y, L phi)."""
+    delta = 1e-4 * length
+    values = normalized_det(geometry, (points[:, None, :] + _gradient_offsets(length)).reshape(-1, 3)).reshape(-1, 7)
     grad = (values[:, 1::2] - values[:, 2::2]) / (2 * delta)
     return values[:, 0], np.linalg.norm(grad, axis=1)
 

@@ -17,7 +17,6 @@ import numpy as np
 
 from kinematics import newton_polish, straight_joint_paths, track_assembly_mode
 
-from ..joint_space import voxel_edge
 from .metric import metric
 from .unchecked import det_signs, normalized_det
 
@@ -85,8 +84,7 @@ def verify(graph, points, joints, sign, crossing=None):
         around = metric(points[c - 1:c + 1], points[c:c + 2], length, graph.period)
         if np.any(around > metric(points[:-1], points[1:], length, graph.period).max() + 1e-12):
             return False, "the crossing is longer than a step"
-    voxel = voxel_edge(geometry, graph.depth)
-    arrived = track_segments(geometry, points, joints, steps, voxel, graph.period)
+    arrived = track_segments(geometry, points, joints, steps, graph.voxel, graph.period)
     if not arrived.all():
         first = int(steps[np.nonzero(~arrived)[0][0]])
         return False, f"FK continuation lost the path between points {first} and {first + 1}"
