@@ -19,12 +19,10 @@ from kinematics.kernels import JIT_OPTIONS
 
 __all__ = ["shortest_path", "corridor_path", "ring_members"]
 
+
 # The metric and the heap's push and pop are inlined into the searches (numba's IR inlining): as
 # calls, each passed and returned its arrays through reference counting, 10-15 % of a search.
-_INLINE = {**JIT_OPTIONS, "inline": "always"}
-
-
-@njit(**_INLINE)
+@njit(**JIT_OPTIONS, inline="always")
 def _metric(centres, u, v, length, period):
     """``sqrt(dx^2 + dy^2 + (L dphi)^2)`` between rows u and v of centres, dphi wrapped."""
     dx = centres[v, 0] - centres[u, 0]
@@ -38,7 +36,7 @@ def _metric(centres, u, v, length, period):
     return math.sqrt(dx * dx + dy * dy + (length * dphi) ** 2)
 
 
-@njit(**_INLINE)
+@njit(**JIT_OPTIONS, inline="always")
 def _push(keys, items, size, key, item):
     """Push onto a binary min-heap held in (keys, items), growing them when full; (keys, items, size)."""
     if size == len(keys):
@@ -56,7 +54,7 @@ def _push(keys, items, size, key, item):
     return keys, items, size + 1
 
 
-@njit(**_INLINE)
+@njit(**JIT_OPTIONS, inline="always")
 def _pop(keys, items, size):
     """Remove the heap's smallest entry: (its item, new size)."""
     top = items[0]
