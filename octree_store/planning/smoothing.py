@@ -16,7 +16,7 @@ from kinematics import jacobian_matrices
 
 from .metric import unwrap
 from .search import entry_point
-from .unchecked import joints_of, normalized_det
+from .unchecked import det_signs, joints_of, normalized_det
 
 __all__ = ["Checker", "PathTooLong", "shortcut", "discretise", "chord_lengths", "chord_pieces", "pull_inside",
            "keep_inside", "refine_near_singular", "polyline", "MIN_STEP_FRACTION", "MAX_PATH_POINTS"]
@@ -63,8 +63,7 @@ class Checker:
     def _passes(self, points):
         """The point check of points in unlabelled leaves, shape (m,) bool."""
         geometry = self.graph.geometry
-        return self.graph.limits.inside(joints_of(geometry, points)) & (
-            np.sign(normalized_det(geometry, points)) == self.sign)
+        return self.graph.limits.inside(joints_of(geometry, points)) & (det_signs(geometry, points) == self.sign)
 
     def segments(self, a, b, pieces=None):
         """Whether each segment a[k] -> b[k] (unwrapped) is valid at its samples.

@@ -2,10 +2,11 @@
 
 A plan asks the kinematics of its path points some hundred times (IK, the
 normalised det A, the joint limits), most calls on a few points, where the
-validation and dispatch layers of :func:`kinematics.inverse_kinematics`,
-:func:`kinematics.normalized_det_a` and :func:`kinematics.within_limits`
-(about 3 to 5 us a call, as much as the compiled arithmetic of a few hundred
-points) cost more than the answer.  The planner's arrays are finite float
+validation layers of :func:`kinematics.inverse_kinematics`,
+:func:`kinematics.normalized_det_a` and :func:`kinematics.within_limits` cost
+about 2 us of a small call's 4 to 5 us (measured on the seed: det A of one
+pose 4.6 us through the public function, 2.6 us through the geometry's
+method; of 300 poses 13.6 against 11.3 us).  The planner's arrays are finite float
 arrays of shape (n, 3) that it built itself, so these call the geometry's
 methods directly, with the arguments the public functions would pass: the
 same floats (tests/octree_store/test_planning_unchecked.py holds them to the
