@@ -25,10 +25,12 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import connected_components
 
 from .. import _kernels as kernels
+from ..joint_space import voxel_edge
 
 from kinematics import inverse_kinematics, normalized_det_a, within_limits
 
 from .metric import metric
+from .unchecked import JointLimits
 
 __all__ = ["AllowedSet", "LeafMask", "PlanningGraph", "planning_graph", "DEFAULT_STEP_FRACTION", "INSIDE"]
 
@@ -144,6 +146,9 @@ class PlanningGraph:
         self.tree = tree
         self.n = tree.n_leaves
         self.length = float(analysis.geometry.characteristic_length)
+        self.limits = JointLimits(analysis.geometry)
+        # The joint-space voxel at the analysis' depth: the verification's sub-step.
+        self.voxel = voxel_edge(analysis.geometry, self.depth)
         self.period = float(tree.upper[2] - tree.lower[2])
         # The face adjacency as neighbour lists (a counting sort, int32 neighbours); the edge
         # weights, the metric between the centres, are computed where a search needs them.

@@ -8,12 +8,15 @@ continuous), so chord lengths need no wrapping.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from kinematics import inverse_kinematics, jacobian_matrices, normalized_det_a, within_limits
+from kinematics import jacobian_matrices
 
 from .metric import unwrap
 from .search import entry_point
+from .unchecked import det_signs, joints_of, normalized_det
 
 __all__ = ["Checker", "PathTooLong", "shortcut", "discretise", "chord_lengths", "chord_pieces", "pull_inside",
            "keep_inside", "refine_near_singular", "polyline", "MIN_STEP_FRACTION", "MAX_PATH_POINTS"]
@@ -60,8 +63,7 @@ class Checker:
     def _passes(self, points):
         """The point check of points in unlabelled leaves, shape (m,) bool."""
         geometry = self.graph.geometry
-        return within_limits(geometry, inverse_kinematics(geometry, points)) & (
-            np.sign(normalized_det_a(geometry, points)) == self.sign)
+        return self.graph.limits.inside(joints_of(geometry, points)) & (det_signs(geometry, points) == self.sign)
 
     def segments(self, a, b, pieces=None):
         """Whether each segment a[k] -> b[k] (unwrapped) is valid at its samples.
@@ -163,7 +165,7 @@ def pull_inside(geometry, points, length, iterations=4):
     lo, hi = lower + margin, upper - margin
     scale = np.array([1.0, 1.0, 1.0 / length])
     for _ in range(iterations):
-        joints = inverse_kinematics(geometry, points)
+        joints = joints_of(geometry, points)
         # Without inverse kinematics in the working mode (NaN) there is no gradient to follow.
         bad = np.nonzero(np.any((joints < lower) | (joints > upper), axis=1) & np.isfinite(joints).all(axis=1))[0]
         if not len(bad):
@@ -194,20 +196,28 @@ def _fill_gaps(geometry, points, step, length):
 
 def keep_inside(geometry, points, step, length):
     """Points all within the joint limits, at most ``step`` apart."""
-    inside = within_limits(geometry, inverse_kinematics(geometry, points))
+    inside = geometry.within_limits(joints_of(geometry, points))
     if inside.all():
         return points
     return _fill_gaps(geometry, pull_inside(geometry, points, length), step, length)
 
 
-def _det_gradient(geometry, points, length):
-    """Normalized det A and the norm of its gradient in the metric coordinates (x, y, L phi)."""
+@functools.lru_cache(maxsize=16)
+def _gradient_offsets(length):
+    """The pose itself and its central differences along x, y and phi (``1e-4 L`` in the metric), shape (7, 3)."""
     delta = 1e-4 * length
     offsets = np.zeros((7, 3))
     for k in range(3):
         h = delta / (length if k == 2 else 1.0)
         offsets[1 + 2 * k, k], offsets[2 + 2 * k, k] = h, -h
-    values = normalized_det_a(geometry, (points[:, None, :] + offsets).reshape(-1, 3)).reshape(-1, 7)
+    offsets.flags.writeable = False
+    return offsets
+
+
+def _det_gradient(geometry, points, length):
+    """Normalized det A and the norm of its gradient in the metric coordinates (x, y, L phi)."""
+    delta = 1e-4 * length
+    values = normalized_det(geometry, (points[:, None, :] + _gradient_offsets(length)).reshape(-1, 3)).reshape(-1, 7)
     grad = (values[:, 1::2] - values[:, 2::2]) / (2 * delta)
     return values[:, 0], np.linalg.norm(grad, axis=1)
 
