@@ -90,7 +90,11 @@ def glue_sheets(geometry, space, tree, basic_region, regions, *, rng):
     ray, slot = np.nonzero(fk.valid)
     poses = fk.poses[ray, slot]
     region = _region_of(tree, basic_region, poses)
+    # A start pose in a leaf labelled over another component (a leaf that
+    # straddles the singular surface near the start) says nothing of this
+    # fold: once rays are cast all along every boundary, such votes add up.
     usable = region >= 0
+    usable[usable] &= regions.basic_component[region[usable]] == rays.start_component[usable_ray][ray[usable]]
     ray, poses, region = ray[usable], poses[usable], region[usable]
     steps = straight_path_steps(start, end, voxel_edge(geometry, space.depth))
     ray_counts = solution_counts(geometry, straight_joint_paths(start, end, steps).reshape(-1, 3))

@@ -36,9 +36,12 @@ __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_
            "certified_free",
            "crossing_rays", "straight_path_steps", "touched_voxels", "voxel_edge"]
 
-_RAYS = 6000
-_RAYS_PER_PAIR = 24
+# Gluing rays march up to this many voxels across the marked image, all of
+# them the first _FIRST_MARCH; one ray is kept for each ordered pair of
+# components in each bin of 2**_BIN_LEVELS voxels a side (crossing_rays).
 _MARCH_VOXELS = 48
+_FIRST_MARCH = 8
+_BIN_LEVELS = 3
 # Joint paths advance a quarter voxel per continuation step.
 STEPS_PER_VOXEL = 4
 # A workspace component below this share of the labelled volume is below the
@@ -742,13 +745,85 @@ class CrossingRays:
     constant_count: np.ndarray
 
 
-def crossing_rays(space: JointSpace, rng):
-    """Paths across the marked image, from every side of it.
+def _march(space, start, step):
+    """March joint paths voxel by voxel to the first unmarked voxel.
 
-    Rays start in an unmarked leaf next to a marked one and march along the
-    joint axis of their shared face, voxel by voxel, to the first unmarked
-    voxel.  At most ``_RAYS_PER_PAIR`` rays are kept for each ordered pair of
-    components.
+    Most paths leave the thin marked image within a few voxels: all march
+    ``_FIRST_MARCH`` steps, and only those still on the image march on to
+    ``_MARCH_VOXELS``.
+
+    Parameters
+    ----------
+    space : JointSpace
+    start : array, shape (k, 3)
+    step : array, shape (k, 3)
+        One voxel along the path's axis.
+
+    Returns
+    -------
+    first : array of int, shape (k,)
+        Steps taken, less one, to the first unmarked voxel (at
+        ``start + (first + 1) * step``); -1 where none was met.
+    hit : array of int, shape (k,)
+        The component there, -1 where none was met.
+    """
+    first = np.full(len(start), -1)
+    hit = np.full(len(start), -1)
+    todo = np.arange(len(start))
+    taken = 0
+    for stop in (_FIRST_MARCH, _MARCH_VOXELS):
+        offsets = np.arange(taken + 1, stop + 1)
+        points = start[todo, None, :] + offsets[None, :, None] * step[todo, None, :]
+        met = space.component_of(points.reshape(-1, 3)).reshape(len(todo), len(offsets))
+        found = met >= 0
+        out = found.any(axis=1)
+        index = np.argmax(found, axis=1)[out]
+        first[todo[out]] = taken + index
+        hit[todo[out]] = met[out, index]
+        todo, taken = todo[~out], stop
+    return first, hit
+
+
+def _one_per_bin(geometry, depth, start, pair_id, rng):
+    """One ray, drawn at random, of each ordered pair of components in each bin of the joint box.
+
+    Parameters
+    ----------
+    geometry : Manipulator
+    depth : int
+    start : array, shape (k, 3)
+    pair_id : array of int, shape (k,)
+        The ordered pair of components of each ray, -1 for a ray not kept.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    keep : array of int, shape (b,)
+        Indices of the kept rays.
+    """
+    low, high = geometry.joint_box()
+    bins = 2 ** max(depth - _BIN_LEVELS, 0)
+    cell = np.clip(np.floor((start - low) / (high - low) * bins).astype(np.int64), 0, bins - 1)
+    key = ((pair_id * bins + cell[:, 0]) * bins + cell[:, 1]) * bins + cell[:, 2]
+    order = np.lexsort((rng.random(len(key)), key))
+    sorted_key = key[order]
+    first_of_bin = np.concatenate(([True], sorted_key[1:] != sorted_key[:-1]))
+    return order[first_of_bin & (pair_id[order] >= 0)]
+
+
+def crossing_rays(space: JointSpace, rng):
+    """Paths across the marked image, spread along every boundary patch it shares with two components.
+
+    Rays start in an unmarked leaf next to a marked one, at every face
+    between the two, and march along the joint axis of that face, voxel by
+    voxel, to the first unmarked voxel.  A ray is kept only when both ends
+    have FK solutions and their counts are equal or two apart (one fold);
+    of those, one ray is kept for each ordered pair of components in each
+    bin of ``2**_BIN_LEVELS`` voxels a side.  A fold patch between two
+    components thus draws rays in proportion to its area, down to one per
+    side for a patch within one bin, however large the other patches of
+    that pair: a fixed number of rays per pair, spread at random, missed
+    the seed's small patch between regions 2 and 6.
 
     Parameters
     ----------
@@ -759,15 +834,15 @@ def crossing_rays(space: JointSpace, rng):
     -------
     CrossingRays
     """
-    tree, component = space.tree, space.component
+    tree, component, solutions = space.tree, space.component, space.solutions
     # The build keeps the faces across the image; a loaded joint space finds them again.
     pairs, axis = space.image_faces or _image_faces(component, *tree.face_adjacency()[:2])
     marked = component < 0
     start_leaf = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
     band_leaf = np.where(marked[pairs[:, 0]], pairs[:, 0], pairs[:, 1])
-    if len(start_leaf) > _RAYS:
-        keep = rng.choice(len(start_leaf), _RAYS, replace=False)
-        start_leaf, band_leaf, axis = start_leaf[keep], band_leaf[keep], axis[keep]
+    # A ray from a component without FK solutions carries none across.
+    carries = solutions[component[start_leaf]] > 0
+    start_leaf, band_leaf, axis = start_leaf[carries], band_leaf[carries], axis[carries]
     centres = tree.centers()
     rows = np.arange(len(axis))
     unit = np.eye(3)[axis]
@@ -775,23 +850,20 @@ def crossing_rays(space: JointSpace, rng):
     direction = np.sign(np.einsum("ki,ki->k", centres[band_leaf] - centres[start_leaf], unit))
     step = unit * (direction * voxel)[:, None]
     start = centres[band_leaf] - step
-    march = start[:, None, :] + np.arange(1, _MARCH_VOXELS + 1)[None, :, None] * step[:, None, :]
-    hit = space.component_of(march.reshape(-1, 3)).reshape(march.shape[:2])
-    found = hit >= 0
-    first = np.argmax(found, axis=1)
-    end_component = hit[rows, first]
-    end = march[rows, first] + step
+    first, end_component = _march(space, start, step)
     start_component = component[start_leaf]
-    ok = found.any(axis=1) & (space.component_of(end) == end_component)
-    # Cap the rays of each ordered pair of components, keeping a random subset.
+    end_solutions = solutions[np.maximum(end_component, 0)]
+    difference = np.abs(solutions[start_component] - end_solutions)
+    # Only a path that keeps its count or crosses one fold can glue or join (domains.glue_sheets).
+    ok = (end_component >= 0) & (end_solutions > 0) & ((difference == 0) | (difference == 2))
+    ok[ok] &= space.component_of(start[ok] + (first[ok] + 2)[:, None] * step[ok]) == end_component[ok]
     pair_id = np.where(ok, start_component * (space.n_components + 1) + end_component, -1)
-    order = np.lexsort((rng.random(len(pair_id)), pair_id))
-    sorted_id = pair_id[order]
-    rank = np.arange(len(order)) - np.searchsorted(sorted_id, sorted_id)
-    keep = order[(rank < _RAYS_PER_PAIR) & (sorted_id >= 0)]
-    start, end, march, first = start[keep], end[keep], march[keep], first[keep]
+    keep = _one_per_bin(space.geometry, space.depth, start, pair_id, rng)
+    start, step, first = start[keep], step[keep], first[keep]
     start_component, end_component = start_component[keep], end_component[keep]
+    end = start + (first + 2)[:, None] * step
     # FK counts at every voxel of the path, the start and the end included.
+    march = start[:, None, :] + np.arange(1, _MARCH_VOXELS + 1)[None, :, None] * step[:, None, :]
     inside = np.arange(_MARCH_VOXELS)[None, :] <= first[:, None]
     points = np.concatenate([start, march[inside], end])
     counts = solution_counts(space.geometry, points)
@@ -800,7 +872,9 @@ def crossing_rays(space: JointSpace, rng):
     path_count = np.full(inside.shape, -1)
     path_count[inside] = counts[n:len(counts) - n]
     constant = np.all((path_count == start_count[:, None]) | ~inside, axis=1) & (end_count == start_count)
-    constant &= _solutions_follow(space.geometry, _straight_paths(space.geometry, start, end, space.depth))[0]
+    # Following the solutions is the costly part: only paths of constant count need it.
+    constant[constant] = _solutions_follow(space.geometry, _straight_paths(space.geometry, start[constant],
+                                                                            end[constant], space.depth))[0]
     return CrossingRays(start, end, start_component, end_component, constant)
 
 
