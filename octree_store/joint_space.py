@@ -38,10 +38,14 @@ __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_
 
 # Gluing rays march up to this many voxels across the marked image, all of
 # them the first _FIRST_MARCH; one ray is kept for each ordered pair of
-# components in each bin of 2**_BIN_LEVELS voxels a side (crossing_rays).
+# components in each bin, and at least
+# _MIN_RAYS_PER_PAIR of each pair (crossing_rays).  The bins are the grid
+# of level _BIN_LEVEL over the joint box, one level finer for each level a
+# marked leaf is refined below the octree's depth.
 _MARCH_VOXELS = 48
 _FIRST_MARCH = 8
-_BIN_LEVELS = 3
+_BIN_LEVEL = 4
+_MIN_RAYS_PER_PAIR = 24
 # Joint paths advance a quarter voxel per continuation step.
 STEPS_PER_VOXEL = 4
 # A workspace component below this share of the labelled volume is below the
@@ -784,16 +788,28 @@ def _march(space, start, step):
     return first, hit
 
 
-def _one_per_bin(geometry, depth, start, pair_id, rng):
-    """One ray, drawn at random, of each ordered pair of components in each bin of the joint box.
+def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):
+    """Rays spread along every shared boundary: one of each ordered pair of components in each bin, and a floor per pair.
+
+    One ray, drawn at random, of each ordered pair in each bin puts rays
+    along every patch of the boundary that two components share, in
+    proportion to its area; at least
+    ``_MIN_RAYS_PER_PAIR`` rays (or all it has) of each pair keep enough
+    votes for a small component, whose whole boundary lies in a few bins.
 
     Parameters
     ----------
     geometry : Manipulator
-    depth : int
+    bin_level : array of int, shape (k,)
+        Level of the grid of bins over the joint box that each ray is binned in.
     start : array, shape (k, 3)
     pair_id : array of int, shape (k,)
         The ordered pair of components of each ray, -1 for a ray not kept.
+    across_fold : array of bool, shape (k,)
+        The ray's components differ in FK count by two.  Only these are
+        spread along the boundary: a ray between components of one count
+        crosses no fold, and the floor per pair joins pieces of a sheet, as
+        it did before rays were spread.
     rng : numpy.random.Generator
 
     Returns
@@ -802,13 +818,24 @@ def _one_per_bin(geometry, depth, start, pair_id, rng):
         Indices of the kept rays.
     """
     low, high = geometry.joint_box()
-    bins = 2 ** max(depth - _BIN_LEVELS, 0)
-    cell = np.clip(np.floor((start - low) / (high - low) * bins).astype(np.int64), 0, bins - 1)
-    key = ((pair_id * bins + cell[:, 0]) * bins + cell[:, 1]) * bins + cell[:, 2]
-    order = np.lexsort((rng.random(len(key)), key))
+    bin_level = np.maximum(np.asarray(bin_level, np.int64), 0)
+    bins = 2**bin_level
+    cell = np.clip(np.floor((start - low) / (high - low) * bins[:, None]).astype(np.int64), 0, bins[:, None] - 1)
+    # Bins of every level in one key: the level, then the cell's row-major index within the finest level's span.
+    finest = 2 ** int(bin_level.max(initial=0))
+    key = (((pair_id * (bin_level.max(initial=0) + 1) + bin_level) * finest + cell[:, 0]) * finest
+           + cell[:, 1]) * finest + cell[:, 2]
+    # Random order within each bin and within each pair: the first of each is a random pick.
+    shuffle = rng.random(len(key))
+    order = np.lexsort((shuffle, key))
     sorted_key = key[order]
-    first_of_bin = np.concatenate(([True], sorted_key[1:] != sorted_key[:-1]))
-    return order[first_of_bin & (pair_id[order] >= 0)]
+    first_in_bin = np.zeros(len(key), bool)
+    first_in_bin[order] = np.concatenate(([True], sorted_key[1:] != sorted_key[:-1]))
+    order = np.lexsort((shuffle, pair_id))
+    sorted_pair = pair_id[order]
+    rank = np.empty(len(key), np.int64)
+    rank[order] = np.arange(len(order)) - np.searchsorted(sorted_pair, sorted_pair)
+    return np.flatnonzero(((first_in_bin & across_fold) | (rank < _MIN_RAYS_PER_PAIR)) & (pair_id >= 0))
 
 
 def crossing_rays(space: JointSpace, rng):
@@ -819,7 +846,7 @@ def crossing_rays(space: JointSpace, rng):
     voxel, to the first unmarked voxel.  A ray is kept only when both ends
     have FK solutions and their counts are equal or two apart (one fold);
     of those, one ray is kept for each ordered pair of components in each
-    bin of ``2**_BIN_LEVELS`` voxels a side.  A fold patch between two
+    bin of the joint box (:func:`_spread_rays`).  A fold patch between two
     components thus draws rays in proportion to its area, down to one per
     side for a patch within one bin, however large the other patches of
     that pair: a fixed number of rays per pair, spread at random, missed
@@ -858,7 +885,11 @@ def crossing_rays(space: JointSpace, rng):
     ok = (end_component >= 0) & (end_solutions > 0) & ((difference == 0) | (difference == 2))
     ok[ok] &= space.component_of(start[ok] + (first[ok] + 2)[:, None] * step[ok]) == end_component[ok]
     pair_id = np.where(ok, start_component * (space.n_components + 1) + end_component, -1)
-    keep = _one_per_bin(space.geometry, space.depth, start, pair_id, rng)
+    # Bins of a fixed size in the joint box whatever the depth (fold patches do not shrink with it: the
+    # rays, and the gluing's cost, stay about the same), finer where the octree is refined below the depth
+    # (a pinch, a small component).
+    bin_level = _BIN_LEVEL + tree.levels[band_leaf].astype(np.int64) - space.depth
+    keep = _spread_rays(space.geometry, bin_level, start, pair_id, difference == 2, rng)
     start, step, first = start[keep], step[keep], first[keep]
     start_component, end_component = start_component[keep], end_component[keep]
     end = start + (first + 2)[:, None] * step
