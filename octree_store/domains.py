@@ -18,7 +18,7 @@ import numpy as np
 
 from kinematics import forward_kinematics, solution_counts, straight_joint_paths, track_assembly_mode
 
-from .joint_space import crossing_rays, straight_path_steps, voxel_edge
+from .joint_space import crossing_rays, length_groups, voxel_edge
 
 __all__ = ["glue_sheets", "uniqueness_domains", "Domains", "DomainCoverage", "domain_coverage"]
 
@@ -96,14 +96,21 @@ def glue_sheets(geometry, space, tree, basic_region, regions, *, rng):
     usable = region >= 0
     usable[usable] &= regions.basic_component[region[usable]] == rays.start_component[usable_ray][ray[usable]]
     ray, poses, region = ray[usable], poses[usable], region[usable]
-    steps = straight_path_steps(start, end, voxel_edge(geometry, space.depth))
-    ray_counts = solution_counts(geometry, straight_joint_paths(start, end, steps).reshape(-1, 3))
-    one_fold = np.count_nonzero(np.diff(ray_counts.reshape(len(start), steps), axis=1), axis=1) == 1
-    paths = straight_joint_paths(start[ray], end[ray], steps)
-    tracking = track_assembly_mode(geometry, poses, paths)
-    arrived = tracking.ok
+    # Most rays cross the thin image in a voxel or two: paths grouped by length, each in its own steps.
+    group, steps = length_groups(start, end, voxel_edge(geometry, space.depth))
+    one_fold = np.zeros(len(start), bool)
+    arrived = np.zeros(len(ray), bool)
+    final = np.zeros((len(ray), 3))
+    for index, points in enumerate(steps.tolist()):
+        mine = np.flatnonzero(group == index)
+        ray_counts = solution_counts(geometry, straight_joint_paths(start[mine], end[mine], points).reshape(-1, 3))
+        one_fold[mine] = np.count_nonzero(np.diff(ray_counts.reshape(len(mine), points), axis=1), axis=1) == 1
+        tracks = np.flatnonzero(group[ray] == index)
+        tracking = track_assembly_mode(geometry, poses[tracks],
+                                       straight_joint_paths(start[ray[tracks]], end[ray[tracks]], points))
+        arrived[tracks], final[tracks] = tracking.ok, tracking.final
     final_region = np.full(len(ray), -1)
-    final_region[arrived] = _region_of(tree, basic_region, tracking.final[arrived])
+    final_region[arrived] = _region_of(tree, basic_region, final[arrived])
     target = np.maximum(final_region, 0)
     consistent = ((final_region >= 0) & (regions.aspect[region] == regions.aspect[target])
                   & (regions.basic_component[target] == end_component[ray]))

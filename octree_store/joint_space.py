@@ -34,16 +34,16 @@ from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_boxes", "build_joint_space",
            "certified_free",
-           "crossing_rays", "straight_path_steps", "touched_voxels", "voxel_edge"]
+           "crossing_rays", "length_groups", "straight_path_steps", "touched_voxels", "voxel_edge"]
 
-# Gluing rays march up to this many voxels across the marked image, all of
-# them the first _FIRST_MARCH; one ray is kept for each ordered pair of
+# Gluing rays march up to this many voxels across the marked image, in
+# stages of _FIRST_MARCHES; one ray is kept for each ordered pair of
 # components in each bin, and at least
 # _MIN_RAYS_PER_PAIR of each pair (crossing_rays).  The bins are the grid
 # of level _BIN_LEVEL over the joint box, one level finer for each level a
 # marked leaf is refined below the octree's depth.
 _MARCH_VOXELS = 48
-_FIRST_MARCH = 8
+_FIRST_MARCHES = (2, 8)
 _BIN_LEVEL = 4
 _MIN_RAYS_PER_PAIR = 24
 # Joint paths advance a quarter voxel per continuation step.
@@ -752,9 +752,9 @@ class CrossingRays:
 def _march(space, start, step):
     """March joint paths voxel by voxel to the first unmarked voxel.
 
-    Most paths leave the thin marked image within a few voxels: all march
-    ``_FIRST_MARCH`` steps, and only those still on the image march on to
-    ``_MARCH_VOXELS``.
+    Most paths leave the thin marked image within a voxel or two: all march
+    the first of ``_FIRST_MARCHES`` steps, and only those still on the image
+    march on to the next, and then to ``_MARCH_VOXELS``.
 
     Parameters
     ----------
@@ -775,7 +775,7 @@ def _march(space, start, step):
     hit = np.full(len(start), -1)
     todo = np.arange(len(start))
     taken = 0
-    for stop in (_FIRST_MARCH, _MARCH_VOXELS):
+    for stop in (*_FIRST_MARCHES, _MARCH_VOXELS):
         offsets = np.arange(taken + 1, stop + 1)
         points = start[todo, None, :] + offsets[None, :, None] * step[todo, None, :]
         met = space.component_of(points.reshape(-1, 3)).reshape(len(todo), len(offsets))
@@ -789,7 +789,7 @@ def _march(space, start, step):
 
 
 def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):
-    """Rays spread along every shared boundary: one of each ordered pair of components in each bin, and a floor per pair.
+    """Rays spread along every shared boundary: one per ordered pair of components and bin, and a floor per pair.
 
     One ray, drawn at random, of each ordered pair in each bin puts rays
     along every patch of the boundary that two components share, in
@@ -817,25 +817,28 @@ def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):
     keep : array of int, shape (b,)
         Indices of the kept rays.
     """
+    candidates = np.flatnonzero(pair_id >= 0)
+    # A random order, then stable sorts: the first of each bin and the first of each pair are random picks.
+    candidates = candidates[rng.permutation(len(candidates))]
+    pair_id, start = pair_id[candidates], start[candidates]
+    bin_level = np.maximum(np.asarray(bin_level, np.int64)[candidates], 0)
     low, high = geometry.joint_box()
-    bin_level = np.maximum(np.asarray(bin_level, np.int64), 0)
     bins = 2**bin_level
     cell = np.clip(np.floor((start - low) / (high - low) * bins[:, None]).astype(np.int64), 0, bins[:, None] - 1)
     # Bins of every level in one key: the level, then the cell's row-major index within the finest level's span.
-    finest = 2 ** int(bin_level.max(initial=0))
-    key = (((pair_id * (bin_level.max(initial=0) + 1) + bin_level) * finest + cell[:, 0]) * finest
-           + cell[:, 1]) * finest + cell[:, 2]
-    # Random order within each bin and within each pair: the first of each is a random pick.
-    shuffle = rng.random(len(key))
-    order = np.lexsort((shuffle, key))
+    levels = int(bin_level.max(initial=0)) + 1
+    finest = 2 ** (levels - 1)
+    key = (((pair_id * levels + bin_level) * finest + cell[:, 0]) * finest + cell[:, 1]) * finest + cell[:, 2]
+    order = np.argsort(key, kind="stable")
     sorted_key = key[order]
     first_in_bin = np.zeros(len(key), bool)
     first_in_bin[order] = np.concatenate(([True], sorted_key[1:] != sorted_key[:-1]))
-    order = np.lexsort((shuffle, pair_id))
+    order = np.argsort(pair_id, kind="stable")
     sorted_pair = pair_id[order]
     rank = np.empty(len(key), np.int64)
     rank[order] = np.arange(len(order)) - np.searchsorted(sorted_pair, sorted_pair)
-    return np.flatnonzero(((first_in_bin & across_fold) | (rank < _MIN_RAYS_PER_PAIR)) & (pair_id >= 0))
+    keep = (first_in_bin & across_fold[candidates]) | (rank < _MIN_RAYS_PER_PAIR)
+    return np.sort(candidates[keep])
 
 
 def crossing_rays(space: JointSpace, rng):
@@ -903,9 +906,13 @@ def crossing_rays(space: JointSpace, rng):
     path_count = np.full(inside.shape, -1)
     path_count[inside] = counts[n:len(counts) - n]
     constant = np.all((path_count == start_count[:, None]) | ~inside, axis=1) & (end_count == start_count)
-    # Following the solutions is the costly part: only paths of constant count need it.
-    constant[constant] = _solutions_follow(space.geometry, _straight_paths(space.geometry, start[constant],
-                                                                            end[constant], space.depth))[0]
+    # Following the solutions is the costly part: only paths of constant count need it, grouped by length.
+    steady = np.flatnonzero(constant)
+    group, steps = length_groups(start[steady], end[steady], voxel_edge(space.geometry, space.depth))
+    for index, points in enumerate(steps.tolist()):
+        chosen = steady[group == index]
+        paths = straight_joint_paths(start[chosen], end[chosen], points)
+        constant[chosen] = _solutions_follow(space.geometry, paths)[0]
     return CrossingRays(start, end, start_component, end_component, constant)
 
 
@@ -921,9 +928,29 @@ def straight_path_steps(start, end, voxel):
     return max(int(np.ceil(length.max(initial=0.0) / voxel * STEPS_PER_VOXEL)), 2)
 
 
-def _straight_paths(geometry, start, end, depth):
-    """Straight joint paths, a quarter voxel per step, shape (k, s, 3)."""
-    return straight_joint_paths(start, end, straight_path_steps(start, end, voxel_edge(geometry, depth)))
+def length_groups(start, end, voxel):
+    """Straight joint paths grouped by length, so that one long path does not set the steps of all.
+
+    Each group's paths are followed in the same number of points, a power
+    of two, at least ``STEPS_PER_VOXEL`` a voxel on its longest path.
+
+    Parameters
+    ----------
+    start, end : array, shape (k, 3)
+    voxel : float
+
+    Returns
+    -------
+    group : array of int, shape (k,)
+        The group of each path.
+    steps : array of int, shape (g,)
+        Points per path of each group.
+    """
+    length = np.linalg.norm(end - start, axis=1)
+    needed = np.maximum(np.ceil(length / voxel * STEPS_PER_VOXEL), 2)
+    exponent = np.ceil(np.log2(needed)).astype(np.int64)
+    exponents, group = np.unique(exponent, return_inverse=True)
+    return group.reshape(-1), (2**exponents).astype(np.int64)
 
 
 def _solutions_follow(geometry, paths):

@@ -1,15 +1,18 @@
 """Every fold patch between two basic components is glued (issue 22, point 5, first half).
 
 The oracle walks FK continuation across the folds independently of the
-gluing's rays: short straight joint segments in random directions from
-uniform joint vectors of a basic component, kept where the FK count changes
-exactly once along them (one fold) into a component of a count two apart.
-Every FK solution at the start that lies in a sheet is followed to the end
+gluing's rays: short straight joint segments in random directions, from
+uniform joint vectors and through points drawn all along the boundary the
+marked image shares with the basic components (uniformly by area), kept
+where the FK count changes exactly once along them (one fold) between
+components of counts two apart.  Every FK solution at the start that lies
+in a sheet of the start component is followed to the end
 (``kinematics.track_assembly_mode``); where it arrives in a sheet of the end
 component, in its aspect, the two sheets must be a glued pair.  Before the
 gluing accepted two single-fold votes whatever their share, the wide-base
 geometry's regions 0 and 2 (aspect 0) crossed 45 times in such a walk at
-depth 7 without being glued.
+depth 7 without being glued; before its rays were spread along every
+boundary patch (version 8), the seed's regions 2 and 6 crossed 12 times.
 """
 from collections import Counter
 
@@ -17,19 +20,66 @@ import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, forward_kinematics, solution_counts, straight_joint_paths, track_assembly_mode
-from other_geometries import SECOND, WIDE_BASE
+from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 # Minutes of depth-7 builds and sampling: out of the README test command (pyproject.toml, markers).
 pytestmark = pytest.mark.acceptance
 
 WALKS = 60_000
+BOUNDARY_WALKS = 30_000
 SEGMENT_VOXELS = 6
 COUNT_POINTS = 48
 TRACK_POINTS = 200
 
 
-def fold_crossings(analysis, rng, walks=WALKS):
-    """The pairs of sheets joined by FK continuation across one fold, with how often each was crossed.
+def uniform_segments(analysis, rng, walks=WALKS):
+    """Segments of ``SEGMENT_VOXELS`` voxels from uniform joint vectors, in random directions, shape (k, 3) twice."""
+    low, high = analysis.geometry.joint_box()
+    voxel = float(np.min((high - low) / 2**analysis.depth))
+    start = low + rng.random((walks, 3)) * (high - low)
+    direction = rng.normal(size=start.shape)
+    return start, start + SEGMENT_VOXELS * voxel * direction / np.linalg.norm(direction, axis=1)[:, None]
+
+
+def boundary_segments(analysis, rng, walks=BOUNDARY_WALKS):
+    """Segments of ``SEGMENT_VOXELS`` voxels in random directions through points all along the marked image's boundary.
+
+    The points are drawn on the faces between an unmarked leaf of the joint
+    octree and a marked one, with probability by face area, jittered by up
+    to a voxel; each segment passes through its point at a uniform place
+    along it.  Returns start and end, shape (k, 3) each.
+    """
+    tree, component = analysis.joint_space.tree, analysis.joint_space.component
+    pairs, axis, area = tree.face_adjacency()
+    across = (component[pairs[:, 0]] < 0) != (component[pairs[:, 1]] < 0)
+    pairs, axis, area = pairs[across], axis[across], area[across]
+    face = rng.choice(len(pairs), walks, p=area / area.sum())
+    half = tree.half_sizes()
+    smaller = np.where(half[pairs[face, 0], 0] <= half[pairs[face, 1], 0], pairs[face, 0], pairs[face, 1])
+    other = np.where(smaller == pairs[face, 0], pairs[face, 1], pairs[face, 0])
+    rows = np.arange(walks)
+    centres = tree.centers()
+    toward = np.sign(centres[other, axis[face]] - centres[smaller, axis[face]])
+    point = centres[smaller].copy()
+    # The centre of the smaller leaf's face (a periodic seam is rare and only moves the point).
+    point[rows, axis[face]] += toward * half[smaller, axis[face]]
+    low, high = analysis.geometry.joint_box()
+    voxel = float(np.min((high - low) / 2**analysis.depth))
+    point += rng.uniform(-voxel, voxel, point.shape)
+    direction = rng.normal(size=point.shape)
+    direction *= SEGMENT_VOXELS * voxel / np.linalg.norm(direction, axis=1)[:, None]
+    start = point - rng.random((walks, 1)) * direction
+    return start, start + direction
+
+
+def fold_crossings(analysis, start, end):
+    """The pairs of sheets joined by FK continuation across one fold along some of the segments, with how often.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    start, end : array, shape (k, 3)
+        Straight joint segments.
 
     Returns
     -------
@@ -40,11 +90,7 @@ def fold_crossings(analysis, rng, walks=WALKS):
     """
     geometry, space, regions = analysis.geometry, analysis.joint_space, analysis.regions
     low, high = geometry.joint_box()
-    voxel = float(np.min((high - low) / 2**analysis.depth))
-    start = low + rng.random((walks, 3)) * (high - low)
-    direction = rng.normal(size=start.shape)
-    end = start + SEGMENT_VOXELS * voxel * direction / np.linalg.norm(direction, axis=1)[:, None]
-    inside = np.all((end >= low) & (end <= high), axis=1)
+    inside = np.all((start >= low) & (start <= high) & (end >= low) & (end <= high), axis=1)
     start, end = start[inside], end[inside]
     first, last = space.component_of(start), space.component_of(end)
     solutions = space.solutions
@@ -74,17 +120,17 @@ def fold_crossings(analysis, rng, walks=WALKS):
     return Counter(map(tuple, pairs.tolist())), len(start)
 
 
-@pytest.mark.parametrize("geometry", [
-    pytest.param(WENGER_CHABLAT, marks=pytest.mark.xfail(strict=True, reason=(
-        "version 7 (the thinner joint image): 12 crossings of regions (2, 6) missing from the gluing"))),
-    SECOND, WIDE_BASE], ids=["seed", "second", "wide_base"])
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, THIRD, WIDE_BASE, OBTUSE_BASE],
+                         ids=["seed", "second", "third", "wide_base", "obtuse_base"])
 @pytest.mark.slow
 def test_every_fold_crossing_is_glued(geometry, shared_analysis):
     analysis = shared_analysis(geometry, 7)
-    crossed, segments = fold_crossings(analysis, np.random.default_rng(4))
+    rng = np.random.default_rng(4)
     glued = set(map(tuple, np.sort(analysis.glue, axis=1).tolist()))
-    missing = {pair: n for pair, n in crossed.items() if pair not in glued}
-    print(f"\n{segments} single-fold segments, {sum(crossed.values())} crossings of {len(crossed)} pairs; "
-          f"missing from the gluing: {missing}")
-    assert segments >= 200 and len(crossed) >= 3
-    assert not missing
+    for name, segments_of in (("uniform", uniform_segments), ("boundary", boundary_segments)):
+        crossed, segments = fold_crossings(analysis, *segments_of(analysis, rng))
+        missing = {pair: n for pair, n in crossed.items() if pair not in glued}
+        print(f"\n{name}: {segments} single-fold segments, {sum(crossed.values())} crossings of {len(crossed)} "
+              f"pairs; missing from the gluing: {missing}")
+        assert segments >= 200 and len(crossed) >= 3
+        assert not missing
