@@ -6,11 +6,11 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kinematics import forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
+from kinematics import WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
-from other_geometries import SECOND
+from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 
 # -- the graph algorithm, against brute force --------------------------------
@@ -242,17 +242,74 @@ def _at_goal(geometry, final, goals):
     return distance(np.nan_to_num(final, nan=1e9), goals) < sibling / 2
 
 
-@pytest.mark.slow
-def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
-    rng = np.random.default_rng(20261217)
+_FOLD_CANDIDATES = 6000  # start poses per safe region for the motions across a fold
+_FOLD_VOXELS = (1.0, 10.0)  # their joint length, in voxels
+
+
+def _fold_motions(analysis, rng, per_region):
+    """Short straight joint motions from a pose of a safe region across a fold into another of its components.
+
+    The start is a pose of the safe region off the boundary; the end joint
+    vector, a short step away in a random direction, lies in another of the
+    region's components; the goal is its one FK solution that the analysis
+    puts in the safe region (ends with none or several are left out).
+
+    Returns the start and goal poses, the joint waypoints (m, 4, 3, a
+    straight motion: its ends repeated) and the safe region of each.
+    """
     geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
-    starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
+    low, high = geometry.joint_box()
+    voxel = float(np.min((high - low) / 2**analysis.depth))
+    starts, goals, waypoints, owner = [], [], [], []
+    for k, members in enumerate(safe.membership):
+        components = np.unique(analysis.regions.basic_component[members])
+        if len(components) < 2:
+            continue
+        leaves = np.nonzero(np.isin(analysis.labels.basic_region, np.nonzero(members)[0]))[0]
+        poses = sample_leaves(analysis.tree, leaves, _FOLD_CANDIDATES, rng)
+        info = analysis.classify_arrays(poses)
+        poses = poses[info["safe_regions"][:, k] & ~info["on_boundary"]]
+        begin = inverse_kinematics(geometry, poses)
+        direction = rng.normal(size=begin.shape)
+        length = rng.uniform(*_FOLD_VOXELS, (len(begin), 1)) * voxel
+        end = begin + length * direction / np.linalg.norm(direction, axis=1)[:, None]
+        first, last = space.component_of(begin), space.component_of(end)
+        across = np.isin(first, components) & np.isin(last, components) & (first != last)
+        poses, begin, end = poses[across], begin[across], end[across]
+        fk = forward_kinematics(geometry, end)
+        row, slot = np.nonzero(fk.valid)
+        in_region = analysis.classify_arrays(fk.poses[row, slot], fk=fk.take(row))["safe_regions"][:, k]
+        single = np.bincount(row[in_region], minlength=len(end)) == 1
+        goal = np.full((len(end), 3), np.nan)
+        goal[row[in_region]] = fk.poses[row[in_region], slot[in_region]]
+        poses, begin, end, goal = poses[single][:per_region], begin[single][:per_region], end[single][:per_region], \
+            goal[single][:per_region]
+        waypoints.append(np.stack([begin, begin, begin, end], axis=1))
+        starts.append(poses)
+        goals.append(goal)
+        owner.append(np.full(len(poses), k))
+    return np.concatenate(starts), np.concatenate(goals), np.concatenate(waypoints), np.concatenate(owner)
+
+
+def _motion_failures(analysis, starts, goals, waypoints, owner):
+    """Which motions inside their safe region's joint image fail to keep the assembly mode and arrive.
+
+    Motions that leave the joint image at the checked points are left out
+    first; a motion that fails must have left it between them (a sliver of
+    another component, seen at the tracking resolution), which is asserted.
+
+    Returns
+    -------
+    failed : array of bool, shape (n,)
+    kept : array of bool, shape (m,)
+        The motions inside the joint image (the n checked).
+    """
+    geometry, space, safe = analysis.geometry, analysis.joint_space, analysis.safe_regions
     chosen = np.zeros((len(safe.membership), space.n_components), bool)
     rows, columns = np.nonzero(safe.membership)
     chosen[rows, analysis.regions.basic_component[columns]] = True
-    inside = stays_in_joint_image(geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
-    inside = _first_of_each(owner, inside, 40)
-    starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
+    kept = stays_in_joint_image(geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    starts, goals, waypoints, owner = starts[kept], goals[kept], waypoints[kept], owner[kept]
     tracking = track_assembly_mode(geometry, starts, _follow(waypoints, _TRACK_POINTS))
     # Lost near the singular surface: track again, ten times finer.
     lost = np.nonzero(~tracking.ok)[0]
@@ -264,12 +321,35 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     in_region = analysis.classify_arrays(np.nan_to_num(final))["safe_regions"][np.arange(len(owner)), owner]
     # Every motion ends at the goal's joints, so keeping the assembly mode is arriving.
     failed = ~(completed & in_region & _at_goal(geometry, final, goals))
-    # A motion that fails must have left the joint image between the checked
-    # points (a sliver of another component, seen at the tracking resolution).
     if failed.any():
         fine = stays_in_joint_image(geometry, space, _follow(waypoints[failed], 10 * _TRACK_POINTS),
                                     chosen[owner[failed]])
         assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
+    return failed, kept
+
+
+# The seed at depth 7 runs with the default tests; the other four geometries (each a depth-7 build)
+# under the acceptance marker.
+_PROPERTY_GEOMETRIES = [pytest.param(WENGER_CHABLAT, id="seed")] + [
+    pytest.param(geometry, id=name, marks=pytest.mark.acceptance)
+    for name, geometry in (("second", SECOND), ("third", THIRD), ("wide_base", WIDE_BASE),
+                           ("obtuse_base", OBTUSE_BASE))]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("geometry", _PROPERTY_GEOMETRIES)
+def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(geometry, shared_analysis):
+    analysis = shared_analysis(geometry, 7)
+    rng = np.random.default_rng(20261217)
+    safe, space = analysis.safe_regions, analysis.joint_space
+    starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
+    chosen = np.zeros((len(safe.membership), space.n_components), bool)
+    rows, columns = np.nonzero(safe.membership)
+    chosen[rows, analysis.regions.basic_component[columns]] = True
+    inside = stays_in_joint_image(analysis.geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    inside = _first_of_each(owner, inside, 40)
+    starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
+    failed, _ = _motion_failures(analysis, starts, goals, waypoints, owner)
     assert failed.mean() < 0.02
     # Enough motions of each safe region, and some crossing folds between its components.
     per_region = np.bincount(owner, minlength=len(safe.membership))
@@ -277,6 +357,28 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     crossing = np.array([len(set(space.component_of(path).tolist()) - {-1}) > 1
                          for path in _follow(waypoints, _CHECK_POINTS)])
     assert crossing.sum() >= 5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("geometry", _PROPERTY_GEOMETRIES)
+def test_joint_motions_across_a_fold_inside_a_safe_region_keep_the_assembly_mode(geometry, shared_analysis):
+    """Motions that cross a fold between two components of a safe region (issue 22, point 5).
+
+    A fold patch the gluing missed breaks exactly these: a region continues
+    across it into a sheet the safe region did not choose.
+    """
+    analysis = shared_analysis(geometry, 7)
+    rng = np.random.default_rng(20261224)
+    starts, goals, waypoints, owner = _fold_motions(analysis, rng, per_region=60)
+    failed, kept = _motion_failures(analysis, starts, goals, waypoints, owner)
+    owner = owner[kept]
+    multi = np.flatnonzero([len(set(analysis.regions.basic_component[row].tolist())) >= 2
+                            for row in analysis.safe_regions.membership])
+    print(f"\n{len(owner)} motions across a fold in {len(np.unique(owner))} of {len(multi)} safe regions over "
+          f"several components; {int(failed.sum())} failed")
+    assert failed.mean() < 0.02
+    # Every safe region over several components has motions across its folds.
+    assert np.bincount(owner, minlength=len(analysis.safe_regions.membership))[multi].min() >= 5
 
 
 def _stays_by_loop(analysis, path, components):
