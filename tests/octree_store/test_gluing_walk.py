@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from kinematics import WENGER_CHABLAT, forward_kinematics, solution_counts, straight_joint_paths, track_assembly_mode
+from boundary_walks import boundary_segments
 from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 # Minutes of depth-7 builds and sampling: out of the README test command (pyproject.toml, markers).
@@ -39,37 +40,6 @@ def uniform_segments(analysis, rng, walks=WALKS):
     start = low + rng.random((walks, 3)) * (high - low)
     direction = rng.normal(size=start.shape)
     return start, start + SEGMENT_VOXELS * voxel * direction / np.linalg.norm(direction, axis=1)[:, None]
-
-
-def boundary_segments(analysis, rng, walks=BOUNDARY_WALKS):
-    """Segments of ``SEGMENT_VOXELS`` voxels in random directions through points all along the marked image's boundary.
-
-    The points are drawn on the faces between an unmarked leaf of the joint
-    octree and a marked one, with probability by face area, jittered by up
-    to a voxel; each segment passes through its point at a uniform place
-    along it.  Returns start and end, shape (k, 3) each.
-    """
-    tree, component = analysis.joint_space.tree, analysis.joint_space.component
-    pairs, axis, area = tree.face_adjacency()
-    across = (component[pairs[:, 0]] < 0) != (component[pairs[:, 1]] < 0)
-    pairs, axis, area = pairs[across], axis[across], area[across]
-    face = rng.choice(len(pairs), walks, p=area / area.sum())
-    half = tree.half_sizes()
-    smaller = np.where(half[pairs[face, 0], 0] <= half[pairs[face, 1], 0], pairs[face, 0], pairs[face, 1])
-    other = np.where(smaller == pairs[face, 0], pairs[face, 1], pairs[face, 0])
-    rows = np.arange(walks)
-    centres = tree.centers()
-    toward = np.sign(centres[other, axis[face]] - centres[smaller, axis[face]])
-    point = centres[smaller].copy()
-    # The centre of the smaller leaf's face (a periodic seam is rare and only moves the point).
-    point[rows, axis[face]] += toward * half[smaller, axis[face]]
-    low, high = analysis.geometry.joint_box()
-    voxel = float(np.min((high - low) / 2**analysis.depth))
-    point += rng.uniform(-voxel, voxel, point.shape)
-    direction = rng.normal(size=point.shape)
-    direction *= SEGMENT_VOXELS * voxel / np.linalg.norm(direction, axis=1)[:, None]
-    start = point - rng.random((walks, 1)) * direction
-    return start, start + direction
 
 
 def fold_crossings(analysis, start, end):
@@ -127,8 +97,9 @@ def test_every_fold_crossing_is_glued(geometry, shared_analysis):
     analysis = shared_analysis(geometry, 7)
     rng = np.random.default_rng(4)
     glued = set(map(tuple, np.sort(analysis.glue, axis=1).tolist()))
-    for name, segments_of in (("uniform", uniform_segments), ("boundary", boundary_segments)):
-        crossed, segments = fold_crossings(analysis, *segments_of(analysis, rng))
+    for name, segments in (("uniform", uniform_segments(analysis, rng)),
+                           ("boundary", boundary_segments(analysis, rng, BOUNDARY_WALKS, SEGMENT_VOXELS))):
+        crossed, segments = fold_crossings(analysis, *segments)
         missing = {pair: n for pair, n in crossed.items() if pair not in glued}
         print(f"\n{name}: {segments} single-fold segments, {sum(crossed.values())} crossings of {len(crossed)} "
               f"pairs; missing from the gluing: {missing}")

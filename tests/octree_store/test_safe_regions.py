@@ -10,6 +10,7 @@ from kinematics import WENGER_CHABLAT, forward_kinematics, inverse_kinematics, s
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
+from boundary_walks import boundary_segments
 from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 
@@ -242,52 +243,54 @@ def _at_goal(geometry, final, goals):
     return distance(np.nan_to_num(final, nan=1e9), goals) < sibling / 2
 
 
-_FOLD_CANDIDATES = 6000  # start poses per safe region for the motions across a fold
+_FOLD_CANDIDATES = 4000  # joint segments per safe region for the motions across a fold
 _FOLD_VOXELS = (1.0, 10.0)  # their joint length, in voxels
 
 
 def _fold_motions(analysis, rng, per_region):
-    """Short straight joint motions from a pose of a safe region across a fold into another of its components.
+    """Short straight joint motions across a fold between two components of a safe region.
 
-    The start is a pose of the safe region off the boundary; the end joint
-    vector, a short step away in a random direction, lies in another of the
-    region's components; the goal is its one FK solution that the analysis
-    puts in the safe region (ends with none or several are left out).
+    The segments pass through points drawn all along the boundary of the
+    marked image next to each of the safe region's components
+    (``boundary_walks.boundary_segments``), in random directions, and are
+    kept when they start and end in two different components of the safe
+    region.  Start and goal are the ends' one FK solution that the analysis
+    puts in the safe region, off its boundary at the start (ends with none
+    or several are left out).
 
     Returns the start and goal poses, the joint waypoints (m, 4, 3, a
     straight motion: its ends repeated) and the safe region of each.
     """
     geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
-    low, high = geometry.joint_box()
-    voxel = float(np.min((high - low) / 2**analysis.depth))
     starts, goals, waypoints, owner = [], [], [], []
     for k, members in enumerate(safe.membership):
         components = np.unique(analysis.regions.basic_component[members])
         if len(components) < 2:
             continue
-        leaves = np.nonzero(np.isin(analysis.labels.basic_region, np.nonzero(members)[0]))[0]
-        poses = sample_leaves(analysis.tree, leaves, _FOLD_CANDIDATES, rng)
-        info = analysis.classify_arrays(poses)
-        poses = poses[info["safe_regions"][:, k] & ~info["on_boundary"]]
-        begin = inverse_kinematics(geometry, poses)
-        direction = rng.normal(size=begin.shape)
-        length = rng.uniform(*_FOLD_VOXELS, (len(begin), 1)) * voxel
-        end = begin + length * direction / np.linalg.norm(direction, axis=1)[:, None]
+        # As many segments next to each component: a small one's boundary is a small share of the whole.
+        walks = _FOLD_CANDIDATES // len(components)
+        begin, end = np.concatenate([
+            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c]) for c in components],
+            axis=1)
         first, last = space.component_of(begin), space.component_of(end)
         across = np.isin(first, components) & np.isin(last, components) & (first != last)
-        poses, begin, end = poses[across], begin[across], end[across]
-        fk = forward_kinematics(geometry, end)
-        row, slot = np.nonzero(fk.valid)
-        in_region = analysis.classify_arrays(fk.poses[row, slot], fk=fk.take(row))["safe_regions"][:, k]
-        single = np.bincount(row[in_region], minlength=len(end)) == 1
-        goal = np.full((len(end), 3), np.nan)
-        goal[row[in_region]] = fk.poses[row[in_region], slot[in_region]]
-        poses, begin, end, goal = poses[single][:per_region], begin[single][:per_region], end[single][:per_region], \
-            goal[single][:per_region]
-        waypoints.append(np.stack([begin, begin, begin, end], axis=1))
-        starts.append(poses)
-        goals.append(goal)
-        owner.append(np.full(len(poses), k))
+        begin, end = begin[across], end[across]
+        ends = []
+        for joints in (begin, end):
+            fk = forward_kinematics(geometry, joints)
+            row, slot = np.nonzero(fk.valid)
+            info = analysis.classify_arrays(fk.poses[row, slot], fk=fk.take(row))
+            in_region = info["safe_regions"][:, k]
+            pose = np.full((len(joints), 3), np.nan)
+            pose[row[in_region]] = fk.poses[row[in_region], slot[in_region]]
+            single = np.bincount(row[in_region], minlength=len(joints)) == 1
+            ends.append((pose, single, np.bincount(row[in_region & info["on_boundary"]], minlength=len(joints)) == 0))
+        (start_pose, start_single, start_off), (goal, goal_single, _) = ends
+        chosen = np.flatnonzero(start_single & start_off & goal_single)[:per_region]
+        waypoints.append(np.stack([begin[chosen], begin[chosen], begin[chosen], end[chosen]], axis=1))
+        starts.append(start_pose[chosen])
+        goals.append(goal[chosen])
+        owner.append(np.full(len(chosen), k))
     return np.concatenate(starts), np.concatenate(goals), np.concatenate(waypoints), np.concatenate(owner)
 
 

@@ -1,0 +1,60 @@
+"""Short straight joint segments through points all along the boundary of a joint space's marked image.
+
+Used by the fold walk (tests/octree_store/test_gluing_walk.py) and by the
+safe regions' motions across a fold (tests/octree_store/test_safe_regions.py):
+the segments cross the folds where they are, whatever the gluing's rays saw.
+"""
+import numpy as np
+
+
+def boundary_segments(analysis, rng, walks, voxels, components=None):
+    """Segments in random directions through points drawn on the marked image's boundary, uniformly by area.
+
+    The points are drawn on the faces between an unmarked leaf of the joint
+    octree and a marked one, with probability by face area, jittered by up
+    to a voxel; each segment passes through its point at a uniform place
+    along it.
+
+    Parameters
+    ----------
+    analysis : Analysis
+    rng : numpy.random.Generator
+    walks : int
+    voxels : float or array, shape (walks,)
+        Length of each segment, in joint voxels of the analysis' depth.
+    components : array of int, optional
+        Only faces whose unmarked leaf lies in one of these basic components.
+
+    Returns
+    -------
+    start, end : array, shape (walks, 3)
+        Empty when no face qualifies.
+    """
+    tree, component = analysis.joint_space.tree, analysis.joint_space.component
+    pairs, axis, area = tree.face_adjacency()
+    marked = component < 0
+    across = marked[pairs[:, 0]] != marked[pairs[:, 1]]
+    if components is not None:
+        unmarked = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
+        across &= np.isin(component[unmarked], components)
+    pairs, axis, area = pairs[across], axis[across], area[across]
+    if not len(pairs):
+        return np.zeros((0, 3)), np.zeros((0, 3))
+    face = rng.choice(len(pairs), walks, p=area / area.sum())
+    half = tree.half_sizes()
+    first, second, normal = pairs[face, 0], pairs[face, 1], axis[face]
+    smaller = np.where(half[first, 0] <= half[second, 0], first, second)
+    other = np.where(smaller == first, second, first)
+    rows = np.arange(walks)
+    centres = tree.centers()
+    toward = np.sign(centres[other, normal] - centres[smaller, normal])
+    # The centre of the smaller leaf's face (across a periodic seam the point lands on the far side: rare, harmless).
+    point = centres[smaller].copy()
+    point[rows, normal] += toward * half[smaller, normal]
+    low, high = analysis.geometry.joint_box()
+    voxel = float(np.min((high - low) / 2**analysis.depth))
+    point += rng.uniform(-voxel, voxel, point.shape)
+    direction = rng.normal(size=point.shape)
+    direction *= np.reshape(np.asarray(voxels, float) * voxel, (-1, 1)) / np.linalg.norm(direction, axis=1)[:, None]
+    start = point - rng.random((walks, 1)) * direction
+    return start, start + direction
