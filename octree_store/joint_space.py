@@ -38,10 +38,10 @@ __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_
 
 # Gluing rays march up to this many voxels across the marked image, in
 # stages of _FIRST_MARCHES; one ray is kept for each ordered pair of
-# components in each bin, and at least
-# _MIN_RAYS_PER_PAIR of each pair (crossing_rays).  The bins are the grid
-# of level _BIN_LEVEL over the joint box, one level finer for each level a
-# marked leaf is refined below the octree's depth.
+# components in each bin, and at least _MIN_RAYS_PER_PAIR of each pair
+# (crossing_rays).  The bins are the grid of level _BIN_LEVEL over the
+# joint box, one level finer for each level a marked leaf is refined below
+# the octree's depth.
 _MARCH_VOXELS = 48
 _FIRST_MARCHES = (2, 8)
 _BIN_LEVEL = 4
@@ -793,9 +793,9 @@ def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):
 
     One ray, drawn at random, of each ordered pair in each bin puts rays
     along every patch of the boundary that two components share, in
-    proportion to its area; at least
-    ``_MIN_RAYS_PER_PAIR`` rays (or all it has) of each pair keep enough
-    votes for a small component, whose whole boundary lies in a few bins.
+    proportion to its area; at least ``_MIN_RAYS_PER_PAIR`` rays (or all it
+    has) of each pair keep enough votes for a small component, whose whole
+    boundary lies in a few bins.
 
     Parameters
     ----------
