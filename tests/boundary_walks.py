@@ -6,8 +6,10 @@ the segments cross the folds where they are, whatever the gluing's rays saw.
 """
 import numpy as np
 
+_TOWARD_VOXELS = 4
 
-def boundary_segments(analysis, rng, walks, voxels, components=None):
+
+def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None):
     """Segments in random directions through points drawn on the marked image's boundary, uniformly by area.
 
     The points are drawn on the faces between an unmarked leaf of the joint
@@ -24,6 +26,10 @@ def boundary_segments(analysis, rng, walks, voxels, components=None):
         Length of each segment, in joint voxels of the analysis' depth.
     components : array of int, optional
         Only faces whose unmarked leaf lies in one of these basic components.
+    toward : array of int, optional
+        Only faces across which one of these components lies within
+        ``_TOWARD_VOXELS`` voxels along the face's normal (a small shared
+        boundary is then found however large the components' other ones).
 
     Returns
     -------
@@ -38,6 +44,8 @@ def boundary_segments(analysis, rng, walks, voxels, components=None):
         unmarked = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
         across &= np.isin(component[unmarked], components)
     pairs, axis, area = pairs[across], axis[across], area[across]
+    if toward is not None:
+        pairs, axis, area = _faces_toward(analysis, pairs, axis, area, toward)
     if not len(pairs):
         return np.zeros((0, 3)), np.zeros((0, 3))
     face = rng.choice(len(pairs), walks, p=area / area.sum())
@@ -58,3 +66,21 @@ def boundary_segments(analysis, rng, walks, voxels, components=None):
     direction *= np.reshape(np.asarray(voxels, float) * voxel, (-1, 1)) / np.linalg.norm(direction, axis=1)[:, None]
     start = point - rng.random((walks, 1)) * direction
     return start, start + direction
+
+
+def _faces_toward(analysis, pairs, axis, area, toward):
+    """The faces (pairs of leaves, axes, areas) beyond whose marked leaf one of ``toward`` lies along the normal."""
+    tree, space = analysis.joint_space.tree, analysis.joint_space
+    marked = space.component < 0
+    band = np.where(marked[pairs[:, 0]], pairs[:, 0], pairs[:, 1])
+    unmarked = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
+    centres = tree.centers()
+    rows = np.arange(len(pairs))
+    low, high = analysis.geometry.joint_box()
+    voxel = float(np.min((high - low) / 2**analysis.depth))
+    normal = np.zeros((len(pairs), 3))
+    normal[rows, axis] = np.sign(centres[band, axis] - centres[unmarked, axis]) * voxel
+    near = np.zeros(len(pairs), bool)
+    for step in range(1, _TOWARD_VOXELS + 1):
+        near |= np.isin(space.component_of(centres[unmarked] + step * normal), toward)
+    return pairs[near], axis[near], area[near]

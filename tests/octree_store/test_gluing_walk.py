@@ -8,7 +8,11 @@ where the FK count changes exactly once along them (one fold) between
 components of counts two apart.  Every FK solution at the start that lies
 in a sheet of the start component is followed to the end
 (``kinematics.track_assembly_mode``); where it arrives in a sheet of the end
-component, in its aspect, the two sheets must be a glued pair.  Before the
+component, in its aspect, the two sheets must be a glued pair.  A region
+that holds two sheets (``several_sheets``, a small component's sheets the
+labelling did not resolve) is no sheet, at either end: no safe region
+chooses it (on the second geometry at version 8, sheet 2 crossed twice into
+region 4, which holds two sheets of the small 6-solution component).  Before the
 gluing accepted two single-fold votes whatever their share, the wide-base
 geometry's regions 0 and 2 (aspect 0) crossed 45 times in such a walk at
 depth 7 without being glued; before its rays were spread along every
@@ -85,7 +89,8 @@ def fold_crossings(analysis, start, end):
     region = region[arrived]
     kept = final_region >= 0
     kept[kept] &= ((regions.basic_component[final_region[kept]] == last[row[arrived]][kept])
-                   & (regions.aspect[final_region[kept]] == regions.aspect[region[kept]]))
+                   & (regions.aspect[final_region[kept]] == regions.aspect[region[kept]])
+                   & regions.sheet[final_region[kept]] & ~regions.several_sheets[final_region[kept]])
     pairs = np.sort(np.stack([region[kept], final_region[kept]], axis=1), axis=1)
     return Counter(map(tuple, pairs.tolist())), len(start)
 

@@ -251,7 +251,7 @@ def _fold_motions(analysis, rng, per_region):
     """Short straight joint motions across a fold between two components of a safe region.
 
     The segments pass through points drawn all along the boundary of the
-    marked image next to each of the safe region's components
+    marked image between each two of the safe region's components
     (``boundary_walks.boundary_segments``), in random directions, and are
     kept when they start and end in two different components of the safe
     region.  Start and goal are the ends' one FK solution that the analysis
@@ -267,11 +267,12 @@ def _fold_motions(analysis, rng, per_region):
         components = np.unique(analysis.regions.basic_component[members])
         if len(components) < 2:
             continue
-        # As many segments next to each component: a small one's boundary is a small share of the whole.
-        walks = _FOLD_CANDIDATES // len(components)
+        # As many segments from each component towards each other: two components may share a small
+        # stretch of boundary beside their large ones.
+        walks = _FOLD_CANDIDATES // (len(components) * (len(components) - 1))
         begin, end = np.concatenate([
-            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c]) for c in components],
-            axis=1)
+            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c], [d])
+            for c, d in itertools.permutations(components, 2)], axis=1)
         first, last = space.component_of(begin), space.component_of(end)
         across = np.isin(first, components) & np.isin(last, components) & (first != last)
         begin, end = begin[across], end[across]
@@ -299,7 +300,8 @@ def _motion_failures(analysis, starts, goals, waypoints, owner):
 
     Motions that leave the joint image at the checked points are left out
     first; a motion that fails must have left it between them (a sliver of
-    another component, seen at the tracking resolution), which is asserted.
+    another component, seen at ten times the tracking resolution, or far
+    finer where the track was lost), which is asserted.
 
     Returns
     -------
@@ -318,17 +320,39 @@ def _motion_failures(analysis, starts, goals, waypoints, owner):
     lost = np.nonzero(~tracking.ok)[0]
     final = tracking.final.copy()
     completed = tracking.ok.copy()
+    lost_at = np.full(len(owner), -1)
     if len(lost):
         again = track_assembly_mode(geometry, starts[lost], _follow(waypoints[lost], 10 * _TRACK_POINTS))
         final[lost], completed[lost] = again.final, again.ok
+        lost_at[lost] = np.where(again.ok, -1, again.lost_at)
     in_region = analysis.classify_arrays(np.nan_to_num(final))["safe_regions"][np.arange(len(owner)), owner]
     # Every motion ends at the goal's joints, so keeping the assembly mode is arriving.
     failed = ~(completed & in_region & _at_goal(geometry, final, goals))
-    if failed.any():
-        fine = stays_in_joint_image(geometry, space, _follow(waypoints[failed], 10 * _TRACK_POINTS),
-                                    chosen[owner[failed]])
-        assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
+    for motion in np.flatnonzero(failed):
+        path = _follow(waypoints[motion:motion + 1], 10 * _TRACK_POINTS)[0]
+        stays = stays_in_joint_image(geometry, space, path[None], chosen[owner[motion:motion + 1]])[0]
+        if stays and lost_at[motion] >= 0:
+            stays = _stays_closer(geometry, space, path, lost_at[motion], chosen[owner[motion]])
+        assert not stays, (starts[motion], waypoints[motion])
     return failed, kept
+
+
+_CLOSER_STEPS = 10  # fine steps either side of where a track was lost, checked again
+_CLOSER_POINTS = 200  # points per fine step there
+
+
+def _stays_closer(geometry, space, path, lost_at, chosen):
+    """Whether a path stays in its joint image when checked ``_CLOSER_POINTS`` times finer where its track was lost.
+
+    A sliver of another component can be shorter than the fine step
+    (measured: 0.002 joint units on the obtuse base, between two of 24 000
+    points of a 48-unit motion).
+    """
+    low, high = max(lost_at - _CLOSER_STEPS, 0), min(lost_at + _CLOSER_STEPS, len(path) - 1)
+    between = np.linspace(0.0, 1.0, _CLOSER_POINTS, endpoint=False)[None, :, None]
+    closer = (path[low:high, None] + between * (path[low + 1:high + 1, None] - path[low:high, None])).reshape(-1, 3)
+    refined = np.concatenate([path[:low], closer, path[high:]])
+    return stays_in_joint_image(geometry, space, refined[None], chosen[None])[0]
 
 
 # The seed at depth 7 runs with the default tests; the other four geometries (each a depth-7 build)
