@@ -9,7 +9,7 @@ import numpy as np
 _TOWARD_VOXELS = 4
 
 
-def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None):
+def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None, faces=None):
     """Segments in random directions through points drawn on the marked image's boundary, uniformly by area.
 
     The points are drawn on the faces between an unmarked leaf of the joint
@@ -30,6 +30,8 @@ def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None
         Only faces across which one of these components lies within
         ``_TOWARD_VOXELS`` voxels along the face's normal (a small shared
         boundary is then found however large the components' other ones).
+    faces : tuple, optional
+        :func:`image_faces` of the analysis, when several calls share them.
 
     Returns
     -------
@@ -37,13 +39,12 @@ def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None
         Empty when no face qualifies.
     """
     tree, component = analysis.joint_space.tree, analysis.joint_space.component
-    pairs, axis, area = tree.face_adjacency()
-    marked = component < 0
-    across = marked[pairs[:, 0]] != marked[pairs[:, 1]]
+    pairs, axis, area = faces if faces is not None else image_faces(analysis)
     if components is not None:
+        marked = component < 0
         unmarked = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
-        across &= np.isin(component[unmarked], components)
-    pairs, axis, area = pairs[across], axis[across], area[across]
+        mine = np.isin(component[unmarked], components)
+        pairs, axis, area = pairs[mine], axis[mine], area[mine]
     if toward is not None:
         pairs, axis, area = _faces_toward(analysis, pairs, axis, area, toward)
     if not len(pairs):
@@ -66,6 +67,15 @@ def boundary_segments(analysis, rng, walks, voxels, components=None, toward=None
     direction *= np.reshape(np.asarray(voxels, float) * voxel, (-1, 1)) / np.linalg.norm(direction, axis=1)[:, None]
     start = point - rng.random((walks, 1)) * direction
     return start, start + direction
+
+
+def image_faces(analysis):
+    """The faces between an unmarked leaf of the joint octree and a marked one: pairs (f, 2), axes (f,), areas (f,)."""
+    tree, component = analysis.joint_space.tree, analysis.joint_space.component
+    pairs, axis, area = tree.face_adjacency()
+    marked = component < 0
+    across = marked[pairs[:, 0]] != marked[pairs[:, 1]]
+    return pairs[across], axis[across], area[across]
 
 
 def _faces_toward(analysis, pairs, axis, area, toward):

@@ -10,7 +10,7 @@ from kinematics import WENGER_CHABLAT, forward_kinematics, inverse_kinematics, s
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
-from boundary_walks import boundary_segments
+from boundary_walks import boundary_segments, image_faces
 from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 
@@ -263,6 +263,7 @@ def _fold_motions(analysis, rng, per_region):
     """
     geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
     starts, goals, waypoints, owner = [], [], [], []
+    faces = image_faces(analysis)
     for k, members in enumerate(safe.membership):
         components = np.unique(analysis.regions.basic_component[members])
         if len(components) < 2:
@@ -271,7 +272,7 @@ def _fold_motions(analysis, rng, per_region):
         # stretch of boundary beside their large ones.
         walks = _FOLD_CANDIDATES // (len(components) * (len(components) - 1))
         begin, end = np.concatenate([
-            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c], [d])
+            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c], [d], faces)
             for c, d in itertools.permutations(components, 2)], axis=1)
         first, last = space.component_of(begin), space.component_of(end)
         across = np.isin(first, components) & np.isin(last, components) & (first != last)
