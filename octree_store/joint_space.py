@@ -34,11 +34,18 @@ from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_boxes", "build_joint_space",
            "certified_free",
-           "crossing_rays", "straight_path_steps", "touched_voxels", "voxel_edge"]
+           "crossing_rays", "length_groups", "straight_path_steps", "touched_voxels", "voxel_edge"]
 
-_RAYS = 6000
-_RAYS_PER_PAIR = 24
+# Gluing rays march up to this many voxels across the marked image, in
+# stages of _FIRST_MARCHES; one ray is kept for each ordered pair of
+# components in each bin, and at least _MIN_RAYS_PER_PAIR of each pair
+# (crossing_rays).  The bins are the grid of level _BIN_LEVEL over the
+# joint box, one level finer for each level a marked leaf is refined below
+# the octree's depth.
 _MARCH_VOXELS = 48
+_FIRST_MARCHES = (2, 8)
+_BIN_LEVEL = 4
+_MIN_RAYS_PER_PAIR = 24
 # Joint paths advance a quarter voxel per continuation step.
 STEPS_PER_VOXEL = 4
 # A workspace component below this share of the labelled volume is below the
@@ -742,13 +749,111 @@ class CrossingRays:
     constant_count: np.ndarray
 
 
-def crossing_rays(space: JointSpace, rng):
-    """Paths across the marked image, from every side of it.
+def _march(space, start, step):
+    """March joint paths voxel by voxel to the first unmarked voxel.
 
-    Rays start in an unmarked leaf next to a marked one and march along the
-    joint axis of their shared face, voxel by voxel, to the first unmarked
-    voxel.  At most ``_RAYS_PER_PAIR`` rays are kept for each ordered pair of
-    components.
+    Most paths leave the thin marked image within a voxel or two: all march
+    the first of ``_FIRST_MARCHES`` steps, and only those still on the image
+    march on to the next, and then to ``_MARCH_VOXELS``.
+
+    Parameters
+    ----------
+    space : JointSpace
+    start : array, shape (k, 3)
+    step : array, shape (k, 3)
+        One voxel along the path's axis.
+
+    Returns
+    -------
+    first : array of int, shape (k,)
+        Steps taken, less one, to the first unmarked voxel (at
+        ``start + (first + 1) * step``); -1 where none was met.
+    hit : array of int, shape (k,)
+        The component there, -1 where none was met.
+    """
+    first = np.full(len(start), -1)
+    hit = np.full(len(start), -1)
+    todo = np.arange(len(start))
+    taken = 0
+    for stop in (*_FIRST_MARCHES, _MARCH_VOXELS):
+        offsets = np.arange(taken + 1, stop + 1)
+        points = start[todo, None, :] + offsets[None, :, None] * step[todo, None, :]
+        met = space.component_of(points.reshape(-1, 3)).reshape(len(todo), len(offsets))
+        found = met >= 0
+        out = found.any(axis=1)
+        index = np.argmax(found, axis=1)[out]
+        first[todo[out]] = taken + index
+        hit[todo[out]] = met[out, index]
+        todo, taken = todo[~out], stop
+    return first, hit
+
+
+def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):
+    """Rays spread along every shared boundary: one per ordered pair of components and bin, and a floor per pair.
+
+    One ray, drawn at random, of each ordered pair in each bin puts rays
+    along every patch of the boundary that two components share, in
+    proportion to its area; at least ``_MIN_RAYS_PER_PAIR`` rays (or all it
+    has) of each pair keep enough votes for a small component, whose whole
+    boundary lies in a few bins.
+
+    Parameters
+    ----------
+    geometry : Manipulator
+    bin_level : array of int, shape (k,)
+        Level of the grid of bins over the joint box that each ray is binned in.
+    start : array, shape (k, 3)
+    pair_id : array of int, shape (k,)
+        The ordered pair of components of each ray, -1 for a ray not kept.
+    across_fold : array of bool, shape (k,)
+        The ray's components differ in FK count by two.  Only these are
+        spread along the boundary: a ray between components of one count
+        crosses no fold, and the floor per pair joins pieces of a sheet, as
+        it did before rays were spread.
+    rng : numpy.random.Generator
+
+    Returns
+    -------
+    keep : array of int, shape (b,)
+        Indices of the kept rays.
+    """
+    candidates = np.flatnonzero(pair_id >= 0)
+    # A random order, then stable sorts: the first of each bin and the first of each pair are random picks.
+    candidates = candidates[rng.permutation(len(candidates))]
+    pair_id, start = pair_id[candidates], start[candidates]
+    bin_level = np.maximum(np.asarray(bin_level, np.int64)[candidates], 0)
+    low, high = geometry.joint_box()
+    bins = 2**bin_level
+    cell = np.clip(np.floor((start - low) / (high - low) * bins[:, None]).astype(np.int64), 0, bins[:, None] - 1)
+    # Bins of every level in one key: the level, then the cell's row-major index within the finest level's span.
+    levels = int(bin_level.max(initial=0)) + 1
+    finest = 2 ** (levels - 1)
+    key = (((pair_id * levels + bin_level) * finest + cell[:, 0]) * finest + cell[:, 1]) * finest + cell[:, 2]
+    order = np.argsort(key, kind="stable")
+    sorted_key = key[order]
+    first_in_bin = np.zeros(len(key), bool)
+    first_in_bin[order] = np.concatenate(([True], sorted_key[1:] != sorted_key[:-1]))
+    order = np.argsort(pair_id, kind="stable")
+    sorted_pair = pair_id[order]
+    rank = np.empty(len(key), np.int64)
+    rank[order] = np.arange(len(order)) - np.searchsorted(sorted_pair, sorted_pair)
+    keep = (first_in_bin & across_fold[candidates]) | (rank < _MIN_RAYS_PER_PAIR)
+    return np.sort(candidates[keep])
+
+
+def crossing_rays(space: JointSpace, rng):
+    """Paths across the marked image, spread along every boundary patch it shares with two components.
+
+    Rays start in an unmarked leaf next to a marked one, at every face
+    between the two, and march along the joint axis of that face, voxel by
+    voxel, to the first unmarked voxel.  A ray is kept only when both ends
+    have FK solutions and their counts are equal or two apart (one fold);
+    of those, one ray is kept for each ordered pair of components in each
+    bin of the joint box (:func:`_spread_rays`).  A fold patch between two
+    components thus draws rays in proportion to its area, down to one per
+    side for a patch within one bin, however large the other patches of
+    that pair: a fixed number of rays per pair, spread at random, missed
+    the seed's small patch between regions 2 and 6.
 
     Parameters
     ----------
@@ -759,15 +864,15 @@ def crossing_rays(space: JointSpace, rng):
     -------
     CrossingRays
     """
-    tree, component = space.tree, space.component
+    tree, component, solutions = space.tree, space.component, space.solutions
     # The build keeps the faces across the image; a loaded joint space finds them again.
     pairs, axis = space.image_faces or _image_faces(component, *tree.face_adjacency()[:2])
     marked = component < 0
     start_leaf = np.where(marked[pairs[:, 0]], pairs[:, 1], pairs[:, 0])
     band_leaf = np.where(marked[pairs[:, 0]], pairs[:, 0], pairs[:, 1])
-    if len(start_leaf) > _RAYS:
-        keep = rng.choice(len(start_leaf), _RAYS, replace=False)
-        start_leaf, band_leaf, axis = start_leaf[keep], band_leaf[keep], axis[keep]
+    # A ray from a component without FK solutions carries none across.
+    carries = solutions[component[start_leaf]] > 0
+    start_leaf, band_leaf, axis = start_leaf[carries], band_leaf[carries], axis[carries]
     centres = tree.centers()
     rows = np.arange(len(axis))
     unit = np.eye(3)[axis]
@@ -775,23 +880,24 @@ def crossing_rays(space: JointSpace, rng):
     direction = np.sign(np.einsum("ki,ki->k", centres[band_leaf] - centres[start_leaf], unit))
     step = unit * (direction * voxel)[:, None]
     start = centres[band_leaf] - step
-    march = start[:, None, :] + np.arange(1, _MARCH_VOXELS + 1)[None, :, None] * step[:, None, :]
-    hit = space.component_of(march.reshape(-1, 3)).reshape(march.shape[:2])
-    found = hit >= 0
-    first = np.argmax(found, axis=1)
-    end_component = hit[rows, first]
-    end = march[rows, first] + step
+    first, end_component = _march(space, start, step)
     start_component = component[start_leaf]
-    ok = found.any(axis=1) & (space.component_of(end) == end_component)
-    # Cap the rays of each ordered pair of components, keeping a random subset.
+    end_solutions = solutions[np.maximum(end_component, 0)]
+    difference = np.abs(solutions[start_component] - end_solutions)
+    # Only a path that keeps its count or crosses one fold can glue or join (domains.glue_sheets).
+    ok = (end_component >= 0) & (end_solutions > 0) & ((difference == 0) | (difference == 2))
+    ok[ok] &= space.component_of(start[ok] + (first[ok] + 2)[:, None] * step[ok]) == end_component[ok]
     pair_id = np.where(ok, start_component * (space.n_components + 1) + end_component, -1)
-    order = np.lexsort((rng.random(len(pair_id)), pair_id))
-    sorted_id = pair_id[order]
-    rank = np.arange(len(order)) - np.searchsorted(sorted_id, sorted_id)
-    keep = order[(rank < _RAYS_PER_PAIR) & (sorted_id >= 0)]
-    start, end, march, first = start[keep], end[keep], march[keep], first[keep]
+    # Bins of a fixed size in the joint box whatever the depth (fold patches do not shrink with it: the
+    # rays, and the gluing's cost, stay about the same), finer where the octree is refined below the depth
+    # (a pinch, a small component).
+    bin_level = _BIN_LEVEL + tree.levels[band_leaf].astype(np.int64) - space.depth
+    keep = _spread_rays(space.geometry, bin_level, start, pair_id, difference == 2, rng)
+    start, step, first = start[keep], step[keep], first[keep]
     start_component, end_component = start_component[keep], end_component[keep]
+    end = start + (first + 2)[:, None] * step
     # FK counts at every voxel of the path, the start and the end included.
+    march = start[:, None, :] + np.arange(1, _MARCH_VOXELS + 1)[None, :, None] * step[:, None, :]
     inside = np.arange(_MARCH_VOXELS)[None, :] <= first[:, None]
     points = np.concatenate([start, march[inside], end])
     counts = solution_counts(space.geometry, points)
@@ -800,7 +906,13 @@ def crossing_rays(space: JointSpace, rng):
     path_count = np.full(inside.shape, -1)
     path_count[inside] = counts[n:len(counts) - n]
     constant = np.all((path_count == start_count[:, None]) | ~inside, axis=1) & (end_count == start_count)
-    constant &= _solutions_follow(space.geometry, _straight_paths(space.geometry, start, end, space.depth))[0]
+    # Following the solutions is the costly part: only paths of constant count need it, grouped by length.
+    steady = np.flatnonzero(constant)
+    group, steps = length_groups(start[steady], end[steady], voxel_edge(space.geometry, space.depth))
+    for index, points in enumerate(steps.tolist()):
+        chosen = steady[group == index]
+        paths = straight_joint_paths(start[chosen], end[chosen], points)
+        constant[chosen] = _solutions_follow(space.geometry, paths)[0]
     return CrossingRays(start, end, start_component, end_component, constant)
 
 
@@ -816,9 +928,29 @@ def straight_path_steps(start, end, voxel):
     return max(int(np.ceil(length.max(initial=0.0) / voxel * STEPS_PER_VOXEL)), 2)
 
 
-def _straight_paths(geometry, start, end, depth):
-    """Straight joint paths, a quarter voxel per step, shape (k, s, 3)."""
-    return straight_joint_paths(start, end, straight_path_steps(start, end, voxel_edge(geometry, depth)))
+def length_groups(start, end, voxel):
+    """Straight joint paths grouped by length, so that one long path does not set the steps of all.
+
+    Each group's paths are followed in the same number of points, a power
+    of two, at least ``STEPS_PER_VOXEL`` a voxel on its longest path.
+
+    Parameters
+    ----------
+    start, end : array, shape (k, 3)
+    voxel : float
+
+    Returns
+    -------
+    group : array of int, shape (k,)
+        The group of each path.
+    steps : array of int, shape (g,)
+        Points per path of each group.
+    """
+    length = np.linalg.norm(end - start, axis=1)
+    needed = np.maximum(np.ceil(length / voxel * STEPS_PER_VOXEL), 2)
+    exponent = np.ceil(np.log2(needed)).astype(np.int64)
+    exponents, group = np.unique(exponent, return_inverse=True)
+    return group.reshape(-1), (2**exponents).astype(np.int64)
 
 
 def _solutions_follow(geometry, paths):

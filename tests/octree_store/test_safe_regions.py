@@ -6,11 +6,12 @@ import pytest
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
-from kinematics import forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
+from kinematics import WENGER_CHABLAT, forward_kinematics, inverse_kinematics, sample_poses, track_assembly_mode
 from octree_store.analysis import Analysis
 from octree_store.safe_regions import compatible_pairs, safe_regions, stays_in_joint_image
 from octree_store.sampling import sample_leaves
-from other_geometries import SECOND
+from boundary_walks import boundary_segments, image_faces
+from other_geometries import OBTUSE_BASE, SECOND, THIRD, WIDE_BASE
 
 
 # -- the graph algorithm, against brute force --------------------------------
@@ -242,34 +243,141 @@ def _at_goal(geometry, final, goals):
     return distance(np.nan_to_num(final, nan=1e9), goals) < sibling / 2
 
 
-@pytest.mark.slow
-def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
-    rng = np.random.default_rng(20261217)
+_FOLD_CANDIDATES = 4000  # joint segments per safe region for the motions across a fold
+_FOLD_VOXELS = (1.0, 10.0)  # their joint length, in voxels
+
+
+def _fold_motions(analysis, rng, per_region):
+    """Short straight joint motions across a fold between two components of a safe region.
+
+    The segments pass through points drawn all along the boundary of the
+    marked image between each two of the safe region's components
+    (``boundary_walks.boundary_segments``), in random directions, and are
+    kept when they start and end in two different components of the safe
+    region.  Start and goal are the ends' one FK solution that the analysis
+    puts in the safe region, off its boundary at the start (ends with none
+    or several are left out).
+
+    Returns the start and goal poses, the joint waypoints (m, 4, 3, a
+    straight motion: its ends repeated) and the safe region of each.
+    """
     geometry, safe, space = analysis.geometry, analysis.safe_regions, analysis.joint_space
-    starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
+    starts, goals, waypoints, owner = [], [], [], []
+    faces = image_faces(analysis)
+    for k, members in enumerate(safe.membership):
+        components = np.unique(analysis.regions.basic_component[members])
+        if len(components) < 2:
+            continue
+        # As many segments from each component towards each other: two components may share a small
+        # stretch of boundary beside their large ones.
+        walks = _FOLD_CANDIDATES // (len(components) * (len(components) - 1))
+        begin, end = np.concatenate([
+            boundary_segments(analysis, rng, walks, rng.uniform(*_FOLD_VOXELS, walks), [c], [d], faces)
+            for c, d in itertools.permutations(components, 2)], axis=1)
+        first, last = space.component_of(begin), space.component_of(end)
+        across = np.isin(first, components) & np.isin(last, components) & (first != last)
+        begin, end = begin[across], end[across]
+        ends = []
+        for joints in (begin, end):
+            fk = forward_kinematics(geometry, joints)
+            row, slot = np.nonzero(fk.valid)
+            info = analysis.classify_arrays(fk.poses[row, slot], fk=fk.take(row))
+            in_region = info["safe_regions"][:, k]
+            pose = np.full((len(joints), 3), np.nan)
+            pose[row[in_region]] = fk.poses[row[in_region], slot[in_region]]
+            single = np.bincount(row[in_region], minlength=len(joints)) == 1
+            ends.append((pose, single, np.bincount(row[in_region & info["on_boundary"]], minlength=len(joints)) == 0))
+        (start_pose, start_single, start_off), (goal, goal_single, _) = ends
+        chosen = np.flatnonzero(start_single & start_off & goal_single)[:per_region]
+        waypoints.append(np.stack([begin[chosen], begin[chosen], begin[chosen], end[chosen]], axis=1))
+        starts.append(start_pose[chosen])
+        goals.append(goal[chosen])
+        owner.append(np.full(len(chosen), k))
+    return np.concatenate(starts), np.concatenate(goals), np.concatenate(waypoints), np.concatenate(owner)
+
+
+def _motion_failures(analysis, starts, goals, waypoints, owner):
+    """Which motions inside their safe region's joint image fail to keep the assembly mode and arrive.
+
+    Motions that leave the joint image at the checked points are left out
+    first; a motion that fails must have left it between them (a sliver of
+    another component, seen at ten times the tracking resolution, or far
+    finer where the track was lost), which is asserted.
+
+    Returns
+    -------
+    failed : array of bool, shape (n,)
+    kept : array of bool, shape (m,)
+        The motions inside the joint image (the n checked).
+    """
+    geometry, space, safe = analysis.geometry, analysis.joint_space, analysis.safe_regions
     chosen = np.zeros((len(safe.membership), space.n_components), bool)
     rows, columns = np.nonzero(safe.membership)
     chosen[rows, analysis.regions.basic_component[columns]] = True
-    inside = stays_in_joint_image(geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
-    inside = _first_of_each(owner, inside, 40)
-    starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
+    kept = stays_in_joint_image(geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    starts, goals, waypoints, owner = starts[kept], goals[kept], waypoints[kept], owner[kept]
     tracking = track_assembly_mode(geometry, starts, _follow(waypoints, _TRACK_POINTS))
     # Lost near the singular surface: track again, ten times finer.
     lost = np.nonzero(~tracking.ok)[0]
     final = tracking.final.copy()
     completed = tracking.ok.copy()
+    lost_at = np.full(len(owner), -1)
     if len(lost):
         again = track_assembly_mode(geometry, starts[lost], _follow(waypoints[lost], 10 * _TRACK_POINTS))
         final[lost], completed[lost] = again.final, again.ok
+        lost_at[lost] = np.where(again.ok, -1, again.lost_at)
     in_region = analysis.classify_arrays(np.nan_to_num(final))["safe_regions"][np.arange(len(owner)), owner]
     # Every motion ends at the goal's joints, so keeping the assembly mode is arriving.
     failed = ~(completed & in_region & _at_goal(geometry, final, goals))
-    # A motion that fails must have left the joint image between the checked
-    # points (a sliver of another component, seen at the tracking resolution).
-    if failed.any():
-        fine = stays_in_joint_image(geometry, space, _follow(waypoints[failed], 10 * _TRACK_POINTS),
-                                    chosen[owner[failed]])
-        assert not fine.any(), (starts[failed][fine], waypoints[failed][fine])
+    for motion in np.flatnonzero(failed):
+        path = _follow(waypoints[motion:motion + 1], 10 * _TRACK_POINTS)[0]
+        stays = stays_in_joint_image(geometry, space, path[None], chosen[owner[motion:motion + 1]])[0]
+        if stays and lost_at[motion] >= 0:
+            stays = _stays_closer(geometry, space, path, lost_at[motion], chosen[owner[motion]])
+        assert not stays, (starts[motion], waypoints[motion])
+    return failed, kept
+
+
+_CLOSER_STEPS = 10  # fine steps either side of where a track was lost, checked again
+_CLOSER_POINTS = 200  # points per fine step there
+
+
+def _stays_closer(geometry, space, path, lost_at, chosen):
+    """Whether a path stays in its joint image when checked ``_CLOSER_POINTS`` times finer where its track was lost.
+
+    A sliver of another component can be shorter than the fine step
+    (measured: 0.002 joint units on the obtuse base, between two of 24 000
+    points of a 48-unit motion).
+    """
+    low, high = max(lost_at - _CLOSER_STEPS, 0), min(lost_at + _CLOSER_STEPS, len(path) - 1)
+    between = np.linspace(0.0, 1.0, _CLOSER_POINTS, endpoint=False)[None, :, None]
+    closer = (path[low:high, None] + between * (path[low + 1:high + 1, None] - path[low:high, None])).reshape(-1, 3)
+    refined = np.concatenate([path[:low], closer, path[high:]])
+    return stays_in_joint_image(geometry, space, refined[None], chosen[None])[0]
+
+
+# The seed at depth 7 runs with the default tests; the other four geometries (each a depth-7 build)
+# under the acceptance marker.
+_PROPERTY_GEOMETRIES = [pytest.param(WENGER_CHABLAT, id="seed")] + [
+    pytest.param(geometry, id=name, marks=pytest.mark.acceptance)
+    for name, geometry in (("second", SECOND), ("third", THIRD), ("wide_base", WIDE_BASE),
+                           ("obtuse_base", OBTUSE_BASE))]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("geometry", _PROPERTY_GEOMETRIES)
+def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(geometry, shared_analysis):
+    analysis = shared_analysis(geometry, 7)
+    rng = np.random.default_rng(20261217)
+    safe, space = analysis.safe_regions, analysis.joint_space
+    starts, goals, waypoints, owner = _motions(analysis, rng, per_region=120)
+    chosen = np.zeros((len(safe.membership), space.n_components), bool)
+    rows, columns = np.nonzero(safe.membership)
+    chosen[rows, analysis.regions.basic_component[columns]] = True
+    inside = stays_in_joint_image(analysis.geometry, space, _follow(waypoints, _CHECK_POINTS), chosen[owner])
+    inside = _first_of_each(owner, inside, 40)
+    starts, goals, waypoints, owner = starts[inside], goals[inside], waypoints[inside], owner[inside]
+    failed, _ = _motion_failures(analysis, starts, goals, waypoints, owner)
     assert failed.mean() < 0.02
     # Enough motions of each safe region, and some crossing folds between its components.
     per_region = np.bincount(owner, minlength=len(safe.membership))
@@ -277,6 +385,28 @@ def test_joint_motions_inside_a_safe_region_keep_the_assembly_mode(analysis):
     crossing = np.array([len(set(space.component_of(path).tolist()) - {-1}) > 1
                          for path in _follow(waypoints, _CHECK_POINTS)])
     assert crossing.sum() >= 5
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("geometry", _PROPERTY_GEOMETRIES)
+def test_joint_motions_across_a_fold_inside_a_safe_region_keep_the_assembly_mode(geometry, shared_analysis):
+    """Motions that cross a fold between two components of a safe region (issue 22, point 5).
+
+    A fold patch the gluing missed breaks exactly these: a region continues
+    across it into a sheet the safe region did not choose.
+    """
+    analysis = shared_analysis(geometry, 7)
+    rng = np.random.default_rng(20261224)
+    starts, goals, waypoints, owner = _fold_motions(analysis, rng, per_region=60)
+    failed, kept = _motion_failures(analysis, starts, goals, waypoints, owner)
+    owner = owner[kept]
+    multi = np.flatnonzero([len(set(analysis.regions.basic_component[row].tolist())) >= 2
+                            for row in analysis.safe_regions.membership])
+    print(f"\n{len(owner)} motions across a fold in {len(np.unique(owner))} of {len(multi)} safe regions over "
+          f"several components; {int(failed.sum())} failed")
+    assert failed.mean() < 0.02
+    # Every safe region over several components has motions across its folds.
+    assert np.bincount(owner, minlength=len(analysis.safe_regions.membership))[multi].min() >= 5
 
 
 def _stays_by_loop(analysis, path, components):
