@@ -34,7 +34,7 @@ from .sampling import points_in_leaves, sample_per_group
 
 __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_boxes", "build_joint_space",
            "certified_free",
-           "crossing_rays", "length_groups", "straight_path_steps", "touched_voxels", "voxel_edge"]
+           "crossing_rays", "length_groups", "touched_voxels", "voxel_edge"]
 
 # Gluing rays march up to this many voxels across the marked image, in
 # stages of _FIRST_MARCHES; one ray is kept for each ordered pair of
@@ -920,12 +920,6 @@ def voxel_edge(geometry, depth):
     """Smallest edge of a joint-space voxel at ``depth``."""
     low, high = geometry.joint_box()
     return float(np.min((high - low) / 2**depth))
-
-
-def straight_path_steps(start, end, voxel):
-    """Points per straight joint path from start to end (shape (k, 3)): the longest at STEPS_PER_VOXEL a voxel."""
-    length = np.linalg.norm(end - start, axis=1)
-    return max(int(np.ceil(length.max(initial=0.0) / voxel * STEPS_PER_VOXEL)), 2)
 
 
 def length_groups(start, end, voxel):
