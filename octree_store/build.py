@@ -46,7 +46,7 @@ from kinematics import Manipulator, NotBuildable
 
 from .analysis import DEFAULT_DEPTH, Analysis, LeafLabels, RegionTable, analysis_key, check_depth, sheets
 from .domains import glue_sheets, uniqueness_domains
-from .growth import aspect_counts_per_component, grow_labels, same_aspect_siblings
+from .growth import NearestAspectLeaves, aspect_counts_per_component, grow_labels, same_aspect_siblings
 from .joint_space import SPECK_SHARE, build_joint_space
 from .labels import drop_specks, first_of, label_components, sorted_unique, union_find_components
 from .sheets import SiblingProbes, adjacent_merges, fragment_merges
@@ -227,6 +227,7 @@ def _grow_pieces(geometry, tree, pairs, state, cells, counts):
     same_aspect = np.full(tree.n_leaves, -1)
     solved = np.zeros(tree.n_leaves, bool)
     grown, siblings = [], []
+    nearest = NearestAspectLeaves(tree, aspect, aspect_sign, geometry.characteristic_length)
 
     def accepts(nodes, labels):
         ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]
@@ -236,7 +237,7 @@ def _grow_pieces(geometry, tree, pairs, state, cells, counts):
         for begin in range(0, len(fresh), _GROWTH_CHUNK):
             chunk = fresh[begin:begin + _GROWTH_CHUNK]
             same_aspect[chunk], row, chunk_siblings = same_aspect_siblings(
-                geometry, tree, aspect, aspect_sign, tree.centers(chunk), aspect[chunk])
+                geometry, tree, aspect, aspect_sign, tree.centers(chunk), aspect[chunk], nearest)
             grown.append(chunk[row])
             siblings.append(chunk_siblings)
         solved[fresh] = True

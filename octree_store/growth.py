@@ -18,15 +18,74 @@ import numpy as np
 
 from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics
 from kinematics.kernels import own_solutions
+from scipy.spatial import cKDTree
 
 from . import _kernels as kernels
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
+__all__ = ["NearestAspectLeaves", "aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
 
 
-def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values):
-    """Aspect of FK solutions: the aspect of their leaf, or by det sign where unlabelled."""
+class NearestAspectLeaves:
+    """The nearest leaf of each aspect sign's aspects, for poses off the aspects' leaves.
+
+    A sign with several aspects (the 3-PRR example's four det A > 0
+    pockets) cannot give its first aspect to every unlabelled pose of that
+    sign: a pose on a band leaf of one pocket would count in another, and a
+    basic component would then seem to hold solutions of aspects it never
+    reaches.  The nearest aspect leaf of the pose's sign names it instead,
+    as :func:`octree_store.classify.solution_aspects` does.  The KD-trees
+    over the leaf centres (phi scaled by the characteristic length and
+    wrapped) are built on first use, for the signs with several aspects only.
+
+    Parameters
+    ----------
+    tree : LinearOctree
+        The workspace octree.
+    aspect_labels : array of int, shape (m,)
+        Aspect of each leaf, -1 off the aspects.
+    aspect_signs : array of int, shape (a,)
+    characteristic_length : float
+    """
+
+    def __init__(self, tree, aspect_labels, aspect_signs, characteristic_length):
+        self.tree, self.aspect_labels, self.aspect_signs = tree, aspect_labels, np.asarray(aspect_signs)
+        self.scale = np.array([1.0, 1.0, characteristic_length])
+        # x and y are not periodic: a box twice their extent never wraps a neighbour.
+        self._box = (tree.upper - tree.lower) * self.scale * np.array([2.0, 2.0, 1.0])
+        self._trees: dict[int, tuple[cKDTree, np.ndarray]] = {}
+
+    def several(self, sign):
+        """Whether the sign (+1 or -1) has several aspects."""
+        return int((self.aspect_signs == sign).sum()) > 1
+
+    def aspect(self, poses, sign):
+        """Aspect of the nearest leaf of an aspect of ``sign`` to each pose (k, 3), shape (k,)."""
+        if sign not in self._trees:
+            leaves = np.flatnonzero((self.aspect_labels >= 0)
+                                    & (self.aspect_signs[np.maximum(self.aspect_labels, 0)] == sign))
+            points = self._scaled(self.tree.centers(leaves))
+            self._trees[sign] = (cKDTree(points, boxsize=self._box), self.aspect_labels[leaves])
+        kd_tree, aspect = self._trees[sign]
+        _, nearest = kd_tree.query(self._scaled(poses))
+        return aspect[nearest]
+
+    def _scaled(self, poses):
+        scaled = (np.asarray(poses, dtype=float) - self.tree.lower) * self.scale
+        # phi wrapped into the box, x and y clipped into it (a pose off the tree's box is rare and far).
+        scaled[:, 2] %= self._box[2]
+        scaled[:, :2] = np.clip(scaled[:, :2], 0.0, np.nextafter(self._box[:2], 0))
+        return scaled
+
+
+def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_values, nearest=None):
+    """Aspect of FK solutions: the aspect of their leaf, or by det sign where unlabelled.
+
+    Off the aspects' leaves, a solution takes the one aspect of its sign of
+    det A; where that sign has several, the aspect of the nearest leaf of
+    one of them (``nearest``, a :class:`NearestAspectLeaves`), or without
+    ``nearest`` the largest (the first).
+    """
     leaf = analysis_tree.locate(poses)
     aspect = np.where(leaf >= 0, aspect_labels[np.maximum(leaf, 0)], -1)
     unlabelled = aspect < 0
@@ -37,17 +96,25 @@ def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_v
             match = np.nonzero(aspect_signs == sign)[0]
             if len(match):
                 by_sign[sign + 1] = match[0]
-        aspect[unlabelled] = by_sign[np.sign(det_values[unlabelled]).astype(int) + 1]
+        sign_of = np.sign(det_values).astype(int)
+        aspect[unlabelled] = by_sign[sign_of[unlabelled] + 1]
+        if nearest is not None:
+            for sign in (-1, 1):
+                rows = np.flatnonzero(unlabelled & (sign_of == sign))
+                if len(rows) and nearest.several(sign):
+                    aspect[rows] = nearest.aspect(poses[rows], sign)
     return aspect
 
 
-def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect):
+def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect, nearest=None):
     """``n(X)`` and the same-aspect FK siblings of each pose.
 
     Parameters
     ----------
     poses : array, shape (k, 3)
     pose_aspect : array of int, shape (k,)
+    nearest : NearestAspectLeaves, optional
+        For :func:`aspect_of_solutions`; built here when not given.
 
     Returns
     -------
@@ -61,7 +128,10 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    if nearest is None:
+        nearest = NearestAspectLeaves(tree, aspect_labels, aspect_signs, geometry.characteristic_length)
+    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid],
+                                        nearest)
     same = aspect == pose_aspect[:, None]
     # Without the (k, 6, 3) distance temporaries (a gigabyte over the bands at depth 8).
     itself = own_solutions(np.ascontiguousarray(fk.poses), np.ascontiguousarray(valid), np.ascontiguousarray(poses))
@@ -89,7 +159,9 @@ def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspe
     fk = forward_kinematics(geometry, points)
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid])
+    nearest = NearestAspectLeaves(tree, aspect_labels, aspect_signs, geometry.characteristic_length)
+    aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid],
+                                        nearest)
     per_sample = np.stack([(aspect == a).sum(axis=1) for a in range(n_aspects)], axis=1)
     sample_component = space.component[chosen]
     for a in range(n_aspects):
