@@ -302,13 +302,18 @@ def _leaf_regions(analysis, solutions, aspect, n):
 def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, joints, fk_count):
     """Step 2: the basic component of each joint vector, shape (k,), -1 where still unknown.
 
-    The most frequent one of its solutions' leaf regions whose count fits;
+    The most frequent one of its solutions' leaf regions whose count fits (in
+    the solution's aspect, and the component's FK count the joint vector's);
     else the one component with the joint vector's counts in every aspect,
     if only one has them; else the nearest one of its FK count
     (:meth:`JointSpace.component_near`).
     """
     counts = analysis.aspect_counts
-    component = row_mode(np.where(leaf_regions.count_fits, leaf_regions.component, -1))
+    # A leaf region names the component only where that component has the joint vector's FK count: with
+    # several aspects of a sign (the 3-PRR example's pockets), a solution's count can fit its own aspect
+    # over a component that lacks the solution of another.
+    total_fits = analysis.joint_space.solutions[np.maximum(leaf_regions.component, 0)] == np.asarray(fk_count)[:, None]
+    component = row_mode(np.where(leaf_regions.count_fits & total_fits, leaf_regions.component, -1))
     # Where the leaves do not say, the counts per aspect may name one component alone.
     per_aspect = (aspect[:, :, None] == np.arange(counts.shape[1])).sum(axis=1)
     named = (counts[None, :, :] == per_aspect[:, None, :]).all(axis=2)
