@@ -444,7 +444,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
     # Hidden components are refined CERTIFIED_PINCH_LEVELS deep, the pinches of the certified marking one level.
     hidden = np.zeros(tree.n_leaves, bool)
-    if free is not None:
+    if free is not None or os.environ.get("FAMTHIN_HIDDEN"):
         first = JointSpace(geometry, depth, tree, component, solutions, np.ones(len(solutions)),
                            np.zeros(len(solutions)))
         hidden_voxels = _hidden_voxels(first, marked, rng)
