@@ -23,6 +23,7 @@ from kinematics import InputError, Manipulator, as_poses
 from . import classify
 from .answers import PoseInfo, Summary
 from .domains import DomainCoverage, domain_coverage
+from .growth import NearestAspectLeaves
 from .joint_space import JointSpace
 from .labels import first_of
 from .octree import LinearOctree
@@ -247,6 +248,11 @@ class Analysis:
         """
         return domain_coverage(self.membership, self.regions.aspect, self.regions.basic_component,
                                self.joint_space.component_volumes(), self.aspect_counts)
+
+    @functools.cached_property
+    def aspect_leaves(self) -> NearestAspectLeaves:
+        """The nearest aspect leaf of a sign (:class:`octree_store.growth.NearestAspectLeaves`), built on first use."""
+        return NearestAspectLeaves(self.tree, self.labels.aspect, self.aspect_signs, self.geometry.characteristic_length)
 
     @functools.cached_property
     def leaf_index(self) -> classify.LeafIndex:

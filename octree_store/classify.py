@@ -37,6 +37,7 @@ from scipy.spatial import cKDTree
 
 from kinematics import as_poses, det_a, forward_kinematics, inverse_kinematics, within_limits, wrap_angle
 
+from .growth import NearestAspectLeaves
 from .labels import row_mode, sorted_unique
 from .workspace import INSIDE
 
@@ -255,7 +256,8 @@ def solution_aspects(analysis: Analysis, solutions: JointSolutions):
     """Step 1: the aspect of each solution, shape (k, w), -1 in invalid slots.
 
     Its leaf's; off the aspects' leaves, the one aspect of its sign of
-    ``det A``, or where a sign has several, the nearest leaf's of that sign.
+    ``det A``, or where a sign has several, the nearest leaf's of that sign
+    (among the nearest inside leaves, else :class:`NearestAspectLeaves`).
     """
     labels, leaf, valid, sign = analysis.labels, solutions.leaf, solutions.valid, solutions.sign
     aspect = np.where(leaf >= 0, labels.aspect[np.maximum(leaf, 0)], -1)
@@ -266,6 +268,10 @@ def solution_aspects(analysis: Analysis, solutions: JointSolutions):
     nearby = solutions.near.of(row * valid.shape[1] + slot)
     aspect_of = labels.aspect[nearby]
     aspect[row, slot] = _first_match(aspect_of, (aspect_of >= 0) & (labels.sign[nearby] == sign[row, slot, None]))
+    # A solution none of whose nearest inside leaves is of its sign's aspects (on a band leaf of a thin pocket)
+    # takes the nearest aspect leaf of its sign, however far.
+    row, slot = np.nonzero(valid & (aspect < 0) & (sign != 0))
+    aspect[row, slot] = analysis.aspect_leaves.aspect(solutions.poses[row, slot], sign[row, slot])
     return aspect
 
 
@@ -304,8 +310,8 @@ def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, join
 
     The most frequent one of its solutions' leaf regions whose count fits (in
     the solution's aspect, and the component's FK count the joint vector's);
-    else the one component with the joint vector's counts in every aspect
-    and its FK count, if only one has them; else the nearest one of its FK count
+    else the one component with the joint vector's counts in every aspect,
+    if only one has them; else the nearest one of its FK count
     (:meth:`JointSpace.component_near`).
     """
     counts = analysis.aspect_counts
@@ -316,8 +322,7 @@ def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, join
     component = row_mode(np.where(leaf_regions.count_fits & total_fits, leaf_regions.component, -1))
     # Where the leaves do not say, the counts per aspect may name one component alone.
     per_aspect = (aspect[:, :, None] == np.arange(counts.shape[1])).sum(axis=1)
-    named = ((counts[None, :, :] == per_aspect[:, None, :]).all(axis=2)
-             & (analysis.joint_space.solutions[None, :] == np.asarray(fk_count)[:, None]))
+    named = (counts[None, :, :] == per_aspect[:, None, :]).all(axis=2)
     alone = (component < 0) & (named.sum(axis=1) == 1)
     component[alone] = np.argmax(named[alone], axis=1)
     unknown = np.flatnonzero(component < 0)
@@ -374,8 +379,8 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
     # Where the component is unknown, the nearest leaves that fit (whose
     # nearest claim then names the component) ...
     unnamed = component[row] < 0
-    _claim(analysis, solutions.near.of(row[unnamed] * width + slot[unnamed]), solutions.poses, solutions.valid, held,
-           row[unnamed], slot[unnamed], aspect, n, component)
+    _claim(analysis, solutions.near.of(row[unnamed] * width + slot[unnamed]), solutions.poses, held, row[unnamed],
+           slot[unnamed], aspect, n, component)
     # ... and where it is known, the nearest leaf of each sheet that could
     # hold the solution, however far: near a thin sheet, or near a cusp
     # where the solutions crowd into one sheet's leaves, every nearby leaf
@@ -385,11 +390,11 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
     if len(row):
         _claim(analysis, nearest_of_sheets(analysis, solutions.poses[row, slot], aspect[row, slot], n[row, slot],
                                            component[row]),
-               solutions.poses, solutions.valid, held, row, slot, aspect, n, component)
+               solutions.poses, held, row, slot, aspect, n, component)
     return held
 
 
-def _claim(analysis, near, solutions, valid, held, row, slot, aspect, n, component):
+def _claim(analysis, near, solutions, held, row, slot, aspect, n, component):
     """Point labels of some FK solutions, distinct among the solutions of one joint vector.
 
     Each solution takes the first of its ``near`` leaves whose region is
@@ -406,8 +411,6 @@ def _claim(analysis, near, solutions, valid, held, row, slot, aspect, n, compone
         Leaves near each solution to label, nearest first, -1 for none.
     solutions : array, shape (k, w, 3)
         The FK solutions of each joint vector.
-    valid : array of bool, shape (k, w)
-        Which of them exist.
     held : array of int, shape (k, w)
         Region of each solution, -1 where none; updated in place.
     row, slot : array of int, shape (t,)
@@ -424,12 +427,8 @@ def _claim(analysis, near, solutions, valid, held, row, slot, aspect, n, compone
     safe = np.maximum(candidate, 0)
     cand_aspect = regions.aspect[safe]
     cand_component = regions.basic_component[safe]
-    # The region's component must have the joint vector's FK count too, not only the solution's count in
-    # its aspect: where the component is unnamed, the claim names it.
-    fk_count = np.count_nonzero(valid[row], axis=1)
     fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[row, slot][:, None])
-            & (analysis.aspect_counts[cand_component, cand_aspect] == n[row, slot][:, None])
-            & (analysis.joint_space.solutions[cand_component] == fk_count[:, None]))
+            & (analysis.aspect_counts[cand_component, cand_aspect] == n[row, slot][:, None]))
     shared = regions.several_sheets[safe]
     scale = analysis.leaf_index.scale
     tree = analysis.tree

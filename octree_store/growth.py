@@ -15,10 +15,10 @@ one, and the error stays local.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from kinematics import MAX_SOLUTIONS, forward_kinematics, inverse_kinematics
 from kinematics.kernels import own_solutions
-from scipy.spatial import cKDTree
 
 from . import _kernels as kernels
 from .sampling import points_in_leaves, sample_per_group
@@ -60,15 +60,26 @@ class NearestAspectLeaves:
         return int((self.aspect_signs == sign).sum()) > 1
 
     def aspect(self, poses, sign):
-        """Aspect of the nearest leaf of an aspect of ``sign`` to each pose (k, 3), shape (k,)."""
-        if sign not in self._trees:
-            leaves = np.flatnonzero((self.aspect_labels >= 0)
-                                    & (self.aspect_signs[np.maximum(self.aspect_labels, 0)] == sign))
-            points = self._scaled(self.tree.centers(leaves))
-            self._trees[sign] = (cKDTree(points, boxsize=self._box), self.aspect_labels[leaves])
-        kd_tree, aspect = self._trees[sign]
-        _, nearest = kd_tree.query(self._scaled(poses))
-        return aspect[nearest]
+        """Aspect of the nearest leaf of an aspect of the sign to each pose (k, 3), shape (k,).
+
+        ``sign`` is +1 or -1, one for all poses or one each (k,); -1 where the sign has no aspect.
+        """
+        poses = np.asarray(poses, dtype=float).reshape(-1, 3)
+        sign = np.broadcast_to(np.asarray(sign), (len(poses),))
+        found = np.full(len(poses), -1, dtype=np.int64)
+        for s in (-1, 1):
+            rows = np.flatnonzero(sign == s)
+            if not len(rows):
+                continue
+            if s not in self._trees:
+                leaves = np.flatnonzero((self.aspect_labels >= 0)
+                                        & (self.aspect_signs[np.maximum(self.aspect_labels, 0)] == s))
+                self._trees[s] = (cKDTree(self._scaled(self.tree.centers(leaves)), boxsize=self._box),
+                                  self.aspect_labels[leaves])
+            kd_tree, aspect = self._trees[s]
+            if len(aspect):
+                found[rows] = aspect[kd_tree.query(self._scaled(poses[rows]))[1]]
+        return found
 
     def _scaled(self, poses):
         scaled = (np.asarray(poses, dtype=float) - self.tree.lower) * self.scale
