@@ -65,8 +65,7 @@ IMAGE_SAMPLES = 20000
 # Marked voxels this near a sampled joint vector near no component of its count are refined.
 _HIDDEN_RADIUS = 1
 # How far, in voxels, a joint vector on the marked image looks for its component.
-import os as _os
-_NEAR_VOXELS = int(_os.environ.get('FAMTHIN_NEAR', 4))
+_NEAR_VOXELS = 4
 _DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
                         if (i, j, k) != (0, 0, 0)], dtype=float)
 
@@ -437,14 +436,10 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     # Thin (certified) marking: only the pieces below FRAGMENT_SHARE of the box call for a refinement.
     large = None if free is None else np.bincount(np.maximum(component, 0), weights=tree.volumes() * (component >= 0),
                                                   minlength=len(solutions)) >= FRAGMENT_SHARE * tree.volumes().sum()
-    import os
-    if free is None and os.environ.get("FAMTHIN_ALL"):
-        pinched = marked.copy()
-    else:
-        pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
+    pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
     # Hidden components are refined CERTIFIED_PINCH_LEVELS deep, the pinches of the certified marking one level.
     hidden = np.zeros(tree.n_leaves, bool)
-    if free is not None or os.environ.get("FAMTHIN_HIDDEN"):
+    if free is not None:
         first = JointSpace(geometry, depth, tree, component, solutions, np.ones(len(solutions)),
                            np.zeros(len(solutions)))
         hidden_voxels = _hidden_voxels(first, marked, rng)
