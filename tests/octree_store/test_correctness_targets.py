@@ -34,23 +34,22 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILI
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300}
-# Where the default depth falls short today (measured 2026-12-24 at algorithm version 5, branch famana,
-# before main's version 6 was merged: a strict xfail that passes at version 6 says so).
+# Where the default depth falls short today (measured 2026-12-24 at algorithm version 8, branch famthin; a
+# strict xfail that passes says so). The 3-PRR example meets every target since version 8 (the aspects of
+# one sign told apart off their leaves, and a leaf region naming only a component of the joint vector's count).
 SHORT = {
-    ("in_a_domain", "prr_example"): "3.7 % of poses in no domain: the four thin det A > 0 aspects are mostly band "
-                                    "leaves, and their joint vectors lie on the marked image (15 % of the joint box)",
-    ("in_a_domain", "rrr_example"): "3.6 % of poses in no domain: their joint vectors lie on the marked image, "
-                                    "twice the volume of the reachable components on the crank torus",
-    ("in_a_domain", "prr_parallel"): "7.9 % of poses in no domain (the same cause as the example's)",
+    ("in_a_domain", "rrr_example"): "1.8 % of poses in no domain: their joint vectors lie on the marked image, "
+                                    "where the 3-solution slivers of the crank torus are mostly swallowed",
+    ("in_a_domain", "prr_parallel"): "4.0 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
+                                     "4-solution component lies wholly in the marked image (22 % of the joint box)",
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("verified", "prr_parallel"): "covering (11.0 % in the worst domain) and unassigned_share (7.2 %) fail",
-    ("in_a_domain", "rrr_wide"): "3.2 % of poses in no domain (the same cause as the example's)",
+    ("in_a_domain", "rrr_wide"): "1.8 % of poses in no domain (the same cause as the example's)",
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("verified", "rrr_wide"): "covering (33 % in the worst domain) and unassigned_share (3.4 %) fail",
-    ("distinct_regions", "prr_example"): "under 90 % of the boundary poses' FK solutions get a region (same cause)",
+    ("verified", "rrr_wide"): "covering (12.5 % in the worst domain), unassigned_share (1.8 %) and label_quality "
+                              "(99.1 %) fail",
     ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region (same cause)",
-    ("verified", "prr_example"): "covering (11.8 % in the worst domain) and unassigned_share (4.0 %) fail",
-    ("verified", "rrr_example"): "unassigned_share (3.9 %) fails",
+    ("verified", "rrr_example"): "covering (1.4 % in the worst domain), unassigned_share (1.8 %) and label_quality "
+                                 "(97.0 %) fail",
 }
 
 
