@@ -251,8 +251,10 @@ class Analysis:
 
     @functools.cached_property
     def aspect_leaves(self) -> NearestAspectLeaves:
-        """The nearest aspect leaf of a sign (:class:`octree_store.growth.NearestAspectLeaves`), built on first use."""
-        return NearestAspectLeaves(self.tree, self.labels.aspect, self.aspect_signs, self.geometry.characteristic_length)
+        """The nearest aspect leaf of each sign (:class:`octree_store.growth.NearestAspectLeaves`), built on first
+        use."""
+        return NearestAspectLeaves(self.tree, self.labels.aspect, self.aspect_signs,
+                                   self.geometry.characteristic_length)
 
     @functools.cached_property
     def leaf_index(self) -> classify.LeafIndex:

@@ -37,7 +37,6 @@ from scipy.spatial import cKDTree
 
 from kinematics import as_poses, det_a, forward_kinematics, inverse_kinematics, within_limits, wrap_angle
 
-from .growth import NearestAspectLeaves
 from .labels import row_mode, sorted_unique
 from .workspace import INSIDE
 
@@ -257,7 +256,8 @@ def solution_aspects(analysis: Analysis, solutions: JointSolutions):
 
     Its leaf's; off the aspects' leaves, the one aspect of its sign of
     ``det A``, or where a sign has several, the nearest leaf's of that sign
-    (among the nearest inside leaves, else :class:`NearestAspectLeaves`).
+    (among the nearest inside leaves, else
+    :class:`octree_store.growth.NearestAspectLeaves`).
     """
     labels, leaf, valid, sign = analysis.labels, solutions.leaf, solutions.valid, solutions.sign
     aspect = np.where(leaf >= 0, labels.aspect[np.maximum(leaf, 0)], -1)

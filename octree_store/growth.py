@@ -23,7 +23,8 @@ from kinematics.kernels import own_solutions
 from . import _kernels as kernels
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["NearestAspectLeaves", "aspect_of_solutions", "same_aspect_siblings", "grow_labels", "aspect_counts_per_component"]
+__all__ = ["NearestAspectLeaves", "aspect_of_solutions", "same_aspect_siblings", "grow_labels",
+           "aspect_counts_per_component"]
 
 
 class NearestAspectLeaves:
