@@ -436,10 +436,19 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     # Thin (certified) marking: only the pieces below FRAGMENT_SHARE of the box call for a refinement.
     large = None if free is None else np.bincount(np.maximum(component, 0), weights=tree.volumes() * (component >= 0),
                                                   minlength=len(solutions)) >= FRAGMENT_SHARE * tree.volumes().sum()
-    pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
-    # Hidden components are refined CERTIFIED_PINCH_LEVELS deep, the pinches of the certified marking one level.
+    volumes = tree.volumes()
+    reachable = float(volumes[(component >= 0) & (solutions[np.maximum(component, 0)] > 0)].sum())
+    # Without certified counts, a band of more volume than the reachable components it bounds (the 3-RRR
+    # example's crank torus, whose 3-solution slivers are 0.06 of its 248) swallows thin components: every
+    # marked voxel is then refined one level, the hidden ones (:func:`_hidden_voxels`) two.
+    thin_out = free is None and float(volumes[boundary].sum()) > reachable
+    if thin_out:
+        pinched = marked.copy()
+    else:
+        pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
+    # Hidden components are refined CERTIFIED_PINCH_LEVELS (PINCH_LEVELS) deep, the rest one level.
     hidden = np.zeros(tree.n_leaves, bool)
-    if free is not None:
+    if free is not None or thin_out:
         first = JointSpace(geometry, depth, tree, component, solutions, np.ones(len(solutions)),
                            np.zeros(len(solutions)))
         hidden_voxels = _hidden_voxels(first, marked, rng)
@@ -456,16 +465,20 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
             fresh = np.flatnonzero(split[parent])
             boundary, certified, hidden = boundary[parent], certified[parent], hidden[parent]
             # Only the boxes that touch a sub-voxel still marked can matter one level down.
-            boundary[fresh], keep = touched_voxels(geometry, level, *geometry.cell_joint_bounds(centres, half),
-                                                   _level_keys(tree.coords[fresh], level))
+            bounds = geometry.cell_joint_bounds(centres, half)
+            boundary[fresh], keep = touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[fresh], level))
             if free is not None:
                 # A sub-voxel the image of the cells touches is still free where its count is certified.
                 touched = fresh[boundary[fresh]]
                 certified[touched] = _certified_leaves(geometry, tree, touched)
                 boundary[touched] = ~certified[touched]
-            centres, half = centres[keep], half[keep]
             split = np.zeros(tree.n_leaves, bool)
-            split[fresh] = boundary[fresh] & (hidden[fresh] | (free is None))
+            split[fresh] = boundary[fresh] & (hidden[fresh] | (free is None and not thin_out))
+            if thin_out:
+                # The band was split everywhere, the hidden voxels go on: only the boxes that touch one can
+                # touch its sub-voxels (a box's children lie in it), and the others need no split.
+                keep &= touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[split], level))[1]
+            centres, half = centres[keep], half[keep]
         pairs, axis, _ = tree.face_adjacency()
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
     if free is None:

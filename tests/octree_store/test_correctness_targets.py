@@ -36,20 +36,18 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILI
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300}
 # Where the default depth falls short today (measured 2026-12-24 at algorithm version 8, branch famthin; a
 # strict xfail that passes says so). The 3-PRR example meets every target since version 8 (the aspects of
-# one sign told apart off their leaves, and a leaf region naming only a component of the joint vector's count).
+# one sign told apart off their leaves, and a leaf region naming only a component of the joint vector's count),
+# and the 3-RRR example verifies (its marked band, thicker than the reachable set, refined everywhere).
 SHORT = {
-    ("in_a_domain", "rrr_example"): "1.8 % of poses in no domain: their joint vectors lie on the marked image, "
-                                    "where the 3-solution slivers of the crank torus are mostly swallowed",
-    ("in_a_domain", "prr_parallel"): "4.0 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
-                                     "4-solution component lies wholly in the marked image (22 % of the joint box)",
+    ("in_a_domain", "prr_parallel"): "3.8 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
+                                     "4-solution component lies wholly in the marked image (14 % of the joint box)",
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("in_a_domain", "rrr_wide"): "1.8 % of poses in no domain (the same cause as the example's)",
+    # The wide 3-RRR's figures were measured before its band was refined (its build is the heaviest).
+    ("in_a_domain", "rrr_wide"): "1.8 % of poses in no domain: their joint vectors lie on the marked image",
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
     ("verified", "rrr_wide"): "covering (12.5 % in the worst domain), unassigned_share (1.8 %) and label_quality "
                               "(99.1 %) fail",
     ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region (same cause)",
-    ("verified", "rrr_example"): "covering (1.4 % in the worst domain), unassigned_share (1.8 %) and label_quality "
-                                 "(97.0 %) fail",
 }
 
 
