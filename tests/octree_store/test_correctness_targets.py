@@ -47,7 +47,7 @@ SHORT = {
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
     ("verified", "rrr_wide"): "covering (12.5 % in the worst domain), unassigned_share (1.8 %) and label_quality "
                               "(99.1 %) fail",
-    ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region (same cause)",
+    ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region",
 }
 
 
