@@ -255,7 +255,9 @@ def solution_aspects(analysis: Analysis, solutions: JointSolutions):
     """Step 1: the aspect of each solution, shape (k, w), -1 in invalid slots.
 
     Its leaf's; off the aspects' leaves, the one aspect of its sign of
-    ``det A``, or where a sign has several, the nearest leaf's of that sign.
+    ``det A``, or where a sign has several, the nearest leaf's of that sign
+    (among the nearest inside leaves, else
+    :class:`octree_store.growth.NearestAspectLeaves`).
     """
     labels, leaf, valid, sign = analysis.labels, solutions.leaf, solutions.valid, solutions.sign
     aspect = np.where(leaf >= 0, labels.aspect[np.maximum(leaf, 0)], -1)
@@ -266,6 +268,10 @@ def solution_aspects(analysis: Analysis, solutions: JointSolutions):
     nearby = solutions.near.of(row * valid.shape[1] + slot)
     aspect_of = labels.aspect[nearby]
     aspect[row, slot] = _first_match(aspect_of, (aspect_of >= 0) & (labels.sign[nearby] == sign[row, slot, None]))
+    # A solution none of whose nearest inside leaves is of its sign's aspects (on a band leaf of a thin pocket)
+    # takes the nearest aspect leaf of its sign, however far.
+    row, slot = np.nonzero(valid & (aspect < 0) & (sign != 0))
+    aspect[row, slot] = analysis.aspect_leaves.aspect(solutions.poses[row, slot], sign[row, slot])
     return aspect
 
 
@@ -302,13 +308,18 @@ def _leaf_regions(analysis, solutions, aspect, n):
 def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, joints, fk_count):
     """Step 2: the basic component of each joint vector, shape (k,), -1 where still unknown.
 
-    The most frequent one of its solutions' leaf regions whose count fits;
+    The most frequent one of its solutions' leaf regions whose count fits (in
+    the solution's aspect, and the component's FK count the joint vector's);
     else the one component with the joint vector's counts in every aspect,
     if only one has them; else the nearest one of its FK count
     (:meth:`JointSpace.component_near`).
     """
     counts = analysis.aspect_counts
-    component = row_mode(np.where(leaf_regions.count_fits, leaf_regions.component, -1))
+    # A leaf region names the component only where that component has the joint vector's FK count: with
+    # several aspects of a sign (the 3-PRR example's pockets), a solution's count can fit its own aspect
+    # over a component that lacks the solution of another.
+    total_fits = analysis.joint_space.solutions[np.maximum(leaf_regions.component, 0)] == np.asarray(fk_count)[:, None]
+    component = row_mode(np.where(leaf_regions.count_fits & total_fits, leaf_regions.component, -1))
     # Where the leaves do not say, the counts per aspect may name one component alone.
     per_aspect = (aspect[:, :, None] == np.arange(counts.shape[1])).sum(axis=1)
     named = (counts[None, :, :] == per_aspect[:, None, :]).all(axis=2)
