@@ -139,7 +139,8 @@ def postgres_admin():
 TESTS = Path(__file__).resolve().parent
 SLOWEST_FILES = [
     "service/test_figures.py", "service/test_worker_processes.py", "service/test_faults.py",
-    "test_benchmarks_smoke.py", "service/test_explorer.py", "octree_store/test_safe_regions.py",
+    "test_benchmarks_smoke.py", "service/test_family_routes.py", "octree_store/test_planning_pieces.py",
+    "service/test_explorer.py", "octree_store/test_safe_regions.py",
     "octree_store/test_correctness_targets.py", "octree_store/test_planning.py", "service/test_cli.py",
     "service/test_meshes.py", "service/test_worker_supervision.py", "service/test_designs.py",
     "octree_store/test_verify.py", "test_readme.py", "service/test_manipulators.py",

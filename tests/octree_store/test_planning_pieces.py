@@ -521,9 +521,9 @@ def test_the_ring_walk_meets_the_members_breadth_first(graph):
 
 
 @pytest.fixture(scope="module")
-def rrr_analysis_depth5():
-    """The 3-RRR example of tests/other_geometries.py at depth 5."""
-    return build_analysis(RRR_EXAMPLE, 5)
+def rrr_analysis_depth5(shared_analysis):
+    """The 3-RRR example of tests/other_geometries.py at depth 5, built once per run (the family routes' too)."""
+    return shared_analysis(RRR_EXAMPLE, 5)
 
 
 def test_plans_of_a_3_rrr_with_limited_cranks_answer(rrr_limited_depth5):
