@@ -95,8 +95,10 @@ def build_analysis(geometry: Manipulator, depth: int = DEFAULT_DEPTH, progress: 
     pairs = workspace.face_pairs()
     cells = _cell_labels(workspace, pairs)
     report(0.55, "growing basic regions")
-    counts = aspect_counts_per_component(geometry, joint_space, tree, cells.aspect, cells.aspect_sign, rng)
-    labels, regions, sibling_of = _grown_regions(geometry, workspace, pairs, cells, counts)
+    # One lookup of the nearest aspect leaf of a sign for the counts and the growth (its KD-trees built once).
+    nearest = NearestAspectLeaves(tree, cells.aspect, cells.aspect_sign, geometry.characteristic_length)
+    counts = aspect_counts_per_component(geometry, joint_space, tree, cells.aspect, cells.aspect_sign, nearest, rng)
+    labels, regions, sibling_of = _grown_regions(geometry, workspace, pairs, cells, counts, nearest)
     report(0.75, "merging sheets")
     labels, regions, fragment_report = _joined_sheets(geometry, depth, tree, joint_space, pairs, labels, regions,
                                                       counts, sibling_of, rng)
@@ -180,7 +182,7 @@ def _cell_labels(workspace, pairs) -> CellLabels:
                       aspect_volume=aspect_volume, aspect_sign=first_of(aspect, state["sign"].astype(np.int64)))
 
 
-def _grown_regions(geometry, workspace, pairs, cells, counts):
+def _grown_regions(geometry, workspace, pairs, cells, counts, nearest):
     """The leaf labels with the grown pieces as basic regions, their table, and the growth's siblings.
 
     Raises
@@ -189,7 +191,7 @@ def _grown_regions(geometry, workspace, pairs, cells, counts):
         When no cell lies inside one basic region: the depth is too coarse.
     """
     tree, state = workspace.tree, workspace.state
-    region, basic_component, sibling_of = _grow_pieces(geometry, tree, pairs, state, cells, counts)
+    region, basic_component, sibling_of = _grow_pieces(geometry, tree, pairs, state, cells, counts, nearest)
     if not (basic_component >= 0).any():
         depth = workspace.depth
         raise NotBuildable("depth", f"depth {depth} is too coarse for this manipulator: no cell lies inside "
@@ -203,7 +205,7 @@ def _grown_regions(geometry, workspace, pairs, cells, counts):
     return labels, regions, sibling_of
 
 
-def _grow_pieces(geometry, tree, pairs, state, cells, counts):
+def _grow_pieces(geometry, tree, pairs, state, cells, counts, nearest):
     """Labelled piece and basic component of every aspect cell: regular cells, then grown through the bands.
 
     The seeds are the connected pieces of regular cells of one aspect over
@@ -227,7 +229,6 @@ def _grow_pieces(geometry, tree, pairs, state, cells, counts):
     same_aspect = np.full(tree.n_leaves, -1)
     solved = np.zeros(tree.n_leaves, bool)
     grown, siblings = [], []
-    nearest = NearestAspectLeaves(tree, aspect, aspect_sign, geometry.characteristic_length)
 
     def accepts(nodes, labels):
         ok = (aspect[nodes] == seed_aspect[labels]) & in_aspect[nodes]

@@ -118,15 +118,15 @@ def aspect_of_solutions(analysis_tree, aspect_labels, aspect_signs, poses, det_v
     return aspect
 
 
-def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect, nearest=None):
+def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pose_aspect, nearest):
     """``n(X)`` and the same-aspect FK siblings of each pose.
 
     Parameters
     ----------
     poses : array, shape (k, 3)
     pose_aspect : array of int, shape (k,)
-    nearest : NearestAspectLeaves, optional
-        For :func:`aspect_of_solutions`; built here when not given.
+    nearest : NearestAspectLeaves
+        For :func:`aspect_of_solutions`: the build makes one for all its calls.
 
     Returns
     -------
@@ -140,8 +140,6 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     fk = forward_kinematics(geometry, inverse_kinematics(geometry, poses))
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    if nearest is None:
-        nearest = NearestAspectLeaves(tree, aspect_labels, aspect_signs, geometry.characteristic_length)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid],
                                         nearest)
     same = aspect == pose_aspect[:, None]
@@ -154,11 +152,13 @@ def same_aspect_siblings(geometry, tree, aspect_labels, aspect_signs, poses, pos
     return same.sum(axis=1), pose, fk.poses[pose, slot]
 
 
-def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, rng,
+def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspect_signs, nearest, rng,
                                 samples=32):
     """FK solutions of each basic component in each aspect, shape (c, a).
 
-    The majority over ``samples`` random joint vectors of the component.
+    The majority over ``samples`` random joint vectors of the component;
+    ``nearest`` (a :class:`NearestAspectLeaves`) names the aspect of a
+    solution off the aspects' leaves.
     """
     space = joint_space
     n_aspects = len(aspect_signs)
@@ -171,7 +171,6 @@ def aspect_counts_per_component(geometry, joint_space, tree, aspect_labels, aspe
     fk = forward_kinematics(geometry, points)
     valid = fk.valid
     aspect = np.full(valid.shape, -1)
-    nearest = NearestAspectLeaves(tree, aspect_labels, aspect_signs, geometry.characteristic_length)
     aspect[valid] = aspect_of_solutions(tree, aspect_labels, aspect_signs, fk.poses[valid], fk.det_a[valid],
                                         nearest)
     per_sample = np.stack([(aspect == a).sum(axis=1) for a in range(n_aspects)], axis=1)
