@@ -6,7 +6,6 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -136,18 +135,18 @@ def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_se
             api.health()  # retried until the server listens
             worker_pids = _children(server.pid)
             assert worker_pids, "serve started no worker process"
-            latencies = []
+            answered_while_building = set()
 
             def probe(manipulator):
-                started = time.perf_counter()
                 api.health()
-                latencies.append(time.perf_counter() - started)
+                if manipulator.status == "running" and 0 < manipulator.progress < 1:
+                    answered_while_building.add(manipulator.progress)
 
             seed = api.wait_until_ready("wenger-chablat", timeout=120, poll_interval=0.1, on_progress=probe)
             assert seed.status == "ready" and seed.summary is not None
-            # The build ran in another process: the API kept answering at once
-            # (a blocked API would stall for the whole build, several seconds).
-            assert len(latencies) > 5 and max(latencies) < 2.5, latencies
+            # The build ran in another process: the API answered polls and health checks at several stages
+            # of it (a build that blocked the API would let no request through between its start and its end).
+            assert len(answered_while_building) >= 3, answered_while_building
     finally:
         if ctrl_c:
             # A terminal's Ctrl-C reaches every process of the foreground group, the worker too.
