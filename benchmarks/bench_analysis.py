@@ -80,16 +80,14 @@ TINY_SHARE = 1e-3
 CHUNK_CELLS = 1 << 18
 
 GOALS = {
-    "depth7_seconds": 10.0,
-    "depth8_seconds": 40.0,
-    "growth_per_level": 4.5,
-    "depth8_speedup": 5.0,
-    "depth8_cell_ratio": 10.0,
-    # Issue 11, point 4: octree time over the dense grid's in the same run, peak memory, the moonshot.
-    "depth7_dense_ratio": 5.0,
-    "depth8_dense_ratio": 3.0,
-    "depth8_peak_mib": 1536.0,
-    "depth9_seconds": 120.0,
+    # Issue 22, point 7: the octree's time over the dense grid's in the same run, the leaves' growth per level.
+    "depth7_dense_ratio": 3.0,
+    "depth8_dense_ratio": 1.0,
+    "leaves_growth_per_level": 4.5,
+    # Depth 9 within the dense grid's depth-9 time, taken as this many times its depth-8 time in the same run
+    # (8x the cells), and its peak memory.
+    "depth9_dense_depth8_ratio": 8.0,
+    "depth9_peak_mib": 3072.0,
     # Issue 23, point 5: a new family's default-depth build over the seed's, same run.
     "family_seed_ratio": 2.0,
 }
@@ -373,8 +371,10 @@ def moonshot_run(geometry, rows, memory="rss"):
     previous = by_depth.get(MOONSHOT_DEPTH - 2)
     # The measured growth of the last level, or the dense grid's 8x without it.
     predicted = last * (last / previous["octree"]["seconds"] if previous else 8.0)
-    if predicted > 2 * GOALS["depth9_seconds"]:
-        return {**figures, "reason": f"predicted {predicted:.0f} s from the last levels: not affordable"}
+    limit = GOALS["depth9_dense_depth8_ratio"] * by_depth[MOONSHOT_DEPTH - 1]["dense"]["seconds"]
+    if predicted > 2 * limit:
+        return {**figures, "reason": f"predicted {predicted:.0f} s from the last levels, beyond twice the goal's "
+                                     f"{limit:.0f} s: not affordable"}
     _, octree = octree_run(geometry, MOONSHOT_DEPTH, memory)
     return {**figures, "seconds": octree["seconds"], "cpu_seconds": octree["cpu_seconds"],
             "peak_mib": octree["peak_mib"]}
@@ -441,33 +441,26 @@ def growth(rows):
 def goals(rows, growth_figures, moonshot=None, families=None):
     by_depth = {r["depth"]: r for r in rows}
 
-    def check(value, limit, at_most=True):
+    def check(value, limit):
         if value is None:
             return {"value": None, "limit": limit, "met": None}
-        return {"value": value, "limit": limit, "met": bool(value <= limit if at_most else value >= limit)}
-
-    def seconds(d):
-        return by_depth[d]["octree"]["seconds"] if d in by_depth else None
+        return {"value": value, "limit": limit, "met": bool(value <= limit)}
 
     def ratio(d):
         return by_depth[d]["ratios"]["time"] if d in by_depth else None
 
-    worst = max((g["time"] for g in growth_figures.values()), default=None)
+    worst = max((g["leaves"] for g in growth_figures.values()), default=None)
     d8 = by_depth.get(8)
+    measured = moonshot is not None and moonshot["seconds"] is not None and d8 is not None
+    # Depth 9 against the dense grid's depth-9 time, 8x its depth-8 time in this run.
+    depth9_ratio = moonshot["seconds"] / d8["dense"]["seconds"] if measured else None
     return {
-        "depth 7 time <= 5x dense": check(ratio(7), GOALS["depth7_dense_ratio"]),
-        "depth 8 time <= 3x dense": check(ratio(8), GOALS["depth8_dense_ratio"]),
-        "depth 8 peak memory <= 1.5 GiB (MiB)": check(d8["octree"]["peak_mib"] if d8 else None,
-                                                      GOALS["depth8_peak_mib"]),
-        "depth 9 build <= 120 s (moonshot)": check(moonshot["seconds"] if moonshot else None,
-                                                   GOALS["depth9_seconds"]),
-        "depth 7 build <= 10 s": check(seconds(7), GOALS["depth7_seconds"]),
-        "depth 8 build <= 40 s": check(seconds(8), GOALS["depth8_seconds"]),
-        "time growth <= 4.5x per level (worst)": check(worst, GOALS["growth_per_level"]),
-        "depth 8 >= 5x faster than dense": check(d8["ratios"]["speedup"] if d8 else None,
-                                                 GOALS["depth8_speedup"], at_most=False),
-        "depth 8 >= 10x fewer cells than dense": check(d8["ratios"]["fewer_cells"] if d8 else None,
-                                                       GOALS["depth8_cell_ratio"], at_most=False),
+        "depth 7 time <= 3x dense": check(ratio(7), GOALS["depth7_dense_ratio"]),
+        "depth 8 time <= 1x dense": check(ratio(8), GOALS["depth8_dense_ratio"]),
+        "leaves growth <= 4.5x per level (worst)": check(worst, GOALS["leaves_growth_per_level"]),
+        "depth 9 time <= 8x dense depth 8": check(depth9_ratio, GOALS["depth9_dense_depth8_ratio"]),
+        "depth 9 peak memory <= 3 GiB (MiB)": check(moonshot["peak_mib"] if measured else None,
+                                                    GOALS["depth9_peak_mib"]),
         **{f"{row['name']} default depth <= 2x the seed's": check(row["seed_ratio"]["time"], GOALS["family_seed_ratio"])
            for row in families or ()},
     }

@@ -55,23 +55,29 @@ def test_bench_analysis_quick(bench_analysis, capsys):
     assert figures["moonshot"] is None and figures["kernels"] is None
 
 
-def _row(bench_analysis, depth, octree_seconds, dense_seconds, peak_mib):
-    octree = {"seconds": octree_seconds, "cpu_seconds": octree_seconds, "peak_mib": peak_mib, "leaves": 10,
+def _row(bench_analysis, depth, octree_seconds, dense_seconds, peak_mib, leaves=10):
+    octree = {"seconds": octree_seconds, "cpu_seconds": octree_seconds, "peak_mib": peak_mib, "leaves": leaves,
               "fk_vectors": 1}
     dense = {"seconds": dense_seconds, "cpu_seconds": dense_seconds, "cells": 8**depth}
     return {"depth": depth, "octree": octree, "dense": dense,
             "ratios": {"time": octree_seconds / dense_seconds, "speedup": dense_seconds / octree_seconds,
-                       "fewer_cells": 8**depth / 10}}
+                       "fewer_cells": 8**depth / leaves}}
 
 
-def test_issue_goals_are_the_ratios_to_the_dense_grid_and_the_peak(bench_analysis):
-    rows = [_row(bench_analysis, 7, 6.0, 1.5, 500.0), _row(bench_analysis, 8, 40.0, 10.0, 1400.0)]
+def test_issue_goals_are_the_ratios_to_the_dense_grid_the_leaves_growth_and_depth_9(bench_analysis):
+    rows = [_row(bench_analysis, 7, 6.0, 2.0, 500.0, leaves=1000), _row(bench_analysis, 8, 10.0, 10.0, 1400.0,
+                                                                        leaves=5000)]
     goals = bench_analysis.goals(rows, bench_analysis.growth(rows),
-                                 {"depth": 9, "seconds": 130.0, "cpu_seconds": 130.0, "peak_mib": 9.0})
-    assert goals["depth 7 time <= 5x dense"] == {"value": 4.0, "limit": 5.0, "met": True}
-    assert goals["depth 8 time <= 3x dense"] == {"value": 4.0, "limit": 3.0, "met": False}
-    assert goals["depth 8 peak memory <= 1.5 GiB (MiB)"]["met"] is True
-    assert goals["depth 9 build <= 120 s (moonshot)"] == {"value": 130.0, "limit": 120.0, "met": False}
+                                 {"depth": 9, "seconds": 70.0, "cpu_seconds": 70.0, "peak_mib": 3100.0})
+    assert goals["depth 7 time <= 3x dense"] == {"value": 3.0, "limit": 3.0, "met": True}
+    assert goals["depth 8 time <= 1x dense"] == {"value": 1.0, "limit": 1.0, "met": True}
+    assert goals["leaves growth <= 4.5x per level (worst)"] == {"value": 5.0, "limit": 4.5, "met": False}
+    # Depth 9 against 8x the dense grid's depth-8 time of the same run: 70 s over 10 s.
+    assert goals["depth 9 time <= 8x dense depth 8"] == {"value": 7.0, "limit": 8.0, "met": True}
+    assert goals["depth 9 peak memory <= 3 GiB (MiB)"] == {"value": 3100.0, "limit": 3072.0, "met": False}
+    slower = bench_analysis.goals(rows[:1] + [_row(bench_analysis, 8, 10.5, 10.0, 1.0)], {}, None)
+    assert slower["depth 8 time <= 1x dense"]["met"] is False
+    assert slower["depth 9 time <= 8x dense depth 8"]["met"] is None
 
 
 def test_moonshot_says_why_it_was_not_built(bench_analysis, monkeypatch):
