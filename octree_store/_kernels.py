@@ -20,8 +20,9 @@ from numba import njit
 from kinematics.kernels import JIT_OPTIONS, in_row_chunks
 
 __all__ = ["cell_components", "component_roots", "covered_voxels", "face_pairs", "finest_keys", "leaf_centres",
-           "locate_points", "neighbour_lists", "number_roots", "open_offers", "refine_leaves", "spread_through",
-           "take_smallest_offers", "touch_sorted", "two_labels_near", "values_by_label", "walk_segments"]
+           "locate_points", "march_rays", "neighbour_lists", "number_roots", "open_offers", "refine_leaves",
+           "spread_through", "take_smallest_offers", "touch_sorted", "two_labels_near", "values_by_label",
+           "walk_segments"]
 
 
 @njit(**JIT_OPTIONS)
@@ -203,6 +204,63 @@ def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, 
         if c0 >= 0 and c1 >= 0 and c2 >= 0:
             indices[i] = _leaf_of(leaf_keys, levels, max_depth, _morton(c0, c1, c2), first, shift)
     return indices
+
+
+def march_rays(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, starts, steps, label, count):
+    """First sample of each ray in a labelled leaf (``LinearOctree.march``).
+
+    Ray ``k`` is sampled at ``starts[k] + j * steps[k]``, ``j = 1..count``
+    (the floats of that expression in numpy), and stops at the first sample
+    in a leaf of label ``>= 0``: a ray leaving the marked image in a voxel or
+    two costs those samples, not ``count``.
+
+    Parameters
+    ----------
+    lower, upper, periodic, leaf_keys, levels, max_depth, first, shift
+        The tree and its directory (:func:`locate_points`).
+    starts, steps : array, shape (k, 3)
+    label : array of int, shape (m,)
+        Per leaf, -1 where a ray marches on.
+    count : int
+        Samples per ray at most.
+
+    Returns
+    -------
+    found : array of int64, shape (k,)
+        ``j - 1`` of the first sample in a labelled leaf, -1 where none was met.
+    hit : array of int64, shape (k,)
+        That leaf's label, -1 where none was met.
+    """
+    return in_row_chunks(lambda start, stop: _march_rays(lower, upper, periodic, leaf_keys, levels, max_depth, first,
+                                                         shift, starts[start:stop], steps[start:stop], label, count),
+                         len(starts))
+
+
+@njit(**JIT_OPTIONS)
+def _march_rays(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, starts, steps, label, count):
+    """:func:`march_rays` on one chunk of rays."""
+    n_cells = np.int64(1) << max_depth
+    found = np.full(len(starts), -1, np.int64)
+    hit = np.full(len(starts), -1, np.int64)
+    for k in range(len(starts)):
+        # Each sample lies a voxel from the last: the last leaf starts the next search.
+        hint = np.int64(-1)
+        for j in range(1, count + 1):
+            c0 = _finest_cell(starts[k, 0] + j * steps[k, 0], lower[0], upper[0], periodic[0], n_cells)
+            c1 = _finest_cell(starts[k, 1] + j * steps[k, 1], lower[1], upper[1], periodic[1], n_cells)
+            c2 = _finest_cell(starts[k, 2] + j * steps[k, 2], lower[2], upper[2], periodic[2], n_cells)
+            if c0 < 0 or c1 < 0 or c2 < 0:
+                continue
+            key = _morton(c0, c1, c2)
+            leaf = (_leaf_near(leaf_keys, levels, max_depth, key, hint) if hint >= 0
+                    else _leaf_of(leaf_keys, levels, max_depth, key, first, shift))
+            if leaf < 0:
+                continue
+            hint = leaf
+            if label[leaf] >= 0:
+                found[k], hit[k] = j - 1, label[leaf]
+                break
+    return found, hit
 
 
 @njit(**JIT_OPTIONS)

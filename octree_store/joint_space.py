@@ -36,14 +36,12 @@ __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_
            "certified_free",
            "crossing_rays", "length_groups", "touched_voxels", "voxel_edge"]
 
-# Gluing rays march up to this many voxels across the marked image, in
-# stages of _FIRST_MARCHES; one ray is kept for each ordered pair of
+# Gluing rays march up to this many voxels across the marked image; one ray is kept for each ordered pair of
 # components in each bin, and at least _MIN_RAYS_PER_PAIR of each pair
 # (crossing_rays).  The bins are the grid of level _BIN_LEVEL over the
 # joint box, one level finer for each level a marked leaf is refined below
 # the octree's depth.
 _MARCH_VOXELS = 48
-_FIRST_MARCHES = (2, 8)
 _BIN_LEVEL = 4
 _MIN_RAYS_PER_PAIR = 24
 # Joint paths advance a quarter voxel per continuation step.
@@ -763,11 +761,10 @@ class CrossingRays:
 
 
 def _march(space, start, step):
-    """March joint paths voxel by voxel to the first unmarked voxel.
+    """March joint paths voxel by voxel to the first unmarked voxel, at most ``_MARCH_VOXELS``.
 
-    Most paths leave the thin marked image within a voxel or two: all march
-    the first of ``_FIRST_MARCHES`` steps, and only those still on the image
-    march on to the next, and then to ``_MARCH_VOXELS``.
+    Each path stops at its first unmarked voxel (:meth:`LinearOctree.march`):
+    most leave the thin marked image within a voxel or two.
 
     Parameters
     ----------
@@ -784,21 +781,7 @@ def _march(space, start, step):
     hit : array of int, shape (k,)
         The component there, -1 where none was met.
     """
-    first = np.full(len(start), -1)
-    hit = np.full(len(start), -1)
-    todo = np.arange(len(start))
-    taken = 0
-    for stop in (*_FIRST_MARCHES, _MARCH_VOXELS):
-        offsets = np.arange(taken + 1, stop + 1)
-        points = start[todo, None, :] + offsets[None, :, None] * step[todo, None, :]
-        met = space.component_of(points.reshape(-1, 3)).reshape(len(todo), len(offsets))
-        found = met >= 0
-        out = found.any(axis=1)
-        index = np.argmax(found, axis=1)[out]
-        first[todo[out]] = taken + index
-        hit[todo[out]] = met[out, index]
-        todo, taken = todo[~out], stop
-    return first, hit
+    return space.tree.march(start, step, space.component, _MARCH_VOXELS)
 
 
 def _spread_rays(geometry, bin_level, start, pair_id, across_fold, rng):

@@ -361,6 +361,31 @@ class LinearOctree:
                                      self._max_depth, *self.directory,
                                      np.ascontiguousarray(points))
 
+    def march(self, starts, steps, label, count):
+        """March rays in equal steps to their first sample in a labelled leaf.
+
+        Parameters
+        ----------
+        starts, steps : array, shape (k, 3)
+            Ray ``k`` is sampled at ``starts[k] + j * steps[k]``, ``j = 1..count``,
+            the floats of that expression in numpy.
+        label : array of int, shape (m,)
+            Per leaf, -1 where a ray marches on.
+        count : int
+            Samples per ray at most.
+
+        Returns
+        -------
+        found : array of int64, shape (k,)
+            ``j - 1`` of the first sample in a leaf of label ``>= 0``, -1 where none was met.
+        hit : array of int64, shape (k,)
+            That label, -1 where none was met.
+        """
+        return kernels.march_rays(self._lower, self._upper, self._periodic, self._keys, self._levels,
+                                  self._max_depth, *self.directory, np.ascontiguousarray(starts, dtype=float),
+                                  np.ascontiguousarray(steps, dtype=float), np.ascontiguousarray(label, np.int64),
+                                  int(count))
+
     def walk_segments(self, starts, ends, count, code, verdict):
         """Walk straight segments through the leaves, each up to its first sample in a refused leaf.
 

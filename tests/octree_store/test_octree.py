@@ -273,6 +273,29 @@ def test_locate_agrees_with_brute_force():
                                                       LOWER[2])]))
 
 
+def test_march_stops_at_the_first_sample_that_locate_finds_in_a_labelled_leaf():
+    rng = np.random.default_rng(11)
+    tree = _adaptive_tree(5, max_depth=6)
+    # About a third of the leaves labelled, so that rays cross several unlabelled ones.
+    label = np.where(rng.random(tree.n_leaves) < 0.3, rng.integers(0, 5, tree.n_leaves), -1)
+    size = UPPER - LOWER
+    starts = rng.uniform(LOWER - 0.1 * size, UPPER + 0.1 * size, (3000, 3))
+    steps = rng.normal(size=(3000, 3)) * size / 64
+    count = 12
+    found, hit = tree.march(starts, steps, label, count)
+    # The numpy formulation: every sample located, the first labelled one taken.
+    samples = starts[:, None, :] + np.arange(1, count + 1)[None, :, None] * steps[:, None, :]
+    leaf = tree.locate(samples.reshape(-1, 3)).reshape(len(starts), count)
+    labels = np.where(leaf >= 0, label[np.maximum(leaf, 0)], -1)
+    met = labels >= 0
+    first = np.argmax(met, axis=1)
+    rows = np.arange(len(starts))
+    np.testing.assert_array_equal(found, np.where(met.any(axis=1), first, -1))
+    np.testing.assert_array_equal(hit, np.where(met.any(axis=1), labels[rows, first], -1))
+    # Both outcomes occur, and some rays meet their first labelled leaf after a few samples.
+    assert (found == -1).any() and (found > 2).any()
+
+
 def test_locate_rejects_bad_shape():
     tree = LinearOctree.uniform(LOWER, UPPER, 1, max_depth=2)
     with pytest.raises(ValueError):
