@@ -369,14 +369,6 @@ def _det_sign_at(elbows, base, platform, x, y, c, s):
 
 
 @njit(**JIT_OPTIONS)
-def _offset_sign(elbows, base, platform, centres, half_sizes, cell, offset, scale):
-    """Sign of ``det A`` at ``centre + offset * (half_size * scale)`` of one cell."""
-    return _det_sign(elbows, base, platform, centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * scale),
-                     centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * scale),
-                     centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * scale))
-
-
-@njit(**JIT_OPTIONS)
 def _pose_modes(kind, base, axis, platform, x, y, phi, q, out):
     """The working mode of the pose (x, y, phi) reached at joint vector q (3,), into ``out`` (3,)."""
     c, s = math.cos(phi), math.sin(phi)
@@ -570,13 +562,24 @@ def cell_det_signs(base, platform, centres, half_sizes, corner_signs, elbows=NO_
 
 @njit(**JIT_OPTIONS)
 def _cell_det_signs(elbows, base, platform, centres, half_sizes, corner_signs):
-    """:func:`cell_det_signs` on one chunk of cells."""
+    """:func:`cell_det_signs` on one chunk of cells.
+
+    A cell's nine points have three distinct phi: each point is
+    ``centre + offset * (half_size * 1.0)``, and its cosine and sine are
+    taken from the last point of the same phi (the same float, so the same
+    values as :func:`_det_sign`'s) instead of being evaluated again.
+    """
     m = centres.shape[0]
     out = np.empty(m, dtype=np.int8)
+    angles = np.empty((corner_signs.shape[0] + 1, 3))
     for cell in range(m):
-        sign = _det_sign(elbows, base, platform, centres[cell, 0], centres[cell, 1], centres[cell, 2])
+        known, c, s = _angle_at(angles, np.int64(0), centres[cell, 2])
+        sign = _det_sign_at(elbows, base, platform, centres[cell, 0], centres[cell, 1], c, s)
         for corner in range(corner_signs.shape[0]):
-            if _offset_sign(elbows, base, platform, centres, half_sizes, cell, corner_signs[corner], 1.0) != sign:
+            offset = corner_signs[corner]
+            known, c, s = _angle_at(angles, known, centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 1.0))
+            if _det_sign_at(elbows, base, platform, centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 1.0),
+                            centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 1.0), c, s) != sign:
                 sign = 0
                 break
         out[cell] = sign
@@ -603,7 +606,7 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
 
     The 35 points of a cell have five distinct phi (the lattice's three, the
     children centres' two): each point's phi is computed as
-    :func:`_offset_sign` computes it, and its cosine and sine are taken
+    :func:`_cell_det_signs` computes it, and its cosine and sine are taken
     from the last point of the same phi (the same float, so the same
     values) instead of being evaluated again.
     """
