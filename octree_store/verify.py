@@ -172,8 +172,11 @@ def grid_aspects(geometry, lower, upper, grid, speck_share):
     poses = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
     # The octree's cell kernels on cells of size 0: within_limits of the inverse kinematics, and the
     # sign of det A, on both cores and without numpy's temporaries of a million poses.
-    inside = (workspace_status(geometry, poses, np.zeros_like(poses)) == INSIDE).reshape((grid,) * 3)
-    sign = geometry.det_signs(poses).reshape((grid,) * 3)
+    inside = workspace_status(geometry, poses, np.zeros_like(poses)) == INSIDE
+    # Only the signs inside the workspace are labelled: those outside are not evaluated.
+    sign = np.zeros(len(poses), np.int8)
+    sign[inside] = geometry.det_signs(poses[inside])
+    inside, sign = inside.reshape((grid,) * 3), sign.reshape((grid,) * 3)
     total = max(int(inside.sum()), 1)
     counts = {}
     for s in (1, -1):
