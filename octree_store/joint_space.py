@@ -479,9 +479,10 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
                 boundary[touched] = ~certified[touched]
             split = np.zeros(tree.n_leaves, bool)
             split[fresh] = boundary[fresh] & (hidden[fresh] | (free is None and not thin_out))
-            if thin_out:
-                # The band was split everywhere, the hidden voxels go on: only the boxes that touch one can
-                # touch its sub-voxels (a box's children lie in it), and the others need no split.
+            if thin_out or free is not None:
+                # Only the hidden voxels go on (the band was split everywhere, or the certified pinches end
+                # here): only the boxes that touch one can touch its sub-voxels (a box's children lie in
+                # it), and the others need no split.
                 keep &= touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[split], level))[1]
             centres, half = centres[keep], half[keep]
         pairs, axis, _ = tree.face_adjacency()
