@@ -207,29 +207,10 @@ def _locate(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, 
 
 
 def march_rays(lower, upper, periodic, leaf_keys, levels, max_depth, first, shift, starts, steps, label, count):
-    """First sample of each ray in a labelled leaf (``LinearOctree.march``).
+    """:meth:`octree_store.octree.LinearOctree.march` on the tree's arrays and directory (:func:`locate_points`).
 
-    Ray ``k`` is sampled at ``starts[k] + j * steps[k]``, ``j = 1..count``
-    (the floats of that expression in numpy), and stops at the first sample
-    in a leaf of label ``>= 0``: a ray leaving the marked image in a voxel or
-    two costs those samples, not ``count``.
-
-    Parameters
-    ----------
-    lower, upper, periodic, leaf_keys, levels, max_depth, first, shift
-        The tree and its directory (:func:`locate_points`).
-    starts, steps : array, shape (k, 3)
-    label : array of int, shape (m,)
-        Per leaf, -1 where a ray marches on.
-    count : int
-        Samples per ray at most.
-
-    Returns
-    -------
-    found : array of int64, shape (k,)
-        ``j - 1`` of the first sample in a labelled leaf, -1 where none was met.
-    hit : array of int64, shape (k,)
-        That leaf's label, -1 where none was met.
+    Each ray stops at its first sample in a labelled leaf: a ray leaving the
+    marked image in a voxel or two costs those samples, not ``count``.
     """
     return in_row_chunks(lambda start, stop: _march_rays(lower, upper, periodic, leaf_keys, levels, max_depth, first,
                                                          shift, starts[start:stop], steps[start:stop], label, count),
