@@ -585,7 +585,8 @@ def _cell_det_signs(elbows, base, platform, centres, half_sizes, corner_signs):
 
 def straddling_children(base, platform, centres, half_sizes, lattice, child_corners, corner_signs,
                         elbows=NO_ELBOWS):
-    """Which of the eight children of each cell may hold a change of sign of ``det A``.
+    """Which of the eight children of each cell may hold a change of sign of ``det A`` (or, in an elbow
+    family, a serial singularity: :func:`elbow_cell_serial`).
 
     The signs are evaluated once on each cell's 3x3x3 ``lattice`` (offsets in
     units of the cell's half-size) and at the children's centres;
@@ -611,6 +612,7 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
     out = np.empty((m, 8), dtype=np.bool_)
     lattice_signs = np.empty((m, lattice.shape[0]), dtype=np.int8)
     angles = np.empty((lattice.shape[0] + 8, 3))
+    elbow_family = elbows[0] >= 0
     for cell in range(m):
         known = np.int64(0)
         for j in range(lattice.shape[0]):
@@ -620,6 +622,15 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
                                                   centres[cell, 1] + lattice[j, 1] * (half_sizes[cell, 1] * 1.0), c, s)
         for child in range(8):
             offset = corner_signs[child]
+            # An elbow family's child across a leg's reach boundary may hold a serial singularity.
+            if elbow_family and _serial_in(elbows, base, platform,
+                                           centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 0.5),
+                                           centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 0.5),
+                                           centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5),
+                                           half_sizes[cell, 0] * 0.5, half_sizes[cell, 1] * 0.5,
+                                           half_sizes[cell, 2] * 0.5):
+                out[cell, child] = True
+                continue
             known, c, s = _angle_at(angles, known, centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5))
             sign = _det_sign_at(elbows, base, platform, centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 0.5),
                                 centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 0.5), c, s)
@@ -1738,21 +1749,28 @@ def elbow_cell_serial(elbows, base, platform, centres, half_sizes):
 @njit(**JIT_OPTIONS)
 def _elbow_cell_serial(elbows, base, platform, centres, half_sizes):
     """:func:`elbow_cell_serial` on one chunk of cells."""
-    kind, axis, distal = elbows[0], elbows[1], elbows[2]
     m = centres.shape[0]
-    serial = np.zeros(m, dtype=np.bool_)
+    serial = np.empty(m, dtype=np.bool_)
     for cell in range(m):
-        c, s = math.cos(centres[cell, 2]), math.sin(centres[cell, 2])
-        planar = math.hypot(half_sizes[cell, 0], half_sizes[cell, 1])
-        for i in range(3):
-            bx, by = _platform_point(platform, i, centres[cell, 0], centres[cell, 1], c, s)
-            dx, dy = bx - base[i, 0], by - base[i, 1]
-            delta = _cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, distal[i])
-            everywhere, nowhere = _leg_reach(kind, axis, distal[i], i, dx, dy, delta)
-            if not (everywhere or nowhere):
-                serial[cell] = True
-                break
+        serial[cell] = _serial_in(elbows, base, platform, centres[cell, 0], centres[cell, 1], centres[cell, 2],
+                                  half_sizes[cell, 0], half_sizes[cell, 1], half_sizes[cell, 2])
     return serial
+
+
+@njit(**JIT_OPTIONS)
+def _serial_in(elbows, base, platform, x, y, phi, half_x, half_y, half_phi):
+    """Whether some leg reaches part of the cell of centre ``(x, y, phi)`` and half sizes ``half_*`` only."""
+    kind, axis, distal = elbows[0], elbows[1], elbows[2]
+    c, s = math.cos(phi), math.sin(phi)
+    planar = math.hypot(half_x, half_y)
+    for i in range(3):
+        bx, by = _platform_point(platform, i, x, y, c, s)
+        dx, dy = bx - base[i, 0], by - base[i, 1]
+        delta = _cell_reach_radius(platform, i, planar, half_phi, dx, dy, distal[i])
+        everywhere, nowhere = _leg_reach(kind, axis, distal[i], i, dx, dy, delta)
+        if not (everywhere or nowhere):
+            return True
+    return False
 
 
 @njit(**JIT_OPTIONS)

@@ -199,10 +199,8 @@ class ElbowFamily(Manipulator):
         """The children that may hold a change of sign of det A or a serial singularity."""
         centres = np.ascontiguousarray(centres, dtype=float)
         half_sizes = np.ascontiguousarray(half_sizes, dtype=float)
-        straddle = _kernels.straddling_children(*self._arrays, centres, half_sizes, lattice, child_corners,
-                                                corner_signs, elbows=self._kernel_elbows)
-        children = (centres[:, None] + corner_signs[None] * half_sizes[:, None] / 2).reshape(-1, 3)
-        return straddle | self._cell_serial(children, np.repeat(half_sizes / 2, 8, axis=0)).reshape(-1, 8)
+        return _kernels.straddling_children(*self._arrays, centres, half_sizes, lattice, child_corners,
+                                            corner_signs, elbows=self._kernel_elbows)
 
     def _cell_serial(self, centres, half_sizes):
         return _kernels.elbow_cell_serial(self._kernel_elbows, *self._arrays,
