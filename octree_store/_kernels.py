@@ -785,6 +785,85 @@ def _two_labels_near(labels, radius):
 
 
 @njit(**JIT_OPTIONS)
+def periodic_pieces(lower, upper, low, high, periodic):
+    """:func:`octree_store.joint_space._periodic_pieces`: the finite boxes cut at the seams into pieces.
+
+    On each wrapping axis a box is shifted by whole periods to start in
+    ``[low, high)`` (one as wide as the period takes all of it), and the
+    part beyond ``high`` is a second interval from ``low``; a box's pieces
+    are the products of its intervals, next to each other.  Two passes, one
+    to count the pieces and one to write them, each finding the intervals
+    again: cheaper than storing them.  Returns ``lower, upper`` (k, 3) and
+    ``owner`` (k,).
+    """
+    intervals = np.empty((3, 2, 2))
+    counts = np.empty(3, dtype=np.int64)
+    total = 0
+    for row in range(lower.shape[0]):
+        total += _box_intervals(lower, upper, low, high, periodic, row, intervals, counts)
+    pieces_lower, pieces_upper = np.empty((total, 3)), np.empty((total, 3))
+    owner = np.empty(total, dtype=np.int64)
+    at = 0
+    for row in range(lower.shape[0]):
+        if not _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
+            continue
+        for i in range(counts[0]):
+            for j in range(counts[1]):
+                for k in range(counts[2]):
+                    pieces_lower[at, 0], pieces_upper[at, 0] = intervals[0, i, 0], intervals[0, i, 1]
+                    pieces_lower[at, 1], pieces_upper[at, 1] = intervals[1, j, 0], intervals[1, j, 1]
+                    pieces_lower[at, 2], pieces_upper[at, 2] = intervals[2, k, 0], intervals[2, k, 1]
+                    owner[at] = row
+                    at += 1
+    return pieces_lower, pieces_upper, owner
+
+
+@njit(**JIT_OPTIONS)
+def _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
+    """One box's one or two intervals on each axis, in ``intervals`` (3, 2, 2) and ``counts`` (3,); its number of
+    pieces, 0 for a box with a NaN bound."""
+    for axis in range(3):
+        if not (math.isfinite(lower[row, axis]) and math.isfinite(upper[row, axis])):
+            return 0
+    pieces = 1
+    for axis in range(3):
+        lo, hi = lower[row, axis], upper[row, axis]
+        counts[axis] = 1
+        if periodic[axis]:
+            period = high[axis] - low[axis]
+            full = hi - lo >= period
+            shift = np.floor((lo - low[axis]) / period) * period
+            lo, hi = lo - shift, hi - shift
+            if full:
+                lo, hi = low[axis], high[axis]
+            if hi > high[axis]:
+                intervals[axis, 1, 0], intervals[axis, 1, 1] = low[axis], hi - period
+                hi = high[axis]
+                counts[axis] = 2
+        intervals[axis, 0, 0], intervals[axis, 0, 1] = lo, hi
+        pieces *= counts[axis]
+    return pieces
+
+
+@njit(**JIT_OPTIONS)
+def voxel_ranges(lower, upper, low, size, top):
+    """:func:`octree_store.joint_space._voxel_range`: each box's first and last voxel (clipped to ``[0, top]``)
+    and whether it meets the grid, int64 (k, 3) twice and bool (k,)."""
+    k = lower.shape[0]
+    first, last = np.empty((k, 3), dtype=np.int64), np.empty((k, 3), dtype=np.int64)
+    hit = np.empty(k, dtype=np.bool_)
+    for row in range(k):
+        meets = True
+        for axis in range(3):
+            a = np.int64(np.floor((lower[row, axis] - low[axis]) / size[axis]))
+            b = np.int64(np.floor((upper[row, axis] - low[axis]) / size[axis]))
+            meets = meets and b >= 0 and a <= top
+            first[row, axis], last[row, axis] = min(max(a, 0), top), min(max(b, 0), top)
+        hit[row] = meets
+    return first, last, hit
+
+
+@njit(**JIT_OPTIONS)
 def covered_voxels(lower, upper, origin, size, n):
     """Voxels of an ``n**3`` grid of voxel edges ``size`` from ``origin`` that boxes ``[lower, upper]`` touch.
 

@@ -78,12 +78,11 @@ _DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k 
 
 
 def _voxel_range(geometry, depth, lower, upper):
+    """First and last voxel of boxes (k, 3) in the grid at ``depth``, clipped to it, and whether each meets it."""
     low, high = geometry.joint_box()
-    size = (high - low) / 2**depth
-    first = np.floor((lower - low) / size).astype(np.int64)
-    last = np.floor((upper - low) / size).astype(np.int64)
-    top = 2**depth - 1
-    return np.clip(first, 0, top), np.clip(last, 0, top), (last >= 0).all(1) & (first <= top).all(1)
+    return octree_kernels.voxel_ranges(np.ascontiguousarray(lower, dtype=float),
+                                       np.ascontiguousarray(upper, dtype=float), low, (high - low) / 2**depth,
+                                       2**depth - 1)
 
 
 def _periodic_pieces(geometry, lower, upper):
@@ -101,22 +100,10 @@ def _periodic_pieces(geometry, lower, upper):
     if not len(periodic) and finite.all():
         return lower, upper, None
     low, high = geometry.joint_box()
-    owner = np.flatnonzero(finite)
-    lower, upper = np.array(lower, dtype=float)[owner], np.array(upper, dtype=float)[owner]
-    for axis in periodic:
-        period = high[axis] - low[axis]
-        full = upper[:, axis] - lower[:, axis] >= period
-        shift = np.floor((lower[:, axis] - low[axis]) / period) * period
-        lower[:, axis] -= shift
-        upper[:, axis] -= shift
-        lower[full, axis], upper[full, axis] = low[axis], high[axis]
-        wraps = upper[:, axis] > high[axis]
-        extra_lower, extra_upper = lower[wraps], upper[wraps]
-        extra_lower[:, axis], extra_upper[:, axis] = low[axis], extra_upper[:, axis] - period
-        upper[wraps, axis] = high[axis]
-        lower, upper = np.concatenate([lower, extra_lower]), np.concatenate([upper, extra_upper])
-        owner = np.concatenate([owner, owner[wraps]])
-    return lower, upper, owner
+    # Compiled: numpy's masks and copies over every axis took a fifth of the 3-RRR's joint space build.
+    return octree_kernels.periodic_pieces(np.ascontiguousarray(lower, dtype=float),
+                                          np.ascontiguousarray(upper, dtype=float), np.asarray(low, dtype=float),
+                                          np.asarray(high, dtype=float), np.array(geometry.joint_periodic))
 
 
 def _per_box(touching, owner, n):
