@@ -44,3 +44,29 @@ def test_a_cell_out_of_a_legs_reach_marks_nothing():
     marked = mark_boxes(PRR_EXAMPLE, 3, lower, upper)
     np.testing.assert_array_equal(marked, mark_boxes(PRR_EXAMPLE, 3, lower[1:], upper[1:]))
     assert not _boxes_touching(PRR_EXAMPLE, 3, marked, lower, upper)[0]
+
+
+def test_random_boxes_across_the_seams_mark_touch_and_are_found_as_by_brute_force():
+    """Boxes of every width (up to past a full turn) anywhere about the crank torus, some with NaN bounds: the
+    compiled pieces at the seams mark, touch and find the voxels the shifted boxes cover."""
+    rng = np.random.default_rng(4)
+    depth, n = 3, 8
+    low, high = RRR_EXAMPLE.joint_box()
+    span = high - low
+    # Within a period of the torus either way, as the brute force shifts them; a tenth wider than a turn.
+    lower = rng.uniform(low - span / 2, high, (300, 3))
+    upper = lower + rng.uniform(0, 1, (300, 3)) ** 3 * 0.9 * span
+    full = rng.random((300, 3)) < 0.05
+    lower[full] = rng.uniform(low, high - 0.1 * span, (300, 3))[full]
+    upper[full] = lower[full] + 1.05 * span[np.nonzero(full)[1]]
+    lower[rng.random(300) < 0.1, 1] = np.nan
+    each = np.array([_brute_marked(RRR_EXAMPLE, depth, lower[[box]], upper[[box]]) for box in range(300)])
+    np.testing.assert_array_equal(mark_boxes(RRR_EXAMPLE, depth, lower, upper), each.any(axis=0))
+    keys = np.sort(rng.choice(n**3, 60, replace=False))
+    chosen = np.zeros(n**3, bool)
+    chosen[keys] = True
+    chosen = chosen.reshape((n,) * 3)
+    touched, touching = touched_voxels(RRR_EXAMPLE, depth, lower, upper, keys)
+    np.testing.assert_array_equal(touched, each.any(axis=0).reshape(-1)[keys])
+    np.testing.assert_array_equal(touching, (each & chosen).any(axis=(1, 2, 3)))
+    np.testing.assert_array_equal(_boxes_touching(RRR_EXAMPLE, depth, chosen, lower, upper), touching)
