@@ -1,6 +1,7 @@
 """Fixtures shared by every test package."""
 import fcntl
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -154,12 +155,40 @@ other had finished.
 """
 
 
+FULL_MATRIX_ONLY = {
+    "octree_store/test_correctness_targets.py": r"\[(third|prr_parallel)\]",
+    "octree_store/test_planning_pieces.py": r"limited_cranks",
+    "service/test_explorer.py": r"with_its_elbows",
+    "service/test_figures.py": r"^test_cli_writes_every_figure|renders_from_the_seed_analysis\[path\]",
+    "service/test_worker_processes.py": r"sweep_spreads|job_once\[sqlite\]|lease\[postgres\]|\[ctrl-c\]",
+    "service/test_faults.py": r"\[graceful\]|locked\[postgres\]|stays_up\[postgres\]|rebuilt\[postgres",
+    "service/test_worker_supervision.py": r"completes\[postgres\]",
+    "service/test_warmup.py": r".",
+    "test_benchmarks_smoke.py": r"compare_quick|figures_quick|runner_writes|compare_outputs|case3",
+}
+"""Tests that only the full matrix runs (marked ``acceptance`` here, by file and a regex of the test's name).
+
+On the 2-core machine CI measured 24 minutes of pytest with them (2026-12-24), against its 15
+minutes. Each leaves a cheaper sibling in the README's command: the same scenario on the other
+database or signal, the correctness targets on the seed, the second geometry and the 3-PRR
+example, the figures rendered in process, the benchmarks' analysis smoke run. ``pytest -m
+acceptance`` runs them with the rest of the heavy measurements.
+"""
+
+
+@pytest.hookimpl(tryfirst=True)
 def pytest_collection_modifyitems(config, items):
-    """Run the slowest files first; refuse a test on the depth-7 build that is not marked slow (it would make
-    the fast loop wait for that build)."""
-    missing = [name for name in SLOWEST_FILES if not (TESTS / name).is_file()]
+    """Mark the full matrix's tests, run the slowest files first; refuse a test on the depth-7 build that is not
+    marked slow (it would make the fast loop wait for that build)."""
+    full_matrix = {TESTS / name: re.compile(pattern) for name, pattern in FULL_MATRIX_ONLY.items()}
+    for item in items:
+        pattern = full_matrix.get(Path(item.path))
+        if pattern is not None and pattern.search(item.name):
+            item.add_marker(pytest.mark.acceptance)
+    missing = [name for name in [*SLOWEST_FILES, *FULL_MATRIX_ONLY] if not (TESTS / name).is_file()]
     if missing:
-        raise pytest.UsageError(f"SLOWEST_FILES in {__file__} names files that are not there: {', '.join(missing)}")
+        raise pytest.UsageError(f"SLOWEST_FILES or FULL_MATRIX_ONLY in {__file__} names files that are not there: "
+                                f"{', '.join(missing)}")
     rank = {TESTS / name: k for k, name in enumerate(SLOWEST_FILES)}
     items.sort(key=lambda item: rank.get(Path(item.path), len(rank)))
     unmarked = [item.nodeid for item in items
