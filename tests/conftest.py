@@ -140,24 +140,27 @@ def postgres_admin():
 TESTS = Path(__file__).resolve().parent
 SLOWEST_FILES = [
     "service/test_figures.py", "service/test_worker_processes.py", "service/test_faults.py",
-    "test_benchmarks_smoke.py", "service/test_family_routes.py", "octree_store/test_planning_pieces.py",
+    "test_benchmarks_smoke.py", "service/test_family_routes.py",
     "service/test_explorer.py", "octree_store/test_safe_regions.py",
     "octree_store/test_correctness_targets.py", "octree_store/test_planning.py", "service/test_cli.py",
     "service/test_meshes.py", "service/test_worker_supervision.py", "service/test_designs.py",
-    "octree_store/test_verify.py", "test_readme.py", "service/test_manipulators.py",
+    "octree_store/test_planning_pieces.py", "octree_store/test_verify.py", "test_readme.py",
+    "service/test_manipulators.py",
 ]
 """The slowest test files, slowest first (measured with --durations on the 2-core machine: 20-190 s each).
 
 They run first, every other file after them in collection order.  The README's command hands whole
 files to the two xdist workers in this order (--dist loadfile --no-loadscope-reorder): taken last,
 as xdist's own order (most tests first) did, a slow file kept one worker busy for minutes after the
-other had finished.
+other had finished.  The planner's pieces come after the family routes: both need the 3-RRR example's
+depth-5 analysis, which the first to ask builds while the other would wait for it on the lock.
 """
 
 
 FULL_MATRIX_ONLY = {
     "octree_store/test_correctness_targets.py": r"\[(third|prr_parallel)\]",
     "octree_store/test_planning_pieces.py": r"limited_cranks",
+    "kinematics/test_families.py": r"ten_thousand_joint_vectors\[(prr_parallel|prr_skew|rrr_limited|rrr_wide)\]",
     "service/test_explorer.py": r"with_its_elbows",
     "service/test_figures.py": r"^test_cli_writes_every_figure|renders_from_the_seed_analysis\[path\]",
     "service/test_worker_processes.py": r"sweep_spreads|job_once\[sqlite\]|lease\[postgres\]|\[ctrl-c\]",
