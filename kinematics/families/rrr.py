@@ -140,9 +140,10 @@ class RRR(ElbowFamily):
         """
         legs = platform_points(self, poses) - self.base
         r2 = legs[..., 0] ** 2 + legs[..., 1] ** 2
-        with np.errstate(divide="ignore", invalid="ignore"):
+        # A crank of a few 1e-300 (valid, if absurd) overflows the ratio: the margin is then -inf, out of reach.
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             cos_gamma = (self.proximal**2 + r2 - self.distal**2) / (2 * self.proximal * np.sqrt(r2))
-        return np.where(r2 > 0, 1.0 - cos_gamma**2, -1.0)
+            return np.where(r2 > 0, 1.0 - cos_gamma**2, -1.0)
 
     @property
     def joint_periodic(self):

@@ -262,6 +262,15 @@ def test_b_vanishes_at_the_serial_singularity_and_its_sign_is_the_working_mode(g
         assert np.abs(diagonal[near]).max() < np.abs(diagonal).max() * 0.1
 
 
+def test_a_crank_of_1e_300_is_out_of_reach_without_a_warning():
+    # Found by schemathesis: the reach margin's ratio overflowed (a RuntimeWarning), though its answer was right.
+    tiny = Manipulator.from_dict({**RRR_EXAMPLE_SPEC, "proximal": 1e-300})
+    # What numpy warns of by default raises here (an underflow to 0 is silent, and harmless).
+    with np.errstate(divide="raise", over="raise", invalid="raise"):
+        margins = tiny.reach_margins(np.array([[3.0, 4.0, 0.2]]))
+    assert margins[0, 0] == -np.inf
+
+
 # -- rigorous cell bounds ------------------------------------------------------------------
 
 @FAMILY_GEOMETRIES
