@@ -21,7 +21,7 @@ degree 6 whose unit-circle roots are the solutions, at most six.  ``E`` is
 quadratic in ``rho^2``: the coefficients of a whole batch are one small
 matrix product (seven monomials of ``rho^2`` times a per-geometry table).
 
-Certified root isolation (compiled: ``_kernels.fast_solutions``).  The
+Certified root isolation (compiled: ``_root_kernels.fast_solutions``).  The
 circle is cut into ``_CHARTS`` arcs of width ``h``, the first centred on
 ``-pi + h``, so that
 ``phi = +-pi`` is an interior point of the last arc and needs no special
@@ -34,7 +34,7 @@ one sign holds no root, and one whose coefficients change sign exactly
 once holds exactly one.  A coefficient within the rounding margin of zero
 (``_ROUNDING`` times the natural scale of ``E``) counts as of unknown sign.
 Every other interval is split in two by de Casteljau's algorithm and
-tested again, up to ``_kernels._LEVELS`` times; a joint vector left with an
+tested again, up to ``_root_kernels._LEVELS`` times; a joint vector left with an
 undecided interval (its roots closer than about ``h / 2^40``: a near
 double root), with too many of them, or with an odd count goes to the
 fallback.  Each one-root interval is refined on ``P`` in Horner form (no
@@ -74,9 +74,9 @@ from math import comb
 import numpy as np
 
 # Newton's method and the fast path's constants are the compiled kernels' (frozen into them).
-from . import _kernels
-from ._kernels import (CRAMER_TOLERANCE, LINE_CIRCLE, MERGE_RADIUS, NEWTON_ITERATIONS, NOISE_FLOOR,
-                       POLISH_TARGET, WELL_CONDITIONED)
+from . import _root_kernels
+from ._kernels import NOISE_FLOOR, POLISH_TARGET, WELL_CONDITIONED
+from ._root_kernels import CRAMER_TOLERANCE, LINE_CIRCLE, MERGE_RADIUS, NEWTON_ITERATIONS
 from .errors import ArchitectureSingularityError, InputError
 from .geometry import wrap_angle
 from .inverse import as_joints, as_poses
@@ -346,7 +346,7 @@ _CENTRES, _TAU, _TO_BERNSTEIN, _TO_CENTRED = _chart_tables(_CHARTS)
 # What the fast path's kernel takes of them.
 _KERNEL_TABLES = (_TO_BERNSTEIN, _TO_CENTRED, _CENTRES, np.cos(_CENTRES), np.sin(_CENTRES), float(_TAU))
 KERNEL_TABLES = _KERNEL_TABLES
-"""The chart tables the fast path's kernels take (``_kernels.fast_solutions``, ``moving_base_solutions``)."""
+"""The chart tables the fast path's kernels take (``_root_kernels.fast_solutions``, ``moving_base_solutions``)."""
 # The rounding margin grows with the size of the map to Bernstein form.
 _BERNSTEIN_GAIN = float(np.abs(_TO_BERNSTEIN).sum(axis=1).max())
 BERNSTEIN_MARGIN = _ROUNDING * _BERNSTEIN_GAIN
@@ -787,7 +787,7 @@ def fixed_base_solutions(geometry, joints, tol):
     # poses.  It flags the joint vectors it does not answer: no certified
     # isolation, a certified root that yields no accepted pose, or one that
     # Newton's method left short of its target (a near double root).
-    *arrays, fallback = _kernels.fast_solutions(
+    *arrays, fallback = _root_kernels.fast_solutions(
         np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale, np.ascontiguousarray(joints), tol,
         _KERNEL_TABLES, model.kernel_arrays, model.length_scale, MAX_SOLUTIONS)
     result = ForwardSolutions(*arrays)
@@ -809,7 +809,7 @@ def fixed_base_counts(geometry, joints, tol):
         tol = 1e-9 * max(float(joints.max()) if len(joints) else 1.0, 1.0)
     model = geometry.solver_model
     real, scale = _coefficients(model, joints, tol)
-    count, undecided = _kernels.root_counts(np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale,
+    count, undecided = _root_kernels.root_counts(np.ascontiguousarray(real), _ROUNDING * _BERNSTEIN_GAIN * scale,
                                             _TO_BERNSTEIN, _CHARTS, MAX_SOLUTIONS)
     if undecided.any():
         count[undecided] = fixed_base_solutions(geometry, joints[undecided], tol).count
@@ -822,7 +822,7 @@ def fixed_base_box_counts(geometry, lower, upper):
     ``E``'s coefficients are quadratic in ``r = rho^2``, so over a box each
     Bernstein coefficient of each chart lies within its linear part's
     reach of its value at the box's centre, plus a bound of its quadratic
-    part; the kernel (:func:`kinematics._kernels.box_root_counts`) runs
+    part; the kernel (:func:`kinematics._root_kernels.box_root_counts`) runs
     the test of :func:`fixed_base_counts` on these intervals: an arc whose
     seven intervals all have one sign, or change sign once, holds no root,
     or exactly one, for every polynomial of the box.  A box where every arc
@@ -852,7 +852,7 @@ def fixed_base_box_counts(geometry, lower, upper):
                                np.maximum(np.abs(r_high[:, 2] - r_low[:, 0]), np.abs(r_low[:, 2] - r_high[:, 0]))])
     scale = _scale_bound(model, np.column_stack([largest, np.zeros((len(lower), 3)), r_high[:, 0]]))
     tables = np.ascontiguousarray(np.einsum("sbk,mk->sbm", _BOX_CHARTS, model.real_table))
-    return _kernels.box_root_counts(tables, np.ascontiguousarray(centre), np.ascontiguousarray(half),
+    return _root_kernels.box_root_counts(tables, np.ascontiguousarray(centre), np.ascontiguousarray(half),
                                     _BOX_ROUNDING * scale)
 
 

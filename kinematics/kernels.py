@@ -1,7 +1,8 @@
 """The compiled kernels that other packages call, and compiling them ahead.
 
-:mod:`kinematics._kernels` is this package's private kernel library: only
-kinematics' own modules import it.  The packages built on kinematics take
+:mod:`kinematics._kernels`, :mod:`kinematics._root_kernels` and
+:mod:`kinematics._elbow_kernels` are this package's private kernel library
+(:data:`KERNEL_MODULES`): only kinematics' own modules import them.  The packages built on kinematics take
 what they need of it from here, under the same names and signatures:
 
 - :data:`JIT_OPTIONS` and :func:`in_row_chunks`: the numba options every
@@ -29,16 +30,20 @@ from types import ModuleType
 import numpy as np
 from numba.extending import is_jitted
 
-from . import _kernels
-from ._kernels import JIT_OPTIONS, in_row_chunks, own_solutions
+from . import _elbow_kernels, _kernels, _root_kernels
+from ._kernels import JIT_OPTIONS, in_row_chunks
+from ._root_kernels import own_solutions
 from .continuation import track_assembly_mode
 from .forward import forward_kinematics, solution_counts
 from .families import WENGER_CHABLAT
 from .inverse import inverse_kinematics, sample_poses
 from .tracking import straight_joint_paths
 
-__all__ = ["JIT_OPTIONS", "PRECOMPILED", "compiled_kernels", "in_row_chunks", "own_solutions", "precompile",
-           "sample_arguments"]
+__all__ = ["JIT_OPTIONS", "KERNEL_MODULES", "PRECOMPILED", "compiled_kernels", "in_row_chunks", "own_solutions",
+           "precompile", "sample_arguments"]
+
+KERNEL_MODULES: tuple[ModuleType, ...] = (_kernels, _root_kernels, _elbow_kernels)
+"""The modules of kinematics' compiled kernels: shared and 3-RPR, roots of E and FK, elbow families."""
 
 
 def sample_arguments():
@@ -122,10 +127,10 @@ def precompile(names: Sequence[str] = tuple(PRECOMPILED)) -> dict[str, str]:
     unknown = [name for name in names if name not in PRECOMPILED]
     if unknown:
         raise ValueError(f"names: no kernels to precompile for {unknown}; known: {sorted(PRECOMPILED)}")
-    with compiled_kernels([_kernels]) as report:
+    with compiled_kernels(KERNEL_MODULES) as report:
         poses, joints = sample_arguments()
     for name in names:
-        with compiled_kernels([_kernels]) as compiled:
+        with compiled_kernels(KERNEL_MODULES) as compiled:
             PRECOMPILED[name](poses, joints)
         report.update(compiled)
     return report

@@ -4,7 +4,7 @@ Leg ``i``'s actuated joint moves its elbow ``C_i`` (along a rail, or on a
 crank's circle); a passive distal link of length ``b_i`` joins it to the
 platform point ``B_i``: ``|B_i - C_i| = b_i``.  Given the joints, the elbows
 are fixed and the platform solves a 3-RPR's forward kinematics with base
-points ``C_i`` and leg lengths ``b_i`` (:func:`kinematics._kernels.moving_base_solutions`).
+points ``C_i`` and leg lengths ``b_i`` (:func:`kinematics._elbow_kernels.moving_base_solutions`).
 Each leg's inverse kinematics has two solutions, one per sign ``w_i`` of its
 working mode; the 8 working modes are the sign triples.  Row i of A is the
 3-RPR's with ``C_i`` for ``A_i``; B is diagonal, ``B_ii = -T_i . (B_i - C_i)``
@@ -18,7 +18,7 @@ from abc import abstractmethod
 
 import numpy as np
 
-from .. import _kernels, forward, joint_slice
+from .. import _elbow_kernels, _kernels, forward, joint_slice
 from ..errors import ArchitectureSingularityError, GeometryError
 from ..forward import MAX_SOLUTIONS, ForwardSolutions
 from ..geometry import three_numbers
@@ -108,7 +108,7 @@ class ElbowFamily(Manipulator):
 
     def inverse_kinematics(self, poses, working_mode=None):
         elbows = self._elbows(working_mode)
-        return _kernels.elbow_inverse(elbows, *self._arrays, np.ascontiguousarray(poses, dtype=float), elbows[4])
+        return _elbow_kernels.elbow_inverse(elbows, *self._arrays, np.ascontiguousarray(poses, dtype=float), elbows[4])
 
     def elbows(self, poses, working_mode=None):
         return self.joint_elbows(self.inverse_kinematics(poses, working_mode))
@@ -117,32 +117,33 @@ class ElbowFamily(Manipulator):
         return self._elbows_and_tangents(joints)[0]
 
     def _elbows_and_tangents(self, joints):
-        return _kernels.elbow_joint_elbows(self._kernel_elbows, self._arrays[0],
-                                           np.ascontiguousarray(np.reshape(joints, (-1, 3)), dtype=float))
+        return _elbow_kernels.elbow_joint_elbows(self._kernel_elbows, self._arrays[0],
+                                                 np.ascontiguousarray(np.reshape(joints, (-1, 3)), dtype=float))
 
     def pose_working_modes(self, poses, joints):
         poses = np.ascontiguousarray(np.reshape(poses, (-1, 1, 3)), dtype=float)
         single = np.zeros((len(poses), 1))
-        return _kernels.tagged_solutions(self._kernel_elbows, *self._arrays, np.ascontiguousarray(joints, dtype=float),
-                                         poses, np.ones(len(poses), dtype=np.int64), single, single, True)[4][:, 0]
+        return _elbow_kernels.tagged_solutions(self._kernel_elbows, *self._arrays,
+                                               np.ascontiguousarray(joints, dtype=float), poses,
+                                               np.ones(len(poses), dtype=np.int64), single, single, True)[4][:, 0]
 
     def forward_kinematics(self, joints, tol=None, every_working_mode=False):
         joints = np.ascontiguousarray(joints, dtype=float)
         if tol is None:
             tol = 1e-9 * self.leg_scale(joints)
         elbows = self._kernel_elbows
-        real, scale, congruent = _kernels.elbow_coefficients(elbows, *self._arrays, joints)
+        real, scale, congruent = _elbow_kernels.elbow_coefficients(elbows, *self._arrays, joints)
         forward.check_coefficients(real, scale)
         if congruent.any() and np.ptp(self.distal) <= tol:
             raise ArchitectureSingularityError(
                 "joints", "architecture singularity: at joint vector(s) "
                 f"{np.nonzero(congruent)[0][:10].tolist()} the elbows form a triangle congruent to the platform "
                 "and the distal links are equal: the platform can translate on a circle (a continuum of solutions)")
-        poses, count, det_a, residual = _kernels.moving_base_solutions(
+        poses, count, det_a, residual = _elbow_kernels.moving_base_solutions(
             elbows, *self._arrays, joints, real, forward.BERNSTEIN_MARGIN * scale, float(tol), forward.KERNEL_TABLES,
             self.characteristic_length, MAX_SOLUTIONS)
-        return ForwardSolutions(*_kernels.tagged_solutions(elbows, *self._arrays, joints, poses, count, det_a,
-                                                           residual, every_working_mode))
+        return ForwardSolutions(*_elbow_kernels.tagged_solutions(elbows, *self._arrays, joints, poses, count, det_a,
+                                                                 residual, every_working_mode))
 
     def solution_counts(self, joints, tol=None):
         return self.forward_kinematics(joints, tol).count
@@ -153,9 +154,9 @@ class ElbowFamily(Manipulator):
         return -np.einsum("nij,nij->ni", tangents, legs)
 
     def newton_polish(self, poses, joints, iterations):
-        return _kernels.elbow_polish(self._kernel_elbows, *self._arrays, self.characteristic_length,
-                                     np.ascontiguousarray(poses, dtype=float),
-                                     np.ascontiguousarray(joints, dtype=float), np.int64(iterations))
+        return _elbow_kernels.elbow_polish(self._kernel_elbows, *self._arrays, self.characteristic_length,
+                                           np.ascontiguousarray(poses, dtype=float),
+                                           np.ascontiguousarray(joints, dtype=float), np.int64(iterations))
 
     def track(self, starts, paths, tol, signs, check_sign, max_jump, iterations):
         return _kernels.track_paths(*self._arrays, self.characteristic_length, starts, paths, tol, signs, check_sign,
@@ -165,10 +166,11 @@ class ElbowFamily(Manipulator):
         return joint_slice.traced_slice(self, leg, value, resolution)
 
     def _cell_bounds(self, centres, half_sizes, with_bounds=True):
-        return _kernels.elbow_cell_bounds(self._kernel_elbows, *self._arrays,
-                                          np.ascontiguousarray(self.joint_box()[1], dtype=float),
-                                          np.array(self.joint_periodic), np.ascontiguousarray(centres, dtype=float),
-                                          np.ascontiguousarray(half_sizes, dtype=float), with_bounds)
+        return _elbow_kernels.elbow_cell_bounds(self._kernel_elbows, *self._arrays,
+                                                np.ascontiguousarray(self.joint_box()[1], dtype=float),
+                                                np.array(self.joint_periodic),
+                                                np.ascontiguousarray(centres, dtype=float),
+                                                np.ascontiguousarray(half_sizes, dtype=float), with_bounds)
 
     def cell_status(self, centres, half_sizes):
         return self._cell_bounds(centres, half_sizes, with_bounds=False)[0]
@@ -177,9 +179,9 @@ class ElbowFamily(Manipulator):
         return self._cell_bounds(centres, half_sizes)[1:3]
 
     def corner_joints(self, centres, half_sizes, corner_signs):
-        return _kernels.elbow_corner_joints(self._kernel_elbows, *self._arrays,
-                                            np.ascontiguousarray(centres, dtype=float),
-                                            np.ascontiguousarray(half_sizes, dtype=float), corner_signs)
+        return _elbow_kernels.elbow_corner_joints(self._kernel_elbows, *self._arrays,
+                                                  np.ascontiguousarray(centres, dtype=float),
+                                                  np.ascontiguousarray(half_sizes, dtype=float), corner_signs)
 
     def det_values(self, poses):
         return _kernels.det_values(*self._arrays, self.characteristic_length, poses, elbows=self._kernel_elbows)
@@ -203,6 +205,6 @@ class ElbowFamily(Manipulator):
                                             corner_signs, elbows=self._kernel_elbows)
 
     def _cell_serial(self, centres, half_sizes):
-        return _kernels.elbow_cell_serial(self._kernel_elbows, *self._arrays,
-                                          np.ascontiguousarray(centres, dtype=float),
-                                          np.ascontiguousarray(half_sizes, dtype=float))
+        return _elbow_kernels.elbow_cell_serial(self._kernel_elbows, *self._arrays,
+                                                np.ascontiguousarray(centres, dtype=float),
+                                                np.ascontiguousarray(half_sizes, dtype=float))

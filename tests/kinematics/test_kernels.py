@@ -9,7 +9,7 @@ import pytest
 from kinematics import (WENGER_CHABLAT, ArchitectureSingularityError, Geometry, det_a, fk_polynomial,
                         forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses, solution_counts,
                         track_assembly_mode, within_limits, wrap_angle)
-from kinematics import _kernels as kernels
+from kinematics import _kernels as kernels, _root_kernels as root_kernels
 from kinematics.continuation import _track_numpy
 from kinematics.jacobian import _det_numpy
 from other_geometries import NEW_FAMILIES, OBTUSE_BASE, SECOND
@@ -192,7 +192,7 @@ def test_solution_counts_hand_uncertain_vectors_to_the_full_solver():
     joints = near_singular_joints(WENGER_CHABLAT, rng)
     model = WENGER_CHABLAT.solver_model
     real, scale = forward._coefficients(model, joints, 1e-9 * joints.max())
-    count, undecided = kernels.root_counts(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale,
+    count, undecided = root_kernels.root_counts(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale,
                                            forward._TO_BERNSTEIN, forward._CHARTS, 6)
     assert 0 < undecided.mean() < 0.5
     certified = ~undecided
@@ -255,8 +255,9 @@ def test_fast_path_kernel_matches_the_eigenvalue_path_and_the_numpy_roots_oracle
     tol = 1e-9 * joints.max()
     model = geometry.solver_model
     real, scale = forward._coefficients(model, joints, tol)
-    *arrays, fallback = kernels.fast_solutions(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale, joints, tol,
-                                               forward._KERNEL_TABLES, model.kernel_arrays, model.length_scale, 6)
+    *arrays, fallback = root_kernels.fast_solutions(real, forward._ROUNDING * forward._BERNSTEIN_GAIN * scale, joints,
+                                                    tol, forward._KERNEL_TABLES, model.kernel_arrays,
+                                                    model.length_scale, 6)
     fast = forward.ForwardSolutions(*arrays)
     # The kernel answers nearly every uniform vector itself.
     assert fallback[: len(uniform)].mean() < 0.01
@@ -341,9 +342,9 @@ def test_own_solutions_is_the_numpy_nearest_solution_to_the_last_bit(geometry):
         gap[2] = wrap_angle(gap[2])
         distance = np.sqrt(gap[0] * gap[0] + gap[1] * gap[1] + gap[2] * gap[2])
     expected = np.argmin(np.where(valid, distance, np.inf), axis=1)
-    np.testing.assert_array_equal(kernels.own_solutions(solutions, valid, poses), expected)
+    np.testing.assert_array_equal(root_kernels.own_solutions(solutions, valid, poses), expected)
     # On the FK's own rows the pose finds itself: a distance of rounding size.
-    mine = kernels.own_solutions(fk.poses, fk.valid, poses)[300:]
+    mine = root_kernels.own_solutions(fk.poses, fk.valid, poses)[300:]
     rows = np.flatnonzero(fk.valid[300:].any(axis=1))
     assert np.abs(fk.poses[300:][rows, mine[rows], :2] - poses[300:][rows, :2]).max() < 1e-6
 

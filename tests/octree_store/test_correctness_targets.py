@@ -40,13 +40,14 @@ MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wid
 # and the 3-RRR example verifies (its marked band, thicker than the reachable set, refined everywhere).
 SHORT = {
     ("in_a_domain", "prr_parallel"): "3.8 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
-                                     "4-solution component lies wholly in the marked image (14 % of the joint box)",
+                                     "4-solution component (0.5 % of the joint box) lies wholly in the marked image "
+                                     "(14 % of it)",
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
-    # The wide 3-RRR's figures were measured before its band was refined (its build is the heaviest).
-    ("in_a_domain", "rrr_wide"): "1.8 % of poses in no domain: their joint vectors lie on the marked image",
+    # The wide 3-RRR's, measured again with its band refined (2026-12-24, main 4c9bc86).
+    ("in_a_domain", "rrr_wide"): "2.0 % of poses in no domain: their joint vectors lie on the marked image",
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("verified", "rrr_wide"): "covering (12.5 % in the worst domain), unassigned_share (1.8 %) and label_quality "
-                              "(99.1 %) fail",
+    ("verified", "rrr_wide"): "covering (3.75 % in the worst domain), unassigned_share (2.0 %) and label_quality "
+                              "(98.9 %) fail",
     ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region",
 }
 

@@ -29,12 +29,14 @@ def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled
     printed = run_python("""
         import json
         from numba.extending import is_jitted
-        from kinematics import WENGER_CHABLAT, _kernels, precompile as precompile_kinematics
+        from kinematics import WENGER_CHABLAT, precompile as precompile_kinematics
+        from kinematics.kernels import KERNEL_MODULES
         from octree_store import _kernels as octree_kernels, build_analysis, precompile
         report = precompile(early=True)
         also = precompile_kinematics()
         kernels = {f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}": kernel
-                   for module in (_kernels, octree_kernels) for kernel in vars(module).values() if is_jitted(kernel)}
+                   for module in (*KERNEL_MODULES, octree_kernels)
+                   for kernel in vars(module).values() if is_jitted(kernel)}
         warm = {name: list(kernels[name].signatures) for name in report}
         build_analysis(WENGER_CHABLAT, 5)
         built = {name: list(kernels[name].signatures) for name in report}
@@ -46,7 +48,7 @@ def test_a_build_calls_the_late_kernels_with_the_signatures_the_warm_up_compiled
     report = list(found["report"])
     # The early kernels first, then the forward kinematics, then the rest in the order a build needs them.
     assert set(found["report"].values()) == {"compiled"}
-    assert report.index("octree_store._kernels._face_hits") < report.index("kinematics._kernels._fast_solutions") \
+    assert report.index("octree_store._kernels._face_hits") < report.index("kinematics._root_kernels._fast_solutions") \
         < report.index("octree_store._kernels._cell_components") < report.index("kinematics._kernels._track_paths")
     # kinematics.precompile() had nothing left to compile: octree_store's compiled all of it.
     assert found["also"] == {}
@@ -70,6 +72,6 @@ def test_a_cold_cache_is_filled_by_the_second_process(tmp_path):
     found = json.loads(printed)
     assert found["code"] == 0 and any(tmp_path.rglob("*_fast_solutions*.nbi"))
     # A process that needs them next loads them all from the cache ...
-    assert "kinematics._kernels._fast_solutions" in found["late"] and set(found["late"].values()) == {"loaded"}
+    assert "kinematics._root_kernels._fast_solutions" in found["late"] and set(found["late"].values()) == {"loaded"}
     # ... and the early kernels were compiled only when asked for.
     assert found["early"]["octree_store._kernels._face_hits"] == "compiled"
