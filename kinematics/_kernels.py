@@ -611,29 +611,29 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
     children centres' two): each point's phi is computed as
     :func:`_cell_det_signs` computes it, and its cosine and sine are taken
     from the last point of the same phi (the same float, so the same
-    values) instead of being evaluated again.
+    values) instead of being evaluated again.  A lattice point's sign is
+    evaluated when a child first needs it: not at all for the corners of
+    children an elbow family's serial test keeps, nor past the first corner
+    that shows a straddle (the same signs, fewer evaluations).
     """
     m = centres.shape[0]
     out = np.empty((m, 8), dtype=np.bool_)
-    lattice_signs = np.empty((m, lattice.shape[0]), dtype=np.int8)
+    unknown = np.int8(2)
+    lattice_signs = np.empty(lattice.shape[0], dtype=np.int8)
     angles = np.empty((lattice.shape[0] + 8, 3))
     elbow_family = elbows[0] >= 0
     for cell in range(m):
         known = np.int64(0)
-        for j in range(lattice.shape[0]):
-            known, c, s = _angle_at(angles, known, centres[cell, 2] + lattice[j, 2] * (half_sizes[cell, 2] * 1.0))
-            lattice_signs[cell, j] = _det_sign_at(elbows, base, platform,
-                                                  centres[cell, 0] + lattice[j, 0] * (half_sizes[cell, 0] * 1.0),
-                                                  centres[cell, 1] + lattice[j, 1] * (half_sizes[cell, 1] * 1.0), c, s)
+        lattice_signs[:] = unknown
         for child in range(8):
             offset = corner_signs[child]
             # An elbow family's child across a leg's reach boundary may hold a serial singularity.
             if elbow_family and serial_in(elbows, base, platform,
-                                           centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 0.5),
-                                           centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 0.5),
-                                           centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5),
-                                           half_sizes[cell, 0] * 0.5, half_sizes[cell, 1] * 0.5,
-                                           half_sizes[cell, 2] * 0.5):
+                                          centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 0.5),
+                                          centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 0.5),
+                                          centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5),
+                                          half_sizes[cell, 0] * 0.5, half_sizes[cell, 1] * 0.5,
+                                          half_sizes[cell, 2] * 0.5):
                 out[cell, child] = True
                 continue
             known, c, s = _angle_at(angles, known, centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5))
@@ -641,7 +641,15 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
                                 centres[cell, 1] + offset[1] * (half_sizes[cell, 1] * 0.5), c, s)
             straddle = False
             for corner in range(8):
-                if lattice_signs[cell, child_corners[child, corner]] != sign:
+                j = child_corners[child, corner]
+                if lattice_signs[j] == unknown:
+                    known, c, s = _angle_at(angles, known,
+                                            centres[cell, 2] + lattice[j, 2] * (half_sizes[cell, 2] * 1.0))
+                    lattice_signs[j] = _det_sign_at(elbows, base, platform,
+                                                    centres[cell, 0] + lattice[j, 0] * (half_sizes[cell, 0] * 1.0),
+                                                    centres[cell, 1] + lattice[j, 1] * (half_sizes[cell, 1] * 1.0),
+                                                    c, s)
+                if lattice_signs[j] != sign:
                     straddle = True
                     break
             out[cell, child] = straddle
