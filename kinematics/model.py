@@ -241,12 +241,24 @@ class Manipulator(ABC):
     def within_limits(self, joints, tol=0.0) -> np.ndarray:
         """Whether each joint vector (n, 3) is within the limits (``tol`` of slack), bool (n,); NaN is not."""
         joints = np.asarray(joints, dtype=float).reshape(-1, 3)
-        lower, upper = self.joint_box()
+        lower, upper, periodic, wraps = self._limit_arrays
         inside = (joints >= lower - tol) & (joints <= upper + tol)
-        periodic = np.array(self.joint_periodic)
-        if periodic.any():
+        if wraps:
             inside[:, periodic] = np.isfinite(joints[:, periodic])
         return np.all(inside, axis=1)
+
+    @functools.cached_property
+    def _limit_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """The joint box, the wrapping axes and whether any wraps, read once (read-only arrays).
+
+        The planner asks :meth:`within_limits` of a few points some hundred
+        times a plan: the box and the axes are the immutable geometry's.
+        """
+        lower, upper = (np.array(bound, dtype=float) for bound in self.joint_box())
+        periodic = np.array(self.joint_periodic, dtype=bool)
+        for array in (lower, upper, periodic):
+            array.flags.writeable = False
+        return lower, upper, periodic, bool(periodic.any())
 
     @abstractmethod
     def forward_kinematics(self, joints, tol=None, every_working_mode=False):

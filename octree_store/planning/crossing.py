@@ -73,7 +73,7 @@ def _crossing(graph, chain, sign_before, step):
     candidates.append((singular - epsilon * unit, singular + epsilon * unit, False))
     both = np.array([p for qa, qb, _ in candidates for p in (qa, qb)])
     signs = det_signs(geometry, both).reshape(-1, 2)
-    inside = graph.limits.inside(joints_of(geometry, both)).reshape(-1, 2)
+    inside = geometry.within_limits(joints_of(geometry, both)).reshape(-1, 2)
     for (qa, qb, along), s, ins in zip(candidates, signs, inside):
         if s[0] == sign_before and s[1] == -sign_before and ins.all():
             return qa, singular, qb, along, (1.0 if along else alignment)

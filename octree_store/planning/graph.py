@@ -30,7 +30,6 @@ from ..joint_space import voxel_edge
 from kinematics import inverse_kinematics, normalized_det_a, within_limits
 
 from .metric import metric
-from .unchecked import JointLimits
 
 __all__ = ["AllowedSet", "LeafMask", "PlanningGraph", "planning_graph", "DEFAULT_STEP_FRACTION", "INSIDE"]
 
@@ -146,7 +145,6 @@ class PlanningGraph:
         self.tree = tree
         self.n = tree.n_leaves
         self.length = float(analysis.geometry.characteristic_length)
-        self.limits = JointLimits(analysis.geometry)
         # The joint-space voxel at the analysis' depth: the verification's sub-step.
         self.voxel = voxel_edge(analysis.geometry, self.depth)
         self.period = float(tree.upper[2] - tree.lower[2])

@@ -63,7 +63,7 @@ class Checker:
     def _passes(self, points):
         """The point check of points in unlabelled leaves, shape (m,) bool."""
         geometry = self.graph.geometry
-        return self.graph.limits.inside(joints_of(geometry, points)) & (det_signs(geometry, points) == self.sign)
+        return geometry.within_limits(joints_of(geometry, points)) & (det_signs(geometry, points) == self.sign)
 
     def segments(self, a, b, pieces=None):
         """Whether each segment a[k] -> b[k] (unwrapped) is valid at its samples.

@@ -2,8 +2,8 @@
 
 A plan asks the kinematics of its path points some hundred times (IK, the
 normalised det A, the joint limits), most calls on a few points, where the
-validation layers of :func:`kinematics.inverse_kinematics`,
-:func:`kinematics.normalized_det_a` and :func:`kinematics.within_limits` cost
+validation layers of :func:`kinematics.inverse_kinematics` and
+:func:`kinematics.normalized_det_a` cost
 about 2 us of a small call's 4 to 5 us (measured on the seed: det A of one
 pose 4.6 us through the public function, 2.6 us through the geometry's
 method; of 300 poses 13.6 against 11.3 us).  The planner's arrays are finite float
@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["joints_of", "normalized_det", "det_signs", "JointLimits"]
+__all__ = ["joints_of", "normalized_det", "det_signs"]
 
 
 def joints_of(geometry, points):
@@ -32,21 +32,3 @@ def normalized_det(geometry, points):
 def det_signs(geometry, points):
     """The sign of det A at poses (n, 3), float (n,) of -1, 0, 1: ``np.sign(normalized_det_a(...))``."""
     return np.sign(normalized_det(geometry, points))
-
-
-class JointLimits:
-    """A geometry's joint limits, read once: ``inside(joints)`` is ``kinematics.within_limits(geometry, joints)``."""
-
-    def __init__(self, geometry):
-        lower, upper = geometry.joint_box()
-        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
-        self.periodic = np.array(geometry.joint_periodic, bool)
-        self._any_periodic = bool(self.periodic.any())
-
-    def inside(self, joints):
-        """Whether each joint vector (n, 3) is within the limits (a wrapping joint when finite), bool (n,)."""
-        joints = np.asarray(joints, dtype=float).reshape(-1, 3)
-        inside = (joints >= self.lower) & (joints <= self.upper)
-        if self._any_periodic:
-            inside[:, self.periodic] = np.isfinite(joints[:, self.periodic])
-        return inside.all(axis=1)

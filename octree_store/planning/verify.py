@@ -64,7 +64,7 @@ def verify(graph, points, joints, sign, crossing=None):
     geometry, length = graph.geometry, graph.length
     if len(points) < 2:
         return False, "the path is empty"
-    inside = graph.limits.inside(joints)
+    inside = geometry.within_limits(joints)
     if not inside.all():
         return False, f"joint vector {int(np.nonzero(~inside)[0][0])} is outside the limits"
     signs = det_signs(geometry, points)

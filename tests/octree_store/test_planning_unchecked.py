@@ -13,7 +13,7 @@ import pytest
 
 from kinematics import WENGER_CHABLAT, inverse_kinematics, normalized_det_a, within_limits
 from other_geometries import PRR_EXAMPLE, RRR_EXAMPLE, RRR_LIMITED, SECOND
-from octree_store.planning.unchecked import JointLimits, det_signs, joints_of, normalized_det
+from octree_store.planning.unchecked import det_signs, joints_of, normalized_det
 
 GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "prr": PRR_EXAMPLE, "rrr": RRR_EXAMPLE,
               "rrr_limited": RRR_LIMITED}
@@ -38,7 +38,8 @@ def test_unchecked_calls_are_the_public_functions_bit_for_bit(name):
 
 
 @pytest.mark.parametrize("name", sorted(GEOMETRIES))
-def test_joint_limits_are_within_limits(name):
+def test_within_limits_reads_the_box_once_and_answers_as_the_box_read_afresh(name):
+    """The planner calls ``within_limits`` directly: its cached box and axes give the box's own answer."""
     geometry = GEOMETRIES[name]
     rng = np.random.default_rng(10 + sorted(GEOMETRIES).index(name))
     lower, upper = geometry.joint_box()
@@ -48,6 +49,14 @@ def test_joint_limits_are_within_limits(name):
     joints[:50] = np.where(rng.random((50, 3)) < 0.5, lower, upper)
     joints[50:60, rng.integers(0, 3)] = np.nan
     joints = np.vstack([joints, inverse_kinematics(geometry, _poses(geometry, rng, 200))])
-    expected = within_limits(geometry, joints)
-    assert 0 < expected.sum() < len(expected)
-    np.testing.assert_array_equal(JointLimits(geometry).inside(joints), expected)
+    periodic = np.array(geometry.joint_periodic)
+    for tol in (0.0, 0.05 * span.min()):
+        # The reference: the box read afresh, each axis on its own.
+        expected = np.ones(len(joints), bool)
+        for axis in range(3):
+            q = joints[:, axis]
+            expected &= np.isfinite(q) if periodic[axis] else (q >= lower[axis] - tol) & (q <= upper[axis] + tol)
+        assert 0 < expected.sum() < len(expected)
+        np.testing.assert_array_equal(within_limits(geometry, joints, tol), expected)
+    cached = geometry._limit_arrays
+    assert cached is geometry._limit_arrays and not any(array.flags.writeable for array in cached[:3])
