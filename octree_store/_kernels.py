@@ -823,17 +823,29 @@ def _two_labels_near(labels, radius):
     return near
 
 
-@njit(**JIT_OPTIONS)
 def periodic_pieces(lower, upper, low, high, periodic):
     """:func:`octree_store.joint_space._periodic_pieces`: the finite boxes cut at the seams into pieces.
 
     On each wrapping axis a box is shifted by whole periods to start in
     ``[low, high)`` (one as wide as the period takes all of it), and the
     part beyond ``high`` is a second interval from ``low``; a box's pieces
-    are the products of its intervals, next to each other.  Two passes, one
-    to count the pieces and one to write them, each finding the intervals
-    again: cheaper than storing them.  Returns ``lower, upper`` (k, 3) and
-    ``owner`` (k,).
+    are the products of its intervals, next to each other.  Returns
+    ``lower, upper`` (k, 3) and ``owner`` (k,), the boxes in chunks of rows
+    on all cores, in order.
+    """
+    def chunk(start, stop):
+        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, high,
+                                                             periodic)
+        return pieces_lower, pieces_upper, owner + start
+    return in_row_chunks(chunk, len(lower))
+
+
+@njit(**JIT_OPTIONS)
+def _periodic_pieces(lower, upper, low, high, periodic):
+    """:func:`periodic_pieces` on one chunk of boxes.
+
+    Two passes, one to count the pieces and one to write them, each finding
+    the intervals again: cheaper than storing them.
     """
     intervals = np.empty((3, 2, 2))
     counts = np.empty(3, dtype=np.int64)
