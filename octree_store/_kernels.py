@@ -896,10 +896,16 @@ def _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
     return pieces
 
 
-@njit(**JIT_OPTIONS)
 def voxel_ranges(lower, upper, low, size, top):
     """:func:`octree_store.joint_space._voxel_range`: each box's first and last voxel (clipped to ``[0, top]``)
-    and whether it meets the grid, int64 (k, 3) twice and bool (k,)."""
+    and whether it meets the grid, int64 (k, 3) twice and bool (k,), in chunks of rows on all cores."""
+    return in_row_chunks(lambda start, stop: _voxel_ranges(lower[start:stop], upper[start:stop], low, size, top),
+                         len(lower))
+
+
+@njit(**JIT_OPTIONS)
+def _voxel_ranges(lower, upper, low, size, top):
+    """:func:`voxel_ranges` on one chunk of boxes."""
     k = lower.shape[0]
     first, last = np.empty((k, 3), dtype=np.int64), np.empty((k, 3), dtype=np.int64)
     hit = np.empty(k, dtype=np.bool_)

@@ -92,10 +92,9 @@ def _periodic_pieces(geometry, lower, upper):
     pieces' ``lower, upper`` (k, 3) and the box each comes from (k,), or the
     boxes themselves and None when no axis wraps and every bound is finite.
     """
-    periodic = np.flatnonzero(geometry.joint_periodic)
-    # A cell out of a leg's reach has no image (NaN bounds).
-    finite = np.isfinite(lower).all(axis=1) & np.isfinite(upper).all(axis=1)
-    if not len(periodic) and finite.all():
+    # A cell out of a leg's reach has no image (NaN bounds): the kernel drops it. Without one, and with no
+    # axis wrapping, the boxes are their own pieces.
+    if not np.any(geometry.joint_periodic) and np.isfinite(lower).all() and np.isfinite(upper).all():
         return lower, upper, None
     low, high = geometry.joint_box()
     # Compiled: numpy's masks and copies over every axis took a fifth of the 3-RRR's joint space build.
