@@ -783,6 +783,30 @@ def _embedded_worker_main(settings_data: dict, stop, owner: str, parent_pid: int
     worker.run(should_continue=lambda: os.getppid() == parent_pid)
 
 
+class _PipeStopFlag:
+    """A stop flag across a spawned process, on a pipe: the API sets it, the worker reads it.
+
+    Not a ``multiprocessing.Event``: that is five named semaphores, which
+    only their finalizers release, and uvicorn ends a graceful SIGTERM
+    shutdown by re-raising the signal, so the process dies without them and
+    the resource tracker warns of leaked semaphores.  A pipe is two file
+    descriptors, which the kernel closes.  Set once, it stays set: the byte
+    written is never read.
+    """
+
+    def __init__(self, context):
+        self._reader, self._writer = context.Pipe(duplex=False)
+
+    def set(self) -> None:
+        self._writer.send_bytes(b"stop")
+
+    def is_set(self) -> bool:
+        return self._reader.poll(0)
+
+    def wait(self, timeout: float | None = None) -> bool:
+        return self._reader.poll(timeout)
+
+
 class EmbeddedWorker:
     """A supervised worker in a child process of the API, so that a build
     (CPU-bound, holding the GIL for long stretches) never delays a request.
@@ -803,7 +827,7 @@ class EmbeddedWorker:
         self.restarts = 0
         self.last_exit_code: int | None = None
         self._context = multiprocessing.get_context("spawn")
-        self._stop = self._context.Event()
+        self._stop = _PipeStopFlag(self._context)
         self._stopping = threading.Event()
         self._engine = make_engine(settings.database_url, lock_timeout=settings.database_lock_timeout)
         self._queue = JobQueue(self._engine, lease_seconds=settings.lease_seconds,

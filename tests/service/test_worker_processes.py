@@ -157,6 +157,8 @@ def test_serve_builds_in_an_embedded_worker_without_blocking(sqlite_url, make_se
     # uvicorn shuts down gracefully, then re-raises SIGTERM on itself.
     assert server.returncode in (0, -signal.SIGTERM), log
     assert "Traceback" not in log
+    # Nothing is left for multiprocessing's resource tracker to warn of, even when SIGTERM ends the process.
+    assert "leaked semaphore" not in log, log
     # The worker (and multiprocessing's helper) exit with the server.
     helpers.wait_for(lambda: not any(Path(f"/proc/{pid}").exists() for pid in worker_pids), 10, "the worker to exit")
 
