@@ -2,8 +2,9 @@
 
 :mod:`kinematics._kernels`, :mod:`kinematics._root_kernels` and
 :mod:`kinematics._elbow_kernels` are this package's private kernel library
-(:data:`KERNEL_MODULES`): only kinematics' own modules import them.  The packages built on kinematics take
-what they need of it from here, under the same names and signatures:
+(:data:`KERNEL_MODULES`): only kinematics' own modules import them.  The
+packages built on kinematics take what they need of it from here, under the
+same names and signatures:
 
 - :data:`JIT_OPTIONS` and :func:`in_row_chunks`: the numba options every
   kernel of the product compiles with (one set, so numba compiles the numpy
