@@ -172,6 +172,12 @@ class Manipulator(ABC):
         """Which joint axes wrap (a crank turning freely)."""
         return (False, False, False)
 
+    @property
+    def joint_periods(self) -> np.ndarray:
+        """The period of each joint axis, shape (3,): 2 pi for an angle (a crank, turning freely or within
+        limits), inf for a length.  :meth:`cell_joint_bounds` gives an angle's interval modulo its period."""
+        return np.full(3, np.inf)
+
     @abstractmethod
     def workspace_box(self) -> tuple[np.ndarray, np.ndarray]:
         """A box of ``(x, y, phi)`` holding the whole workspace, phi spanning ``[-pi, pi)``.
@@ -337,7 +343,8 @@ class Manipulator(ABC):
         """Rigorous bounds of the joint vectors over cells (m, 3): ``lower, upper`` (m, 3).
 
         Valid where the cell is not outside the working mode's inverse
-        kinematics; the bounds of a periodic axis may leave its period.
+        kinematics; an angle's bounds hold its values modulo its period
+        (:attr:`joint_periods`), and may leave the joint box on either side.
         """
 
     @abstractmethod

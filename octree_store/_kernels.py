@@ -823,25 +823,25 @@ def _two_labels_near(labels, radius):
     return near
 
 
-def periodic_pieces(lower, upper, low, high, periodic):
+def periodic_pieces(lower, upper, low, seam, period):
     """:func:`octree_store.joint_space._periodic_pieces`: the finite boxes cut at the seams into pieces.
 
-    On each wrapping axis a box is shifted by whole periods to start in
-    ``[low, high)`` (one as wide as the period takes all of it), and the
-    part beyond ``high`` is a second interval from ``low``; a box's pieces
-    are the products of its intervals, next to each other.  Returns
-    ``lower, upper`` (k, 3) and ``owner`` (k,), the boxes in chunks of rows
-    on all cores, in order.
+    On each axis of finite ``period`` a box is shifted by whole periods to
+    start in ``[low, seam)`` (one as wide as the period takes all of it),
+    and the part beyond ``seam`` (``low + period``) is a second interval
+    from ``low``; a box's pieces are the products of its intervals, next to
+    each other.  Returns ``lower, upper`` (k, 3) and ``owner`` (k,), the
+    boxes in chunks of rows on all cores, in order.
     """
     def chunk(start, stop):
-        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, high,
-                                                             periodic)
+        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, seam,
+                                                             period)
         return pieces_lower, pieces_upper, owner + start
     return in_row_chunks(chunk, len(lower))
 
 
 @njit(**JIT_OPTIONS)
-def _periodic_pieces(lower, upper, low, high, periodic):
+def _periodic_pieces(lower, upper, low, seam, period):
     """:func:`periodic_pieces` on one chunk of boxes.
 
     Two passes, one to count the pieces and one to write them, each finding
@@ -851,12 +851,12 @@ def _periodic_pieces(lower, upper, low, high, periodic):
     counts = np.empty(3, dtype=np.int64)
     total = 0
     for row in range(lower.shape[0]):
-        total += _box_intervals(lower, upper, low, high, periodic, row, intervals, counts)
+        total += _box_intervals(lower, upper, low, seam, period, row, intervals, counts)
     pieces_lower, pieces_upper = np.empty((total, 3)), np.empty((total, 3))
     owner = np.empty(total, dtype=np.int64)
     at = 0
     for row in range(lower.shape[0]):
-        if not _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
+        if not _box_intervals(lower, upper, low, seam, period, row, intervals, counts):
             continue
         for i in range(counts[0]):
             for j in range(counts[1]):
@@ -870,7 +870,7 @@ def _periodic_pieces(lower, upper, low, high, periodic):
 
 
 @njit(**JIT_OPTIONS)
-def _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
+def _box_intervals(lower, upper, low, seam, period, row, intervals, counts):
     """One box's one or two intervals on each axis, in ``intervals`` (3, 2, 2) and ``counts`` (3,); its number of
     pieces, 0 for a box with a NaN bound."""
     for axis in range(3):
@@ -880,16 +880,15 @@ def _box_intervals(lower, upper, low, high, periodic, row, intervals, counts):
     for axis in range(3):
         lo, hi = lower[row, axis], upper[row, axis]
         counts[axis] = 1
-        if periodic[axis]:
-            period = high[axis] - low[axis]
-            full = hi - lo >= period
-            shift = np.floor((lo - low[axis]) / period) * period
+        if math.isfinite(period[axis]):
+            full = hi - lo >= period[axis]
+            shift = np.floor((lo - low[axis]) / period[axis]) * period[axis]
             lo, hi = lo - shift, hi - shift
             if full:
-                lo, hi = low[axis], high[axis]
-            if hi > high[axis]:
-                intervals[axis, 1, 0], intervals[axis, 1, 1] = low[axis], hi - period
-                hi = high[axis]
+                lo, hi = low[axis], seam[axis]
+            if hi > seam[axis]:
+                intervals[axis, 1, 0], intervals[axis, 1, 1] = low[axis], hi - period[axis]
+                hi = seam[axis]
                 counts[axis] = 2
         intervals[axis, 0, 0], intervals[axis, 0, 1] = lo, hi
         pieces *= counts[axis]

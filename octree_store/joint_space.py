@@ -84,23 +84,31 @@ def _voxel_range(geometry, depth, lower, upper):
 
 
 def _periodic_pieces(geometry, lower, upper):
-    """Joint boxes cut at the seam of each wrapping axis into pieces within one period.
+    """Joint boxes cut at the seam of each angle's axis into pieces within one period.
 
     A box a crank's bounds take beyond the period continues on the other
     side of the seam; one as wide as the period covers it; a box with a NaN
-    bound (a cell partly out of a leg's reach) has none.  Returns the
-    pieces' ``lower, upper`` (k, 3) and the box each comes from (k,), or the
-    boxes themselves and None when no axis wraps and every bound is finite.
+    bound (a cell partly out of a leg's reach) has none.  A crank with
+    limits has its seam a period above its lower limit: the bounds of a
+    cell that straddles that limit start just below the seam (the inverse
+    kinematics puts its angles in ``[low, low + 2 pi)``), and their part
+    above it is the part within the limits.  Returns the pieces' ``lower,
+    upper`` (k, 3) and the box each comes from (k,), or the boxes themselves
+    and None when no axis is an angle and every bound is finite.
     """
+    periods = geometry.joint_periods
     # A cell out of a leg's reach has no image (NaN bounds): the kernel drops it. Without one, and with no
-    # axis wrapping, the boxes are their own pieces.
-    if not np.any(geometry.joint_periodic) and np.isfinite(lower).all() and np.isfinite(upper).all():
+    # angle, the boxes are their own pieces.
+    if not np.isfinite(periods).any() and np.isfinite(lower).all() and np.isfinite(upper).all():
         return lower, upper, None
     low, high = geometry.joint_box()
+    seams = np.where(geometry.joint_periodic, high, low + periods)
     # Compiled: numpy's masks and copies over every axis took a fifth of the 3-RRR's joint space build.
     return octree_kernels.periodic_pieces(np.ascontiguousarray(lower, dtype=float),
                                           np.ascontiguousarray(upper, dtype=float), np.asarray(low, dtype=float),
-                                          np.asarray(high, dtype=float), np.array(geometry.joint_periodic))
+                                          np.asarray(seams, dtype=float),
+                                          np.ascontiguousarray(np.where(geometry.joint_periodic, high - low,
+                                                                        periods), dtype=float))
 
 
 def _per_box(touching, owner, n):

@@ -149,6 +149,10 @@ class RRR(ElbowFamily):
     def joint_periodic(self):
         return (self.theta_min is None,) * 3
 
+    @property
+    def joint_periods(self):
+        return np.full(3, 2 * np.pi)
+
     def position_reach(self):
         reach = self.proximal[:, None]
         return self.base - reach, self.base + reach

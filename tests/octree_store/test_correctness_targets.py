@@ -21,19 +21,19 @@ from octree_store import DEFAULT_DEPTH
 from octree_store.workspace import workspace_box
 from octree_store.labels import union_find_components
 
-from other_geometries import PRR_EXAMPLE, PRR_PARALLEL, RRR_EXAMPLE, RRR_WIDE, SECOND, THIRD
+from other_geometries import PRR_EXAMPLE, PRR_PARALLEL, RRR_EXAMPLE, RRR_LIMITED, RRR_WIDE, SECOND, THIRD
 
 # Each figure is measured on an analysis at depth 7, or on a 128^3 grid.
 pytestmark = pytest.mark.slow
 
 POSES = 5000
 FAMILIES = {"prr_example": PRR_EXAMPLE, "prr_parallel": PRR_PARALLEL, "rrr_example": RRR_EXAMPLE,
-            "rrr_wide": RRR_WIDE}
+            "rrr_wide": RRR_WIDE, "rrr_limited": RRR_LIMITED}
 GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILIES}
 # The sibling-pair targets need pairs to count: a quarter of the poses on the 3-RPRs. The new
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
-# poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784).
-MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300}
+# poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
+MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300, "rrr_limited": 1000}
 # Where the default depth falls short today (measured 2026-12-24 at algorithm version 8, branch famthin; a
 # strict xfail that passes says so). The 3-PRR example meets every target since version 8 (the aspects of
 # one sign told apart off their leaves, and a leaf region naming only a component of the joint vector's count),
@@ -49,11 +49,16 @@ SHORT = {
     ("verified", "rrr_wide"): "covering (3.75 % in the worst domain), unassigned_share (2.0 %) and label_quality "
                               "(98.9 %) fail",
     ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region",
+    # The crank-limited 3-RRR's, measured at version 9 (its joint space whole: 2026-12-24, fifth session).
+    ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
+                                         "regions over two basic components",
+    ("aspects", "rrr_limited"): "the octree's 1 + 2 aspects are the dense grid's at 160^3; at 128^3 the grid "
+                                "misses the neck to a det A < 0 piece of 1.6 % and says 1 + 1 (docs/analysis.md)",
 }
 
 
 # The 3-RRRs' depth-7 builds take about a minute of CPU each: acceptance runs (pyproject.toml, markers).
-HEAVY = {"rrr_example", "rrr_wide"}
+HEAVY = {"rrr_example", "rrr_wide", "rrr_limited"}
 
 
 def names(target, among=tuple(GEOMETRIES)):
