@@ -38,10 +38,24 @@ MIN_DEPTH = 4
 MAX_DEPTH = 8
 
 
+SAMPLING_VERSION = "8"
+"""The version whose random samples a build draws.  Bumped when the sampling itself changes, not with
+every ``ALGORITHM_VERSION``: a fix that changes some geometries' analyses leaves the others' as they were."""
+
+
+def _content_hash(geometry: Manipulator, depth: int, version: str) -> str:
+    text = json.dumps([geometry.fingerprint(), int(depth), version])
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
 def analysis_key(geometry: Manipulator, depth: int) -> str:
     """Content hash of (geometry, depth, algorithm version)."""
-    text = json.dumps([geometry.fingerprint(), int(depth), ALGORITHM_VERSION])
-    return hashlib.sha256(text.encode()).hexdigest()
+    return _content_hash(geometry, depth, ALGORITHM_VERSION)
+
+
+def sampling_seed(geometry: Manipulator, depth: int) -> int:
+    """The seed of a build's samples: from the geometry, the depth and ``SAMPLING_VERSION``."""
+    return int(_content_hash(geometry, depth, SAMPLING_VERSION)[:12], 16)
 
 
 def check_depth(depth) -> int:

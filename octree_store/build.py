@@ -44,7 +44,7 @@ import numpy as np
 
 from kinematics import Manipulator, NotBuildable
 
-from .analysis import DEFAULT_DEPTH, Analysis, LeafLabels, RegionTable, analysis_key, check_depth, sheets
+from .analysis import DEFAULT_DEPTH, Analysis, LeafLabels, RegionTable, check_depth, sampling_seed, sheets
 from .domains import glue_sheets, uniqueness_domains
 from .growth import NearestAspectLeaves, aspect_counts_per_component, grow_labels, same_aspect_siblings
 from .joint_space import SPECK_SHARE, build_joint_space
@@ -75,8 +75,8 @@ def build_analysis(geometry: Manipulator, depth: int = DEFAULT_DEPTH, progress: 
     progress : callable(fraction, stage), optional
         Called as the build goes, with fraction in [0, 1].
     seed : int, optional
-        Seed of the sampling; by default derived from the analysis key, so
-        a build is reproducible.
+        Seed of the sampling; by default :func:`~octree_store.analysis.sampling_seed`
+        (the geometry, the depth and ``SAMPLING_VERSION``), so a build is reproducible.
 
     Returns
     -------
@@ -86,7 +86,7 @@ def build_analysis(geometry: Manipulator, depth: int = DEFAULT_DEPTH, progress: 
     report = progress or (lambda fraction, stage: None)
     started = time.perf_counter()
     if seed is None:
-        seed = int(analysis_key(geometry, depth)[:12], 16)
+        seed = sampling_seed(geometry, depth)
     rng = np.random.default_rng(seed)
 
     workspace, joint_space = _refined_workspace(geometry, depth, rng, report)

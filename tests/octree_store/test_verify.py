@@ -287,6 +287,19 @@ def test_deepening_rejects_bad_depths(low, high, message):
         deepening_key(WENGER_CHABLAT, low, high)
 
 
+def test_a_version_bump_keys_a_new_analysis_from_the_same_samples(monkeypatch):
+    from octree_store import analysis
+
+    key, seed = analysis_key(WENGER_CHABLAT, 7), analysis.sampling_seed(WENGER_CHABLAT, 7)
+    monkeypatch.setattr(analysis, "ALGORITHM_VERSION", analysis.ALGORITHM_VERSION + "-next")
+    assert analysis_key(WENGER_CHABLAT, 7) != key
+    assert analysis.sampling_seed(WENGER_CHABLAT, 7) == seed
+    # The seed still tells geometries and depths apart.
+    assert len({seed, analysis.sampling_seed(WENGER_CHABLAT, 6), analysis.sampling_seed(SECOND, 7)}) == 3
+    monkeypatch.setattr(analysis, "SAMPLING_VERSION", analysis.SAMPLING_VERSION + "-next")
+    assert analysis.sampling_seed(WENGER_CHABLAT, 7) != seed
+
+
 def test_deepening_key():
     assert deepening_key(WENGER_CHABLAT, 7, 7) == analysis_key(WENGER_CHABLAT, 7)
     keys = {deepening_key(WENGER_CHABLAT, 7, 8), deepening_key(WENGER_CHABLAT, 6, 8),
