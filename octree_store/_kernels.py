@@ -823,25 +823,24 @@ def _two_labels_near(labels, radius):
     return near
 
 
-def periodic_pieces(lower, upper, low, seam, period):
+def periodic_pieces(lower, upper, low, period):
     """:func:`octree_store.joint_space._periodic_pieces`: the finite boxes cut at the seams into pieces.
 
     On each axis of finite ``period`` a box is shifted by whole periods to
-    start in ``[low, seam)`` (one as wide as the period takes all of it),
-    and the part beyond ``seam`` (``low + period``) is a second interval
-    from ``low``; a box's pieces are the products of its intervals, next to
-    each other.  Returns ``lower, upper`` (k, 3) and ``owner`` (k,), the
+    start in ``[low, low + period)`` (one as wide as the period takes all of
+    it), and the part beyond that seam is a second interval from ``low``; a
+    box's pieces are the products of its intervals, next to each other.
+    Returns ``lower, upper`` (k, 3) and ``owner`` (k,), the
     boxes in chunks of rows on all cores, in order.
     """
     def chunk(start, stop):
-        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, seam,
-                                                             period)
+        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, period)
         return pieces_lower, pieces_upper, owner + start
     return in_row_chunks(chunk, len(lower))
 
 
 @njit(**JIT_OPTIONS)
-def _periodic_pieces(lower, upper, low, seam, period):
+def _periodic_pieces(lower, upper, low, period):
     """:func:`periodic_pieces` on one chunk of boxes.
 
     Two passes, one to count the pieces and one to write them, each finding
@@ -851,12 +850,12 @@ def _periodic_pieces(lower, upper, low, seam, period):
     counts = np.empty(3, dtype=np.int64)
     total = 0
     for row in range(lower.shape[0]):
-        total += _box_intervals(lower, upper, low, seam, period, row, intervals, counts)
+        total += _box_intervals(lower, upper, low, period, row, intervals, counts)
     pieces_lower, pieces_upper = np.empty((total, 3)), np.empty((total, 3))
     owner = np.empty(total, dtype=np.int64)
     at = 0
     for row in range(lower.shape[0]):
-        if not _box_intervals(lower, upper, low, seam, period, row, intervals, counts):
+        if not _box_intervals(lower, upper, low, period, row, intervals, counts):
             continue
         for i in range(counts[0]):
             for j in range(counts[1]):
@@ -870,7 +869,7 @@ def _periodic_pieces(lower, upper, low, seam, period):
 
 
 @njit(**JIT_OPTIONS)
-def _box_intervals(lower, upper, low, seam, period, row, intervals, counts):
+def _box_intervals(lower, upper, low, period, row, intervals, counts):
     """One box's one or two intervals on each axis, in ``intervals`` (3, 2, 2) and ``counts`` (3,); its number of
     pieces, 0 for a box with a NaN bound."""
     for axis in range(3):
@@ -881,14 +880,16 @@ def _box_intervals(lower, upper, low, seam, period, row, intervals, counts):
         lo, hi = lower[row, axis], upper[row, axis]
         counts[axis] = 1
         if math.isfinite(period[axis]):
+            # A crank turning freely spans one period, so its seam is its upper limit.
+            seam = low[axis] + period[axis]
             full = hi - lo >= period[axis]
             shift = np.floor((lo - low[axis]) / period[axis]) * period[axis]
             lo, hi = lo - shift, hi - shift
             if full:
-                lo, hi = low[axis], seam[axis]
-            if hi > seam[axis]:
+                lo, hi = low[axis], seam
+            if hi > seam:
                 intervals[axis, 1, 0], intervals[axis, 1, 1] = low[axis], hi - period[axis]
-                hi = seam[axis]
+                hi = seam
                 counts[axis] = 2
         intervals[axis, 0, 0], intervals[axis, 0, 1] = lo, hi
         pieces *= counts[axis]

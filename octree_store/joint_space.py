@@ -101,14 +101,11 @@ def _periodic_pieces(geometry, lower, upper):
     # angle, the boxes are their own pieces.
     if not np.isfinite(periods).any() and np.isfinite(lower).all() and np.isfinite(upper).all():
         return lower, upper, None
-    low, high = geometry.joint_box()
-    seams = np.where(geometry.joint_periodic, high, low + periods)
+    low, _ = geometry.joint_box()
     # Compiled: numpy's masks and copies over every axis took a fifth of the 3-RRR's joint space build.
     return octree_kernels.periodic_pieces(np.ascontiguousarray(lower, dtype=float),
                                           np.ascontiguousarray(upper, dtype=float), np.asarray(low, dtype=float),
-                                          np.asarray(seams, dtype=float),
-                                          np.ascontiguousarray(np.where(geometry.joint_periodic, high - low,
-                                                                        periods), dtype=float))
+                                          np.ascontiguousarray(periods, dtype=float))
 
 
 def _per_box(touching, owner, n):
