@@ -7,6 +7,7 @@ Each takes the family as the tuple ``elbows`` of :mod:`kinematics._kernels`
   and of cells' corners in a working mode;
 - :func:`elbow_cell_bounds`, :func:`elbow_cell_serial`: the rigorous status
   of workspace cells and the bounds of the joints over them;
+  :func:`elbow_singular_bounds`: over the singular poses in them;
 - :func:`elbow_joint_elbows`, :func:`elbow_coefficients`,
   :func:`moving_base_solutions`, :func:`tagged_solutions`,
   :func:`elbow_polish`: the forward kinematics, the 3-RPR's on the elbows
@@ -20,13 +21,15 @@ import math
 import numpy as np
 from numba import njit
 
-from ._kernels import (FK_ROWS, JIT_OPTIONS, OUTWARD, POLISH_TARGET, PRISMATIC, cell_point, cell_reach_radius, elbow_at,
-                       in_row_chunks, leg_ik, leg_reach, newton_one, platform_point, pose_modes, serial_in)
+from ._kernels import (FK_ROWS, JIT_OPTIONS, OUTWARD, POLISH_TARGET, PRISMATIC, cell_point, cell_reach_radius,
+                       elbow_at, in_row_chunks, leg_ik, leg_reach, newton_one, platform_point, pose_modes,
+                       serial_in)
 from ._root_kernels import (CRAMER_TOLERANCE, NEWTON_ITERATIONS, isolate_row, poses_of_angles, refine_roots,
                             root_angles, row_work, wrap_phi)
 
-__all__ = ["elbow_inverse", "elbow_corner_joints", "elbow_cell_bounds", "elbow_cell_serial", "elbow_joint_elbows",
-           "tagged_solutions", "elbow_polish", "elbow_coefficients", "moving_base_solutions"]
+__all__ = ["elbow_inverse", "elbow_corner_joints", "elbow_cell_bounds", "elbow_singular_bounds",
+           "elbow_cell_serial", "elbow_joint_elbows", "tagged_solutions", "elbow_polish", "elbow_coefficients",
+           "moving_base_solutions"]
 
 
 # -- the elbow families' inverse kinematics, cell bounds and forward kinematics ----
@@ -133,58 +136,13 @@ def _elbow_cell_bounds(elbows, base, platform, high, periodic, centres, half_siz
         for i in range(3):
             bx, by = platform_point(platform, i, centres[cell, 0], centres[cell, 1], c, s)
             dx, dy = bx - base[i, 0], by - base[i, 1]
-            b, w = distal[i], mode[i]
-            delta = cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, b)
-            everywhere, nowhere = leg_reach(kind, axis, b, i, dx, dy, delta)
-            if kind == PRISMATIC:
-                ux, uy = axis[i, 0], axis[i, 1]
-                along, across = ux * dx + uy * dy, ux * dy - uy * dx
-                if nowhere:
-                    lo = hi = np.nan
-                else:
-                    near, far = max(across - delta, -b), min(across + delta, b)
-                    largest = max(near * near, far * far)
-                    smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
-                    root_lo, root_hi = math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
-                    if w > 0:
-                        lo, hi = along - delta + root_lo, along + delta + root_hi
-                    else:
-                        lo, hi = along - delta - root_hi, along + delta - root_lo
-                    if delta > 0.0:
-                        slack = OUTWARD * (1.0 + abs(along) + delta + b)
-                        lo, hi = lo - slack, hi + slack
-                limited = True
+            delta = cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, distal[i])
+            everywhere, nowhere = leg_reach(kind, axis, distal[i], i, dx, dy, delta)
+            if nowhere or not (with_bounds or not periodic[i]):
+                lo = hi = np.nan
             else:
-                a = axis[i, 0]
-                r = math.hypot(dx, dy)
-                r_lo, r_hi = max(r - delta, 0.0), r + delta
-                shortest, longest = abs(a - b), a + b
-                if nowhere or not (with_bounds or not periodic[i]):
-                    lo = hi = np.nan
-                else:
-                    rr_lo, rr_hi = max(r_lo, shortest), min(r_hi, longest)
-                    f_lo = _cos_gamma(a, b, rr_lo)
-                    f_hi = _cos_gamma(a, b, rr_hi)
-                    f_min, f_max = min(f_lo, f_hi), max(f_lo, f_hi)
-                    if a > b:
-                        critical = math.sqrt(a * a - b * b)
-                        if rr_lo < critical < rr_hi:
-                            f_min = min(f_min, critical / a)
-                    gamma_lo = math.acos(min(max(f_max, -1.0), 1.0))
-                    gamma_hi = math.acos(min(max(f_min, -1.0), 1.0))
-                    psi = math.atan2(dy, dx)
-                    turn = math.asin(delta / r) if delta < r else math.pi
-                    if w > 0:
-                        lo, hi = psi - turn - gamma_hi, psi + turn - gamma_lo
-                    else:
-                        lo, hi = psi - turn + gamma_lo, psi + turn + gamma_hi
-                    if delta > 0.0:
-                        slack = OUTWARD * (1.0 + abs(psi) + math.pi)
-                        lo, hi = lo - slack, hi + slack
-                    # The interval starts where the inverse kinematics puts its angles.
-                    shift = low[i] + (lo - low[i]) % two_pi - lo
-                    lo, hi = lo + shift, hi + shift
-                limited = not periodic[i]
+                lo, hi = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, dx, dy, delta, False)
+            limited = kind == PRISMATIC or not periodic[i]
             lower[cell, i], upper[cell, i] = lo, hi
             serial[cell] = serial[cell] or not (everywhere or nowhere)
             if nowhere:
@@ -203,6 +161,241 @@ def _elbow_cell_bounds(elbows, base, platform, high, periodic, centres, half_siz
             inside = inside and everywhere and within
         status[cell] = 1 if inside else (0 if outside else 2)
     return status, lower, upper, serial
+
+
+@njit(**JIT_OPTIONS)
+def _leg_interval(kind, axis, b, w, low, i, dx, dy, delta, on_surface):
+    """Bounds of leg i's joint over the disc of radius ``delta`` about ``A_i + (dx, dy)``, where the leg reaches.
+
+    With ``on_surface``, over the part of the disc on the leg's serial
+    singularity only (its reach boundary, which the disc must cross): the
+    3-PRR's ``sqrt`` term is 0 there and the 3-RRR's ``gamma`` is 0 or pi,
+    so the bounds are as wide as the disc, where the whole disc's grow as the
+    square root of its radius.  A crank angle's interval starts in
+    ``[low, low + 2 pi)``.
+    """
+    if kind == PRISMATIC:
+        ux, uy = axis[i, 0], axis[i, 1]
+        along, across = ux * dx + uy * dy, ux * dy - uy * dx
+        if on_surface:
+            root_lo = root_hi = 0.0
+        else:
+            near, far = max(across - delta, -b), min(across + delta, b)
+            largest = max(near * near, far * far)
+            smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
+            root_lo, root_hi = math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
+        if w > 0:
+            lo, hi = along - delta + root_lo, along + delta + root_hi
+        else:
+            lo, hi = along - delta - root_hi, along + delta - root_lo
+        if delta > 0.0:
+            slack = OUTWARD * (1.0 + abs(along) + delta + b)
+            lo, hi = lo - slack, hi + slack
+        return lo, hi
+    a = axis[i, 0]
+    r = math.hypot(dx, dy)
+    r_lo, r_hi = max(r - delta, 0.0), r + delta
+    shortest, longest = abs(a - b), a + b
+    if on_surface:
+        # Stretched out (r = a + b) the crank points at B; folded (r = |a - b|) at B, or away from it when a < b.
+        gamma_lo, gamma_hi = math.inf, -math.inf
+        if r_lo <= longest <= r_hi:
+            gamma_lo, gamma_hi = 0.0, 0.0
+        if r_lo <= shortest <= r_hi:
+            folded = 0.0 if a > b else (math.pi if a < b else 0.5 * math.pi)
+            gamma_lo, gamma_hi = min(gamma_lo, folded), max(gamma_hi, folded)
+    else:
+        rr_lo, rr_hi = max(r_lo, shortest), min(r_hi, longest)
+        f_lo = _cos_gamma(a, b, rr_lo)
+        f_hi = _cos_gamma(a, b, rr_hi)
+        f_min, f_max = min(f_lo, f_hi), max(f_lo, f_hi)
+        if a > b:
+            critical = math.sqrt(a * a - b * b)
+            if rr_lo < critical < rr_hi:
+                f_min = min(f_min, critical / a)
+        gamma_lo = math.acos(min(max(f_max, -1.0), 1.0))
+        gamma_hi = math.acos(min(max(f_min, -1.0), 1.0))
+    psi = math.atan2(dy, dx)
+    turn = math.asin(delta / r) if delta < r else math.pi
+    if w > 0:
+        lo, hi = psi - turn - gamma_hi, psi + turn - gamma_lo
+    else:
+        lo, hi = psi - turn + gamma_lo, psi + turn + gamma_hi
+    if delta > 0.0:
+        slack = OUTWARD * (1.0 + abs(psi) + math.pi)
+        lo, hi = lo - slack, hi + slack
+    # The interval starts where the inverse kinematics puts its angles.
+    shift = low + (lo - low) % (2.0 * math.pi) - lo
+    return lo + shift, hi + shift
+
+
+def elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
+    """Bounds of the joints over the singular poses of cells (m, 3): ``lower, upper`` (m, 3).
+
+    :func:`elbow_cell_bounds`'s bounds over the whole cell, except where
+    one leg only may be at its serial singularity and interval arithmetic
+    proves ``det A`` nonzero wherever the legs reach in the cell
+    (:func:`_det_interval`): the singular poses are then that leg's serial
+    ones, and its joint takes the bounds of :func:`_leg_interval` on the
+    surface.  Near a reach boundary a joint moves as the square root of the
+    distance to it, so the whole cell's image is far wider than the
+    surface's.
+    """
+    return in_row_chunks(lambda start, stop: _elbow_singular_bounds(elbows, base, platform, centres[start:stop],
+                                                                    half_sizes[start:stop]), len(centres))
+
+
+@njit(**JIT_OPTIONS)
+def _elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
+    """:func:`elbow_singular_bounds` on one chunk of cells."""
+    kind, axis, distal, low, mode = elbows
+    m = centres.shape[0]
+    lower, upper = np.empty((m, 3)), np.empty((m, 3))
+    points, radii = np.empty((3, 2)), np.empty(3)
+    for cell in range(m):
+        c, s = math.cos(centres[cell, 2]), math.sin(centres[cell, 2])
+        planar = math.hypot(half_sizes[cell, 0], half_sizes[cell, 1])
+        serial_legs, serial_leg, reached = 0, 0, True
+        surface_dx = surface_dy = surface_delta = 0.0
+        for i in range(3):
+            bx, by = platform_point(platform, i, centres[cell, 0], centres[cell, 1], c, s)
+            dx, dy = bx - base[i, 0], by - base[i, 1]
+            delta = cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, distal[i])
+            everywhere, nowhere = leg_reach(kind, axis, distal[i], i, dx, dy, delta)
+            points[i, 0], points[i, 1], radii[i] = bx - centres[cell, 0], by - centres[cell, 1], delta
+            if nowhere:
+                lower[cell, i] = upper[cell, i] = np.nan
+                reached = False
+                continue
+            lower[cell, i], upper[cell, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, dx, dy, delta,
+                                                           False)
+            if not everywhere:
+                serial_legs += 1
+                serial_leg, surface_dx, surface_dy, surface_delta = i, dx, dy, delta
+        if serial_legs != 1 or not reached:
+            continue
+        if _det_interval_excludes_zero(kind, base, axis, distal, mode, serial_leg, centres[cell, 0], centres[cell, 1],
+                                       points, radii, lower[cell], upper[cell]):
+            i = serial_leg
+            lower[cell, i], upper[cell, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, surface_dx,
+                                                           surface_dy, surface_delta, True)
+    return lower, upper
+
+
+@njit(**JIT_OPTIONS)
+def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, points, radii, lower, upper):
+    """Whether ``det A`` is nonzero over a cell wherever its legs reach, by interval arithmetic.
+
+    ``points[i]`` is ``B_i`` at the cell's centre relative to ``(x, y)``,
+    ``radii[i]`` how far it moves over the cell, ``lower, upper`` (3,) the
+    joints' bounds over the cell and ``serial`` the leg at its reach
+    boundary.  The rows of A are ``r_i = (d_i, B_i x d_i)`` with ``d_i = B_i -
+    C_i`` the distal link and the moments taken about ``(x, y)`` (a column
+    operation: det A is unchanged, the intervals narrow), so that
+    ``det A = r_s . (r_j x r_k)`` is linear in the serial leg's link
+    ``d_s``: with ``U, V`` the coefficients of its two coordinates, the 3-PRR's
+    ``det A = across (U n_x + V n_y) - w root (U u_x + V u_y)``, where the
+    square root ``root`` (the one wide interval near the boundary) appears
+    once, and the 3-RRR's ``U (B - A - a cos theta)_x + V (B - A - a sin theta)_y``.
+    Products are bounded as if their factors were independent, so the
+    interval holds det A over the cell, widened by a rounding margin.
+    """
+    rows = np.empty((3, 3, 2))
+    size = 1.0
+    for i in range(3):
+        bx_lo, bx_hi = points[i, 0] - radii[i], points[i, 0] + radii[i]
+        by_lo, by_hi = points[i, 1] - radii[i], points[i, 1] + radii[i]
+        if i == serial:
+            continue
+        if kind == PRISMATIC:
+            cx_lo, cx_hi = _scaled(axis[i, 0], lower[i], upper[i])
+            cy_lo, cy_hi = _scaled(axis[i, 1], lower[i], upper[i])
+        else:
+            cx_lo, cx_hi = _scaled(axis[i, 0], *_cos_interval(lower[i], upper[i]))
+            cy_lo, cy_hi = _scaled(axis[i, 0], *_cos_interval(lower[i] - 0.5 * math.pi, upper[i] - 0.5 * math.pi))
+        # The link B - C, with B and C relative to (x, y).
+        link_x_lo, link_x_hi = bx_lo - (cx_hi + base[i, 0] - x), bx_hi - (cx_lo + base[i, 0] - x)
+        link_y_lo, link_y_hi = by_lo - (cy_hi + base[i, 1] - y), by_hi - (cy_lo + base[i, 1] - y)
+        rows[i, 0, 0], rows[i, 0, 1] = link_x_lo, link_x_hi
+        rows[i, 1, 0], rows[i, 1, 1] = link_y_lo, link_y_hi
+        first_lo, first_hi = _times(bx_lo, bx_hi, link_y_lo, link_y_hi)
+        second_lo, second_hi = _times(by_lo, by_hi, link_x_lo, link_x_hi)
+        rows[i, 2, 0], rows[i, 2, 1] = first_lo - second_hi, first_hi - second_lo
+        for k in range(3):
+            size = max(size, abs(rows[i, k, 0]), abs(rows[i, k, 1]))
+    j, k = (serial + 1) % 3, (serial + 2) % 3
+    cofactor = np.empty((3, 2))
+    for axis_ in range(3):
+        p, q = (axis_ + 1) % 3, (axis_ + 2) % 3
+        one_lo, one_hi = _times(rows[j, p, 0], rows[j, p, 1], rows[k, q, 0], rows[k, q, 1])
+        two_lo, two_hi = _times(rows[j, q, 0], rows[j, q, 1], rows[k, p, 0], rows[k, p, 1])
+        cofactor[axis_, 0], cofactor[axis_, 1] = one_lo - two_hi, one_hi - two_lo
+    # r_s . K = K_x d_x + K_y d_y + K_m (B_x d_y - B_y d_x) = U d_x + V d_y.
+    bx_lo, bx_hi = points[serial, 0] - radii[serial], points[serial, 0] + radii[serial]
+    by_lo, by_hi = points[serial, 1] - radii[serial], points[serial, 1] + radii[serial]
+    moment_lo, moment_hi = _times(cofactor[2, 0], cofactor[2, 1], by_lo, by_hi)
+    u_lo, u_hi = cofactor[0, 0] - moment_hi, cofactor[0, 1] - moment_lo
+    moment_lo, moment_hi = _times(cofactor[2, 0], cofactor[2, 1], bx_lo, bx_hi)
+    v_lo, v_hi = cofactor[1, 0] + moment_lo, cofactor[1, 1] + moment_hi
+    dx, dy = points[serial, 0] + x - base[serial, 0], points[serial, 1] + y - base[serial, 1]
+    delta = radii[serial]
+    if kind == PRISMATIC:
+        b, ux, uy = distal[serial], axis[serial, 0], axis[serial, 1]
+        across = ux * dy - uy * dx
+        near, far = max(across - delta, -b), min(across + delta, b)
+        largest = max(near * near, far * far)
+        smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
+        root_lo, root_hi = math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
+        # d = across n - w root u, n = (-u_y, u_x).
+        p_lo, p_hi = _plus(_scaled(-uy, u_lo, u_hi), _scaled(ux, v_lo, v_hi))
+        q_lo, q_hi = _plus(_scaled(ux, u_lo, u_hi), _scaled(uy, v_lo, v_hi))
+        first_lo, first_hi = _times(near, far, p_lo, p_hi)
+        second_lo, second_hi = _scaled(-mode[serial], *_times(root_lo, root_hi, q_lo, q_hi))
+        total_lo, total_hi = first_lo + second_lo, first_hi + second_hi
+        size = max(size, b)
+    else:
+        a = axis[serial, 0]
+        cos_lo, cos_hi = _scaled(a, *_cos_interval(lower[serial], upper[serial]))
+        sin_lo, sin_hi = _scaled(a, *_cos_interval(lower[serial] - 0.5 * math.pi, upper[serial] - 0.5 * math.pi))
+        first_lo, first_hi = _times(u_lo, u_hi, dx - delta - cos_hi, dx + delta - cos_lo)
+        second_lo, second_hi = _times(v_lo, v_hi, dy - delta - sin_hi, dy + delta - sin_lo)
+        total_lo, total_hi = first_lo + second_lo, first_hi + second_hi
+        size = max(size, abs(dx) + delta + a, abs(dy) + delta + a)
+    margin = 1e-12 * size**3
+    return total_lo > margin or total_hi < -margin
+
+
+@njit(**JIT_OPTIONS)
+def _plus(first, second):
+    """The interval of the sum of two intervals, each a pair."""
+    return first[0] + second[0], first[1] + second[1]
+
+
+@njit(**JIT_OPTIONS)
+def _times(a_lo, a_hi, b_lo, b_hi):
+    """The interval of the product of two intervals."""
+    p, q, r, t = a_lo * b_lo, a_lo * b_hi, a_hi * b_lo, a_hi * b_hi
+    return min(min(p, q), min(r, t)), max(max(p, q), max(r, t))
+
+
+@njit(**JIT_OPTIONS)
+def _scaled(factor, lo, hi):
+    """The interval ``factor * [lo, hi]``."""
+    return (factor * lo, factor * hi) if factor >= 0.0 else (factor * hi, factor * lo)
+
+
+@njit(**JIT_OPTIONS)
+def _cos_interval(lo, hi):
+    """The interval of ``cos`` over the angles ``[lo, hi]``."""
+    two_pi = 2.0 * math.pi
+    if hi - lo >= two_pi:
+        return -1.0, 1.0
+    smallest, largest = min(math.cos(lo), math.cos(hi)), max(math.cos(lo), math.cos(hi))
+    if two_pi * math.ceil(lo / two_pi) <= hi:
+        largest = 1.0
+    if math.pi + two_pi * math.ceil((lo - math.pi) / two_pi) <= hi:
+        smallest = -1.0
+    return smallest, largest
 
 
 def elbow_cell_serial(elbows, base, platform, centres, half_sizes):

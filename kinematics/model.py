@@ -347,6 +347,16 @@ class Manipulator(ABC):
         (:attr:`joint_periods`), and may leave the joint box on either side.
         """
 
+    def singular_image_bounds(self, centres, half_sizes) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the joint vectors of the singular poses (parallel or serial) of cells (m, 3), as
+        :meth:`cell_joint_bounds`: ``lower, upper`` (m, 3).
+
+        What the joint space marks for a singular cell.  By default the whole
+        cell's bounds; a family may give tighter ones where it knows which
+        singular poses a cell may hold.
+        """
+        return self.cell_joint_bounds(centres, half_sizes)
+
     @abstractmethod
     def corner_joints(self, centres, half_sizes, corner_signs) -> np.ndarray:
         """Joint vectors at the centre and the corners ``centre + corner_signs[j] * half`` of cells, (m, 9, 3)."""

@@ -402,8 +402,9 @@ def _claim(analysis, near, solutions, held, row, slot, aspect, n, component):
     known) with its count ``n``, and that no other solution of the joint
     vector holds; where two want one region, the one nearer to the
     wanted leaf's centre takes it and the other looks again.  A region
-    holding several sheets the octree did not resolve can be held by
-    several solutions.
+    holding several sheets the octree did not resolve is no exception: a
+    point label has no leaf of the region to say which of its sheets the
+    solution is on, so only leaf labels (:func:`kept_leaf_labels`) share it.
 
     Parameters
     ----------
@@ -429,7 +430,6 @@ def _claim(analysis, near, solutions, held, row, slot, aspect, n, component):
     cand_component = regions.basic_component[safe]
     fits = ((candidate >= 0) & sheet[safe] & (cand_aspect == aspect[row, slot][:, None])
             & (analysis.aspect_counts[cand_component, cand_aspect] == n[row, slot][:, None]))
-    shared = regions.several_sheets[safe]
     scale = analysis.leaf_index.scale
     tree = analysis.tree
     open_ = np.arange(len(row))
@@ -438,7 +438,7 @@ def _claim(analysis, near, solutions, held, row, slot, aspect, n, component):
     while len(open_):
         want = component[row[open_]]
         free = (fits[open_] & ((want[:, None] < 0) | (cand_component[open_] == want[:, None]))
-                & ~(((candidate[open_, :, None] == held[row[open_]][:, None, :]).any(axis=2)) & ~shared[open_]))
+                & ~(candidate[open_, :, None] == held[row[open_]][:, None, :]).any(axis=2))
         first = np.argmax(free, axis=1)
         found = free[np.arange(len(open_)), first]
         open_, first = open_[found], first[found]
@@ -459,8 +459,8 @@ def _claim(analysis, near, solutions, held, row, slot, aspect, n, component):
         unnamed = nearest[component[row[open_][nearest]] < 0]
         component[row[open_][unnamed]] = cand_component[open_[unnamed], first[unnamed]]
         eligible = cand_component[open_, first] == component[row[open_]]
-        # The nearest claimant of each (joint vector, region) wins; shared regions go to all.
-        claim = np.where(shared[open_, first], -1 - np.arange(len(open_)), row[open_] * len(sheet) + wanted)
+        # The nearest claimant of each (joint vector, region) wins.
+        claim = row[open_] * len(sheet) + wanted
         order = np.lexsort((gap, claim))
         winner = np.zeros(len(open_), bool)
         winner[order] = np.r_[True, claim[order][1:] != claim[order][:-1]]

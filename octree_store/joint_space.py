@@ -4,8 +4,9 @@ The basic components are the connected regions of the joint space that
 the image of the parallel singular surface leaves; the number of
 forward-kinematics solutions is constant on each.  The image is marked
 conservatively: every singular workspace cell is mapped through the
-inverse kinematics with a rigorous bound on how far the joints move over
-the cell (:meth:`kinematics.Manipulator.cell_joint_bounds`), and every
+inverse kinematics with a rigorous bound on how far the joints of its
+singular poses move over the cell
+(:meth:`kinematics.Manipulator.singular_image_bounds`), and every
 joint voxel its image may touch is marked.  A
 marked voxel is a boundary leaf of the joint octree; the unmarked region
 coarsens into large leaves.  Conservative marking matters: a single
@@ -261,7 +262,7 @@ class JointSpace:
         if self.on_image is None:
             raise ValueError("the marked image is known only while the joint space is built")
         geometry, tree, depth = self.geometry, self.tree, self.depth
-        lower, upper = geometry.cell_joint_bounds(centres, half_sizes)
+        lower, upper = geometry.singular_image_bounds(centres, half_sizes)
         touched = mark_boxes(geometry, depth, lower, upper)
         at_base = tree.levels == depth
         marked = np.zeros(touched.shape, bool)
@@ -280,7 +281,7 @@ class JointSpace:
             centres, half_sizes = refine_singular(centres, half_sizes)
             certified = self.certified if self.certified is not None else np.zeros(tree.n_leaves, bool)
             cleared = ~self.on_image & ~certified & (tree.levels == level)
-            hit, _ = touched_voxels(geometry, level, *geometry.cell_joint_bounds(centres, half_sizes),
+            hit, _ = touched_voxels(geometry, level, *geometry.singular_image_bounds(centres, half_sizes),
                                     _level_keys(tree.coords[cleared], level))
             if hit.any():
                 return False
@@ -390,8 +391,8 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
                       rng, samples_per_component=48):
     """Mark the singular image, refine it where it pinches a component, label the basic components.
 
-    The rigorous joint bounds of every singular workspace cell
-    (:meth:`kinematics.Manipulator.cell_joint_bounds`) mark voxels of the grid of ``2**depth``
+    The rigorous joint bounds of every singular workspace cell's singular poses
+    (:meth:`kinematics.Manipulator.singular_image_bounds`) mark voxels of the grid of ``2**depth``
     voxels per leg.  The marking is thicker than the true image, so where
     two folds come close (near a cusp, where folds cross) it can cut one
     region into pieces.  There, marked voxels within ``_PINCH_WINDOW``
@@ -420,7 +421,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     -------
     JointSpace
     """
-    lower, upper = geometry.cell_joint_bounds(singular_centres, singular_half_sizes)
+    lower, upper = geometry.singular_image_bounds(singular_centres, singular_half_sizes)
     marked = mark_boxes(geometry, depth, lower, upper)
     free = certified_free(geometry, depth, marked)
     if free is not None:
@@ -461,7 +462,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
             fresh = np.flatnonzero(split[parent])
             boundary, certified, hidden = boundary[parent], certified[parent], hidden[parent]
             # Only the boxes that touch a sub-voxel still marked can matter one level down.
-            bounds = geometry.cell_joint_bounds(centres, half)
+            bounds = geometry.singular_image_bounds(centres, half)
             boundary[fresh], keep = touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[fresh], level))
             if free is not None:
                 # A sub-voxel the image of the cells touches is still free where its count is certified.

@@ -12,11 +12,13 @@ construction that produced the analysis:
   has an FK sibling (another solution of its own joint vector, in the same
   aspect) that the classification also puts in the domain;
 - **covering** of each domain: every joint vector sampled uniformly in the
-  joint box with an FK solution in the domain's aspect (the aspect's whole
-  joint image, not only the domain's own components) has exactly one FK
-  solution in a domain said complete; a partial domain must have one for
-  the joint vectors over the components it holds, and its measured share of
-  the image is reported beside the joint coverage it claims;
+  part of the joint box that can hold FK solutions with one in the domain's
+  aspect (the aspect's whole joint image, not only the domain's own
+  components) has exactly one FK solution in a domain said complete; a
+  partial domain must have one for the joint vectors over the components it
+  holds, and its measured share of the image is reported beside the joint
+  coverage it claims.  A domain fails when its error rate is above the
+  limit at 95 % confidence (:func:`rate_exceeds`);
 - **unassigned share**: workspace poses that lie in no uniqueness domain;
 - **sibling pairs**: workspace poses sharing a domain with a same-aspect FK
   sibling, in all and between two labelled (not boundary) leaves;
@@ -28,9 +30,9 @@ construction that produced the analysis:
 One uniform sample of the workspace, its classification and one FK solve of
 its joint vectors serve injectivity, the unassigned share, the sibling
 pairs and the label quality: they are different counts over the same pose–sibling table.  The
-covering check keeps joint vectors uniform in the joint box (poses would
-weight the joint space by workspace volume, heavily near the singular
-image); their solutions are classified once for every domain.  Both tables
+covering check keeps joint vectors uniform in the joint space (poses would
+weight it by workspace volume, heavily near the singular image); their
+solutions are classified once for every domain.  Both tables
 take a solution's aspect from the classification, not from the sign of
 ``det A``, so that two aspects of one sign are not confused.
 
@@ -43,7 +45,7 @@ the marked singular image.
 from __future__ import annotations
 
 import numpy as np
-from scipy import ndimage
+from scipy import ndimage, stats
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
@@ -51,18 +53,24 @@ from kinematics import forward_kinematics, inverse_kinematics, within_limits, wr
 
 from .answers import Check, Covering, DomainVerification, Injectivity, Verification
 from .label_quality import confirmed_by_segments
-from .sampling import sample_leaves
+from .sampling import points_in_leaves, sample_leaves
 from .workspace import INSIDE, workspace_status
 
 __all__ = ["ASPECT_GRID", "COVERING_LIMIT", "DOMAIN_RATE_LIMIT", "JOINT_SAMPLES", "LABEL_QUALITY_LIMIT",
-           "LABEL_QUALITY_SAMPLES", "SIBLING_PAIR_LIMIT", "UNASSIGNED_LIMIT",
+           "LABEL_QUALITY_SAMPLES", "SIBLING_PAIR_LIMIT", "SIGNIFICANCE", "UNASSIGNED_LIMIT",
            "WORKSPACE_SAMPLES",
-           "grid_aspects", "label_periodic", "verify_analysis"]
+           "grid_aspects", "label_periodic", "rate_exceeds", "verify_analysis"]
 
 WORKSPACE_SAMPLES = 12_000
 """Uniform workspace poses shared by the sampled checks."""
-JOINT_SAMPLES = 6000
-"""Uniform joint vectors of the covering check, shared by the domains."""
+JOINT_SAMPLES = 20_000
+"""Joint vectors of the covering check, shared by the domains: uniform over the part of the joint box
+that can hold FK solutions (the marked set and the basic components with some), a superset of every
+aspect's joint image, so that a domain over a small part of the box still gets its share."""
+SIGNIFICANCE = 0.05
+"""A domain fails covering when its sampled errors show its rate above the limit at this significance, shared
+by the domains (:func:`rate_exceeds`).  The point estimate alone, over the few dozen joint vectors a small domain gets,
+flips with the sample about a rate near the limit."""
 ASPECT_GRID = 128
 """Grid points per axis of the independent aspect labelling: the default depth's cells (2**7).
 
@@ -113,14 +121,17 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
         The checks, and one :class:`DomainVerification` per domain.
     """
     table = _sibling_table(analysis, rng, samples)
-    joints = _joint_table(analysis, rng, JOINT_SAMPLES)
+    # Its own stream (spawning leaves rng's as it was), so that the checks after it draw as before.
+    joints = _joint_table(analysis, rng.spawn(1)[0], JOINT_SAMPLES)
     by_domain = _by_domain(table, joints)
     domains = tuple(_domain_figures(analysis, table, joints, by_domain, d) for d in range(len(analysis.membership)))
     checks = (_aspect_check(analysis, speck_share, grid),
               _domain_check("injectivity", [entry.injectivity for entry in domains], "violation_rate", "violations",
                             DOMAIN_RATE_LIMIT),
               _domain_check("covering", [entry.covering for entry in domains], "error_rate", "errors",
-                            COVERING_LIMIT, complete=analysis.domain_coverage.complete),
+                            COVERING_LIMIT, complete=analysis.domain_coverage.complete,
+                            exceeds=lambda entry: rate_exceeds(entry.errors, entry.samples, COVERING_LIMIT,
+                                                               len(domains))),
               _unassigned_check(table),
               *_sibling_pair_checks(table),
               _label_quality_check(analysis, table, rng))
@@ -262,7 +273,7 @@ def _on_labelled_leaf(analysis, poses):
 
 
 def _joint_table(analysis, rng, samples):
-    """Uniform joint vectors, the classification of their FK solutions and their basic component.
+    """Joint vectors (:data:`JOINT_SAMPLES`), the classification of their FK solutions and their basic component.
 
     Returns
     -------
@@ -270,9 +281,12 @@ def _joint_table(analysis, rng, samples):
     ``on_image``; per solution slot (n, 6) ``valid``, ``aspect``, ``region``
     and ``domains (n, 6, d)``.
     """
-    geometry = analysis.geometry
-    low, high = geometry.joint_box()
-    joints = low + rng.random((samples, 3)) * (high - low)
+    geometry, space = analysis.geometry, analysis.joint_space
+    volumes = space.tree.volumes()
+    # The components with no solution are left out: no aspect's image reaches them.
+    leaves = np.flatnonzero((space.component < 0) | (space.solutions[np.maximum(space.component, 0)] > 0))
+    chosen = leaves[rng.choice(len(leaves), samples, p=volumes[leaves] / volumes[leaves].sum())]
+    joints = points_in_leaves(space.tree, chosen, rng)
     fk = forward_kinematics(geometry, joints)
     valid = fk.valid
     solutions = analysis.classify_arrays(fk.poses[valid], fk=fk.take(np.nonzero(valid)[0]))
@@ -352,20 +366,22 @@ def _domain_figures(analysis, table, joints, by_domain, d):
         sampled_coverage=float((image & (count >= 1)).sum() / max(n_image, 1)),
     )
     passed = (injectivity.violation_rate <= DOMAIN_RATE_LIMIT and injectivity.unexplained == 0
-              and covering.error_rate <= COVERING_LIMIT and covering.unexplained == 0)
+              and not rate_exceeds(covering.errors, covering.samples, COVERING_LIMIT, len(analysis.membership))
+              and covering.unexplained == 0)
     return DomainVerification(injectivity=injectivity, covering=covering, passed=bool(passed))
 
 
-def _domain_check(name, figures, rate, events, limit, complete=None):
+def _domain_check(name, figures, rate, events, limit, complete=None, exceeds=None):
     """The check ``name`` over every domain's ``figures`` (its Injectivity or Covering), by their ``rate``.
 
     ``complete`` (bool, shape (d,)), for covering: which domains were checked over their aspect's whole
-    joint image, which the detail counts.
+    joint image, which the detail counts.  ``exceeds(entry)`` says whether a domain's rate is above the
+    limit; by default its sampled rate is.
     """
     rates = [getattr(entry, rate) for entry in figures]
     unexplained = sum(entry.unexplained for entry in figures)
-    failing = [d for d, entry in enumerate(figures)
-               if getattr(entry, rate) > limit or entry.unexplained > 0]
+    above = exceeds or (lambda entry: getattr(entry, rate) > limit)
+    failing = [d for d, entry in enumerate(figures) if above(entry) or entry.unexplained > 0]
     worst = max(rates, default=0.0)
     if not figures:
         detail = "There is no uniqueness domain to check."
@@ -373,11 +389,25 @@ def _domain_check(name, figures, rate, events, limit, complete=None):
         scope = ("" if complete is None else
                  f"{int(np.sum(complete))} complete domains checked over their aspect's whole joint image, "
                  f"{len(figures) - int(np.sum(complete))} partial ones over their own basic components; ")
-        detail = (f"{scope}the worst of {len(figures)} domains has {worst:.2%} {events}; "
+        confidence = "" if exceeds is None else " (a domain fails above the limit at 95 % confidence, over all domains)"
+        detail = (f"{scope}the worst of {len(figures)} domains has {worst:.2%} {events}{confidence}; "
                   f"{unexplained} {events} involve no boundary leaf; "
                   + (f"domains {', '.join(map(str, failing))} fail." if failing else "every domain passes."))
     return _check(name, worst, limit, bool(figures) and not failing, detail)
 
+
+def rate_exceeds(events, samples, limit, tests=1):
+    """Whether ``events`` in ``samples`` show a rate above ``limit`` at 95 % confidence.
+
+    The one-sided exact binomial test: at a rate of ``limit``, as many
+    events or more would come with probability under :data:`SIGNIFICANCE`,
+    divided among ``tests`` domains tested at once (Bonferroni), so that an
+    analysis whose every domain is within the limit fails one in twenty
+    times at most.  Exact, because a small domain has a handful of events in
+    a few dozen samples, where the normal approximations call one miss in 29
+    significant.
+    """
+    return samples > 0 and bool(stats.binom.sf(events - 1, samples, limit) < SIGNIFICANCE / max(tests, 1))
 
 def _unassigned_check(table):
     n = len(table["aspect"])

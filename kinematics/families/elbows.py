@@ -178,6 +178,14 @@ class ElbowFamily(Manipulator):
     def cell_joint_bounds(self, centres, half_sizes):
         return self._cell_bounds(centres, half_sizes)[1:3]
 
+    def singular_image_bounds(self, centres, half_sizes):
+        """A cell that holds one leg's serial singularity and, by interval arithmetic, no zero of det A marks
+        the image of that leg's reach boundary only: a joint moves as the square root of the distance to its
+        reach boundary, so the whole cell's image is far wider."""
+        return _elbow_kernels.elbow_singular_bounds(self._kernel_elbows, *self._arrays,
+                                                    np.ascontiguousarray(centres, dtype=float),
+                                                    np.ascontiguousarray(half_sizes, dtype=float))
+
     def corner_joints(self, centres, half_sizes, corner_signs):
         return _elbow_kernels.elbow_corner_joints(self._kernel_elbows, *self._arrays,
                                                   np.ascontiguousarray(centres, dtype=float),

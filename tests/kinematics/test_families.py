@@ -8,8 +8,8 @@ import pytest
 
 import independent_families as independent
 from kinematics import (PRR, RRR, WENGER_CHABLAT, GeometryError, Manipulator, Geometry, det_a, forward_kinematics,
-                        inverse_kinematics, jacobian_matrices, joint_slice, normalized_det_a, sample_poses,
-                        solution_counts, track_assembly_mode, track_joint_path, within_limits, wrap_angle)
+                        inverse_kinematics, jacobian_matrices, joint_slice, normalized_det_a, platform_points,
+                        sample_poses, solution_counts, track_assembly_mode, track_joint_path, within_limits, wrap_angle)
 from other_geometries import (NEW_FAMILIES, PRR_EXAMPLE, PRR_EXAMPLE_SPEC, PRR_PARALLEL, PRR_SKEW, RRR_EXAMPLE,
                               RRR_EXAMPLE_SPEC, RRR_LIMITED, RRR_WIDE, SECOND_SPEC)
 
@@ -297,6 +297,72 @@ def test_cell_bounds_hold_every_sample_and_the_status_is_rigorous(geometry):
     # Cells of size 0 are points: inside exactly where the IK is within limits.
     points = geometry.cell_status(centres, np.zeros_like(half))
     np.testing.assert_array_equal(points == 1, within_limits(geometry, inverse_kinematics(geometry, centres)))
+
+
+def _on_reach_boundary(geometry, poses, leg, rng):
+    """The poses translated so that platform point ``leg`` lies on its reach boundary, and that leg's joint there.
+
+    The 3-PRR's boundary is ``|n . (B - A)| = b``, where ``s = u . (B - A)``;
+    the 3-RRR's is ``|B - A| = a + b`` or ``|a - b|``, where the crank points
+    at B (or away from it when folded with a < b).
+    """
+    legs = platform_points(geometry, poses)[:, leg] - geometry.base[leg]
+    b = geometry.distal[leg]
+    if geometry.family == "3-PRR":
+        u = np.array([math.cos(geometry.rail_angles[leg]), math.sin(geometry.rail_angles[leg])])
+        n = np.array([-u[1], u[0]])
+        across = legs @ n
+        side = np.where(across >= 0, 1.0, -1.0)
+        moved = poses.copy()
+        moved[:, :2] += ((side * b - across)[:, None]) * n
+        return moved, (legs + ((side * b - across)[:, None]) * n) @ u
+    a = geometry.proximal[leg]
+    r = np.hypot(legs[:, 0], legs[:, 1])
+    folded = rng.random(len(poses)) < 0.5
+    radius = np.where(folded, abs(a - b), a + b)
+    moved = poses.copy()
+    moved[:, :2] += ((radius - r) / r)[:, None] * legs
+    angle = np.arctan2(legs[:, 1], legs[:, 0]) + np.where(folded & (a < b), np.pi, 0.0)
+    return moved, angle
+
+
+@FAMILY_GEOMETRIES
+def test_singular_image_bounds_hold_the_reach_boundary_and_thin_the_cells_image(geometry):
+    """Where a cell's singular poses are one leg's serial ones, that leg's bounds hold its joint on the reach
+    boundary (computed in closed form here), within the cell's, and are much thinner than the cell's."""
+    rng = np.random.default_rng(21)
+    lower, upper = geometry.workspace_box()
+    centres = rng.uniform(lower, upper, (6000, 3))
+    half = rng.uniform(0.005, 0.2, (6000, 1)) * np.array([[1.0, 1.0, 0.1]])
+    full_low, full_high = geometry.cell_joint_bounds(centres, half)
+    low, high = geometry.singular_image_bounds(centres, half)
+    reached = np.isfinite(full_low)
+    np.testing.assert_array_equal(np.isfinite(low), reached)
+    # Within the cell's bounds (a crank's interval modulo a turn).
+    start = low - full_low if geometry.family != "3-RRR" else np.mod(low - full_low + 1e-12, 2 * np.pi) - 1e-12
+    assert ((start >= -1e-12) & (start + high - low <= full_high - full_low + 1e-12))[reached].all()
+    thinned = reached & (high - low < full_high - full_low)
+    assert (thinned.sum(axis=1) <= 1).all()
+    assert thinned.any(axis=0).all(), "every leg's reach boundary crosses some cell"
+    width, full_width = (high - low)[thinned], (full_high - full_low)[thinned]
+    assert np.median(width / full_width) < 0.5
+    # A thinned cell holds no parallel singularity: det A keeps one sign wherever the legs reach in it.
+    cells = np.flatnonzero(thinned.any(axis=1))
+    inner = centres[cells, None] + rng.uniform(-1, 1, (len(cells), 200, 3)) * half[cells, None]
+    signs = np.sign(det_a(geometry, inner.reshape(-1, 3))).reshape(len(cells), -1)
+    signs = np.where(np.isfinite(signs), signs, 0)
+    assert not ((signs > 0).any(axis=1) & (signs < 0).any(axis=1)).any()
+    for leg in range(3):
+        cells = np.repeat(np.flatnonzero(thinned[:, leg]), 20)
+        offsets = rng.uniform(-1, 1, (len(cells), 3))
+        moved, joint = _on_reach_boundary(geometry, centres[cells] + offsets * half[cells], leg, rng)
+        kept = (np.abs(moved - centres[cells]) <= half[cells] * (1 - 1e-9)).all(axis=1)
+        assert kept.sum() >= 20
+        measured = joint[kept] - low[cells[kept], leg]
+        if geometry.family == "3-RRR":
+            measured = np.mod(measured, 2 * np.pi)
+        span = high[cells[kept], leg] - low[cells[kept], leg]
+        assert ((measured >= -1e-9) & (measured <= span + 1e-9)).all()
 
 
 @FAMILY_GEOMETRIES

@@ -9,14 +9,16 @@ Each figure is checked against FK and the sign of det A directly, not against th
 - a pose and a same-aspect FK solution of its own joint vector (its sibling) never share a
   uniqueness domain off boundary leaves, and rarely at all;
 - almost every workspace pose lies in some uniqueness domain;
-- the aspects are the sign regions of det A that a dense grid finds.
+- the aspects are the sign regions of det A that a dense grid finds;
+- every FK count that uniform joint vectors find on 0.005 % of the joint box has its basic
+  components (issue 22, point 2; the 3-RPRs' in tests/octree_store/test_joint_space_exact.py).
 """
 import numpy as np
 import pytest
 from scipy import ndimage
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
-                        within_limits, wrap_angle)
+                        solution_counts, within_limits, wrap_angle)
 from octree_store import DEFAULT_DEPTH
 from octree_store.workspace import workspace_box
 from octree_store.labels import union_find_components
@@ -34,26 +36,29 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILI
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-24 at algorithm version 8, branch famthin; a
-# strict xfail that passes says so). The 3-PRR example meets every target since version 8 (the aspects of
-# one sign told apart off their leaves, and a leaf region naming only a component of the joint vector's count),
-# and the 3-RRR example verifies (its marked band, thicker than the reachable set, refined everywhere).
+# Where the default depth falls short today (measured 2026-12-24 at algorithm version 10; a strict xfail that
+# passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
+# their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
+# version 10 (over 90 % of its boundary poses' FK solutions labelled).
 SHORT = {
-    ("in_a_domain", "prr_parallel"): "3.8 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
+    ("in_a_domain", "prr_parallel"): "3.7 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
                                      "4-solution component (0.5 % of the joint box) lies wholly in the marked image "
-                                     "(14 % of it)",
+                                     "(13 % of it)",
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
-    # The wide 3-RRR's, measured again with its band refined (2026-12-24, main 4c9bc86).
-    ("in_a_domain", "rrr_wide"): "2.0 % of poses in no domain: their joint vectors lie on the marked image",
+    ("every_count", "prr_parallel"): "the 4-solution component lies wholly in the marked image",
+    ("verified", "prr_parallel"): "covering (2.2 %), unassigned_share (3.7 %) and label_quality (99.0 %) fail",
+    ("in_a_domain", "rrr_wide"): "1.7 % of poses in no domain",
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("verified", "rrr_wide"): "covering (3.75 % in the worst domain), unassigned_share (2.0 %) and label_quality "
-                              "(98.9 %) fail",
-    ("distinct_regions", "rrr_example"): "under 90 % of the boundary poses' FK solutions get a region",
-    # The crank-limited 3-RRR's, measured at version 9 (its joint space whole: 2026-12-24, fifth session).
+    ("every_count", "rrr_wide"): "the 4-solution component (0.02 % of the joint box) lies wholly in the marked image",
+    ("sibling_share", "rrr_wide"): "0.32 % of poses share a domain with a sibling: those of the 4-solution joint "
+                                   "vectors, whose two solutions in one aspect lie in regions over the components "
+                                   "beside the missing one",
+    ("sibling_off_boundary", "rrr_wide"): "the same pairs, most of them on labelled leaves",
     ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
                                          "regions over two basic components",
     ("aspects", "rrr_limited"): "the octree's 1 + 2 aspects are the dense grid's at 160^3; at 128^3 the grid "
                                 "misses the neck to a det A < 0 piece of 1.6 % and says 1 + 1 (docs/analysis.md)",
+    ("verified", "rrr_limited"): "aspects, as above; every other check passes",
 }
 
 
@@ -161,9 +166,13 @@ def test_the_solutions_of_one_joint_vector_lie_in_distinct_regions_over_one_comp
     assert labelled.sum() > 0.9 * fk.valid.sum()
     lowest, highest = np.where(labelled, component, 10**6).min(axis=1), component.max(axis=1)
     assert np.all(~labelled.any(axis=1) | (lowest == highest))
-    # Only a region holding sheets the octree did not tell apart may hold two of them.
+    # Only a region holding sheets the octree did not tell apart may hold two of them, and only by the
+    # labels of their own leaves: a point label cannot tell which sheet it is on (version 10; before, the
+    # parallel rails' 3-PRR had 1.9 % of its poses in a domain with a sibling so).
     several = analysis.regions.several_sheets[np.maximum(region, 0)]
-    shared = ((region[:, :, None] == region[:, None, :]) & (labelled & ~several)[:, :, None]
+    leaf = analysis.locate(np.where(fk.valid[..., None], fk.poses, 0.0).reshape(-1, 3)).reshape(fk.valid.shape)
+    by_leaf = labelled & (analysis.labels.basic_region[leaf] == region)
+    shared = ((region[:, :, None] == region[:, None, :]) & (labelled & ~(several & by_leaf))[:, :, None]
               & ~np.eye(fk.valid.shape[1], dtype=bool))
     assert not shared.any()
     assert np.all(~labelled | (aspect == analysis.regions.aspect[np.maximum(region, 0)]))
@@ -214,9 +223,33 @@ def test_aspects_are_the_sign_regions_of_a_dense_grid(analyses, name):
     assert sorted(a.det_sign for a in analysis.summary.aspects) == large_sign_regions(analysis.geometry)
 
 
-@pytest.mark.parametrize("name", names("verified", among=("prr_example", "rrr_example")))
+# Issue 22, point 2: the smallest share of the joint box whose FK count must have a basic component.
+SMALLEST_COMPONENT = 5e-5
+
+
+@pytest.mark.parametrize("name", names("every_count", among=tuple(FAMILIES)))
+def test_every_sampled_fk_count_has_its_basic_components(analyses, name):
+    analysis = analyses(name)
+    geometry, space = analysis.geometry, analysis.joint_space
+    low, high = geometry.joint_box()
+    joints = low + np.random.default_rng(23).random((200_000, 3)) * (high - low)
+    counts = solution_counts(geometry, joints)
+    found = np.unique(counts, return_counts=True)
+    # Three standard errors above the share: a count sampled fewer times may hold less of the box (the 3-PRR
+    # example's 3 solutions, 8 to 12 times in 200 000, about 0.005 %).
+    expected = SMALLEST_COMPONENT * len(joints)
+    held = found[0][found[1] >= expected + 3 * np.sqrt(expected)]
+    assert set(held.tolist()) <= {r.solutions for r in analysis.summary.joint_space.regions}
+    assert analysis.summary.fk_max_solutions == held.max()
+    # Off the marked set, every joint vector lies in a component of its own count.
+    component = space.component_of(joints)
+    labelled = component >= 0
+    np.testing.assert_array_equal(space.solutions[component[labelled]], counts[labelled])
+
+
+@pytest.mark.parametrize("name", names("verified", among=("prr_example", "prr_parallel", "rrr_example", "rrr_limited")))
 def test_the_analysis_verifies(analyses, name):
-    """Issue 23: the two examples' analyses at the default depth pass their own checks."""
+    """Issue 23: the examples' analyses and two more geometries' at the default depth pass their own checks."""
     summary = analyses(name).summary
     assert summary.verified, [check.name for check in summary.failed_checks]
 

@@ -13,6 +13,7 @@ from collections import deque
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from kinematics import WENGER_CHABLAT, inverse_kinematics, within_limits
 from octree_store import build_analysis, build_verified_analysis, deepening_key, workspace
@@ -20,8 +21,8 @@ from octree_store.analysis import analysis_key
 from octree_store.joint_space import SPECK_SHARE
 from octree_store.workspace import workspace_box
 from octree_store.answers import Deepening
-from octree_store.verify import (ASPECT_GRID, DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects, label_periodic,
-                                 verify_analysis)
+from octree_store.verify import (ASPECT_GRID, COVERING_LIMIT, DOMAIN_RATE_LIMIT, UNASSIGNED_LIMIT, grid_aspects,
+                                 label_periodic, rate_exceeds, verify_analysis)
 from other_geometries import NEW_FAMILIES, SECOND, THREE_ASPECTS
 
 CHECK_NAMES = ["aspects", "injectivity", "covering", "unassigned_share", "sibling_pairs",
@@ -317,3 +318,20 @@ def test_real_deepening_on_the_second_geometry(second_depth5, second_depth6):
     analysis, tried = build_verified_analysis(SECOND, 5, 7, build=build)
     assert tried == [5, 6] and analysis.depth == 6 and analysis.key == second_depth6.key
     assert analysis.summary.verified is True
+
+
+def test_a_covering_rate_exceeds_its_limit_where_the_clopper_pearson_bound_does():
+    # The exact one-sided 95 % lower bound of a binomial rate, from the beta distribution.
+    rng = np.random.default_rng(31)
+    for samples in (1, 7, 29, 108, 675, 25_000):
+        for events in np.unique(rng.integers(0, samples + 1, 12).tolist() + [0, min(2, samples), samples]):
+            lower = stats.beta.ppf(0.05, events, samples - events + 1) if events else 0.0
+            for limit in (0.005, 0.01, 0.05):
+                if abs(lower - limit) > 1e-9:
+                    assert rate_exceeds(int(events), samples, limit) == (lower > limit), (events, samples, limit)
+    # A small domain's single miss is no evidence; a few percent over dozens is.
+    assert not rate_exceeds(1, 29, COVERING_LIMIT) and not rate_exceeds(0, 0, COVERING_LIMIT)
+    assert rate_exceeds(5, 74, COVERING_LIMIT) and rate_exceeds(4, 108, COVERING_LIMIT)
+    # Among 19 domains, each tested at a nineteenth of the significance (Bonferroni).
+    assert rate_exceeds(3, 163, COVERING_LIMIT) and not rate_exceeds(3, 163, COVERING_LIMIT, tests=19)
+    assert rate_exceeds(5, 74, COVERING_LIMIT, tests=19)

@@ -488,12 +488,14 @@ def test_meshes_of_the_families_hold_the_analysis_volumes(family_analysis):
     solids = [entry for entry in meshes.available() if entry["volume"] is not None]
     assert solids and any(entry["kind"] == "basic-region" for entry in solids)
     # A solid of a few dozen grid cells (a region in a thin det A > 0 pocket of the 3-PRR, 30 cells at
-    # depth 5) is off by the marching cubes' half-cell layer over its surface, more than 10 % of it.
-    cell = float(np.prod((family_analysis.tree.upper - family_analysis.tree.lower) / (MESH_GRID - 1)))
+    # depth 5, or a 3-RRR's small region, 53) is off by up to the marching cubes' half-cell layer over its
+    # surface, more than 10 % of it.
+    steps = (family_analysis.tree.upper - family_analysis.tree.lower) / (MESH_GRID - 1)
     for entry in solids:
         mesh = meshes.mesh(entry["name"])
         if mesh.is_watertight:  # a solid cut by the grid's box is open there
-            assert mesh.volume == pytest.approx(entry["volume"], rel=0.1, abs=4 * cell), entry["name"]
+            layer = 0.5 * float(np.sum(mesh.area_faces * np.abs(mesh.face_normals @ steps)))
+            assert mesh.volume == pytest.approx(entry["volume"], rel=0.1, abs=layer), entry["name"]
 
 
 # -- the SDK and the CLI -----------------------------------------------------------------------------------
