@@ -164,6 +164,16 @@ def _elbow_cell_bounds(elbows, base, platform, high, periodic, centres, half_siz
 
 
 @njit(**JIT_OPTIONS)
+def _slider_root(across, delta, b):
+    """The 3-PRR's ``n . (B - A)`` over ``[across - delta, across + delta]`` where the leg reaches, and the
+    interval of ``sqrt(b^2 - (n . (B - A))^2)`` over it: ``near, far, root_lo, root_hi``."""
+    near, far = max(across - delta, -b), min(across + delta, b)
+    largest = max(near * near, far * far)
+    smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
+    return near, far, math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
+
+
+@njit(**JIT_OPTIONS)
 def _leg_interval(kind, axis, b, w, low, i, dx, dy, delta, on_surface):
     """Bounds of leg i's joint over the disc of radius ``delta`` about ``A_i + (dx, dy)``, where the leg reaches.
 
@@ -180,10 +190,7 @@ def _leg_interval(kind, axis, b, w, low, i, dx, dy, delta, on_surface):
         if on_surface:
             root_lo = root_hi = 0.0
         else:
-            near, far = max(across - delta, -b), min(across + delta, b)
-            largest = max(near * near, far * far)
-            smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
-            root_lo, root_hi = math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
+            root_lo, root_hi = _slider_root(across, delta, b)[2:]
         if w > 0:
             lo, hi = along - delta + root_lo, along + delta + root_hi
         else:
@@ -342,10 +349,7 @@ def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, po
     if kind == PRISMATIC:
         b, ux, uy = distal[serial], axis[serial, 0], axis[serial, 1]
         across = ux * dy - uy * dx
-        near, far = max(across - delta, -b), min(across + delta, b)
-        largest = max(near * near, far * far)
-        smallest = 0.0 if near <= 0.0 <= far else min(near * near, far * far)
-        root_lo, root_hi = math.sqrt(max(b * b - largest, 0.0)), math.sqrt(max(b * b - smallest, 0.0))
+        near, far, root_lo, root_hi = _slider_root(across, delta, b)
         # d = across n - w root u, n = (-u_y, u_x).
         p_lo, p_hi = _plus(_scaled(-uy, u_lo, u_hi), _scaled(ux, v_lo, v_hi))
         q_lo, q_hi = _plus(_scaled(ux, u_lo, u_hi), _scaled(uy, v_lo, v_hi))
