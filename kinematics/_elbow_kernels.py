@@ -259,6 +259,8 @@ def _elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
     m = centres.shape[0]
     lower, upper = np.empty((m, 3)), np.empty((m, 3))
     points, radii = np.empty((3, 2)), np.empty(3)
+    # Scratch of the det A proof, allocated once per chunk, not per cell.
+    rows, cofactor = np.empty((3, 3, 2)), np.empty((3, 2))
     for cell in range(m):
         c, s = math.cos(centres[cell, 2]), math.sin(centres[cell, 2])
         planar = math.hypot(half_sizes[cell, 0], half_sizes[cell, 1])
@@ -282,7 +284,7 @@ def _elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
         if serial_legs != 1 or not reached:
             continue
         if _det_interval_excludes_zero(kind, base, axis, distal, mode, serial_leg, centres[cell, 0], centres[cell, 1],
-                                       points, radii, lower[cell], upper[cell]):
+                                       points, radii, lower[cell], upper[cell], rows, cofactor):
             i = serial_leg
             lower[cell, i], upper[cell, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, surface_dx,
                                                            surface_dy, surface_delta, True)
@@ -290,7 +292,8 @@ def _elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
 
 
 @njit(**JIT_OPTIONS)
-def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, points, radii, lower, upper):
+def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, points, radii, lower, upper, rows,
+                                cofactor):
     """Whether ``det A`` is nonzero over a cell wherever its legs reach, by interval arithmetic.
 
     ``points[i]`` is ``B_i`` at the cell's centre relative to ``(x, y)``,
@@ -306,8 +309,9 @@ def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, po
     once, and the 3-RRR's ``U (B - A - a cos theta)_x + V (B - A - a sin theta)_y``.
     Products are bounded as if their factors were independent, so the
     interval holds det A over the cell, widened by a rounding margin.
+    ``rows`` (3, 3, 2) and ``cofactor`` (3, 2) are scratch: the interval
+    rows of A and the serial row's cofactors.
     """
-    rows = np.empty((3, 3, 2))
     size = 1.0
     for i in range(3):
         bx_lo, bx_hi = points[i, 0] - radii[i], points[i, 0] + radii[i]
@@ -331,7 +335,6 @@ def _det_interval_excludes_zero(kind, base, axis, distal, mode, serial, x, y, po
         for k in range(3):
             size = max(size, abs(rows[i, k, 0]), abs(rows[i, k, 1]))
     j, k = (serial + 1) % 3, (serial + 2) % 3
-    cofactor = np.empty((3, 2))
     for axis_ in range(3):
         p, q = (axis_ + 1) % 3, (axis_ + 2) % 3
         one_lo, one_hi = _times(rows[j, p, 0], rows[j, p, 1], rows[k, q, 0], rows[k, q, 1])

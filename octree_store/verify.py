@@ -130,8 +130,7 @@ def verify_analysis(analysis, *, rng, speck_share, samples=WORKSPACE_SAMPLES, gr
                             DOMAIN_RATE_LIMIT),
               _domain_check("covering", [entry.covering for entry in domains], "error_rate", "errors",
                             COVERING_LIMIT, complete=analysis.domain_coverage.complete,
-                            exceeds=lambda entry: rate_exceeds(entry.errors, entry.samples, COVERING_LIMIT,
-                                                               len(domains))),
+                            exceeds=lambda entry: _covering_exceeds(entry, len(domains))),
               _unassigned_check(table),
               *_sibling_pair_checks(table),
               _label_quality_check(analysis, table, rng))
@@ -366,8 +365,7 @@ def _domain_figures(analysis, table, joints, by_domain, d):
         sampled_coverage=float((image & (count >= 1)).sum() / max(n_image, 1)),
     )
     passed = (injectivity.violation_rate <= DOMAIN_RATE_LIMIT and injectivity.unexplained == 0
-              and not rate_exceeds(covering.errors, covering.samples, COVERING_LIMIT, len(analysis.membership))
-              and covering.unexplained == 0)
+              and not _covering_exceeds(covering, len(analysis.membership)) and covering.unexplained == 0)
     return DomainVerification(injectivity=injectivity, covering=covering, passed=bool(passed))
 
 
@@ -408,6 +406,11 @@ def rate_exceeds(events, samples, limit, tests=1):
     significant.
     """
     return samples > 0 and bool(stats.binom.sf(events - 1, samples, limit) < SIGNIFICANCE / max(tests, 1))
+
+
+def _covering_exceeds(covering, domains):
+    """Whether a domain's Covering shows its error rate above ``COVERING_LIMIT``, among ``domains`` tested."""
+    return rate_exceeds(covering.errors, covering.samples, COVERING_LIMIT, domains)
 
 def _unassigned_check(table):
     n = len(table["aspect"])
