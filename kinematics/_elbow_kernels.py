@@ -8,6 +8,7 @@ Each takes the family as the tuple ``elbows`` of :mod:`kinematics._kernels`
 - :func:`elbow_cell_bounds`, :func:`elbow_cell_serial`: the rigorous status
   of workspace cells and the bounds of the joints over them;
   :func:`elbow_singular_bounds`: over the singular poses in them;
+  :func:`elbow_det_definite`: where det A is proved nonzero over them;
 - :func:`elbow_joint_elbows`, :func:`elbow_coefficients`,
   :func:`moving_base_solutions`, :func:`tagged_solutions`,
   :func:`elbow_polish`: the forward kinematics, the 3-RPR's on the elbows
@@ -27,7 +28,7 @@ from ._kernels import (FK_ROWS, JIT_OPTIONS, OUTWARD, POLISH_TARGET, PRISMATIC, 
 from ._root_kernels import (CRAMER_TOLERANCE, NEWTON_ITERATIONS, isolate_row, poses_of_angles, refine_roots,
                             root_angles, row_work, wrap_phi)
 
-__all__ = ["elbow_inverse", "elbow_corner_joints", "elbow_cell_bounds", "elbow_singular_bounds",
+__all__ = ["elbow_inverse", "elbow_corner_joints", "elbow_cell_bounds", "elbow_singular_bounds", "elbow_det_definite",
            "elbow_cell_serial", "elbow_joint_elbows", "tagged_solutions", "elbow_polish", "elbow_coefficients",
            "moving_base_solutions"]
 
@@ -258,37 +259,75 @@ def _elbow_singular_bounds(elbows, base, platform, centres, half_sizes):
     kind, axis, distal, low, mode = elbows
     m = centres.shape[0]
     lower, upper = np.empty((m, 3)), np.empty((m, 3))
-    points, radii = np.empty((3, 2)), np.empty(3)
     # Scratch of the det A proof, allocated once per chunk, not per cell.
-    rows, cofactor = np.empty((3, 3, 2)), np.empty((3, 2))
+    points, radii, rows, cofactor = np.empty((3, 2)), np.empty(3), np.empty((3, 3, 2)), np.empty((3, 2))
     for cell in range(m):
-        c, s = math.cos(centres[cell, 2]), math.sin(centres[cell, 2])
-        planar = math.hypot(half_sizes[cell, 0], half_sizes[cell, 1])
-        serial_legs, serial_leg, reached = 0, 0, True
-        surface_dx = surface_dy = surface_delta = 0.0
-        for i in range(3):
-            bx, by = platform_point(platform, i, centres[cell, 0], centres[cell, 1], c, s)
-            dx, dy = bx - base[i, 0], by - base[i, 1]
-            delta = cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, distal[i])
-            everywhere, nowhere = leg_reach(kind, axis, distal[i], i, dx, dy, delta)
-            points[i, 0], points[i, 1], radii[i] = bx - centres[cell, 0], by - centres[cell, 1], delta
-            if nowhere:
-                lower[cell, i] = upper[cell, i] = np.nan
-                reached = False
-                continue
+        i, dx, dy, delta = _proved_serial_leg(elbows, base, platform, centres, half_sizes, cell, lower, upper, cell,
+                                              points, radii, rows, cofactor)
+        if i >= 0:
             lower[cell, i], upper[cell, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, dx, dy, delta,
-                                                           False)
-            if not everywhere:
-                serial_legs += 1
-                serial_leg, surface_dx, surface_dy, surface_delta = i, dx, dy, delta
-        if serial_legs != 1 or not reached:
-            continue
-        if _det_interval_excludes_zero(kind, base, axis, distal, mode, serial_leg, centres[cell, 0], centres[cell, 1],
-                                       points, radii, lower[cell], upper[cell], rows, cofactor):
-            i = serial_leg
-            lower[cell, i], upper[cell, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, surface_dx,
-                                                           surface_dy, surface_delta, True)
+                                                           True)
     return lower, upper
+
+
+def elbow_det_definite(elbows, base, platform, centres, half_sizes):
+    """Whether interval arithmetic proves ``det A`` nonzero over cells (m, 3) with one leg at its reach
+    boundary, as :func:`elbow_singular_bounds` does: bool (m,)."""
+    return in_row_chunks(lambda start, stop: _elbow_det_definite(elbows, base, platform, centres[start:stop],
+                                                                 half_sizes[start:stop]), len(centres))
+
+
+@njit(**JIT_OPTIONS)
+def _elbow_det_definite(elbows, base, platform, centres, half_sizes):
+    """:func:`elbow_det_definite` on one chunk of cells."""
+    m = centres.shape[0]
+    out = np.empty(m, dtype=np.bool_)
+    lower, upper = np.empty((1, 3)), np.empty((1, 3))
+    points, radii, rows, cofactor = np.empty((3, 2)), np.empty(3), np.empty((3, 3, 2)), np.empty((3, 2))
+    for cell in range(m):
+        out[cell] = _proved_serial_leg(elbows, base, platform, centres, half_sizes, cell, lower, upper, 0, points,
+                                       radii, rows, cofactor)[0] >= 0
+    return out
+
+
+# Inlined: called per cell in the bounds' loop, where a call cost a quarter of its time.
+@njit(inline="always", **JIT_OPTIONS)
+def _proved_serial_leg(elbows, base, platform, centres, half_sizes, cell, lower, upper, row, points, radii, rows,
+                       cofactor):
+    """The joints' bounds over a cell into row ``row`` of ``lower, upper`` (k, 3), and the leg at its reach
+    boundary where it is the only one and :func:`_det_interval_excludes_zero` proves det A nonzero over the cell.
+
+    Returns
+    -------
+    leg : int
+        -1 where nothing is proved.
+    dx, dy, delta : float
+        That leg's ``B - A`` at the centre and how far ``B`` moves over the cell.
+    """
+    kind, axis, distal, low, mode = elbows
+    c, s = math.cos(centres[cell, 2]), math.sin(centres[cell, 2])
+    planar = math.hypot(half_sizes[cell, 0], half_sizes[cell, 1])
+    serial_legs, serial_leg, reached = 0, 0, True
+    surface_dx = surface_dy = surface_delta = 0.0
+    for i in range(3):
+        bx, by = platform_point(platform, i, centres[cell, 0], centres[cell, 1], c, s)
+        dx, dy = bx - base[i, 0], by - base[i, 1]
+        delta = cell_reach_radius(platform, i, planar, half_sizes[cell, 2], dx, dy, distal[i])
+        everywhere, nowhere = leg_reach(kind, axis, distal[i], i, dx, dy, delta)
+        points[i, 0], points[i, 1], radii[i] = bx - centres[cell, 0], by - centres[cell, 1], delta
+        if nowhere:
+            lower[row, i] = upper[row, i] = np.nan
+            reached = False
+            continue
+        lower[row, i], upper[row, i] = _leg_interval(kind, axis, distal[i], mode[i], low[i], i, dx, dy, delta, False)
+        if not everywhere:
+            serial_legs += 1
+            serial_leg, surface_dx, surface_dy, surface_delta = i, dx, dy, delta
+    if serial_legs != 1 or not reached or not _det_interval_excludes_zero(
+            kind, base, axis, distal, mode, serial_leg, centres[cell, 0], centres[cell, 1], points, radii, lower[row],
+            upper[row], rows, cofactor):
+        return -1, 0.0, 0.0, 0.0
+    return serial_leg, surface_dx, surface_dy, surface_delta
 
 
 @njit(**JIT_OPTIONS)

@@ -589,22 +589,28 @@ def _cell_det_signs(elbows, base, platform, centres, half_sizes, corner_signs):
 
 
 def straddling_children(base, platform, centres, half_sizes, lattice, child_corners, corner_signs,
-                        elbows=NO_ELBOWS):
+                        elbows=NO_ELBOWS, definite=None):
     """Which of the eight children of each cell may hold a change of sign of ``det A`` (or, in an elbow
     family, a serial singularity: :func:`kinematics._elbow_kernels.elbow_cell_serial`).
 
     The signs are evaluated once on each cell's 3x3x3 ``lattice`` (offsets in
     units of the cell's half-size) and at the children's centres;
-    ``child_corners[k]`` indexes child k's corners in the lattice.  Returns
-    bool (m, 8).
+    ``child_corners[k]`` indexes child k's corners in the lattice.
+    ``definite`` (m,) bool, optional, marks the cells over which det A is
+    known to keep its sign (:func:`kinematics._elbow_kernels.elbow_det_definite`):
+    their children are kept for a serial singularity only, and no sign is
+    evaluated.  Returns bool (m, 8).
     """
+    if definite is None:
+        definite = np.zeros(len(centres), dtype=np.bool_)
     return in_row_chunks(lambda start, stop: _straddling_children(
-        elbows, base, platform, centres[start:stop], half_sizes[start:stop], lattice, child_corners, corner_signs),
-        len(centres))
+        elbows, base, platform, centres[start:stop], half_sizes[start:stop], lattice, child_corners, corner_signs,
+        definite[start:stop]), len(centres))
 
 
 @njit(**JIT_OPTIONS)
-def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, child_corners, corner_signs):
+def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, child_corners, corner_signs,
+                         definite):
     """:func:`straddling_children` on one chunk of cells.
 
     The 35 points of a cell have five distinct phi (the lattice's three, the
@@ -635,6 +641,9 @@ def _straddling_children(elbows, base, platform, centres, half_sizes, lattice, c
                                           half_sizes[cell, 0] * 0.5, half_sizes[cell, 1] * 0.5,
                                           half_sizes[cell, 2] * 0.5):
                 out[cell, child] = True
+                continue
+            if definite[cell]:
+                out[cell, child] = False
                 continue
             known, c, s = _angle_at(angles, known, centres[cell, 2] + offset[2] * (half_sizes[cell, 2] * 0.5))
             sign = _det_sign_at(elbows, base, platform, centres[cell, 0] + offset[0] * (half_sizes[cell, 0] * 0.5),

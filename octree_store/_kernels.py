@@ -19,10 +19,10 @@ from numba import njit
 
 from kinematics.kernels import JIT_OPTIONS, in_row_chunks
 
-__all__ = ["cell_components", "component_roots", "covered_voxels", "face_pairs", "finest_keys", "leaf_centres",
-           "locate_points", "march_rays", "neighbour_lists", "number_roots", "open_offers", "refine_leaves",
-           "spread_through", "take_smallest_offers", "touch_sorted", "two_labels_near", "values_by_label",
-           "walk_segments"]
+__all__ = ["cell_components", "component_roots", "covered_voxels", "face_pairs", "finest_keys", "kept_children",
+           "leaf_centres", "locate_points", "march_rays", "neighbour_lists", "number_roots", "open_offers",
+           "periodic_voxel_ranges", "refine_leaves", "spread_through", "take_smallest_offers", "touch_sorted",
+           "two_labels_near", "values_by_label", "walk_segments"]
 
 
 @njit(**JIT_OPTIONS)
@@ -823,51 +823,6 @@ def _two_labels_near(labels, radius):
     return near
 
 
-def periodic_pieces(lower, upper, low, period):
-    """:func:`octree_store.joint_space._periodic_pieces`: the finite boxes cut at the seams into pieces.
-
-    On each axis of finite ``period`` a box is shifted by whole periods to
-    start in ``[low, low + period)`` (one as wide as the period takes all of
-    it), and the part beyond that seam is a second interval from ``low``; a
-    box's pieces are the products of its intervals, next to each other.
-    Returns ``lower, upper`` (k, 3) and ``owner`` (k,), the
-    boxes in chunks of rows on all cores, in order.
-    """
-    def chunk(start, stop):
-        pieces_lower, pieces_upper, owner = _periodic_pieces(lower[start:stop], upper[start:stop], low, period)
-        return pieces_lower, pieces_upper, owner + start
-    return in_row_chunks(chunk, len(lower))
-
-
-@njit(**JIT_OPTIONS)
-def _periodic_pieces(lower, upper, low, period):
-    """:func:`periodic_pieces` on one chunk of boxes.
-
-    Two passes, one to count the pieces and one to write them, each finding
-    the intervals again: cheaper than storing them.
-    """
-    intervals = np.empty((3, 2, 2))
-    counts = np.empty(3, dtype=np.int64)
-    total = 0
-    for row in range(lower.shape[0]):
-        total += _box_intervals(lower, upper, low, period, row, intervals, counts)
-    pieces_lower, pieces_upper = np.empty((total, 3)), np.empty((total, 3))
-    owner = np.empty(total, dtype=np.int64)
-    at = 0
-    for row in range(lower.shape[0]):
-        if not _box_intervals(lower, upper, low, period, row, intervals, counts):
-            continue
-        for i in range(counts[0]):
-            for j in range(counts[1]):
-                for k in range(counts[2]):
-                    pieces_lower[at, 0], pieces_upper[at, 0] = intervals[0, i, 0], intervals[0, i, 1]
-                    pieces_lower[at, 1], pieces_upper[at, 1] = intervals[1, j, 0], intervals[1, j, 1]
-                    pieces_lower[at, 2], pieces_upper[at, 2] = intervals[2, k, 0], intervals[2, k, 1]
-                    owner[at] = row
-                    at += 1
-    return pieces_lower, pieces_upper, owner
-
-
 @njit(**JIT_OPTIONS)
 def _box_intervals(lower, upper, low, period, row, intervals, counts):
     """One box's one or two intervals on each axis, in ``intervals`` (3, 2, 2) and ``counts`` (3,); its number of
@@ -896,6 +851,67 @@ def _box_intervals(lower, upper, low, period, row, intervals, counts):
     return pieces
 
 
+def periodic_voxel_ranges(lower, upper, low, period, size, top):
+    """:func:`octree_store.joint_space._piece_ranges`: the :func:`voxel_ranges` of the finite boxes cut at the
+    seams into pieces, and the box of each piece.
+
+    On each axis of finite ``period`` a box is shifted by whole periods to
+    start in ``[low, low + period)`` (one as wide as the period takes all of
+    it), and the part beyond that seam is a second interval from ``low``; a
+    box's pieces are the products of its intervals, next to each other.
+    Returns ``first, last`` int64 (k, 3), ``hit`` bool (k,) and ``owner``
+    (k,), the boxes in chunks of rows on all cores, in order.
+    """
+    def chunk(start, stop):
+        first, last, hit, owner = _periodic_voxel_ranges(lower[start:stop], upper[start:stop], low, period, size,
+                                                         top)
+        return first, last, hit, owner + start
+    return in_row_chunks(chunk, len(lower))
+
+
+@njit(**JIT_OPTIONS)
+def _periodic_voxel_ranges(lower, upper, low, period, size, top):
+    """:func:`periodic_voxel_ranges` on one chunk of boxes.
+
+    Two passes, one to count the pieces and one to write them, each finding
+    the intervals again: cheaper than storing them.
+    """
+    intervals = np.empty((3, 2, 2))
+    counts = np.empty(3, dtype=np.int64)
+    total = 0
+    for row in range(lower.shape[0]):
+        total += _box_intervals(lower, upper, low, period, row, intervals, counts)
+    first, last = np.empty((total, 3), dtype=np.int64), np.empty((total, 3), dtype=np.int64)
+    hit = np.empty(total, dtype=np.bool_)
+    owner = np.empty(total, dtype=np.int64)
+    at = 0
+    for row in range(lower.shape[0]):
+        if not _box_intervals(lower, upper, low, period, row, intervals, counts):
+            continue
+        for i in range(counts[0]):
+            for j in range(counts[1]):
+                for k in range(counts[2]):
+                    hit[at] = (_voxel_range_on(intervals[0, i, 0], intervals[0, i, 1], low, size, top, first, last,
+                                               at, 0)
+                               & _voxel_range_on(intervals[1, j, 0], intervals[1, j, 1], low, size, top, first,
+                                                 last, at, 1)
+                               & _voxel_range_on(intervals[2, k, 0], intervals[2, k, 1], low, size, top, first,
+                                                 last, at, 2))
+                    owner[at] = row
+                    at += 1
+    return first, last, hit, owner
+
+
+@njit(**JIT_OPTIONS)
+def _voxel_range_on(lo, hi, low, size, top, first, last, row, axis):
+    """The first and last voxel of ``[lo, hi]`` on one axis into ``first, last`` (k, 3) at ``row``, clipped to
+    ``[0, top]``, and whether the interval meets the grid there."""
+    a = np.int64(np.floor((lo - low[axis]) / size[axis]))
+    b = np.int64(np.floor((hi - low[axis]) / size[axis]))
+    first[row, axis], last[row, axis] = min(max(a, 0), top), min(max(b, 0), top)
+    return b >= 0 and a <= top
+
+
 def voxel_ranges(lower, upper, low, size, top):
     """:func:`octree_store.joint_space._voxel_range`: each box's first and last voxel (clipped to ``[0, top]``)
     and whether it meets the grid, int64 (k, 3) twice and bool (k,), in chunks of rows on all cores."""
@@ -912,40 +928,28 @@ def _voxel_ranges(lower, upper, low, size, top):
     for row in range(k):
         meets = True
         for axis in range(3):
-            a = np.int64(np.floor((lower[row, axis] - low[axis]) / size[axis]))
-            b = np.int64(np.floor((upper[row, axis] - low[axis]) / size[axis]))
-            meets = meets and b >= 0 and a <= top
-            first[row, axis], last[row, axis] = min(max(a, 0), top), min(max(b, 0), top)
+            meets &= _voxel_range_on(lower[row, axis], upper[row, axis], low, size, top, first, last, row, axis)
         hit[row] = meets
     return first, last, hit
 
 
 @njit(**JIT_OPTIONS)
-def covered_voxels(lower, upper, origin, size, n):
-    """Voxels of an ``n**3`` grid of voxel edges ``size`` from ``origin`` that boxes ``[lower, upper]`` touch.
+def covered_voxels(first, last, hit, n):
+    """Voxels of an ``n**3`` grid that boxes touch, from their voxel ranges (:func:`voxel_ranges`, clipped to the
+    grid) and whether each meets it.
 
     A difference array, +-1 at the corners of each box's voxel range, and
     a running sum along each axis in place give every voxel's coverage
     count.
     """
     diff = np.zeros((n + 1, n + 1, n + 1), dtype=np.int32)
-    first = np.empty(3, dtype=np.int64)
-    last = np.empty(3, dtype=np.int64)
-    for box in range(lower.shape[0]):
-        hit = True
-        for axis in range(3):
-            first[axis] = math.floor((lower[box, axis] - origin[axis]) / size[axis])
-            last[axis] = math.floor((upper[box, axis] - origin[axis]) / size[axis])
-            hit = hit and last[axis] >= 0 and first[axis] <= n - 1
-        if not hit:
+    for box in range(first.shape[0]):
+        if not hit[box]:
             continue
-        for axis in range(3):
-            first[axis] = min(max(first[axis], 0), n - 1)
-            last[axis] = min(max(last[axis], 0), n - 1) + 1
         for corner in range(8):
-            i = last[0] if corner & 1 else first[0]
-            j = last[1] if corner & 2 else first[1]
-            k = last[2] if corner & 4 else first[2]
+            i = last[box, 0] + 1 if corner & 1 else first[box, 0]
+            j = last[box, 1] + 1 if corner & 2 else first[box, 1]
+            k = last[box, 2] + 1 if corner & 4 else first[box, 2]
             diff[i, j, k] += -1 if ((corner & 1) + (corner >> 1 & 1) + (corner >> 2 & 1)) % 2 else 1
     # Plain loops, not array expressions on views: the same speed, and a
     # fraction of the compile time.
@@ -1063,3 +1067,29 @@ def walk_segments(lower, upper, periodic, leaf_keys, levels, max_depth, first, s
                 kept = mine  # its samples need no check
                 break
     return refused, checks[:kept].copy(), points[:kept].copy()
+
+
+@njit(**JIT_OPTIONS)
+def kept_children(centres, half_sizes, keep, corner_signs):
+    """The centres and half sizes, (k, 3) each, of the children ``keep`` (m, 8) bool marks of cells (m, 3), in
+    order of cell then child: ``centre + corner_signs[child] * half / 2``, the floats numpy's gather gives.
+
+    One pass, no index arrays: numpy's nonzero and gathers over the 3-RRR's eight million children took
+    seconds.
+    """
+    m = keep.shape[0]
+    n = 0
+    for cell in range(m):
+        for child in range(8):
+            n += keep[cell, child]
+    children, child_half = np.empty((n, 3)), np.empty((n, 3))
+    row = 0
+    for cell in range(m):
+        for child in range(8):
+            if keep[cell, child]:
+                for axis in range(3):
+                    half = half_sizes[cell, axis] / 2
+                    child_half[row, axis] = half
+                    children[row, axis] = centres[cell, axis] + corner_signs[child, axis] * half
+                row += 1
+    return children, child_half

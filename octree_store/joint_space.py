@@ -18,6 +18,7 @@ locally (:func:`build_joint_space`), conservatively at every level.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from scipy import ndimage
@@ -84,8 +85,15 @@ def _voxel_range(geometry, depth, lower, upper):
                                        2**depth - 1)
 
 
-def _periodic_pieces(geometry, lower, upper):
-    """Joint boxes cut at the seam of each angle's axis into pieces within one period.
+def _own_pieces(geometry, lower, upper):
+    """Whether joint boxes (k, 3) are their own pieces (:func:`_piece_ranges`): no axis is an angle and no
+    bound is NaN (a cell out of a leg's reach has no image, and the pieces drop it)."""
+    return not np.isfinite(geometry.joint_periods).any() and np.isfinite(lower).all() and np.isfinite(upper).all()
+
+
+def _piece_ranges(geometry, depth, lower, upper):
+    """The voxel ranges (:func:`_voxel_range`) of joint boxes cut at the seam of each angle's axis into pieces
+    within one period.
 
     A box a crank's bounds take beyond the period continues on the other
     side of the seam; one as wide as the period covers it; a box with a NaN
@@ -93,24 +101,29 @@ def _periodic_pieces(geometry, lower, upper):
     limits has its seam a period above its lower limit: the bounds of a
     cell that straddles that limit start just below the seam (the inverse
     kinematics puts its angles in ``[low, low + 2 pi)``), and their part
-    above it is the part within the limits.  Returns the pieces' ``lower,
-    upper`` (k, 3) and the box each comes from (k,), or the boxes themselves
-    and None when no axis is an angle and every bound is finite.
+    above it is the part within the limits.
+
+    Returns
+    -------
+    first, last : array of int, shape (k, 3)
+    hit : array of bool, shape (k,)
+    owner : array of int, shape (k,), or None
+        The box each piece comes from; None where no axis is an angle and
+        every bound is finite (the boxes are their own pieces).
     """
-    periods = geometry.joint_periods
-    # A cell out of a leg's reach has no image (NaN bounds): the kernel drops it. Without one, and with no
-    # angle, the boxes are their own pieces.
-    if not np.isfinite(periods).any() and np.isfinite(lower).all() and np.isfinite(upper).all():
-        return lower, upper, None
-    low, _ = geometry.joint_box()
-    # Compiled: numpy's masks and copies over every axis took a fifth of the 3-RRR's joint space build.
-    return octree_kernels.periodic_pieces(np.ascontiguousarray(lower, dtype=float),
-                                          np.ascontiguousarray(upper, dtype=float), np.asarray(low, dtype=float),
-                                          np.ascontiguousarray(periods, dtype=float))
+    if _own_pieces(geometry, lower, upper):
+        return (*_voxel_range(geometry, depth, lower, upper), None)
+    low, high = geometry.joint_box()
+    # Compiled, and without the pieces' bounds: numpy's masks and copies over every axis took a fifth of the
+    # 3-RRR's joint space build, and the pieces' bounds over a second pass a tenth of the rest.
+    return octree_kernels.periodic_voxel_ranges(np.ascontiguousarray(lower, dtype=float),
+                                                np.ascontiguousarray(upper, dtype=float), np.asarray(low, dtype=float),
+                                                np.ascontiguousarray(geometry.joint_periods, dtype=float),
+                                                (high - low) / 2**depth, 2**depth - 1)
 
 
 def _per_box(touching, owner, n):
-    """Whether each of ``n`` boxes has a piece (:func:`_periodic_pieces`) that touches."""
+    """Whether each of ``n`` boxes has a piece (:func:`_piece_ranges`) that touches."""
     if owner is None:
         return touching
     out = np.zeros(n, bool)
@@ -133,11 +146,8 @@ def mark_boxes(geometry: Manipulator, depth, lower, upper):
     -------
     marked : array of bool, shape (2**depth,) * 3
     """
-    n = 2**depth
-    low, high = geometry.joint_box()
-    lower, upper, _ = _periodic_pieces(geometry, lower, upper)
-    return octree_kernels.covered_voxels(np.ascontiguousarray(lower, dtype=float),
-                                         np.ascontiguousarray(upper, dtype=float), low, (high - low) / n, n)
+    first, last, hit, _ = _piece_ranges(geometry, depth, lower, upper)
+    return octree_kernels.covered_voxels(first, last, hit, 2**depth)
 
 
 @dataclass
@@ -437,7 +447,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     reachable = float(volumes[(component >= 0) & (solutions[np.maximum(component, 0)] > 0)].sum())
     # Without certified counts, a band of more volume than the reachable components it bounds (the 3-RRR
     # example's crank torus, whose 3-solution slivers are 0.06 of its 248) swallows thin components: every
-    # marked voxel is then refined one level, the hidden ones (:func:`_hidden_voxels`) two.
+    # marked voxel is then refined one level, and those still hidden after it (:func:`_hidden_leaves`) two.
     thin_out = free is None and float(volumes[boundary].sum()) > reachable
     if thin_out:
         pinched = marked.copy()
@@ -445,7 +455,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
     # Hidden components are refined CERTIFIED_PINCH_LEVELS (PINCH_LEVELS) deep, the rest one level.
     hidden = np.zeros(tree.n_leaves, bool)
-    if free is not None or thin_out:
+    if free is not None:
         first = JointSpace(geometry, depth, tree, component, solutions, np.ones(len(solutions)),
                            np.zeros(len(solutions)))
         hidden_voxels = _hidden_voxels(first, marked, rng)
@@ -456,26 +466,33 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         relevant = _boxes_touching(geometry, depth, pinched, lower, upper)
         centres, half = singular_centres[relevant], singular_half_sizes[relevant]
         split = boundary & _voxels_of(tree, depth, pinched)
-        for level in range(depth + 1, depth + (PINCH_LEVELS if free is None else CERTIFIED_PINCH_LEVELS) + 1):
+        last_level = depth + (PINCH_LEVELS if free is None else CERTIFIED_PINCH_LEVELS)
+        for level in range(depth + 1, last_level + 1):
             centres, half = refine_singular(centres, half)
             tree, parent = tree.refine(split)
             fresh = np.flatnonzero(split[parent])
             boundary, certified, hidden = boundary[parent], certified[parent], hidden[parent]
             # Only the boxes that touch a sub-voxel still marked can matter one level down.
-            bounds = geometry.singular_image_bounds(centres, half)
-            boundary[fresh], keep = touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[fresh], level))
+            boxes = _LevelBoxes.of(geometry, level, *geometry.singular_image_bounds(centres, half))
+            boundary[fresh], keep = boxes.touch(_level_keys(tree.coords[fresh], level))
             if free is not None:
                 # A sub-voxel the image of the cells touches is still free where its count is certified.
                 touched = fresh[boundary[fresh]]
                 certified[touched] = _certified_leaves(geometry, tree, touched)
                 boundary[touched] = ~certified[touched]
+            if level == last_level:
+                break
+            if thin_out and level == depth + 1:
+                # Most components the band hid come out of it split once; only where one is still hidden
+                # does the split go on (the 3-RRR example: a fifth of the cells the hidden base voxels ask for).
+                hidden = _hidden_leaves(geometry, tree, boundary, depth, level, rng, samples_per_component)
             split = np.zeros(tree.n_leaves, bool)
             split[fresh] = boundary[fresh] & (hidden[fresh] | (free is None and not thin_out))
             if thin_out or free is not None:
                 # Only the hidden voxels go on (the band was split everywhere, or the certified pinches end
                 # here): only the boxes that touch one can touch its sub-voxels (a box's children lie in
                 # it), and the others need no split.
-                keep &= touched_voxels(geometry, level, *bounds, _level_keys(tree.coords[split], level))[1]
+                keep &= boxes.touch(_level_keys(tree.coords[split], level))[1]
             centres, half = centres[keep], half[keep]
         pairs, axis, _ = tree.face_adjacency()
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
@@ -574,6 +591,41 @@ def _hidden_voxels(space, marked, rng):
     return ndimage.binary_dilation(seen, np.ones((3, 3, 3), bool), iterations=_HIDDEN_RADIUS) & marked
 
 
+def _hidden_leaves(geometry, tree, boundary, depth, level, rng, samples_per_component):
+    """The marked leaves at ``level`` within ``_HIDDEN_RADIUS`` voxels of the base ``depth`` of a sampled joint
+    vector near no component of its FK count (:func:`_hidden_voxels` on a tree refined below its base depth).
+
+    Parameters
+    ----------
+    geometry : Manipulator
+    tree : LinearOctree
+    boundary : array of bool, shape (m,)
+        The marked leaves.
+    depth, level : int
+    rng : numpy.random.Generator
+    samples_per_component : int
+
+    Returns
+    -------
+    hidden : array of bool, shape (m,)
+    """
+    component = label_components(tree.n_leaves, tree.face_adjacency()[0], mask=~boundary)
+    solutions, _ = _count_solutions(geometry, tree, component, rng, samples_per_component)
+    space = JointSpace(geometry, level, tree, component, solutions, np.ones(len(solutions)), np.zeros(len(solutions)))
+    points, near, _ = _image_sample(space, rng)
+    low, high = geometry.joint_box()
+    # Probes a voxel of the level apart reach the voxels around each point's own, as far as the dilation on the
+    # base grid reaches (a component the first split still hides is as wide as the one it hid).
+    reach = _HIDDEN_RADIUS * 2 ** (level - depth)
+    steps = np.arange(-reach, reach + 1, dtype=float)
+    offsets = np.stack(np.meshgrid(steps, steps, steps, indexing="ij"), axis=-1).reshape(-1, 3)
+    probes = points[near < 0, None, :] + offsets[None] * ((high - low) / 2**level)
+    leaves = tree.locate(probes.reshape(-1, 3))
+    hidden = np.zeros(tree.n_leaves, bool)
+    hidden[leaves[leaves >= 0]] = True
+    return hidden & boundary & (tree.levels == level)
+
+
 def _certified_leaves(geometry, tree, leaves):
     """Whether the FK count over each of some leaves (int (k,)) is certified (their boxes are free of the image)."""
     centres, half = tree.centers(leaves), tree.half_sizes(leaves)
@@ -668,10 +720,9 @@ def _boxes_touching(geometry, depth, voxels, lower, upper):
     for axis in (2, 1, 0):
         np.cumsum(summed, axis=axis, out=summed)
     boxes = len(lower)
-    lower, upper, owner = _periodic_pieces(geometry, lower, upper)
-    first, last, hit = _voxel_range(geometry, depth, lower, upper)
+    first, last, hit, owner = _piece_ranges(geometry, depth, lower, upper)
     last = last + 1
-    total = np.zeros(len(lower), dtype=np.int64)
+    total = np.zeros(len(first), dtype=np.int64)
     for corner in range(8):
         bits = [(corner >> axis) & 1 for axis in range(3)]
         index = tuple(np.where(bit, last[:, axis], first[:, axis]) for axis, bit in enumerate(bits))
@@ -711,21 +762,41 @@ def touched_voxels(geometry, level, lower, upper, voxels):
     touching : array of bool, shape (b,)
         The boxes that touch one of the voxels.
     """
-    boxes = len(lower)
-    lower, upper, owner = _periodic_pieces(geometry, lower, upper)
-    first, last, hit = _voxel_range(geometry, level, lower, upper)
-    order = np.argsort(voxels)
-    in_order = voxels[order]
+    return _LevelBoxes.of(geometry, level, lower, upper).touch(voxels)
 
-    def touch(start, stop):
-        touched_sorted, touching = octree_kernels.touch_sorted(first[start:stop], last[start:stop], hit[start:stop],
-                                                               2**level, in_order)
-        return touched_sorted[np.newaxis], touching
-    # Half the boxes on each core, each half marking its own copy of the voxels.
-    touched_sorted, touching = in_row_chunks(touch, len(first), max(len(first) // 2, 1))
-    touched = np.empty(len(voxels), bool)
-    touched[order] = touched_sorted.any(axis=0)
-    return touched, _per_box(touching, owner, boxes)
+
+class _LevelBoxes(NamedTuple):
+    """Joint boxes cut at the seams and their voxel ranges in the grid at one level, for several
+    :func:`touched_voxels` questions on one set of boxes (the pinch levels ask two)."""
+
+    level: int
+    first: np.ndarray
+    last: np.ndarray
+    hit: np.ndarray
+    owner: np.ndarray | None
+    boxes: int
+
+    @classmethod
+    def of(cls, geometry, level, lower, upper):
+        boxes = len(lower)
+        first, last, hit, owner = _piece_ranges(geometry, level, lower, upper)
+        return cls(level, first, last, hit, owner, boxes)
+
+    def touch(self, voxels):
+        """:func:`touched_voxels` of these boxes."""
+        first, last, hit, level = self.first, self.last, self.hit, self.level
+        order = np.argsort(voxels)
+        in_order = voxels[order]
+
+        def touch(start, stop):
+            touched_sorted, touching = octree_kernels.touch_sorted(first[start:stop], last[start:stop],
+                                                                   hit[start:stop], 2**level, in_order)
+            return touched_sorted[np.newaxis], touching
+        # Half the boxes on each core, each half marking its own copy of the voxels.
+        touched_sorted, touching = in_row_chunks(touch, len(first), max(len(first) // 2, 1))
+        touched = np.empty(len(voxels), bool)
+        touched[order] = touched_sorted.any(axis=0)
+        return touched, _per_box(touching, self.owner, self.boxes)
 
 
 @dataclass(frozen=True)

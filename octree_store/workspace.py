@@ -87,9 +87,8 @@ def straddling_children(geometry, centres, half):
     """
     straddle = geometry.straddling_children(centres, half, _LATTICE, _CHILD_CORNERS, _CORNER_SIGNS)
     # Only the kept children are built: at depth 8 all eight would take gigabytes.
-    cell, child = np.nonzero(straddle)
-    half = half[cell] / 2
-    return centres[cell] + _CORNER_SIGNS[child] * half, half
+    return octree_kernels.kept_children(np.ascontiguousarray(centres, dtype=float),
+                                        np.ascontiguousarray(half, dtype=float), straddle, _CORNER_SIGNS)
 
 
 class WorkspaceRefinement:

@@ -209,8 +209,10 @@ class ElbowFamily(Manipulator):
         """The children that may hold a change of sign of det A or a serial singularity."""
         centres = np.ascontiguousarray(centres, dtype=float)
         half_sizes = np.ascontiguousarray(half_sizes, dtype=float)
+        # Where det A is proved nonzero over a cell, only the serial test is left to run on its children.
+        definite = _elbow_kernels.elbow_det_definite(self._kernel_elbows, *self._arrays, centres, half_sizes)
         return _kernels.straddling_children(*self._arrays, centres, half_sizes, lattice, child_corners,
-                                            corner_signs, elbows=self._kernel_elbows)
+                                            corner_signs, elbows=self._kernel_elbows, definite=definite)
 
     def _cell_serial(self, centres, half_sizes):
         return _elbow_kernels.elbow_cell_serial(self._kernel_elbows, *self._arrays,

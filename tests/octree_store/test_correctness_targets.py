@@ -36,7 +36,7 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILI
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-24 at algorithm version 10; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-24 at algorithm version 11; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
 # version 10 (over 90 % of its boundary poses' FK solutions labelled).
@@ -47,7 +47,7 @@ SHORT = {
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
     ("every_count", "prr_parallel"): "the 4-solution component lies wholly in the marked image",
     ("verified", "prr_parallel"): "covering (2.2 %), unassigned_share (3.7 %) and label_quality (99.0 %) fail",
-    ("in_a_domain", "rrr_wide"): "1.7 % of poses in no domain",
+    ("in_a_domain", "rrr_wide"): "1.6 % of poses in no domain",
     ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
     ("every_count", "rrr_wide"): "the 4-solution component (0.02 % of the joint box) lies wholly in the marked image",
     ("sibling_share", "rrr_wide"): "0.32 % of poses share a domain with a sibling: those of the 4-solution joint "
