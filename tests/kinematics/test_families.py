@@ -10,6 +10,7 @@ import independent_families as independent
 from kinematics import (PRR, RRR, WENGER_CHABLAT, GeometryError, Manipulator, Geometry, det_a, forward_kinematics,
                         inverse_kinematics, jacobian_matrices, joint_slice, normalized_det_a, platform_points,
                         sample_poses, solution_counts, track_assembly_mode, track_joint_path, within_limits, wrap_angle)
+from kinematics import _elbow_kernels
 from other_geometries import (NEW_FAMILIES, PRR_EXAMPLE, PRR_EXAMPLE_SPEC, PRR_PARALLEL, PRR_SKEW, RRR_EXAMPLE,
                               RRR_EXAMPLE_SPEC, RRR_LIMITED, RRR_WIDE, SECOND_SPEC)
 
@@ -346,8 +347,11 @@ def test_singular_image_bounds_hold_the_reach_boundary_and_thin_the_cells_image(
     assert thinned.any(axis=0).all(), "every leg's reach boundary crosses some cell"
     width, full_width = (high - low)[thinned], (full_high - full_low)[thinned]
     assert np.median(width / full_width) < 0.5
-    # A thinned cell holds no parallel singularity: det A keeps one sign wherever the legs reach in it.
-    cells = np.flatnonzero(thinned.any(axis=1))
+    # The cells the proof alone calls sign-definite (whose children skip det A's signs) hold every thinned one.
+    definite = _elbow_kernels.elbow_det_definite(geometry._kernel_elbows, *geometry._arrays, centres, half)
+    assert definite[thinned.any(axis=1)].all()
+    # A sign-definite cell holds no parallel singularity: det A keeps one sign wherever the legs reach in it.
+    cells = np.flatnonzero(definite)
     inner = centres[cells, None] + rng.uniform(-1, 1, (len(cells), 200, 3)) * half[cells, None]
     signs = np.sign(det_a(geometry, inner.reshape(-1, 3))).reshape(len(cells), -1)
     signs = np.where(np.isfinite(signs), signs, 0)

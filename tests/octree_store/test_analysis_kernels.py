@@ -4,7 +4,9 @@ import pytest
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a,
                         sample_poses, within_limits)
-from octree_store.workspace import INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement, det_sign_over_cells
+from octree_store import _kernels as octree_kernels
+from octree_store.workspace import (_CORNER_SIGNS, INSIDE, OUTSIDE, STRADDLE, WorkspaceRefinement,
+                                    det_sign_over_cells)
 from other_geometries import OBTUSE_BASE, SECOND
 
 
@@ -52,3 +54,17 @@ def test_workspace_cells_are_classified_as_ik_on_a_fine_sample_says(geometry):
     sign = det_sign_over_cells(geometry, centres, half)
     np.testing.assert_array_equal(sign, state["sign"])
     assert np.all(np.sign(normalized_det_a(geometry, centres))[sign != 0] == sign[sign != 0])
+
+
+def test_kept_children_are_numpys_gather_of_the_kept_children():
+    """The compiled pass builds the same floats, in the same order, as numpy's nonzero and gathers."""
+    rng = np.random.default_rng(5)
+    centres = rng.normal(scale=10.0, size=(500, 3))
+    half = rng.uniform(0.001, 1.0, (500, 3))
+    keep = rng.random((500, 8)) < 0.4
+    children, child_half = octree_kernels.kept_children(centres, half, keep, _CORNER_SIGNS)
+    cell, child = np.nonzero(keep)
+    np.testing.assert_array_equal(child_half, half[cell] / 2)
+    np.testing.assert_array_equal(children, centres[cell] + _CORNER_SIGNS[child] * (half[cell] / 2))
+    empty = octree_kernels.kept_children(centres, half, np.zeros((500, 8), bool), _CORNER_SIGNS)
+    assert empty[0].shape == empty[1].shape == (0, 3)
