@@ -290,7 +290,7 @@ def _elbow_det_definite(elbows, base, platform, centres, half_sizes):
     return out
 
 
-# Inlined: called per cell in the bounds' loop, where a call cost a quarter of its time.
+# Inlined: it is the body of two per-cell loops over millions of cells, as it was of the bounds' loop before.
 @njit(inline="always", **JIT_OPTIONS)
 def _proved_serial_leg(elbows, base, platform, centres, half_sizes, cell, lower, upper, row, points, radii, rows,
                        cofactor):

@@ -484,7 +484,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
                 break
             if thin_out and level == depth + 1:
                 # Most components the band hid come out of it split once; only where one is still hidden
-                # does the split go on (the 3-RRR example: a fifth of the cells the hidden base voxels ask for).
+                # does the split go on (the 3-RRR example: far fewer cells than the base voxels' sample asks for).
                 hidden = _hidden_leaves(geometry, tree, boundary, depth, level, rng, samples_per_component)
             split = np.zeros(tree.n_leaves, bool)
             split[fresh] = boundary[fresh] & (hidden[fresh] | (free is None and not thin_out))
