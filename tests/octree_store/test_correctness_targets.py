@@ -54,6 +54,14 @@ SHORT = {
                                    "vectors, whose two solutions in one aspect lie in regions over the components "
                                    "beside the missing one",
     ("sibling_off_boundary", "rrr_wide"): "the same pairs, most of them on labelled leaves",
+    ("own_count", "prr_parallel"): "13.0 % of labelled poses lie over a component of another FK count than their "
+                                   "joint vector's: the hidden 4-solution component's in regions over 3-solution "
+                                   "ones, and 2-solution joint vectors' over 1-solution ones",
+    ("own_count", "rrr_example"): "1.33 %: joint vectors in the marked image by the cusps, mostly of 2 solutions, "
+                                  "their poses in regions over 1-solution components (docs/analysis.md)",
+    ("own_count", "rrr_wide"): "1.76 %: mostly the hidden 4-solution component's poses, over 3-solution components",
+    ("own_count", "rrr_limited"): "0.54 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
+                                  "over 1-solution components",
     ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
                                          "regions over two basic components",
     ("aspects", "rrr_limited"): "the octree's 1 + 2 aspects are the dense grid's at 160^3; at 128^3 the grid "
@@ -184,6 +192,26 @@ def test_almost_every_pose_is_in_a_domain(analyses, name):
     poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(12))
     in_none = ~analysis.classify_arrays(poses)["domains"].any(axis=1)
     assert in_none.mean() <= 0.01
+
+
+@pytest.mark.parametrize("name", names("own_count"))
+def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(analyses, name):
+    """The FK solver's count at each labelled pose's joint vector is its basic component's, but for two per mille.
+
+    No check of the analysis sees this: a pose whose own component the
+    marked image hides takes a neighbouring region through the growth or a
+    point label, over a component of another count, and still counts as in
+    a domain (``unassigned_share``).
+    """
+    analysis = analyses(name)
+    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(17))
+    classified = analysis.classify_arrays(poses)
+    region = classified["basic_region"]
+    labelled = region >= 0
+    counts = solution_counts(analysis.geometry, classified["joints"][labelled])
+    component = analysis.regions.basic_component[region[labelled]]
+    other_count = np.mean(analysis.joint_space.solutions[component] != counts)
+    assert other_count <= 0.002, other_count
 
 
 def sign_regions(geometry, n):
