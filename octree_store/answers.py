@@ -263,6 +263,8 @@ class Gluing(Answer):
 @_answer
 class DomainEnumeration(Answer):
     transversals: int
+    """Connected transversals enumerated (at most one region per basic component, joined by glued pairs), of
+    which the maximal ones are the domains."""
     domains: int
     capped: bool
     """The enumeration stopped at its cap."""

@@ -11,7 +11,6 @@ cross) have equal counts or differ by four and are not adjacent.
 """
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass
 
 import numpy as np
@@ -151,16 +150,47 @@ class Domains:
     report: dict
 
 
-def _connected(chosen, adjacency):
-    chosen = set(chosen)
-    seen, stack = set(), [next(iter(chosen))]
-    while stack:
-        node = stack.pop()
-        if node in seen:
-            continue
-        seen.add(node)
-        stack.extend(n for n in adjacency.get(node, ()) if n in chosen and n not in seen)
-    return seen == chosen
+class _Capped(Exception):
+    """The enumeration of an aspect's connected transversals reached ``_MAX_TRANSVERSALS``."""
+
+
+def _connected_transversals(nodes, component, adjacency):
+    """Every connected set of ``nodes`` with at most one node per component, each once.
+
+    Wernicke's ESU enumeration of the connected induced subgraphs (each set
+    grown from its first node in ``nodes``, through neighbours not yet next
+    to it), cut where a component would repeat: every set in that branch
+    would hold it twice.  Its cost follows the connected sets, not the
+    product of the components' region counts, which an aspect of 16
+    components with two regions over three of them (the crank-limited
+    3-RRR's det A < 0 one) puts above 200 000.
+
+    Raises
+    ------
+    _Capped
+        After ``_MAX_TRANSVERSALS`` sets.
+    """
+    order = {node: rank for rank, node in enumerate(nodes)}
+    found: list[frozenset] = []
+
+    def extend(subset, used, extension, closed, root):
+        found.append(subset)
+        if len(found) >= _MAX_TRANSVERSALS:
+            raise _Capped
+        extension = list(extension)
+        while extension:
+            node = extension.pop()
+            if component[node] in used:
+                continue
+            neighbours = adjacency.get(node, set())
+            fresh = [n for n in neighbours if n in order and order[n] > order[root] and n not in closed]
+            extend(subset | {node}, used | {component[node]}, extension + fresh, closed | neighbours | {node}, root)
+
+    for root in nodes:
+        neighbours = adjacency.get(root, set())
+        extend(frozenset({root}), {component[root]}, [n for n in neighbours if n in order and order[n] > order[root]],
+               neighbours | {root}, root)
+    return found
 
 
 def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partial=None):
@@ -202,26 +232,35 @@ def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partia
         adjacency.setdefault(j, set()).add(i)
     rows, aspects = [], []
     report = {"transversals": 0, "domains": 0, "capped": False}
+    component_of = np.asarray(region_component).tolist()
     for aspect in np.unique(region_aspect[region_aspect >= 0]).tolist():
-        mine = np.nonzero(region_aspect == aspect)[0]
-        groups = [[None] + mine[region_component[mine] == c].tolist() for c in np.unique(region_component[mine])]
-        if float(np.prod([len(g) for g in groups])) > _MAX_TRANSVERSALS:
+        mine = np.nonzero(region_aspect == aspect)[0].tolist()
+        try:
+            transversals = _connected_transversals(mine, component_of, adjacency)
+        except _Capped:
             report["capped"] = True
             continue
-        for choice in itertools.product(*groups):
-            chosen = {r for r in choice if r is not None}
-            if not chosen:
-                continue
-            report["transversals"] += 1
-            if not _connected(chosen, adjacency):
-                continue
+        report["transversals"] += len(transversals)
+        eligible = set(mine)
+        over = {c: [r for r in mine if component_of[r] == c] for c in sorted({component_of[r] for r in mine})}
+        # A domain's place in itertools.product over each component's regions (none first, then by id):
+        # the order, hence the ids, that domains had when they were found that way.
+        place = {r: (k, regions.index(r) + 1) for k, regions in enumerate(over.values()) for r in regions}
+        found = []
+        for chosen in transversals:
+            used = {component_of[r] for r in chosen}
             # Maximal: no region over a component left out is glued to the choice.
-            left_out = [g[1:] for g, r in zip(groups, choice) if r is None]
-            if any(adjacency.get(r, set()) & chosen for g in left_out for r in g):
+            if any(n in eligible and component_of[n] not in used for r in chosen for n in adjacency.get(r, ())):
                 continue
+            key = [0] * len(over)
+            for r in chosen:
+                key[place[r][0]] = place[r][1]
+            found.append((key, sorted(chosen)))
+        for _, chosen in sorted(found):
             row = np.zeros(len(region_aspect), bool)
-            row[list(chosen)] = True
-            attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist() if adjacency.get(r, set()) & chosen]
+            row[chosen] = True
+            attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist()
+                        if adjacency.get(r, set()) & set(chosen)]
             row[attached] = True
             rows.append(row)
             aspects.append(int(aspect))

@@ -49,11 +49,45 @@ def test_domains_match_brute_force(seed):
     pairs = np.array([(i, j) for i in range(n) for j in range(i + 1, n) if rng.random() < 0.4], np.int64)
     glue = pairs.reshape(-1, 2)
     domains = uniqueness_domains(aspect, component, glue, sheet=sheet, partial=partial)
-    got = {frozenset(np.nonzero(row)[0].tolist()) for row in domains.membership}
-    assert got == _oracle(aspect, component, [tuple(e) for e in glue.tolist()], sheet, partial)
-    assert len(got) == len(domains.membership)
+    got = [frozenset(np.nonzero(row)[0].tolist()) for row in domains.membership]
+    expected = _oracle(aspect, component, [tuple(e) for e in glue.tolist()], sheet, partial)
+    assert set(got) == expected
+    assert len(got) == len(expected)
     for row, a in zip(domains.membership, domains.aspect):
         assert set(aspect[row]) == {a}
+    assert got == _in_product_order(expected, aspect, component, sheet, partial)
+
+
+def _in_product_order(domains, aspect, component, sheet, partial):
+    """The domains by aspect, each aspect's in the order of itertools.product over its components' regions
+    (none first): the order their ids have always had."""
+    ordered = []
+    for a in np.unique(aspect):
+        eligible = [r for r in range(len(aspect)) if aspect[r] == a and sheet[r] and not partial[r]]
+        groups = [[None] + [r for r in eligible if component[r] == c] for c in sorted({component[r] for r in eligible})]
+        for choice in itertools.product(*groups):
+            chosen = {r for r in choice if r is not None}
+            ordered += [d for d in domains if chosen and d & set(eligible) == chosen]
+    return ordered
+
+
+def test_an_aspect_of_many_components_has_its_domains():
+    # The crank-limited 3-RRR's det A < 0 aspect, in shape: 16 components, two regions over three of them,
+    # so that the product of the choices (2**13 * 3**3 = 221 184) exceeds the cap an enumeration of it had.
+    # Regions 0-15 form a glued chain, one per component; 16-18 are second regions over components 3, 7
+    # and 11, glued to the chain's neighbours of their component's region.
+    component = np.array(list(range(16)) + [3, 7, 11])
+    aspect = np.zeros(19, np.int64)
+    chain = [(i, i + 1) for i in range(15)]
+    glue = np.array(chain + [(2, 16), (16, 4), (6, 17), (10, 18)])
+    domains = uniqueness_domains(aspect, component, glue)
+    got = sorted(np.nonzero(row)[0].tolist() for row in domains.membership)
+    # Region 16 stands for 3 and keeps the chain whole; 17 and 18 end it after 6 and after 10.
+    with_3, with_16 = [0, 1, 2, 3], [0, 1, 2, 16]
+    assert got == sorted(sorted(domain) for domain in (
+        with_3 + list(range(4, 16)), with_16 + list(range(4, 16)), with_3 + list(range(4, 11)) + [18],
+        with_16 + list(range(4, 11)) + [18], with_3 + [4, 5, 6, 17], with_16 + [4, 5, 6, 17]))
+    assert not domains.report["capped"]
 
 
 def test_a_fragment_never_stands_for_its_component():
