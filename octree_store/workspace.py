@@ -25,6 +25,10 @@ _START_DEPTH = 3
 # Face steps through leaves of no aspect within which two aspects of one sign are taken as pinched apart
 # (at the depth; twice as many a level below it).
 _PINCH_HOPS = 8
+# How many levels below the depth the aspect pinches may split: one more than the joint space's pinches, for
+# a neck of one sign region that runs along a reach boundary through leaves straddling it (the crank-limited
+# 3-RRR's det A < 0 one, about a quarter of each level-9 leaf out of reach at depth 7).
+ASPECT_PINCH_LEVELS = PINCH_LEVELS + 1
 _CORNER_SIGNS = np.array([[(c >> a) & 1 for a in range(3)] for c in range(8)], dtype=float) * 2 - 1
 
 
@@ -99,7 +103,7 @@ class WorkspaceRefinement:
         self.depth = depth
         lower, upper = workspace_box(geometry)
         self.tree = LinearOctree.uniform(lower, upper, _START_DEPTH, periodic=(False, False, True),
-                                         max_depth=depth + PINCH_LEVELS)
+                                         max_depth=depth + ASPECT_PINCH_LEVELS)
         self.joint_space: JointSpace | None = None
         self.state = self._evaluate(np.arange(self.tree.n_leaves))
         self._adjacent = (None, None)
@@ -161,7 +165,7 @@ class WorkspaceRefinement:
             if not split.any():
                 break
             self._split(split)
-        for level in range(PINCH_LEVELS):
+        for level in range(ASPECT_PINCH_LEVELS):
             split = self._aspect_pinches(_PINCH_HOPS << level)
             if not split.any():
                 break
@@ -189,7 +193,7 @@ class WorkspaceRefinement:
         of such leaves can cut a thin neck of one sign region (where the
         singular surface runs close to the workspace boundary).  The leaves
         of that band within ``hops`` face steps of two aspects of one sign
-        are split, up to ``PINCH_LEVELS`` more times: the pieces then join
+        are split, up to ``ASPECT_PINCH_LEVELS`` more times: the pieces then join
         through the decided children, or stay apart because the sign really
         changes between them.  :meth:`refine` doubles ``hops`` at each level
         below the depth: a band split ``k`` times is ``2**k`` times as many

@@ -36,7 +36,7 @@ GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILI
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "rrr_example": 100, "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-24 at algorithm version 11; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-25 at algorithm version 12; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
 # version 10 (over 90 % of its boundary poses' FK solutions labelled).
@@ -60,13 +60,10 @@ SHORT = {
     ("own_count", "rrr_example"): "1.33 %: joint vectors in the marked image by the cusps, mostly of 2 solutions, "
                                   "their poses in regions over 1-solution components (docs/analysis.md)",
     ("own_count", "rrr_wide"): "1.76 %: mostly the hidden 4-solution component's poses, over 3-solution components",
-    ("own_count", "rrr_limited"): "0.54 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
+    ("own_count", "rrr_limited"): "0.56 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
                                   "over 1-solution components",
     ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
                                          "regions over two basic components",
-    ("aspects", "rrr_limited"): "the octree's 1 + 2 aspects are the dense grid's at 160^3; at 128^3 the grid "
-                                "misses the neck to a det A < 0 piece of 1.6 % and says 1 + 1 (docs/analysis.md)",
-    ("verified", "rrr_limited"): "aspects, as above; every other check passes",
 }
 
 
@@ -214,25 +211,35 @@ def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(ana
     assert other_count <= 0.002, other_count
 
 
-def sign_regions(geometry, n):
-    """Volumes of the face-connected regions of one det A sign on an n^3 grid of the workspace, phi wrapped.
+def sign_labels(geometry, n):
+    """The face-connected regions of each det A sign on an n^3 grid of the workspace, phi wrapped.
 
     Returns
     -------
-    dict sign -> list of region sizes in grid points, largest first
+    points : array, shape (n, n, n, 3)
+    labels : dict sign -> array of int, shape (n, n, n)
+        The region of each grid point of that sign (one label across the phi seam), 0 elsewhere.
     """
     lower, upper = workspace_box(geometry)
     axes = [lower[i] + (np.arange(n) + 0.5) * (upper[i] - lower[i]) / n for i in range(3)]
     points = np.stack(np.meshgrid(*axes, indexing="ij"), -1).reshape(-1, 3)
     inside = within_limits(geometry, inverse_kinematics(geometry, points)).reshape((n,) * 3)
     sign = np.sign(normalized_det_a(geometry, points)).reshape((n,) * 3)
-    sizes = {}
+    labels = {}
     for s in (-1, 1):
-        labels, count = ndimage.label(inside & (sign == s))
-        first, last = labels[:, :, 0].ravel(), labels[:, :, -1].ravel()
+        raw, count = ndimage.label(inside & (sign == s))
+        first, last = raw[:, :, 0].ravel(), raw[:, :, -1].ravel()
         seam = (first > 0) & (last > 0)
         merged = union_find_components(count + 1, np.stack([first[seam], last[seam]], 1))
-        size = np.bincount(merged[labels[labels > 0]])
+        labels[s] = np.where(raw > 0, merged[raw] + 1, 0)
+    return points.reshape((n,) * 3 + (3,)), labels
+
+
+def sign_regions(geometry, n):
+    """Sizes in grid points of the regions of :func:`sign_labels`, by sign, largest first."""
+    sizes = {}
+    for s, labels in sign_labels(geometry, n)[1].items():
+        size = np.bincount(labels[labels > 0])
         sizes[s] = sorted(size[size > 0].tolist(), reverse=True)
     return sizes
 
@@ -249,6 +256,73 @@ def test_aspects_are_the_sign_regions_of_a_dense_grid(analyses, name):
     """On the 3-PRR and 3-RRR: of the working mode's workspace (its inverse kinematics exists, within limits)."""
     analysis = analyses(name)
     assert sorted(a.det_sign for a in analysis.summary.aspects) == large_sign_regions(analysis.geometry)
+
+
+def test_the_crank_limited_3_rrrs_det_a_below_zero_is_one_region():
+    """A 160^3 grid cuts a piece of 1.6 % off it, which the 128^3, 192^3 and 256^3 grids join to it: a
+    shortest path of 256^3 grid points between the two, every pose sampled along it in the workspace with
+    det A < 0, says that they are one region, as the octree's aspects say since version 12."""
+    geometry = RRR_LIMITED
+    coarse_points, coarse = sign_labels(geometry, 160)
+    sizes = np.bincount(coarse[-1].ravel())
+    sizes[0] = 0
+    main, piece = np.argsort(sizes)[::-1][:2]
+    assert sizes[piece] > 0.01 * sizes[main]
+    n = 256
+    points, fine = sign_labels(geometry, n)
+    lower, upper = workspace_box(geometry)
+
+    def fine_cells(label):
+        cells = np.floor((coarse_points[coarse[-1] == label] - lower) / (upper - lower) * n).astype(int)
+        cells = np.clip(cells, 0, n - 1)
+        return cells[fine[-1][tuple(cells.T)] > 0]
+
+    start, goal = fine_cells(piece), fine_cells(main)
+    assert fine[-1][tuple(start[0])] == fine[-1][tuple(goal[0])]
+    path = shortest_grid_path(fine[-1] > 0, start, goal)
+    steps = np.linspace(0.0, 1.0, 50, endpoint=False)[:, None]
+    samples = []
+    for a, b in zip(points[tuple(path[:-1].T)], points[tuple(path[1:].T)]):
+        d = b - a
+        d[2] = wrap_angle(d[2])
+        samples.append(a + steps * d)
+    samples = np.vstack(samples)
+    assert within_limits(geometry, inverse_kinematics(geometry, samples)).all()
+    assert (normalized_det_a(geometry, samples) < 0).all()
+
+
+def shortest_grid_path(mask, start, goal):
+    """A shortest face-step path through ``mask`` (n, n, n), the last axis periodic, from one of the
+    ``start`` cells (k, 3) to one of the ``goal`` cells: the cells, shape (length, 3)."""
+    n = mask.shape[0]
+    previous = np.full(mask.shape, -1, np.int64)
+    seen = np.zeros(mask.shape, bool)
+    is_goal = np.zeros(mask.shape, bool)
+    is_goal[tuple(goal.T)] = True
+    frontier = np.unique(np.ravel_multi_index(tuple(start.T), mask.shape))
+    seen.flat[frontier] = True
+    moves = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]])
+    while len(frontier) and not is_goal.flat[frontier].any():
+        cells = np.stack(np.unravel_index(frontier, mask.shape), 1)
+        nexts, froms = [], []
+        for move in moves:
+            step = cells + move
+            step[:, 2] %= n
+            ok = (step[:, :2] >= 0).all(1) & (step[:, :2] < n).all(1)
+            nexts.append(np.ravel_multi_index(tuple(step[ok].T), mask.shape))
+            froms.append(frontier[ok])
+        nexts, froms = np.concatenate(nexts), np.concatenate(froms)
+        fresh = mask.flat[nexts] & ~seen.flat[nexts]
+        nexts, index = np.unique(nexts[fresh], return_index=True)
+        previous.flat[nexts] = froms[fresh][index]
+        seen.flat[nexts] = True
+        frontier = nexts
+    assert len(frontier), "no path"
+    cell = frontier[is_goal.flat[frontier]][0]
+    path = [cell]
+    while previous.flat[path[-1]] >= 0:
+        path.append(previous.flat[path[-1]])
+    return np.stack(np.unravel_index(np.array(path[::-1]), mask.shape), 1)
 
 
 # Issue 22, point 2: the smallest share of the joint box whose FK count must have a basic component.
