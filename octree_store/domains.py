@@ -173,6 +173,10 @@ def _connected_transversals(nodes, component, adjacency):
     order = {node: rank for rank, node in enumerate(nodes)}
     found: list[frozenset] = []
 
+    def after(candidates, root):
+        """The candidates among ``nodes`` that come after ``root``: the sets grown from it hold no earlier one."""
+        return [n for n in candidates if order.get(n, -1) > order[root]]
+
     def extend(subset, used, extension, closed, root):
         found.append(subset)
         if len(found) >= _MAX_TRANSVERSALS:
@@ -183,13 +187,12 @@ def _connected_transversals(nodes, component, adjacency):
             if component[node] in used:
                 continue
             neighbours = adjacency.get(node, set())
-            fresh = [n for n in neighbours if n in order and order[n] > order[root] and n not in closed]
-            extend(subset | {node}, used | {component[node]}, extension + fresh, closed | neighbours | {node}, root)
+            extend(subset | {node}, used | {component[node]}, extension + after(neighbours - closed, root),
+                   closed | neighbours | {node}, root)
 
     for root in nodes:
         neighbours = adjacency.get(root, set())
-        extend(frozenset({root}), {component[root]}, [n for n in neighbours if n in order and order[n] > order[root]],
-               neighbours | {root}, root)
+        extend(frozenset({root}), {component[root]}, after(neighbours, root), neighbours | {root}, root)
     return found
 
 
@@ -255,12 +258,12 @@ def uniqueness_domains(region_aspect, region_component, glue, sheet=None, partia
             key = [0] * len(over)
             for r in chosen:
                 key[place[r][0]] = place[r][1]
-            found.append((key, sorted(chosen)))
-        for _, chosen in sorted(found):
+            found.append((key, chosen))
+        # Distinct transversals make distinct keys.
+        for _, chosen in sorted(found, key=lambda item: item[0]):
             row = np.zeros(len(region_aspect), bool)
-            row[chosen] = True
-            attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist()
-                        if adjacency.get(r, set()) & set(chosen)]
+            row[list(chosen)] = True
+            attached = [r for r in np.nonzero(extra_aspect == aspect)[0].tolist() if adjacency.get(r, set()) & chosen]
             row[attached] = True
             rows.append(row)
             aspects.append(int(aspect))
