@@ -30,6 +30,7 @@ from kinematics import platform_point_variation as leg_variation
 from kinematics.kernels import in_row_chunks
 
 from . import _kernels as octree_kernels
+from .joins import joined_components
 from .labels import drop_specks, label_components, row_mode
 from .octree import LinearOctree
 from .sampling import points_in_leaves, sample_per_group
@@ -503,11 +504,27 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         component = _drop_fragments(tree, component, depth,
                                     _count_solutions(geometry, tree, component, rng, samples_per_component)[0])
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
+    component, renumbered = joined_components(geometry, tree, component, solutions, pairs, depth)
+    if renumbered.max(initial=-1) + 1 < len(solutions):
+        solutions, agreement = _joined_counts(renumbered, solutions, agreement)
     space = JointSpace(geometry, depth, tree, component, solutions, agreement, np.zeros(len(solutions)),
                        on_image=boundary, image_faces=_image_faces(component, pairs, axis), free=free,
                        certified=certified)
     space.image_volume = _image_volumes(space, rng)
     return space
+
+
+def _joined_counts(renumbered, solutions, agreement):
+    """The FK count and the agreement of each joined component (the pieces' counts are one, the least agreement).
+
+    ``renumbered`` (c,) gives the new number of each old component.
+    """
+    joined = int(renumbered.max()) + 1
+    joined_solutions = np.zeros(joined, dtype=solutions.dtype)
+    joined_solutions[renumbered] = solutions
+    joined_agreement = np.ones(joined)
+    np.minimum.at(joined_agreement, renumbered, agreement)
+    return joined_solutions, joined_agreement
 
 
 def _drop_fragments(tree, component, depth, solutions):
