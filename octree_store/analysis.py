@@ -165,8 +165,10 @@ class RegionTable:
         over a component with ``k`` FK solutions there.  The others are
         fragments left unjoined, in no uniqueness domain.
     several_sheets : array of bool, shape (r,)
-        Whether it stands for several sheets the octree did not resolve: its
-        aspect has fewer than ``k`` regions over its component.
+        Whether it may stand for several sheets the octree did not resolve:
+        its aspect has fewer than ``k`` regions over its component, and the
+        build did not find it to be one sheet whose siblings lie on boundary
+        leaves (:func:`octree_store.sheets.single_sheets`).
     """
 
     aspect: np.ndarray
@@ -175,8 +177,8 @@ class RegionTable:
     sheet: np.ndarray
     several_sheets: np.ndarray
 
-    # The columns an analysis stores; several_sheets is derived again on load.
-    STORED = ("aspect", "basic_component", "volume", "sheet")
+    # The columns an analysis stores.
+    STORED = ("aspect", "basic_component", "volume", "sheet", "several_sheets")
 
     @classmethod
     def of(cls, aspect, basic_component, volume, aspect_counts) -> RegionTable:
@@ -328,15 +330,13 @@ class Analysis:
             return {k[len(prefix):]: v for k, v in arrays.items() if k.startswith(prefix)}
 
         counts = np.asarray(arrays["aspect_counts"])
-        aspect, component = arrays["region_aspect"], arrays["region_basic_component"]
         return cls(
             geometry=geometry, depth=depth, summary=summary,
             tree=LinearOctree.from_arrays(part("ws_")),
             labels=LeafLabels(**{field.name: arrays[f"label_{field.name}"]
                                  for field in dataclasses.fields(LeafLabels)}),
             joint_space=JointSpace.from_arrays(geometry, depth, part("js_")),
-            regions=RegionTable(aspect=aspect, basic_component=component, volume=arrays["region_volume"],
-                                sheet=arrays["region_sheet"], several_sheets=several_sheets(aspect, component, counts)),
+            regions=RegionTable(**{name: np.asarray(arrays[f"region_{name}"]) for name in RegionTable.STORED}),
             membership=np.asarray(arrays["membership"], bool),
             glue=np.asarray(arrays["glue"]), aspect_counts=counts,
         )

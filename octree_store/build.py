@@ -49,7 +49,7 @@ from .domains import glue_sheets, uniqueness_domains
 from .growth import NearestAspectLeaves, aspect_counts_per_component, grow_labels, same_aspect_siblings
 from .joint_space import SPECK_SHARE, build_joint_space
 from .labels import drop_specks, first_of, label_components, sorted_unique, union_find_components
-from .sheets import SiblingProbes, adjacent_merges, fragment_merges
+from .sheets import SiblingProbes, adjacent_merges, fragment_merges, single_sheets
 from .summary import summarize
 from .verify import verify_analysis
 from .workspace import INSIDE, WorkspaceRefinement, straddling_children
@@ -59,6 +59,8 @@ __all__ = ["Progress", "build_analysis"]
 # Band cells whose n(X) is solved at once while the basic regions grow.
 _GROWTH_CHUNK = 2**17
 _NO_PAIRS = np.zeros((0, 2), np.int64)
+# The probes of the last sheet test draw from a stream of their own: the build's draws are the same with or without.
+_SINGLE_SHEET_SEED = 20261226
 
 Progress = Callable[[float, str], None]
 
@@ -108,6 +110,7 @@ def build_analysis(geometry: Manipulator, depth: int = DEFAULT_DEPTH, progress: 
     glue_report.update(fragment_report)
     if len(same):
         labels, regions, glue = _merge_regions(tree, labels, regions, counts, same, glue)
+    regions = _resolved_sheets(geometry, tree, joint_space, labels, regions)
     domains = uniqueness_domains(regions.aspect, regions.basic_component, glue, sheet=regions.sheet,
                                  partial=regions.several_sheets)
     unverified = Analysis(geometry=geometry, depth=depth, summary=None, tree=tree, labels=labels,
@@ -272,6 +275,21 @@ def _joined_sheets(geometry, depth, tree, joint_space, pairs, labels, regions, c
     # Renumbered without the regions the unlabelling emptied, with their volumes now.
     labels, regions, _ = _merge_regions(tree, labels, regions, counts, _NO_PAIRS, _NO_PAIRS)
     return labels, regions, report
+
+
+def _resolved_sheets(geometry, tree, joint_space, labels, regions):
+    """The final regions, those proved one sheet (:func:`~octree_store.sheets.single_sheets`) no longer partial.
+
+    A region alone over a component of two FK solutions in its aspect,
+    whose other sheet lies on boundary leaves only, covers its component
+    once: it may be in a uniqueness domain, and a joint vector's second
+    solution, point-labelled, must avoid it.
+    """
+    if not regions.several_sheets.any():
+        return regions
+    probes = SiblingProbes(geometry, tree, joint_space, labels.basic_region, np.random.default_rng(_SINGLE_SHEET_SEED))
+    single = single_sheets(labels.basic_region, regions, probes)
+    return dataclasses.replace(regions, several_sheets=regions.several_sheets & ~single)
 
 
 def _unlabelled(labels, leaves):

@@ -413,7 +413,9 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     the sub-voxels the finer image touches stay marked.  Pieces of one
     region then join through the cleared sub-voxels by face adjacency, and
     regions that only meet along the image stay apart: the marking remains
-    conservative at every level.
+    conservative at every level.  Pieces of one component that the marking
+    cut apart beyond the pinches' reach are joined last, where joint paths
+    between them keep their FK count (:func:`octree_store.joins.joined_components`).
 
     Parameters
     ----------

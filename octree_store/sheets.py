@@ -16,10 +16,12 @@ from kinematics import forward_kinematics, inverse_kinematics
 
 from .sampling import points_in_leaves, sample_per_group
 
-__all__ = ["SiblingProbes", "adjacent_merges", "fragment_merges"]
+__all__ = ["SINGLE_SHEET_JOINTS", "SiblingProbes", "adjacent_merges", "fragment_merges", "single_sheets"]
 
 _SAMPLES_PER_COMPONENT = 400
 _SAMPLES_PER_REGION = 64
+SINGLE_SHEET_JOINTS = 100
+"""Joint vectors of its component that must meet a region, each once, for :func:`single_sheets` to call it one sheet."""
 
 
 def _probe_joints(geometry, tree, space, basic_region, rng):
@@ -67,6 +69,19 @@ class SiblingProbes:
         self.joint_component = space.component_of(joints)[self.sample]
         self.leaf = tree.locate(fk.poses[self.sample, slot])
 
+    def _own(self, basic_region, regions):
+        """The solutions whose leaf's region lies over their joint vector's component: (sample, region).
+
+        Only a joint vector inside a component tells its sheets apart: on the
+        marked image it may have the solutions of a neighbouring component,
+        whose sheets continue into this one's across the fold.
+        """
+        leaf = self.leaf
+        region = np.where(leaf >= 0, basic_region[np.maximum(leaf, 0)], -1)
+        keep = (region >= 0) & (self.joint_component >= 0)
+        keep[keep] &= regions.basic_component[region[keep]] == self.joint_component[keep]
+        return self.sample[keep], region[keep]
+
     def together(self, basic_region, regions):
         """Which pairs of labelled pieces hold FK solutions of one joint vector (so are distinct sheets).
 
@@ -82,14 +97,7 @@ class SiblingProbes:
         together : array of bool, shape (r, r)
             Symmetric, over the rows of ``regions``.
         """
-        leaf = self.leaf
-        region = np.where(leaf >= 0, basic_region[np.maximum(leaf, 0)], -1)
-        # Only a joint vector inside a component tells its sheets apart: on the
-        # marked image it may have the solutions of a neighbouring component,
-        # whose sheets continue into this one's across the fold.
-        keep = (region >= 0) & (self.joint_component >= 0)
-        keep[keep] &= regions.basic_component[region[keep]] == self.joint_component[keep]
-        sample, region = self.sample[keep], region[keep]
+        sample, region = self._own(basic_region, regions)
         # Regions met by one joint vector: every pair of them is a pair of distinct sheets.
         order = np.argsort(sample, kind="stable")
         sample, region = sample[order], region[order]
@@ -195,3 +203,38 @@ def adjacent_merges(basic_region, regions, pairs, probes):
         for r in joined:
             group[r] = joined
     return np.array(merges, dtype=np.int64).reshape(-1, 2)
+
+
+def single_sheets(basic_region, regions, probes):
+    """Which regions standing for fewer sheets than their count (``regions.several_sheets``) are one sheet.
+
+    Over a component with ``k`` FK solutions in an aspect that has fewer
+    than ``k`` regions over it, a region may hold several sheets the
+    labelling did not tell apart, or be one sheet whose siblings lie on
+    boundary leaves only (hidden in a band).  It is one sheet when at least
+    :data:`SINGLE_SHEET_JOINTS` probe joint vectors of its component have a
+    solution in it and none has two.
+
+    Parameters
+    ----------
+    basic_region : array of int, shape (m,)
+        The region of each workspace leaf, -1 where none.
+    regions : RegionTable
+    probes : SiblingProbes
+        Solved on these labels.
+
+    Returns
+    -------
+    single : array of bool, shape (r,)
+        False but on such regions proved one sheet.
+    """
+    sample, region = probes._own(basic_region, regions)
+    candidate = regions.several_sheets[region]
+    sample, region = sample[candidate], region[candidate]
+    # Each (joint vector, region) meeting once: one solution of the joint vector in the region.
+    n_samples = int(sample.max()) + 1 if len(sample) else 1
+    meeting, times = np.unique(region * n_samples + sample, return_counts=True)
+    met_region = meeting // n_samples
+    joints = np.bincount(met_region, minlength=len(regions))
+    twice = np.bincount(met_region[times > 1], minlength=len(regions)) > 0
+    return regions.several_sheets & (joints >= SINGLE_SHEET_JOINTS) & ~twice

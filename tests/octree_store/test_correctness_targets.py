@@ -23,24 +23,26 @@ from octree_store import DEFAULT_DEPTH
 from octree_store.workspace import workspace_box
 from octree_store.labels import union_find_components
 
-from other_geometries import PRR_EXAMPLE, PRR_PARALLEL, RRR_EXAMPLE, RRR_LIMITED, RRR_WIDE, SECOND, THIRD
+from other_geometries import PRR_EXAMPLE, PRR_PARALLEL, PRR_SKEW, RRR_EXAMPLE, RRR_LIMITED, RRR_WIDE, SECOND, THIRD
 
 # Each figure is measured on an analysis at depth 7 (but for DEPTHS), or on a 128^3 grid.
 pytestmark = pytest.mark.slow
 
 POSES = 5000
 FAMILIES = {"prr_example": PRR_EXAMPLE, "prr_parallel": PRR_PARALLEL, "prr_parallel_at_8": PRR_PARALLEL,
-            "rrr_example": RRR_EXAMPLE, "rrr_wide": RRR_WIDE, "rrr_limited": RRR_LIMITED}
+            "prr_skew_at_8": PRR_SKEW, "rrr_example": RRR_EXAMPLE, "rrr_wide": RRR_WIDE, "rrr_limited": RRR_LIMITED}
 GEOMETRIES = {"seed": WENGER_CHABLAT, "second": SECOND, "third": THIRD, **FAMILIES}
-# Each analysis is at the default depth but where named here: the parallel rails fail their checks at depth 7,
-# so the deepening rule serves them at depth 8, where since version 13 (two pieces of one 2-solution component,
-# cut apart by the marked image, joined: octree_store/joins.py) they meet every target.
-DEPTHS = {"prr_parallel_at_8": 8}
+# Each analysis is at the default depth but where named here: the parallel and the skew rails fail their checks
+# at depth 7, so the deepening rule serves them at depth 8, where since version 13 they meet every target (the
+# parallel rails' two pieces of one 2-solution component, cut apart by the marked image, joined:
+# octree_store/joins.py; the skew rails' region alone over a component of two solutions, whose other sheet lies on
+# boundary leaves, found to be one sheet: octree_store/sheets.single_sheets).
+DEPTHS = {"prr_parallel_at_8": 8, "prr_skew_at_8": 8}
 # The sibling-pair targets need pairs to count: a quarter of the poses on the 3-RPRs. The new
 # families' aspects hold fewer solutions of one joint vector (the 3-PRR example 4 pairs of 5000
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
-MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "rrr_example": 100, "rrr_wide": 300,
-             "rrr_limited": 1000}
+MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "prr_skew_at_8": 500, "rrr_example": 100,
+             "rrr_wide": 300, "rrr_limited": 1000}
 # Where the default depth falls short today (measured 2026-12-25 at algorithm version 12; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
@@ -72,9 +74,9 @@ SHORT = {
 }
 
 
-# The 3-RRRs' depth-7 builds and the parallel rails' depth-8 one take about a minute of CPU each: acceptance runs
+# The 3-RRRs' depth-7 builds and the 3-PRRs' depth-8 ones take about a minute of CPU each: acceptance runs
 # (pyproject.toml, markers).
-HEAVY = {"prr_parallel_at_8", "rrr_example", "rrr_wide", "rrr_limited"}
+HEAVY = {"prr_parallel_at_8", "prr_skew_at_8", "rrr_example", "rrr_wide", "rrr_limited"}
 
 
 def names(target, among=tuple(GEOMETRIES)):
@@ -356,10 +358,10 @@ def test_every_sampled_fk_count_has_its_basic_components(analyses, name):
 
 
 @pytest.mark.parametrize("name", names("verified", among=("prr_example", "prr_parallel", "prr_parallel_at_8",
-                                                          "rrr_example", "rrr_limited")))
+                                                          "prr_skew_at_8", "rrr_example", "rrr_limited")))
 def test_the_analysis_verifies(analyses, name):
     """Issue 23: the examples' analyses and two more geometries' at the default depth pass their own checks, and the
-    parallel rails' at the depth the deepening rule serves them."""
+    parallel and skew rails' at the depth the deepening rule serves them."""
     summary = analyses(name).summary
     assert summary.verified, [check.name for check in summary.failed_checks]
 
