@@ -69,7 +69,7 @@ class SiblingProbes:
         self.joint_component = space.component_of(joints)[self.sample]
         self.leaf = tree.locate(fk.poses[self.sample, slot])
 
-    def _own(self, basic_region, regions):
+    def over_own_components(self, basic_region, regions):
         """The solutions whose leaf's region lies over their joint vector's component: (sample, region).
 
         Only a joint vector inside a component tells its sheets apart: on the
@@ -97,7 +97,7 @@ class SiblingProbes:
         together : array of bool, shape (r, r)
             Symmetric, over the rows of ``regions``.
         """
-        sample, region = self._own(basic_region, regions)
+        sample, region = self.over_own_components(basic_region, regions)
         # Regions met by one joint vector: every pair of them is a pair of distinct sheets.
         order = np.argsort(sample, kind="stable")
         sample, region = sample[order], region[order]
@@ -228,7 +228,7 @@ def single_sheets(basic_region, regions, probes):
     single : array of bool, shape (r,)
         False but on such regions proved one sheet.
     """
-    sample, region = probes._own(basic_region, regions)
+    sample, region = probes.over_own_components(basic_region, regions)
     candidate = regions.several_sheets[region]
     sample, region = sample[candidate], region[candidate]
     # Each (joint vector, region) meeting once: one solution of the joint vector in the region.
