@@ -59,7 +59,7 @@ _SEED = 20261225
 """The leaves and paths are drawn from a stream of their own: the build's draws are the same with or without."""
 
 
-def joined_components(geometry: Manipulator, tree, component, solutions, pairs, depth):
+def joined_components(geometry: Manipulator, tree, component, solutions, image_faces, depth):
     """The components with the pieces of one component joined under one number.
 
     Parameters
@@ -71,8 +71,9 @@ def joined_components(geometry: Manipulator, tree, component, solutions, pairs, 
         Basic component of each leaf, -1 on the marked image.
     solutions : array of int, shape (c,)
         FK count of each component.
-    pairs : array of int, shape (e, 2)
-        Face adjacency of the leaves.
+    image_faces : array of int, shape (f, 2)
+        The face-adjacent leaf pairs with one leaf on the marked image
+        (:attr:`~octree_store.joint_space.JointSpace.image_faces`).
     depth : int
         Depth of the joint grid whose voxels set the sampling of the paths.
 
@@ -88,8 +89,7 @@ def joined_components(geometry: Manipulator, tree, component, solutions, pairs, 
     periodic = np.array(geometry.joint_periodic, dtype=bool)
     marked = component < 0
     beside = np.zeros(tree.n_leaves, bool)
-    across = marked[pairs[:, 0]] != marked[pairs[:, 1]]
-    beside[pairs[across].ravel()] = True
+    beside[image_faces.ravel()] = True
     beside &= ~marked
     leaves = np.flatnonzero(beside)
     # In units of the joint box, each axis [0, 1); a periodic axis wraps at 1.

@@ -506,11 +506,13 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         component = _drop_fragments(tree, component, depth,
                                     _count_solutions(geometry, tree, component, rng, samples_per_component)[0])
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
-    component, renumbered = joined_components(geometry, tree, component, solutions, pairs, depth)
+    # The joins leave the marked image as it is, so its faces are found once.
+    image_faces = _image_faces(component, pairs, axis)
+    component, renumbered = joined_components(geometry, tree, component, solutions, image_faces[0], depth)
     if renumbered.max(initial=-1) + 1 < len(solutions):
         solutions, agreement = _joined_counts(renumbered, solutions, agreement)
     space = JointSpace(geometry, depth, tree, component, solutions, agreement, np.zeros(len(solutions)),
-                       on_image=boundary, image_faces=_image_faces(component, pairs, axis), free=free,
+                       on_image=boundary, image_faces=image_faces, free=free,
                        certified=certified)
     space.image_volume = _image_volumes(space, rng)
     return space

@@ -34,10 +34,16 @@ def test_components_that_folds_tell_apart_stay_apart(spaces, name):
     geometry, space, pairs = spaces(name)
     counts, repeated = np.unique(space.solutions[space.solutions > 0], return_counts=True)
     assert name == "prr_example" or repeated.max() >= 2
-    component, renumbered = joined_components(geometry, space.tree, space.component, space.solutions, pairs,
-                                              space.depth)
+    component, renumbered = joined_components(geometry, space.tree, space.component, space.solutions,
+                                              image_faces(space.component, pairs), space.depth)
     np.testing.assert_array_equal(renumbered, np.arange(space.n_components))
     np.testing.assert_array_equal(component, space.component)
+
+
+def image_faces(component, pairs):
+    """The face pairs with one leaf on the marked image (component -1)."""
+    marked = component < 0
+    return pairs[marked[pairs[:, 0]] != marked[pairs[:, 1]]]
 
 
 def cut(space, pairs, rng):
@@ -83,7 +89,8 @@ def test_a_component_cut_by_marked_leaves_is_joined_again(spaces, name):
     slab = np.flatnonzero((component < 0) & (space.component >= 0))
     assert np.all(solution_counts(geometry, space.tree.centers(slab[:: max(1, len(slab) // 500)]))
                   == solutions[pieces[0]])
-    joined, renumbered = joined_components(geometry, space.tree, component, solutions, pairs, space.depth)
+    joined, renumbered = joined_components(geometry, space.tree, component, solutions, image_faces(component, pairs),
+                                           space.depth)
     # Every piece back under the component's own number, the other components as they were.
     assert set(renumbered[pieces].tolist()) == {pieces[0]}
     kept = component >= 0
