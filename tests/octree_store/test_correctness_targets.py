@@ -9,6 +9,8 @@ Each figure is checked against FK and the sign of det A directly, not against th
 - a pose and a same-aspect FK solution of its own joint vector (its sibling) never share a
   uniqueness domain off boundary leaves, and rarely at all;
 - almost every workspace pose lies in some uniqueness domain;
+- a labelled pose's joint vector has as many FK solutions of the pose's sign of det A as its
+  basic component holds there (``sign_count``), and as many in all (``own_count``);
 - the aspects are the sign regions of det A that a dense grid finds;
 - every FK count that uniform joint vectors find on 0.005 % of the joint box has its basic
   components (issue 22, point 2; the 3-RPRs' in tests/octree_store/test_joint_space_exact.py).
@@ -69,6 +71,8 @@ SHORT = {
     ("own_count", "rrr_wide"): "1.76 %: mostly the hidden 4-solution component's poses, over 3-solution components",
     ("own_count", "rrr_limited"): "0.56 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
                                   "over 1-solution components",
+    ("sign_count", "prr_parallel"): "5.6 % of labelled poses: the hidden 4-solution component's, over 3-solution "
+                                    "components, lack a solution of their own sign too (0 at depth 8)",
     ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
                                          "regions over two basic components",
 }
@@ -217,6 +221,32 @@ def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(ana
     component = analysis.regions.basic_component[region[labelled]]
     other_count = np.mean(analysis.joint_space.solutions[component] != counts)
     assert other_count <= 0.002, other_count
+
+
+@pytest.mark.parametrize("name", names("sign_count"))
+def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(analyses, name):
+    """The FK solutions of each labelled pose's joint vector with the pose's sign of det A are as many as its basic
+    component holds in the aspects of that sign, but for one per mille.
+
+    The count in the pose's aspect, ``n(X)``, is what the basic regions, the
+    sheets and the uniqueness domains are built on; the sign of det A tells
+    the aspects apart without the analysis where a sign has one (a sign with
+    several sums their counts).  Where ``own_count`` fails on the 3-RRRs,
+    this still holds (0 misses of about 5 000 on each, as on every geometry
+    served at its depth): the solution the component lacks is of the other
+    sign, so the pose's sheet and domains are those of its count.
+    """
+    analysis = analyses(name)
+    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(17))
+    classified = analysis.classify_arrays(poses)
+    labelled = np.flatnonzero(classified["basic_region"] >= 0)
+    fk = forward_kinematics(analysis.geometry, classified["joints"][labelled])
+    sign = np.sign(classified["det_a"][labelled])
+    of_sign = (fk.valid & (np.sign(np.nan_to_num(fk.det_a)) == sign[:, None])).sum(axis=1)
+    component = analysis.regions.basic_component[classified["basic_region"][labelled]]
+    held = (analysis.aspect_counts[component] * (analysis.aspect_signs[None, :] == sign[:, None])).sum(axis=1)
+    other_count = np.mean(of_sign != held)
+    assert other_count <= 0.001, other_count
 
 
 def sign_labels(geometry, n):
