@@ -29,6 +29,8 @@ import contextlib
 import hashlib
 import io
 import logging
+import sqlite3
+import time
 import zipfile
 import zlib
 from collections.abc import Iterator
@@ -66,6 +68,8 @@ _IMMEDIATE = "assembly_modes_begin_immediate"
 # Serialises CREATE TABLE across PostgreSQL processes starting together
 # (concurrent CREATE TABLE IF NOT EXISTS can still collide on pg_type).
 _DDL_LOCK_ID = 0x61736D6F  # "asmo"
+# How often a connection that could not switch a new database to WAL tries again.
+_WAL_RETRY_SECONDS = 0.01
 
 metadata = sa.MetaData()
 
@@ -158,7 +162,7 @@ def make_engine(url: str = DEFAULT_DATABASE_URL, *, lock_timeout: float = DEFAUL
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
         cursor.execute(f"PRAGMA busy_timeout = {timeout_ms}")
-        cursor.execute("PRAGMA journal_mode = WAL")
+        _switch_to_wal(cursor, lock_timeout)
         cursor.execute("PRAGMA synchronous = NORMAL")  # durable enough with WAL
         cursor.execute("PRAGMA foreign_keys = ON")
         cursor.close()
@@ -169,6 +173,26 @@ def make_engine(url: str = DEFAULT_DATABASE_URL, *, lock_timeout: float = DEFAUL
         connection.exec_driver_sql("BEGIN IMMEDIATE" if immediate else "BEGIN")
 
     return engine
+
+
+def _switch_to_wal(cursor, lock_timeout: float) -> None:
+    """``PRAGMA journal_mode = WAL``, waiting up to ``lock_timeout`` seconds for a lock as other statements do.
+
+    SQLite answers "database is locked" at once, without its busy handler,
+    when another connection holds the write lock of a database not yet in
+    WAL: a new database whose first writer is creating its tables while a
+    second process opens it (two test workers, or the API and its worker,
+    starting on one fresh file).
+    """
+    deadline = time.monotonic() + lock_timeout
+    while True:
+        try:
+            cursor.execute("PRAGMA journal_mode = WAL")
+            return
+        except sqlite3.OperationalError as error:
+            if "locked" not in str(error) or time.monotonic() >= deadline:
+                raise
+            time.sleep(_WAL_RETRY_SECONDS)
 
 
 @contextlib.contextmanager

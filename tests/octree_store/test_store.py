@@ -2,6 +2,8 @@
 from __future__ import annotations
 
 import contextlib
+import sqlite3
+import threading
 import time
 import uuid
 
@@ -180,6 +182,55 @@ def test_lock_timeout_is_set_on_every_connection(backend, tmp_path):
         engine.dispose()
     # SQLite reports milliseconds; PostgreSQL its own rendering of 1250 ms.
     assert str(value) in ("1250", "1250ms")
+
+
+def test_a_new_database_locked_by_its_first_writer_is_waited_for(tmp_path):
+    """Another connection writes to a database not yet in WAL (a first process creating its tables):
+    SQLite refuses the switch to WAL at once, without its busy handler, so the engine waits as for any lock
+    (it used to raise "database is locked", seen with two test workers opening one fresh store)."""
+    from octree_store.store import make_engine
+
+    path = tmp_path / "fresh.db"
+    holding, release = threading.Event(), threading.Event()
+
+    def first_writer():
+        connection = sqlite3.connect(path, isolation_level=None)
+        connection.execute("CREATE TABLE t (x)")
+        connection.execute("BEGIN IMMEDIATE")
+        connection.execute("INSERT INTO t VALUES (1)")
+        holding.set()
+        release.wait(10)
+        connection.execute("COMMIT")
+        connection.close()
+
+    writer = threading.Thread(target=first_writer)
+    writer.start()
+    assert holding.wait(10)
+    threading.Timer(0.3, release.set).start()
+    engine = make_engine(f"sqlite:///{path}", lock_timeout=10)
+    started = time.monotonic()
+    with engine.connect() as connection:
+        mode = connection.exec_driver_sql("PRAGMA journal_mode").scalar()
+    waited = time.monotonic() - started
+    writer.join()
+    engine.dispose()
+    assert mode == "wal"
+    assert waited >= 0.2
+
+
+def test_a_lock_held_past_the_timeout_still_fails(tmp_path):
+    from octree_store.store import make_engine
+
+    path = tmp_path / "held.db"
+    holder = sqlite3.connect(path, isolation_level=None)
+    holder.execute("CREATE TABLE t (x)")
+    holder.execute("BEGIN IMMEDIATE")
+    engine = make_engine(f"sqlite:///{path}", lock_timeout=0.2)
+    with pytest.raises(sa.exc.OperationalError, match="locked"):
+        engine.connect()
+    holder.execute("ROLLBACK")
+    holder.close()
+    engine.dispose()
 
 
 @pytest.mark.parametrize("seconds", [0, -1.0, float("nan")])
