@@ -500,7 +500,8 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         pairs, axis, _ = tree.face_adjacency()
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
     if free is None:
-        component = drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE)
+        # A band split everywhere measures every component one level finer: a speck is an eighth as large.
+        component = drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE / 8 if thin_out else JOINT_SPECK_SHARE)
     else:
         component = drop_specks(component, tree.volumes(), CERTIFIED_SPECK_SHARE)
         component = _drop_fragments(tree, component, depth,

@@ -45,7 +45,7 @@ DEPTHS = {"prr_parallel_at_8": 8, "prr_skew_at_8": 8}
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "prr_skew_at_8": 500, "rrr_example": 100,
              "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-25 at algorithm version 12; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 14; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
 # version 10 (over 90 % of its boundary poses' FK solutions labelled).
@@ -56,19 +56,14 @@ SHORT = {
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
     ("every_count", "prr_parallel"): "the 4-solution component lies wholly in the marked image",
     ("verified", "prr_parallel"): "covering (2.2 %), unassigned_share (3.7 %) and label_quality (99.0 %) fail",
-    ("in_a_domain", "rrr_wide"): "1.6 % of poses in no domain",
-    ("distinct_regions", "rrr_wide"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("every_count", "rrr_wide"): "the 4-solution component (0.02 % of the joint box) lies wholly in the marked image",
-    ("sibling_share", "rrr_wide"): "0.32 % of poses share a domain with a sibling: those of the 4-solution joint "
-                                   "vectors, whose two solutions in one aspect lie in regions over the components "
-                                   "beside the missing one",
-    ("sibling_off_boundary", "rrr_wide"): "the same pairs, most of them on labelled leaves",
     ("own_count", "prr_parallel"): "13.0 % of labelled poses lie over a component of another FK count than their "
                                    "joint vector's: the hidden 4-solution component's in regions over 3-solution "
                                    "ones, and 2-solution joint vectors' over 1-solution ones",
-    ("own_count", "rrr_example"): "1.33 %: joint vectors in the marked image by the cusps, mostly of 2 solutions, "
-                                  "their poses in regions over 1-solution components (docs/analysis.md)",
-    ("own_count", "rrr_wide"): "1.76 %: mostly the hidden 4-solution component's poses, over 3-solution components",
+    ("own_count", "rrr_example"): "0.60 % (1.33 % before version 14): joint vectors in the marked image, mostly of "
+                                  "2 solutions, their poses over 1-solution components; the missing solution is of "
+                                  "the other sign (sign_count holds; docs/analysis.md)",
+    ("own_count", "rrr_wide"): "0.34 % (1.76 % before version 14, when the 4-solution component was dropped as a "
+                               "speck): joint vectors in the marked image, the missing solution of the other sign",
     ("own_count", "rrr_limited"): "0.56 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
                                   "over 1-solution components",
     ("sign_count", "prr_parallel"): "5.6 % of labelled poses: the hidden 4-solution component's, over 3-solution "
