@@ -228,7 +228,7 @@ def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(a
     the aspects apart without the analysis where a sign has one (a sign with
     several sums their counts).  Where ``own_count`` fails on the 3-RRRs,
     this still holds (0 misses of about 5 000 on each, as on every geometry
-    served at its depth): the solution the component lacks is of the other
+    here at its depth): the solution the component lacks is of the other
     sign, so the pose's sheet and domains are those of its count.
     """
     analysis = analyses(name)
