@@ -198,8 +198,21 @@ def test_almost_every_pose_is_in_a_domain(analyses, name):
     assert in_none.mean() <= 0.01
 
 
+@pytest.fixture(scope="module")
+def classified_of(analyses):
+    """The classification of 5000 random workspace poses of a geometry, computed once for the count targets."""
+    found = {}
+
+    def classified(name):
+        if name not in found:
+            analysis = analyses(name)
+            found[name] = analysis.classify_arrays(sample_poses(analysis.geometry, POSES, np.random.default_rng(17)))
+        return found[name]
+    return classified
+
+
 @pytest.mark.parametrize("name", names("own_count"))
-def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(analyses, name):
+def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(analyses, classified_of, name):
     """The FK solver's count at each labelled pose's joint vector is its basic component's, but for two per mille.
 
     No check of the analysis sees this: a pose whose own component the
@@ -207,9 +220,7 @@ def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(ana
     point label, over a component of another count, and still counts as in
     a domain (``unassigned_share``).
     """
-    analysis = analyses(name)
-    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(17))
-    classified = analysis.classify_arrays(poses)
+    analysis, classified = analyses(name), classified_of(name)
     region = classified["basic_region"]
     labelled = region >= 0
     counts = solution_counts(analysis.geometry, classified["joints"][labelled])
@@ -219,7 +230,7 @@ def test_a_labelled_pose_lies_over_a_component_of_its_joint_vectors_fk_count(ana
 
 
 @pytest.mark.parametrize("name", names("sign_count"))
-def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(analyses, name):
+def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(analyses, classified_of, name):
     """The FK solutions of each labelled pose's joint vector with the pose's sign of det A are as many as its basic
     component holds in the aspects of that sign, but for one per mille.
 
@@ -231,9 +242,7 @@ def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(a
     here at its depth): the solution the component lacks is of the other
     sign, so the pose's sheet and domains are those of its count.
     """
-    analysis = analyses(name)
-    poses = sample_poses(analysis.geometry, POSES, np.random.default_rng(17))
-    classified = analysis.classify_arrays(poses)
+    analysis, classified = analyses(name), classified_of(name)
     labelled = np.flatnonzero(classified["basic_region"] >= 0)
     fk = forward_kinematics(analysis.geometry, classified["joints"][labelled])
     sign = np.sign(classified["det_a"][labelled])
