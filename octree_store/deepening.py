@@ -6,8 +6,10 @@ therefore built at the starting depth (the default), and again one level
 deeper for as long as the analysis fails a check, up to a maximum depth.  Every
 check counts, ``label_quality`` among them: a coarse depth whose other checks
 pass by construction (the seed at depth 5) fails it, and the rule goes on.
-When even the deepest fails, that analysis is kept and served as
-unverified (``summary.verified`` is false and its failed checks say why).
+When none verifies, the attempt that fails the fewest checks is served
+(the deeper one of a tie) as unverified (``summary.verified`` is false and
+its failed checks say why): a deeper octree is not always the better one
+(the wide 3-RRR of the tests fails one check at depth 7 and three at 8).
 
 Identities
 ----------
@@ -76,7 +78,8 @@ def build_verified_analysis(geometry: Manipulator, min_depth: int, max_depth: in
     Returns
     -------
     analysis : Analysis
-        The first that verifies, else the deepest built.  When the depths
+        The first that verifies, else the one built with the fewest failed
+        checks (the deepest of those).  When the depths
         differ its summary gains ``deepening``: ``min_depth``, ``max_depth``
         and ``depths_tried`` (an exact depth's summary is the build's own).
     depths_tried : list of int
@@ -92,6 +95,7 @@ def build_verified_analysis(geometry: Manipulator, min_depth: int, max_depth: in
     attempts = high - low + 1
     tried: list[int] = []
     analysis: Analysis | None = None
+    fewest_failed: int | None = None
     failures: list[ValueError] = []
     for k, depth in enumerate(range(low, high + 1)):
         def attempt_progress(fraction, stage, k=k, depth=depth):
@@ -99,12 +103,15 @@ def build_verified_analysis(geometry: Manipulator, min_depth: int, max_depth: in
 
         tried.append(depth)
         try:
-            analysis = build(geometry, depth, attempt_progress)
+            attempt = build(geometry, depth, attempt_progress)
         except ValueError as failure:
             # Too coarse to build at all counts as not verified: go deeper.
             failures.append(failure)
             continue
-        if analysis.built_summary.verified:
+        failed = len(attempt.built_summary.failed_checks)
+        if fewest_failed is None or failed <= fewest_failed:
+            analysis, fewest_failed = attempt, failed
+        if attempt.built_summary.verified:
             break
     if analysis is None:
         raise failures[-1]

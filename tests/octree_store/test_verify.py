@@ -231,10 +231,11 @@ def test_no_domains_fails_unassigned_share(second_depth6):
 # -- the deepening rule ------------------------------------------------------
 
 class _Builds:
-    """A stand-in for build_analysis: real analyses whose verdict is set per depth."""
+    """A stand-in for build_analysis: real analyses whose verdict (and number of failed checks) is set per depth."""
 
-    def __init__(self, analysis, verified_from=None, too_coarse_below=None):
+    def __init__(self, analysis, verified_from=None, too_coarse_below=None, failed_checks=None):
         self.analysis, self.verified_from, self.too_coarse_below = analysis, verified_from, too_coarse_below
+        self.failed_checks = failed_checks or {}
         self.calls = []
 
     def __call__(self, geometry, depth, progress):
@@ -244,8 +245,11 @@ class _Builds:
         for fraction in (0.0, 0.5, 1.0):
             progress(fraction, "stage")
         verified = self.verified_from is not None and depth >= self.verified_from
+        summary = self.analysis.summary
+        failing = self.failed_checks.get(depth, 0 if verified else 1)
+        checks = tuple(dataclasses.replace(check, passed=k >= failing) for k, check in enumerate(summary.checks))
         return dataclasses.replace(self.analysis, depth=depth,
-                                   summary=dataclasses.replace(self.analysis.summary, verified=verified))
+                                   summary=dataclasses.replace(summary, verified=verified, checks=checks))
 
 
 @pytest.mark.slow
@@ -267,6 +271,17 @@ def test_deepening_serves_the_deepest_when_none_verifies(second_depth6):
     builds = _Builds(second_depth6, too_coarse_below=6)
     analysis, tried = build_verified_analysis(SECOND, 5, 7, build=builds)
     assert tried == [5, 6, 7] and analysis.depth == 7 and analysis.summary.verified is False
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("failed_checks, served", [({5: 1, 6: 3, 7: 2}, 5), ({5: 2, 6: 1, 7: 1}, 7),
+                                                   ({5: 3, 6: 1, 7: 2}, 6)])
+def test_deepening_serves_the_attempt_failing_fewest_checks_when_none_verifies(second_depth6, failed_checks, served):
+    builds = _Builds(second_depth6, failed_checks=failed_checks)
+    analysis, tried = build_verified_analysis(SECOND, 5, 7, build=builds)
+    assert tried == [5, 6, 7] and analysis.depth == served and analysis.summary.verified is False
+    assert len(analysis.summary.failed_checks) == failed_checks[served]
+    assert analysis.summary.deepening == Deepening(min_depth=5, max_depth=7, depths_tried=(5, 6, 7))
 
 
 @pytest.mark.slow
