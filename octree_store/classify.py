@@ -21,7 +21,8 @@ consistent labels.  :func:`label_with_siblings` does it in four steps:
    (:meth:`JointSpace.component_near`); else the nearest point label of
    step 4 names it.
 3. :func:`kept_leaf_labels`: a solution keeps its leaf's label when that
-   region is a sheet of its aspect over that component with its count, and
+   region is a sheet of its aspect over that component (once step 2 named
+   one) with its count, and
    no other solution keeps the same region (unless the region holds several
    sheets the octree did not resolve).  Only those are certified.
 4. :func:`point_labels`: the others get point labels, the nearest sheet
@@ -336,13 +337,16 @@ def kept_leaf_labels(analysis: Analysis, leaf_regions: LeafRegions, component):
     Those whose leaf's region is a sheet of their aspect over the joint
     vector's component with their count, where no other solution of the
     joint vector keeps the same region (unless it holds several sheets).
+    Where the component is still unknown, none does.
     """
     region, regions = leaf_regions.region, analysis.regions
     safe_region = np.maximum(region, 0)
     # A fragment left unjoined covers only part of its component and is
-    # in no domain: its poses take the point label of the nearest sheet.
-    agree = (leaf_regions.count_fits & regions.sheet[safe_region]
-             & ((component[:, None] < 0) | (leaf_regions.component == component[:, None])))
+    # in no domain: its poses take the point label of the nearest sheet.  A component still unknown is one
+    # that no leaf region with the joint vector's FK count named (step 2): a leaf region kept there would be
+    # over a component of another count, the pose's own label alone, and the point labels of its siblings
+    # could name another component (the crank-limited 3-RRR's siblings did, classified in separate calls).
+    agree = leaf_regions.count_fits & regions.sheet[safe_region] & (leaf_regions.component == component[:, None])
     exclusive = agree & ~regions.several_sheets[safe_region]
     clash = ((region[:, :, None] == region[:, None, :]) & exclusive[:, :, None] & exclusive[:, None, :]
              & ~np.eye(region.shape[1], dtype=bool))
@@ -377,10 +381,18 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
     # label, the others' point labels cannot change it.
     row, slot = np.nonzero(solutions.valid & ~keep & (aspect >= 0) & ~keep[rows, itself][:, None])
     # Where the component is unknown, the nearest leaves that fit (whose
-    # nearest claim then names the component) ...
-    unnamed = component[row] < 0
-    _claim(analysis, solutions.near.of(row[unnamed] * width + slot[unnamed]), solutions.poses, held, row[unnamed],
-           slot[unnamed], aspect, n, component)
+    # nearest claim then names the component), first those over a component
+    # of the joint vector's FK count, ...
+    unnamed = np.flatnonzero(component[row] < 0)
+    near = solutions.near.of(row[unnamed] * width + slot[unnamed])
+    near_component = analysis.regions.basic_component[np.maximum(analysis.labels.basic_region[near], 0)]
+    of_count = analysis.joint_space.solutions[near_component] == solutions.valid.sum(axis=1)[row[unnamed]][:, None]
+    _claim(analysis, np.where(of_count, near, -1), solutions.poses, held, row[unnamed], slot[unnamed], aspect, n,
+           component)
+    # ... then any.
+    still = component[row[unnamed]] < 0
+    _claim(analysis, near[still], solutions.poses, held, row[unnamed[still]], slot[unnamed[still]], aspect, n,
+           component)
     # ... and where it is known, the nearest leaf of each sheet that could
     # hold the solution, however far: near a thin sheet, or near a cusp
     # where the solutions crowd into one sheet's leaves, every nearby leaf

@@ -45,7 +45,7 @@ DEPTHS = {"prr_parallel_at_8": 8, "prr_skew_at_8": 8}
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "prr_skew_at_8": 500, "rrr_example": 100,
              "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 14; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 15; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
 # version 10 (over 90 % of its boundary poses' FK solutions labelled).
@@ -59,17 +59,12 @@ SHORT = {
     ("own_count", "prr_parallel"): "13.0 % of labelled poses lie over a component of another FK count than their "
                                    "joint vector's: the hidden 4-solution component's in regions over 3-solution "
                                    "ones, and 2-solution joint vectors' over 1-solution ones",
-    ("own_count", "rrr_example"): "0.60 % (1.33 % before version 14): joint vectors in the marked image, mostly of "
-                                  "2 solutions, their poses over 1-solution components; the missing solution is of "
-                                  "the other sign (sign_count holds; docs/analysis.md)",
-    ("own_count", "rrr_wide"): "0.34 % (1.76 % before version 14, when the 4-solution component was dropped as a "
-                               "speck): joint vectors in the marked image, the missing solution of the other sign",
-    ("own_count", "rrr_limited"): "0.56 %: joint vectors in the marked image, mostly of 2 solutions, their poses "
-                                  "over 1-solution components",
+    ("own_count", "rrr_example"): "0.42 % (1.33 % before version 14, 0.60 % before 15): joint vectors in the marked "
+                                  "image, mostly of 2 solutions, none of whose 64 nearest leaves lies over a component "
+                                  "of their count; the missing solution is of the other sign (sign_count holds; "
+                                  "docs/analysis.md)",
     ("sign_count", "prr_parallel"): "5.6 % of labelled poses: the hidden 4-solution component's, over 3-solution "
                                     "components, lack a solution of their own sign too (0 at depth 8)",
-    ("distinct_regions", "rrr_limited"): "some point-labelled poses' FK solutions, classified one by one, take "
-                                         "regions over two basic components",
 }
 
 
