@@ -9,7 +9,7 @@ pass by construction (the seed at depth 5) fails it, and the rule goes on.
 When none verifies, the attempt that fails the fewest checks is served
 (the deeper one of a tie) as unverified (``summary.verified`` is false and
 its failed checks say why): a deeper octree is not always the better one
-(the wide 3-RRR of the tests fails one check at depth 7 and three at 8).
+(the wide 3-RRR of the tests fails one check at depth 7 and four at 8).
 
 Identities
 ----------

@@ -18,7 +18,7 @@ import pytest
 
 from kinematics import forward_kinematics
 from octree_store import DEFAULT_DEPTH
-from octree_store.classify import _leaf_regions, _solutions, joint_components, solution_aspects
+from octree_store.classify import _leaf_regions, _solutions, joint_components, kept_leaf_labels, solution_aspects
 from octree_store.growth import NearestAspectLeaves, aspect_of_solutions
 from octree_store.sampling import points_in_leaves, sample_per_group
 
@@ -80,10 +80,15 @@ def test_the_component_named_for_a_joint_vector_has_its_fk_count(prr_analysis):
     solutions = _solutions(analysis, poses, fk.take(row))
     aspect = solution_aspects(analysis, solutions)
     n = ((aspect[:, :, None] == aspect[:, None, :]) & (aspect[:, None, :] >= 0)).sum(axis=2)
-    named = joint_components(analysis, aspect, _leaf_regions(analysis, solutions, aspect, n), joints[row],
-                             fk.count[row])
+    leaf_regions = _leaf_regions(analysis, solutions, aspect, n)
+    named = joint_components(analysis, aspect, leaf_regions, joints[row], fk.count[row])
     assert (named >= 0).mean() > 0.9
     assert np.all(analysis.joint_space.solutions[named[named >= 0]] == fk.count[row][named >= 0])
+    # A leaf label is kept over the named component only, so over one of the joint vector's FK count; where
+    # none is named (here as if none were, for every joint vector), no solution keeps its leaf's label.
+    keep = kept_leaf_labels(analysis, leaf_regions, named)
+    assert keep.any() and np.all(leaf_regions.component[keep] == np.broadcast_to(named[:, None], keep.shape)[keep])
+    assert leaf_regions.count_fits.any() and not kept_leaf_labels(analysis, leaf_regions, np.full_like(named, -1)).any()
     classified = analysis.classify_arrays(poses, fk=fk.take(row))
     region = classified["basic_region"]
     labelled = region >= 0
