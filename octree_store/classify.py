@@ -386,7 +386,8 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
     unnamed = np.flatnonzero(component[row] < 0)
     near = solutions.near.of(row[unnamed] * width + slot[unnamed])
     near_component = analysis.regions.basic_component[np.maximum(analysis.labels.basic_region[near], 0)]
-    of_count = analysis.joint_space.solutions[near_component] == solutions.valid.sum(axis=1)[row[unnamed]][:, None]
+    of_count = (near >= 0) & (analysis.joint_space.solutions[near_component]
+                              == solutions.valid.sum(axis=1)[row[unnamed]][:, None])
     _claim(analysis, np.where(of_count, near, -1), solutions.poses, held, row[unnamed], slot[unnamed], aspect, n,
            component)
     # ... then any.

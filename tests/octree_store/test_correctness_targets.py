@@ -15,6 +15,8 @@ Each figure is checked against FK and the sign of det A directly, not against th
 - every FK count that uniform joint vectors find on 0.005 % of the joint box has its basic
   components (issue 22, point 2; the 3-RPRs' in tests/octree_store/test_joint_space_exact.py).
 """
+import functools
+
 import numpy as np
 import pytest
 from scipy import ndimage
@@ -126,13 +128,10 @@ def sibling_pairs(analysis, poses):
 @pytest.fixture(scope="module")
 def pairs_of(analyses):
     """The sibling pairs of 5000 random workspace poses of a geometry, computed once."""
-    found = {}
-
+    @functools.cache
     def pairs(name):
-        if name not in found:
-            analysis = analyses(name)
-            found[name] = sibling_pairs(analysis, sample_poses(analysis.geometry, POSES, np.random.default_rng(11)))
-        return found[name]
+        analysis = analyses(name)
+        return sibling_pairs(analysis, sample_poses(analysis.geometry, POSES, np.random.default_rng(11)))
     return pairs
 
 
@@ -196,13 +195,10 @@ def test_almost_every_pose_is_in_a_domain(analyses, name):
 @pytest.fixture(scope="module")
 def classified_of(analyses):
     """The classification of 5000 random workspace poses of a geometry, computed once for the count targets."""
-    found = {}
-
+    @functools.cache
     def classified(name):
-        if name not in found:
-            analysis = analyses(name)
-            found[name] = analysis.classify_arrays(sample_poses(analysis.geometry, POSES, np.random.default_rng(17)))
-        return found[name]
+        analysis = analyses(name)
+        return analysis.classify_arrays(sample_poses(analysis.geometry, POSES, np.random.default_rng(17)))
     return classified
 
 
