@@ -18,8 +18,11 @@ consistent labels.  :func:`label_with_siblings` does it in four steps:
    says otherwise); where none says, the one component with the joint
    vector's counts in every aspect, if only one has them; else the
    component nearest to the joint vector among those of its FK count
-   (:meth:`JointSpace.component_near`); else the nearest point label of
-   step 4 names it.
+   (:meth:`JointSpace.component_near`, up to :data:`COMPONENT_REACH`
+   voxels away); else the nearest point label of step 4 over a component
+   of its FK count names it; else it has none, and neither have its
+   solutions: every component near it has another FK count, so a label
+   over one would be wrong by construction.
 3. :func:`kept_leaf_labels`: a solution keeps its leaf's label when that
    region is a sheet of its aspect over that component (once step 2 named
    one) with its count, and
@@ -45,11 +48,23 @@ if TYPE_CHECKING:
     from .analysis import Analysis, LeafLabels
     from .octree import LinearOctree
 
-__all__ = ["JointSolutions", "LeafIndex", "LeafRegions", "PoseLabels", "classify_arrays", "joint_components",
-           "kept_leaf_labels", "label_with_siblings", "nearest_of_sheets", "point_labels", "solution_aspects"]
+__all__ = ["COMPONENT_REACH", "JointSolutions", "LeafIndex", "LeafRegions", "PoseLabels", "classify_arrays",
+           "joint_components", "kept_leaf_labels", "label_with_siblings", "nearest_of_sheets", "point_labels",
+           "solution_aspects"]
 
 # Nearest inside leaves searched for a point label on a boundary leaf.
 _NEIGHBOURS = 64
+COMPONENT_REACH = 8
+"""How far, in voxels of the joint octree's depth, a joint vector on the marked image looks for a component of
+its FK count (:meth:`JointSpace.component_near`).
+
+Twice the build's reach: the build asks whether a component is hidden
+(refining where none is near), the classification which component a joint
+vector lies in, and the 3-RRRs' marked set is several voxels thick: of the
+3-RRR example's 21 poses over a component of another count in 5 000 at a
+reach of four voxels, the 12 of two solutions lay 1.6 to 6.5 voxels from a
+component of their count.
+"""
 # The KD-trees of leaf centres split at the middle of each box, not at the median: built in less
 # than half the time (the centres lie on a dyadic lattice, so the middle splits them evenly),
 # queried as fast, and a nearest neighbour is the nearest whatever the splits.
@@ -312,8 +327,8 @@ def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, join
     The most frequent one of its solutions' leaf regions whose count fits (in
     the solution's aspect, and the component's FK count the joint vector's);
     else the one component with the joint vector's counts in every aspect,
-    if only one has them; else the nearest one of its FK count
-    (:meth:`JointSpace.component_near`).
+    if only one has them; else the nearest one of its FK count within
+    :data:`COMPONENT_REACH` voxels (:meth:`JointSpace.component_near`).
     """
     counts = analysis.aspect_counts
     # A leaf region names the component only where that component has the joint vector's FK count: with
@@ -327,7 +342,7 @@ def joint_components(analysis: Analysis, aspect, leaf_regions: LeafRegions, join
     alone = (component < 0) & (named.sum(axis=1) == 1)
     component[alone] = np.argmax(named[alone], axis=1)
     unknown = np.flatnonzero(component < 0)
-    component[unknown] = analysis.joint_space.component_near(joints[unknown], fk_count[unknown])
+    component[unknown] = analysis.joint_space.component_near(joints[unknown], fk_count[unknown], COMPONENT_REACH)
     return component
 
 
@@ -364,7 +379,8 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
         Aspect and same-aspect count of each solution.
     component : array of int, shape (k,)
         Basic component of each joint vector, -1 where unknown (the nearest
-        point label then names it).
+        point label over a component of its FK count then names it; where
+        there is none, its solutions get no region).
     keep : array of bool, shape (k, w)
         The solutions that keep their leaf's label.
     held : array of int, shape (k, w)
@@ -380,19 +396,16 @@ def point_labels(analysis: Analysis, solutions: JointSolutions, aspect, n, compo
     # Point labels are settled row by row: where the pose keeps its leaf's
     # label, the others' point labels cannot change it.
     row, slot = np.nonzero(solutions.valid & ~keep & (aspect >= 0) & ~keep[rows, itself][:, None])
-    # Where the component is unknown, the nearest leaves that fit (whose
-    # nearest claim then names the component), first those over a component
-    # of the joint vector's FK count, ...
+    # Where the component is unknown, the nearest leaves that fit over a
+    # component of the joint vector's FK count (whose nearest claim then
+    # names the component; where none does, the solutions keep no region:
+    # any other is over a component of another count), ...
     unnamed = np.flatnonzero(component[row] < 0)
     near = solutions.near.of(row[unnamed] * width + slot[unnamed])
     near_component = analysis.regions.basic_component[np.maximum(analysis.labels.basic_region[near], 0)]
     of_count = (near >= 0) & (analysis.joint_space.solutions[near_component]
                               == solutions.valid.sum(axis=1)[row[unnamed]][:, None])
     _claim(analysis, np.where(of_count, near, -1), solutions.poses, held, row[unnamed], slot[unnamed], aspect, n,
-           component)
-    # ... then any.
-    still = component[row[unnamed]] < 0
-    _claim(analysis, near[still], solutions.poses, held, row[unnamed[still]], slot[unnamed[still]], aspect, n,
            component)
     # ... and where it is known, the nearest leaf of each sheet that could
     # hold the solution, however far: near a thin sheet, or near a cusp

@@ -72,7 +72,8 @@ _PINCH_WINDOW = 7
 IMAGE_SAMPLES = 20000
 # Marked voxels this near a sampled joint vector near no component of its count are refined.
 _HIDDEN_RADIUS = 1
-# How far, in voxels, a joint vector on the marked image looks for its component.
+# How far, in voxels, the build looks for the component of a joint vector on the marked image (its share of the
+# marked volume, and the hidden components: one near no component of its count within this reach is refined).
 _NEAR_VOXELS = 4
 _DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
                         if (i, j, k) != (0, 0, 0)], dtype=float)
@@ -216,12 +217,12 @@ class JointSpace:
         leaf = self.tree.locate(joints)
         return np.where(leaf >= 0, self.component[np.maximum(leaf, 0)], -1)
 
-    def component_near(self, joints, counts):
+    def component_near(self, joints, counts, reach=_NEAR_VOXELS):
         """Basic component of each joint vector, on the marked image the nearest one of its FK count.
 
         The marked image is thicker than the true one, so a joint vector on
         it usually lies inside a component that the marking covers there.
-        Probes at 1 to ``_NEAR_VOXELS`` voxels in the 26 grid directions find
+        Probes at 1 to ``reach`` voxels in the 26 grid directions find
         the nearest components; the most frequent one with the joint
         vector's own FK count is taken.
 
@@ -230,6 +231,8 @@ class JointSpace:
         joints : array, shape (k, 3)
         counts : array of int, shape (k,)
             FK solution count of each joint vector.
+        reach : int
+            The farthest probe, in voxels of the depth.
 
         Returns
         -------
@@ -240,7 +243,7 @@ class JointSpace:
         found = self.component_of(joints)
         low, high = self.geometry.joint_box()
         voxel = (high - low) / 2**self.depth
-        for radius in range(1, _NEAR_VOXELS + 1):
+        for radius in range(1, reach + 1):
             todo = np.flatnonzero(found < 0)
             if not len(todo):
                 break

@@ -47,26 +47,19 @@ DEPTHS = {"prr_parallel_at_8": 8, "prr_skew_at_8": 8}
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "prr_skew_at_8": 500, "rrr_example": 100,
              "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 15; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 16; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
-# version 10 (over 90 % of its boundary poses' FK solutions labelled).
+# version 16 (over 90 % of its boundary poses' FK solutions labelled since version 10; since 16 no label over a
+# component of another FK count than the joint vector's, and components looked for twice as far: own_count).
 SHORT = {
-    ("in_a_domain", "prr_parallel"): "3.7 % of poses in no domain: their joint vectors have 4 FK solutions, and the "
-                                     "4-solution component (0.5 % of the joint box) lies wholly in the marked image "
-                                     "(13 % of it)",
+    ("in_a_domain", "prr_parallel"): "17 % of poses in no domain (3.7 % before version 16, labelled over components "
+                                     "of another count): the 4-solution component (0.5 % of the joint box) lies "
+                                     "wholly in the marked image (13 % of it), and no component near their joint "
+                                     "vectors has their count",
     ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
     ("every_count", "prr_parallel"): "the 4-solution component lies wholly in the marked image",
-    ("verified", "prr_parallel"): "covering (2.2 %), unassigned_share (3.7 %) and label_quality (99.0 %) fail",
-    ("own_count", "prr_parallel"): "13.0 % of labelled poses lie over a component of another FK count than their "
-                                   "joint vector's: the hidden 4-solution component's in regions over 3-solution "
-                                   "ones, and 2-solution joint vectors' over 1-solution ones",
-    ("own_count", "rrr_example"): "0.42 % (1.33 % before version 14, 0.60 % before 15): joint vectors in the marked "
-                                  "image, mostly of 2 solutions, none of whose 64 nearest leaves lies over a component "
-                                  "of their count; the missing solution is of the other sign (sign_count holds; "
-                                  "docs/analysis.md)",
-    ("sign_count", "prr_parallel"): "5.6 % of labelled poses: the hidden 4-solution component's, over 3-solution "
-                                    "components, lack a solution of their own sign too (0 at depth 8)",
+    ("verified", "prr_parallel"): "unassigned_share (17.0 %) and label_quality (98.8 %) fail",
 }
 
 
@@ -228,10 +221,11 @@ def test_a_labelled_pose_has_as_many_fk_solutions_of_its_sign_as_its_component(a
     The count in the pose's aspect, ``n(X)``, is what the basic regions, the
     sheets and the uniqueness domains are built on; the sign of det A tells
     the aspects apart without the analysis where a sign has one (a sign with
-    several sums their counts).  Where ``own_count`` fails on the 3-RRRs,
-    this still holds (0 misses of about 5 000 on each, as on every geometry
-    here at its depth): the solution the component lacks is of the other
-    sign, so the pose's sheet and domains are those of its count.
+    several sums their counts).  Where ``own_count`` failed on the 3-RRRs
+    (before version 16), this still held (0 misses of about 5 000 on each,
+    as on every geometry here at its depth): the solution the component
+    lacked was of the other sign, so the pose's sheet and domains were those
+    of its count.
     """
     analysis, classified = analyses(name), classified_of(name)
     labelled = np.flatnonzero(classified["basic_region"] >= 0)
