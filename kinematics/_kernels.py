@@ -127,8 +127,11 @@ def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
     Parameters
     ----------
     compute : callable
-        ``compute(start, stop)`` returns an array, or a tuple of arrays, of
-        ``stop - start`` rows: a ``nogil`` kernel on rows ``start:stop``.
+        ``compute(start, stop)``, a ``nogil`` kernel on rows ``start:stop``,
+        returns an array, or a tuple of arrays, joined along the first axis
+        in the order of the chunks: most kernels give one row per row, some
+        a varying number (the pieces of each box, the face pairs) or one per
+        chunk (the voxels each chunk of boxes touches).
     n : int
         Rows in all.
     rows : int
@@ -137,8 +140,8 @@ def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
 
     Returns
     -------
-    array or tuple of arrays, shape (n, ...)
-        What one call ``compute(0, n)`` returns.
+    array or tuple of arrays
+        What one call ``compute(0, n)`` returns, for one row per row.
     """
     if n < 2 * rows or _WORKERS == 1:
         return compute(0, n)

@@ -299,6 +299,7 @@ def test_row_chunks_on_threads_give_the_one_call_answer():
     for n in (0, 5, 127, 128, 1000, 1001):
         chunked = kernels.in_row_chunks(compute, n, rows=64)
         for part, whole in zip(chunked, compute(0, n)):
+            assert part.dtype == whole.dtype and part.shape == whole.shape
             np.testing.assert_array_equal(part, whole)
     np.testing.assert_array_equal(kernels.in_row_chunks(lambda start, stop: np.arange(start, stop), 300, rows=8),
                                   np.arange(300))
