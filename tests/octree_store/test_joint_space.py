@@ -7,10 +7,12 @@ from scipy import ndimage
 
 from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, normalized_det_a, sample_poses,
                         within_limits)
+from octree_store import DEFAULT_DEPTH
+from octree_store.classify import COMPONENT_REACH
 from octree_store.workspace import WorkspaceRefinement, straddling_children
 from octree_store.joint_space import _boxes_touching, touched_voxels, build_joint_space, mark_boxes
 
-from other_geometries import SECOND
+from other_geometries import PRR_PARALLEL, SECOND
 from independent_grid import steady_count_components
 
 DENSE = 128
@@ -146,6 +148,32 @@ def test_component_near_names_a_component_of_the_joint_vectors_own_count(seed_an
     on_image = ~inside & (near >= 0)
     assert on_image.sum() > 100
     assert np.all(space.solutions[near[on_image]] == counts[on_image])
+
+
+@pytest.mark.slow
+def test_a_farther_reach_keeps_the_nearer_names_and_finds_components_within_it(shared_analysis):
+    """The parallel rails' thick marked image (13 % of the joint box at depth 7): the classification's reach
+    (``COMPONENT_REACH``) against the build's, and each component it names checked by a brute-force distance
+    from the joint vector to that component's leaves (box to point, per axis in voxels of the depth)."""
+    space = shared_analysis(PRR_PARALLEL, DEFAULT_DEPTH).joint_space
+    geometry = space.geometry
+    low, high = geometry.joint_box()
+    joints = low + np.random.default_rng(13).random((20000, 3)) * (high - low)
+    counts = forward_kinematics(geometry, joints).count
+    nearer = space.component_near(joints, counts, 4)
+    farther = space.component_near(joints, counts, COMPONENT_REACH)
+    named = nearer >= 0
+    np.testing.assert_array_equal(farther[named], nearer[named])
+    # 111 of the 20 000 are named only at the farther reach.
+    newly = np.flatnonzero(~named & (farther >= 0))
+    assert len(newly) > 20, len(newly)
+    assert np.all(space.solutions[farther[farther >= 0]] == counts[farther >= 0])
+    voxel = (high - low) / 2**space.depth
+    centres, half_sizes = space.tree.centers(), space.tree.half_sizes()
+    for index in newly[:200]:
+        own = space.component == farther[index]
+        gap = np.maximum(np.abs(joints[index] - centres[own]) - half_sizes[own], 0) / voxel
+        assert gap.max(axis=1).min() <= COMPONENT_REACH + 1e-9, index
 
 
 @pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND], ids=["seed", "second"])
