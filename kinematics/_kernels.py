@@ -141,7 +141,8 @@ def in_row_chunks(compute, n, rows=_CHUNK_ROWS):
     Returns
     -------
     array or tuple of arrays
-        What one call ``compute(0, n)`` returns, for one row per row.
+        The chunks' results concatenated: what one call ``compute(0, n)``
+        returns, where each chunk gives one row per row.
     """
     if n < 2 * rows or _WORKERS == 1:
         return compute(0, n)

@@ -153,14 +153,14 @@ def test_component_near_names_a_component_of_the_joint_vectors_own_count(seed_an
 @pytest.mark.slow
 def test_a_farther_reach_keeps_the_nearer_names_and_finds_components_within_it(shared_analysis):
     """The parallel rails' thick marked image (13 % of the joint box at depth 7): the classification's reach
-    (``COMPONENT_REACH``) against the build's, and each component it names checked by a brute-force distance
-    from the joint vector to that component's leaves (box to point, per axis in voxels of the depth)."""
+    (``COMPONENT_REACH``) against the build's (the default), and each component it names checked by a brute-force
+    distance from the joint vector to that component's leaves (box to point, per axis in voxels of the depth)."""
     space = shared_analysis(PRR_PARALLEL, DEFAULT_DEPTH).joint_space
     geometry = space.geometry
     low, high = geometry.joint_box()
     joints = low + np.random.default_rng(13).random((20000, 3)) * (high - low)
     counts = forward_kinematics(geometry, joints).count
-    nearer = space.component_near(joints, counts, 4)
+    nearer = space.component_near(joints, counts)  # the build's reach
     farther = space.component_near(joints, counts, COMPONENT_REACH)
     named = nearer >= 0
     np.testing.assert_array_equal(farther[named], nearer[named])
