@@ -75,6 +75,9 @@ _HIDDEN_RADIUS = 1
 # How far, in voxels, the build looks for the component of a joint vector on the marked image (its share of the
 # marked volume, and the hidden components: one near no component of its count within this reach is refined).
 _NEAR_VOXELS = 4
+# Without certified counts, an FK count the marking swallows whole (the parallel rails' 4-solution component at
+# depth 7): more than this share of its marked joint vectors lie near no component of their count.
+SWALLOWED_SHARE = 0.5
 _DIRECTIONS = np.array([(i, j, k) for i in (-1, 0, 1) for j in (-1, 0, 1) for k in (-1, 0, 1)
                         if (i, j, k) != (0, 0, 0)], dtype=float)
 
@@ -459,12 +462,14 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         pinched = marked.copy()
     else:
         pinched = _pinched_voxels(_voxel_components(tree, component, depth), solutions, marked, large)
-    # Hidden components are refined CERTIFIED_PINCH_LEVELS (PINCH_LEVELS) deep, the rest one level.
+    # With certified counts the hidden voxels are refined CERTIFIED_PINCH_LEVELS deep, the other pinches one
+    # level; without them every pinch goes PINCH_LEVELS deep, and only a count the thick band swallows whole is
+    # hidden (refining around every far joint vector of the band took the parallel rails' build from 7.5 to 29 s).
     hidden = np.zeros(tree.n_leaves, bool)
-    if free is not None:
+    if not thin_out:
         first = JointSpace(geometry, depth, tree, component, solutions, np.ones(len(solutions)),
                            np.zeros(len(solutions)))
-        hidden_voxels = _hidden_voxels(first, marked, rng)
+        hidden_voxels = _hidden_voxels(first, marked, rng, 0.0 if free is not None else SWALLOWED_SHARE)
         pinched |= hidden_voxels
         hidden = _voxels_of(tree, depth, hidden_voxels)
     certified = np.zeros(tree.n_leaves, bool)
@@ -569,6 +574,8 @@ def _image_sample(space, rng, samples=IMAGE_SAMPLES):
     Returns
     -------
     points : array, shape (samples, 3), or (0, 3) without a marked set
+    counts : array of int, shape (samples,)
+        The FK count of each point.
     near : array of int, shape (samples,)
         :meth:`JointSpace.component_near`, -1 where no component of the count is near.
     total : float
@@ -578,10 +585,11 @@ def _image_sample(space, rng, samples=IMAGE_SAMPLES):
     marked = np.flatnonzero(space.component < 0)
     total = float(volumes[marked].sum())
     if not len(marked) or total <= 0.0:
-        return np.zeros((0, 3)), np.zeros(0, np.int64), 0.0
+        return np.zeros((0, 3)), np.zeros(0, np.int64), np.zeros(0, np.int64), 0.0
     chosen = marked[rng.choice(len(marked), samples, p=volumes[marked] / total)]
     points = points_in_leaves(space.tree, chosen, rng)
-    return points, space.component_near(points, solution_counts(space.geometry, points)), total
+    counts = solution_counts(space.geometry, points)
+    return points, counts, space.component_near(points, counts), total
 
 
 def _image_volumes(space, rng):
@@ -591,26 +599,40 @@ def _image_volumes(space, rng):
     marked volume to the nearest component of its FK count; the few near
     no component of their count are left out.
     """
-    points, near, total = _image_sample(space, rng)
+    points, _, near, total = _image_sample(space, rng)
     counted = np.bincount(near[near >= 0], minlength=space.n_components)
     return counted * (total / max(len(points), 1))
 
 
-def _hidden_voxels(space, marked, rng):
+def _hidden_voxels(space, marked, rng, swallowed_share=0.0):
     """Marked voxels within ``_HIDDEN_RADIUS`` of a sampled joint vector near no component of its FK count.
 
     Such a joint vector lies in a component the marking hides (a sliver
     between close folds, thinner than the marked set); refining there
     (:func:`build_joint_space`) brings it out.
 
+    Parameters
+    ----------
+    space : JointSpace
+    marked : array of bool, shape (2**depth,) * 3
+    rng : numpy.random.Generator
+    swallowed_share : float
+        Only the joint vectors of an FK count of which more than this share
+        of the sample lies near no component are taken: where the marking is
+        thick, many lie far from a component of their count that is there.
+
     Returns
     -------
     hidden : array of bool, shape (2**depth,) * 3
     """
-    points, near, _ = _image_sample(space, rng)
+    points, counts, near, _ = _image_sample(space, rng)
+    far = near < 0
+    if swallowed_share > 0.0 and len(points):
+        share_far = np.bincount(counts[far], minlength=counts.max() + 1) / np.maximum(np.bincount(counts), 1)
+        far &= share_far[counts] > swallowed_share
     low, high = space.geometry.joint_box()
     n = 2**space.depth
-    voxel = np.clip(np.floor((points[near < 0] - low) / (high - low) * n).astype(np.int64), 0, n - 1)
+    voxel = np.clip(np.floor((points[far] - low) / (high - low) * n).astype(np.int64), 0, n - 1)
     seen = np.zeros(marked.shape, bool)
     seen[tuple(voxel.T)] = True
     return ndimage.binary_dilation(seen, np.ones((3, 3, 3), bool), iterations=_HIDDEN_RADIUS) & marked
@@ -637,7 +659,7 @@ def _hidden_leaves(geometry, tree, boundary, depth, level, rng, samples_per_comp
     component = label_components(tree.n_leaves, tree.face_adjacency()[0], mask=~boundary)
     solutions, _ = _count_solutions(geometry, tree, component, rng, samples_per_component)
     space = JointSpace(geometry, level, tree, component, solutions, np.ones(len(solutions)), np.zeros(len(solutions)))
-    points, near, _ = _image_sample(space, rng)
+    points, _, near, _ = _image_sample(space, rng)
     low, high = geometry.joint_box()
     # Probes a voxel of the level apart reach the voxels around each point's own, as far as the dilation on the
     # base grid reaches (a component the first split still hides is as wide as the one it hid).

@@ -47,19 +47,18 @@ DEPTHS = {"prr_parallel_at_8": 8, "prr_skew_at_8": 8}
 # poses, the parallel rails 1204, the 3-RRR example 243, the wide one 784, the crank-limited one 1213).
 MIN_PAIRS = {"prr_example": 1, "prr_parallel": 500, "prr_parallel_at_8": 500, "prr_skew_at_8": 500, "rrr_example": 100,
              "rrr_wide": 300, "rrr_limited": 1000}
-# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 16; a strict xfail that
+# Where the default depth falls short today (measured 2026-12-25 at algorithm versions 12 to 17; a strict xfail that
 # passes says so). The 3-PRR example meets every target since version 8 (the aspects of one sign told apart off
 # their leaves, and a leaf region naming only a component of the joint vector's count), the 3-RRR example since
 # version 16 (over 90 % of its boundary poses' FK solutions labelled since version 10; since 16 no label over a
 # component of another FK count than the joint vector's, and components looked for twice as far: own_count).
 SHORT = {
-    ("in_a_domain", "prr_parallel"): "17 % of poses in no domain (3.7 % before version 16, labelled over components "
-                                     "of another count): the 4-solution component (0.5 % of the joint box) lies "
-                                     "wholly in the marked image (13 % of it), and no component near their joint "
-                                     "vectors has their count",
-    ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region",
-    ("every_count", "prr_parallel"): "the 4-solution component lies wholly in the marked image",
-    ("verified", "prr_parallel"): "unassigned_share (17.0 %) and label_quality (98.8 %) fail",
+    ("in_a_domain", "prr_parallel"): "4.0 % of poses in no domain (17 % at version 16, 3.7 % before it, labelled "
+                                     "over components of another count): their joint vectors, of 2 and 3 "
+                                     "solutions, lie deep in the marked image (13 % of the joint box), and no "
+                                     "component of their count is near",
+    ("distinct_regions", "prr_parallel"): "under 90 % of the boundary poses' FK solutions get a region (82 %)",
+    ("verified", "prr_parallel"): "unassigned_share (4.4 %) and label_quality (98.8 %) fail",
 }
 
 

@@ -14,6 +14,7 @@ from octree_store.joint_space import _boxes_touching, touched_voxels, build_join
 
 from other_geometries import PRR_PARALLEL, SECOND
 from independent_grid import steady_count_components
+import independent_families as independent
 
 DENSE = 128
 
@@ -174,6 +175,32 @@ def test_a_farther_reach_keeps_the_nearer_names_and_finds_components_within_it(s
         own = space.component == farther[index]
         gap = np.maximum(np.abs(joints[index] - centres[own]) - half_sizes[own], 0) / voxel
         assert gap.max(axis=1).min() <= COMPONENT_REACH + 1e-9, index
+
+
+@pytest.mark.slow
+def test_a_count_the_marked_image_swallows_whole_comes_out_of_it(shared_analysis):
+    """The parallel rails at depth 7: without certified counts their marked image (13 % of the joint box) held
+    the whole 4-solution component (0.49 % of the box) until version 17; refining where most of a count's marked
+    joint vectors lie near no component of it brings the component out.  Its volume against a uniform sample of
+    200 000 joint vectors, their count-4 ones confirmed by the tests' second solver."""
+    space = shared_analysis(PRR_PARALLEL, DEFAULT_DEPTH).joint_space
+    geometry = space.geometry
+    low, high = geometry.joint_box()
+    joints = low + np.random.default_rng(17).random((200000, 3)) * (high - low)
+    counts = forward_kinematics(geometry, joints).count
+    four = np.flatnonzero(counts == 4)
+    solutions, modes, ambiguous = independent.solve(geometry, joints[four[:60]])
+    in_mode = [int((m == geometry.working_mode).all(axis=1).sum()) for m in modes]
+    assert all(n == 4 for n, unsure in zip(in_mode, ambiguous) if not unsure), in_mode
+    share = len(four) / len(joints)
+    box = float(np.prod(high - low))
+    standard_error = box * np.sqrt(share * (1 - share) / len(joints))
+    volume = space.component_volumes()[space.solutions == 4].sum()
+    # Measured 24.0 against 25.1 +- 0.3 (the component's share of the marked set is sampled too).
+    assert abs(volume - share * box) <= max(4 * standard_error, 0.06 * share * box), (volume, share * box)
+    inside = space.component_of(joints[four])
+    assert np.all(space.solutions[inside[inside >= 0]] == 4)
+    assert (inside >= 0).mean() > 0.2
 
 
 @pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND], ids=["seed", "second"])
