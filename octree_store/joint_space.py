@@ -151,8 +151,13 @@ def mark_boxes(geometry: Manipulator, depth, lower, upper):
     -------
     marked : array of bool, shape (2**depth,) * 3
     """
-    first, last, hit, _ = _piece_ranges(geometry, depth, lower, upper)
-    return octree_kernels.covered_voxels(first, last, hit, 2**depth)
+    return _marked_and_meeting(geometry, depth, lower, upper)[0]
+
+
+def _marked_and_meeting(geometry, depth, lower, upper):
+    """:func:`mark_boxes`, and whether each box (m,) meets the grid: the boxes that touch a marked voxel."""
+    first, last, hit, owner = _piece_ranges(geometry, depth, lower, upper)
+    return octree_kernels.covered_voxels(first, last, hit, 2**depth), _per_box(hit, owner, len(lower))
 
 
 @dataclass
@@ -441,7 +446,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     JointSpace
     """
     lower, upper = geometry.singular_image_bounds(singular_centres, singular_half_sizes)
-    marked = mark_boxes(geometry, depth, lower, upper)
+    marked, meeting = _marked_and_meeting(geometry, depth, lower, upper)
     free = certified_free(geometry, depth, marked)
     if free is not None:
         marked &= ~free
@@ -474,7 +479,8 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         hidden = _voxels_of(tree, depth, hidden_voxels)
     certified = np.zeros(tree.n_leaves, bool)
     if pinched.any():
-        relevant = _boxes_touching(geometry, depth, pinched, lower, upper)
+        # A band split everywhere is every voxel a box touches: each box that meets the grid touches it.
+        relevant = meeting if thin_out else _boxes_touching(geometry, depth, pinched, lower, upper)
         centres, half = singular_centres[relevant], singular_half_sizes[relevant]
         split = boundary & _voxels_of(tree, depth, pinched)
         last_level = depth + (PINCH_LEVELS if free is None else CERTIFIED_PINCH_LEVELS)
