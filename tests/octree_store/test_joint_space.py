@@ -196,7 +196,7 @@ def test_a_count_the_marked_image_swallows_whole_comes_out_of_it(shared_analysis
     box = float(np.prod(high - low))
     standard_error = box * np.sqrt(share * (1 - share) / len(joints))
     volume = space.component_volumes()[space.solutions == 4].sum()
-    # Measured 24.0 against 25.1 +- 0.3 (the component's share of the marked set is sampled too).
+    # Measured 24.0 against 24.7 +- 0.8 (the component's share of the marked set is sampled too).
     assert abs(volume - share * box) <= max(4 * standard_error, 0.06 * share * box), (volume, share * box)
     inside = space.component_of(joints[four])
     assert np.all(space.solutions[inside[inside >= 0]] == 4)
