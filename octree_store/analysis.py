@@ -32,7 +32,7 @@ from .safe_regions import SafeRegions, safe_regions
 __all__ = ["ALGORITHM_VERSION", "DEFAULT_DEPTH", "MAX_DEPTH", "MIN_DEPTH", "Analysis", "LeafLabels", "RegionTable",
            "analysis_key", "check_depth"]
 
-ALGORITHM_VERSION = "17"
+ALGORITHM_VERSION = "18"
 DEFAULT_DEPTH = 7
 MIN_DEPTH = 4
 MAX_DEPTH = 8

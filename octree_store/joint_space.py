@@ -70,6 +70,9 @@ _PINCH_WINDOW = 7
 # Joint vectors that share the marked set's volume among the components (a
 # standard error of at most half a percent of the marked volume per component).
 IMAGE_SAMPLES = 20000
+# A workspace cell whose image box is wider than this many voxels of a pinch level is split to mark it (at 4,
+# the crank-limited 3-RRR's poses in no domain went from 0.3 to 1.2 %).
+IMAGE_WIDTH = 2.0
 # Marked voxels this near a sampled joint vector near no component of its count are refined.
 _HIDDEN_RADIUS = 1
 # How far, in voxels, the build looks for the component of a joint vector on the marked image (its share of the
@@ -267,7 +270,7 @@ class JointSpace:
         Each check is the one :func:`build_joint_space` would make: the
         cells' rigorous image boxes touch only marked voxels of the base
         grid or voxels refined below it, and where they reach a refined
-        voxel, the boxes of their children at each pinch level touch no
+        voxel, the boxes at each pinch level (:func:`_finer_image`) touch no
         sub-voxel the finer image cleared.
 
         Parameters
@@ -296,15 +299,14 @@ class JointSpace:
         if (touched & ~marked & ~refined & ~free).any():
             return False
         relevant = _boxes_touching(geometry, depth, touched & refined, lower, upper)
-        centres, half_sizes = centres[relevant], half_sizes[relevant]
+        cells = (centres[relevant], half_sizes[relevant], lower[relevant], upper[relevant])
         for level in range(depth + 1, depth + PINCH_LEVELS + 1):
-            if not len(centres):
+            if not len(cells[0]):
                 break
-            centres, half_sizes = refine_singular(centres, half_sizes)
+            cells = _finer_image(geometry, level, refine_singular, *cells)
             certified = self.certified if self.certified is not None else np.zeros(tree.n_leaves, bool)
             cleared = ~self.on_image & ~certified & (tree.levels == level)
-            hit, _ = touched_voxels(geometry, level, *geometry.singular_image_bounds(centres, half_sizes),
-                                    _level_keys(tree.coords[cleared], level))
+            hit, _ = touched_voxels(geometry, level, cells[2], cells[3], _level_keys(tree.coords[cleared], level))
             if hit.any():
                 return False
         return True
@@ -481,16 +483,16 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
     if pinched.any():
         # A band split everywhere is every voxel a box touches: each box that meets the grid touches it.
         relevant = meeting if thin_out else _boxes_touching(geometry, depth, pinched, lower, upper)
-        centres, half = singular_centres[relevant], singular_half_sizes[relevant]
+        cells = (singular_centres[relevant], singular_half_sizes[relevant], lower[relevant], upper[relevant])
         split = boundary & _voxels_of(tree, depth, pinched)
         last_level = depth + (PINCH_LEVELS if free is None else CERTIFIED_PINCH_LEVELS)
         for level in range(depth + 1, last_level + 1):
-            centres, half = refine_singular(centres, half)
+            cells = _finer_image(geometry, level, refine_singular, *cells)
             tree, parent = tree.refine(split)
             fresh = np.flatnonzero(split[parent])
             boundary, certified, hidden = boundary[parent], certified[parent], hidden[parent]
             # Only the boxes that touch a sub-voxel still marked can matter one level down.
-            boxes = _LevelBoxes.of(geometry, level, *geometry.singular_image_bounds(centres, half))
+            boxes = _LevelBoxes.of(geometry, level, cells[2], cells[3])
             boundary[fresh], keep = boxes.touch(_level_keys(tree.coords[fresh], level))
             if free is not None:
                 # A sub-voxel the image of the cells touches is still free where its count is certified.
@@ -510,7 +512,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
                 # here): only the boxes that touch one can touch its sub-voxels (a box's children lie in
                 # it), and the others need no split.
                 keep &= boxes.touch(_level_keys(tree.coords[split], level))[1]
-            centres, half = centres[keep], half[keep]
+            cells = tuple(array[keep] for array in cells)
         pairs, axis, _ = tree.face_adjacency()
         component = label_components(tree.n_leaves, pairs, mask=~boundary)
     if free is None:
@@ -781,6 +783,39 @@ def _boxes_touching(geometry, depth, voxels, lower, upper):
         index = tuple(np.where(bit, last[:, axis], first[:, axis]) for axis, bit in enumerate(bits))
         total += (-1) ** (3 - sum(bits)) * table[index]
     return _per_box(hit & (total > 0), owner, boxes)
+
+
+def _finer_image(geometry, level, refine_singular, centres, half_sizes, lower, upper):
+    """The workspace cells and image boxes that mark the grid at ``level``: the cells whose box is wider
+    than ``IMAGE_WIDTH`` voxels of it split (their children that may still hold singular poses), the others
+    as they are.
+
+    A box narrower than a voxel or two marks about what its children would: splitting every cell at every
+    level quadrupled the cells (the 3-RRR example's 2.1 million became 8.6 million at its first pinch level,
+    whose boxes were a fifth to a half of a voxel wide along each axis, medians) for a marked set a thirteenth
+    thinner (1.63 % of the joint box at ``IMAGE_WIDTH`` 2, 1.51 % splitting every cell).
+
+    Parameters
+    ----------
+    geometry : Manipulator
+    level : int
+    refine_singular : callable(centres, half_sizes) -> (centres, half_sizes)
+    centres, half_sizes, lower, upper : array, shape (m, 3)
+        The cells and their image boxes (:meth:`kinematics.Manipulator.singular_image_bounds`).
+
+    Returns
+    -------
+    centres, half_sizes, lower, upper : array, shape (k, 3)
+    """
+    low, high = geometry.joint_box()
+    width = ((upper - lower) / ((high - low) / 2**level)).max(axis=1)
+    # A NaN bound marks nothing (a cell partly out of a leg's reach): its children may reach.
+    wide = ~(width <= IMAGE_WIDTH)
+    children, children_half = refine_singular(centres[wide], half_sizes[wide])
+    children_lower, children_upper = geometry.singular_image_bounds(children, children_half)
+    narrow = ~wide
+    return (np.concatenate([centres[narrow], children]), np.concatenate([half_sizes[narrow], children_half]),
+            np.concatenate([lower[narrow], children_lower]), np.concatenate([upper[narrow], children_upper]))
 
 
 def _voxels_of(tree, depth, voxels):

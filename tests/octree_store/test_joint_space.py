@@ -10,9 +10,10 @@ from kinematics import (WENGER_CHABLAT, forward_kinematics, inverse_kinematics, 
 from octree_store import DEFAULT_DEPTH
 from octree_store.classify import COMPONENT_REACH
 from octree_store.workspace import WorkspaceRefinement, straddling_children
-from octree_store.joint_space import _boxes_touching, touched_voxels, build_joint_space, mark_boxes
+from octree_store.joint_space import (IMAGE_WIDTH, _boxes_touching, _finer_image, build_joint_space, mark_boxes,
+                                      touched_voxels)
 
-from other_geometries import PRR_PARALLEL, SECOND
+from other_geometries import PRR_PARALLEL, RRR_EXAMPLE, SECOND
 from independent_grid import steady_count_components
 import independent_families as independent
 
@@ -98,11 +99,12 @@ def test_touched_voxels_are_the_marked_grid():
 
 
 def _singular_poses(geometry, count, rng):
-    """Poses on det A = 0 inside the workspace: bisection along x between poses of opposite sign."""
+    """Poses on det A = 0 inside the workspace: bisection along x between poses of opposite sign (both in reach of
+    the working mode: an elbow family's det A is NaN out of a leg's reach)."""
     poses = sample_poses(geometry, 40 * count, rng)
     other = poses + np.array([2.0, 0.0, 0.0])
     a, b = normalized_det_a(geometry, poses), normalized_det_a(geometry, other)
-    change = np.sign(a) != np.sign(b)
+    change = (np.sign(a) != np.sign(b)) & np.isfinite(a) & np.isfinite(b)
     low, high = poses[change], other[change]
     sign_low = np.sign(a[change])
     for _ in range(50):
@@ -113,11 +115,13 @@ def _singular_poses(geometry, count, rng):
     return found[within_limits(geometry, inverse_kinematics(geometry, found))][:count]
 
 
-@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND])
+@pytest.mark.parametrize("geometry", [WENGER_CHABLAT, SECOND, RRR_EXAMPLE], ids=["seed", "second", "rrr_example"])
 @pytest.mark.slow
 def test_refined_marking_stays_conservative(geometry):
     # Every joint vector of a singular pose lies on the marked image, at the
-    # base depth and in the locally refined sub-voxels alike.
+    # base depth and in the locally refined sub-voxels alike (the 3-RRR
+    # example's band is split everywhere, of cells split only where their
+    # image is wide: _finer_image).
     depth = 6
     workspace = WorkspaceRefinement(geometry, depth)
     workspace.refine()
@@ -134,6 +138,37 @@ def test_refined_marking_stays_conservative(geometry):
     pick = inside[rng.choice(len(inside), 2000, replace=False)]
     counts = forward_kinematics(geometry, pick).count
     assert np.mean(counts == space.solutions[space.component_of(pick)]) > 0.995
+
+
+def test_finer_image_splits_the_cells_whose_box_is_wide_and_keeps_every_singular_joint_vector():
+    """Against the rigorous bounds of every cell split once, and singular poses found by bisection: each cell's
+    box is kept as it is when at most IMAGE_WIDTH voxels of the level wide, else replaced by its children's,
+    and the boxes given mark every voxel that a singular pose's joint vector lies in."""
+    geometry, depth = RRR_EXAMPLE, 5
+    workspace = WorkspaceRefinement(geometry, depth)
+    workspace.refine()
+    centres, half = workspace.singular_cells(extra_levels=1)
+    lower, upper = geometry.singular_image_bounds(centres, half)
+    refine = functools.partial(straddling_children, geometry)
+    level = depth + 1
+    finer = _finer_image(geometry, level, refine, centres, half, lower, upper)
+    low, high = geometry.joint_box()
+    width = ((upper - lower) / ((high - low) / 2**level)).max(axis=1)
+    narrow = width <= IMAGE_WIDTH
+    assert 0.05 < narrow.mean() < 0.95, narrow.mean()
+    children, children_half = refine(centres[~narrow], half[~narrow])
+    expected = np.vstack([centres[narrow], children])
+    np.testing.assert_array_equal(finer[0], expected)
+    np.testing.assert_array_equal(finer[1], np.vstack([half[narrow], children_half]))
+    np.testing.assert_array_equal(finer[2][:narrow.sum()], lower[narrow])
+    np.testing.assert_array_equal(finer[3][narrow.sum():], geometry.singular_image_bounds(children, children_half)[1])
+    # Conservative: the singular poses' joint vectors, on the grid of the level.
+    joints = inverse_kinematics(geometry, _singular_poses(geometry, 3000, np.random.default_rng(23)))
+    assert len(joints) > 1000
+    voxel = np.floor((joints - low) / (high - low) * 2**level).astype(int) % 2**level
+    marked = mark_boxes(geometry, level, finer[2], finer[3])
+    assert marked[tuple(voxel.T)].all()
+    assert marked.mean() < mark_boxes(geometry, level, lower, upper).mean()
 
 
 @pytest.mark.slow
