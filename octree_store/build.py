@@ -59,6 +59,12 @@ __all__ = ["Progress", "build_analysis"]
 # Band cells whose n(X) is solved at once while the basic regions grow.
 _GROWTH_CHUNK = 2**17
 _NO_PAIRS = np.zeros((0, 2), np.int64)
+# Passes of the joint space: a build, then a new marking or a rebuild for the singular cells the workspace's
+# refinement with it reveals, at most twice.
+_JOINT_SPACE_PASSES = 3
+# New singular cells whose image touches at most this share of the marked volume more are marked in the joint
+# space as it is (JointSpace.marked_also), not by a rebuild (measured: 1.3e-5 to 7.2e-5 on six geometries).
+REMARK_SHARE = 0.01
 # The probes of the last sheet test draw from a stream of their own: the build's draws are the same with or without.
 _SINGLE_SHEET_SEED = 20261226
 
@@ -145,17 +151,30 @@ def _refined_workspace(geometry, depth, rng, report):
     # space stands as built.
     refine_singular = functools.partial(straddling_children, geometry)
     leaves = workspace.singular_leaves()
-    for _ in range(3):
+    joint_space = None
+    for attempt in range(_JOINT_SPACE_PASSES):
         known = workspace.leaf_ids(leaves)
-        joint_space = build_joint_space(geometry, depth, *workspace.singular_cells(leaves), refine_singular,
-                                        rng=rng)
+        if joint_space is None:
+            joint_space = build_joint_space(geometry, depth, *workspace.singular_cells(leaves), refine_singular,
+                                            rng=rng)
         workspace.set_joint_space(joint_space)
         report(0.3, "basic regions")
         workspace.refine()
         leaves = workspace.singular_leaves()
         new = leaves[~np.isin(workspace.leaf_ids(leaves), known)]
-        if not len(new) or joint_space.holds_image_of(*workspace.singular_cells(new), refine_singular):
+        if not len(new) or attempt == _JOINT_SPACE_PASSES - 1:
             break
+        touched = joint_space.image_touches(*workspace.singular_cells(new), refine_singular)
+        if not touched.any():
+            break
+        # Without certified counts a few leaves more are marked where they are: a rebuild is most of the build
+        # (the 3-RRR example's at depth 6: 13 s for one sub-voxel). With them it stays, since it can differ: the
+        # second geometry's first pass at depth 7 has a 4-solution piece of volume 0.5 that its rebuild has not,
+        # which doubled its domains (6 to 12) when marked in place.
+        volumes = joint_space.tree.volumes()
+        in_place = (joint_space.free is None
+                    and volumes[touched].sum() <= REMARK_SHARE * volumes[joint_space.on_image].sum())
+        joint_space = joint_space.marked_also(touched, rng) if in_place else None
     return workspace, joint_space
 
 

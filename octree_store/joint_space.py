@@ -196,6 +196,9 @@ class JointSpace:
     certified : array of bool, shape (m,), or None
         The leaves below the base depth whose count is certified; known only
         to the build, not stored.
+    speck_share : float, or None
+        The share of the joint box below which the build dropped a
+        component; known only to the build, not stored.
     """
 
     geometry: Manipulator
@@ -209,6 +212,7 @@ class JointSpace:
     image_faces: tuple[np.ndarray, np.ndarray] | None = None
     free: np.ndarray | None = None
     certified: np.ndarray | None = None
+    speck_share: float | None = None
 
     @property
     def n_components(self):
@@ -265,13 +269,17 @@ class JointSpace:
         return found
 
     def holds_image_of(self, centres, half_sizes, refine_singular):
-        """Whether marking the image of more workspace cells would leave this joint space as it is.
+        """Whether marking the image of more workspace cells would leave this joint space as it is: no leaf of
+        :meth:`image_touches`."""
+        return not self.image_touches(centres, half_sizes, refine_singular).any()
 
-        Each check is the one :func:`build_joint_space` would make: the
-        cells' rigorous image boxes touch only marked voxels of the base
-        grid or voxels refined below it, and where they reach a refined
-        voxel, the boxes at each pinch level (:func:`_finer_image`) touch no
-        sub-voxel the finer image cleared.
+    def image_touches(self, centres, half_sizes, refine_singular):
+        """The leaves, neither marked nor certified, that the image of more workspace cells touches.
+
+        Each test is the one :func:`build_joint_space` makes: the cells'
+        rigorous image boxes on the base grid, and where they reach a voxel
+        refined below it, the boxes at each pinch level
+        (:func:`_finer_image`) on the sub-voxels the finer image cleared.
 
         Parameters
         ----------
@@ -282,34 +290,44 @@ class JointSpace:
 
         Returns
         -------
-        bool
+        touched : array of bool, shape (m,)
         """
         if self.on_image is None:
             raise ValueError("the marked image is known only while the joint space is built")
         geometry, tree, depth = self.geometry, self.tree, self.depth
         lower, upper = geometry.singular_image_bounds(centres, half_sizes)
         touched = mark_boxes(geometry, depth, lower, upper)
+        free = self.free if self.free is not None else np.zeros(touched.shape, bool)
         at_base = tree.levels == depth
-        marked = np.zeros(touched.shape, bool)
-        marked[tuple(tree.coords[self.on_image & at_base].T)] = True
+        hit = np.zeros(tree.n_leaves, bool)
+        hit[at_base] = (touched & ~free)[tuple(tree.coords[at_base].T)]
         below = tree.levels > depth
         refined = np.zeros(touched.shape, bool)
         refined[tuple((tree.coords[below] >> (tree.levels[below] - depth)[:, None].astype(np.int64)).T)] = True
-        free = self.free if self.free is not None else np.zeros(touched.shape, bool)
-        if (touched & ~marked & ~refined & ~free).any():
-            return False
         relevant = _boxes_touching(geometry, depth, touched & refined, lower, upper)
         cells = (centres[relevant], half_sizes[relevant], lower[relevant], upper[relevant])
+        certified = self.certified if self.certified is not None else np.zeros(tree.n_leaves, bool)
         for level in range(depth + 1, depth + PINCH_LEVELS + 1):
             if not len(cells[0]):
                 break
             cells = _finer_image(geometry, level, refine_singular, *cells)
-            certified = self.certified if self.certified is not None else np.zeros(tree.n_leaves, bool)
-            cleared = ~self.on_image & ~certified & (tree.levels == level)
-            hit, _ = touched_voxels(geometry, level, cells[2], cells[3], _level_keys(tree.coords[cleared], level))
-            if hit.any():
-                return False
-        return True
+            cleared = np.flatnonzero(~self.on_image & ~certified & (tree.levels == level))
+            keys = _level_keys(tree.coords[cleared], level)
+            hit[cleared] = touched_voxels(geometry, level, cells[2], cells[3], keys)[0]
+        return hit & ~self.on_image
+
+    def marked_also(self, leaves, rng, samples_per_component=48):
+        """This joint space with some more leaves marked (bool (m,)), its components labelled again.
+
+        For a few leaves that the image of new workspace cells touches
+        (:meth:`image_touches`): rebuilding the whole joint space for them
+        took the 3-RRR example's depth-6 build 13 s for one sub-voxel.  The
+        marking stays conservative; a new pinch the leaves make is not
+        refined, and a component they cut is joined again where joint paths
+        keep its FK count (:func:`octree_store.joins.joined_components`).
+        """
+        return _labelled_space(self.geometry, self.depth, self.tree, self.on_image | leaves, self.certified,
+                               self.free, self.speck_share, rng, samples_per_component)
 
     def to_arrays(self):
         arrays = {f"tree_{k}": v for k, v in self.tree.to_arrays().items()}
@@ -514,12 +532,22 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
                 keep &= boxes.touch(_level_keys(tree.coords[split], level))[1]
             cells = tuple(array[keep] for array in cells)
         pairs, axis, _ = tree.face_adjacency()
-        component = label_components(tree.n_leaves, pairs, mask=~boundary)
-    if free is None:
-        # A band split everywhere measures every component one level finer: a speck is an eighth as large.
-        component = drop_specks(component, tree.volumes(), JOINT_SPECK_SHARE / 8 if thin_out else JOINT_SPECK_SHARE)
-    else:
-        component = drop_specks(component, tree.volumes(), CERTIFIED_SPECK_SHARE)
+    # A band split everywhere measures every component one level finer: a speck is an eighth as large.
+    speck_share = (JOINT_SPECK_SHARE / 8 if thin_out else JOINT_SPECK_SHARE) if free is None else CERTIFIED_SPECK_SHARE
+    return _labelled_space(geometry, depth, tree, boundary, certified, free, speck_share, rng, samples_per_component,
+                           (pairs, axis))
+
+
+def _labelled_space(geometry, depth, tree, boundary, certified, free, speck_share, rng, samples_per_component,
+                    adjacency=None):
+    """The joint space of a tree and its marked leaves (bool (m,)): components without specks, their FK counts,
+    the pieces the marking cut joined again, their share of the marked set.
+
+    ``adjacency`` is the tree's ``(pairs, axis)`` when known.
+    """
+    pairs, axis = adjacency if adjacency is not None else tree.face_adjacency()[:2]
+    component = drop_specks(label_components(tree.n_leaves, pairs, mask=~boundary), tree.volumes(), speck_share)
+    if free is not None:
         component = _drop_fragments(tree, component, depth,
                                     _count_solutions(geometry, tree, component, rng, samples_per_component)[0])
     solutions, agreement = _count_solutions(geometry, tree, component, rng, samples_per_component)
@@ -530,7 +558,7 @@ def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_h
         solutions, agreement = _joined_counts(renumbered, solutions, agreement)
     space = JointSpace(geometry, depth, tree, component, solutions, agreement, np.zeros(len(solutions)),
                        on_image=boundary, image_faces=image_faces, free=free,
-                       certified=certified)
+                       certified=certified, speck_share=speck_share)
     space.image_volume = _image_volumes(space, rng)
     return space
 

@@ -293,6 +293,36 @@ def test_joint_space_holds_the_new_singular_cells_exactly_when_a_rebuild_changes
     assert holds == (depth == 6)
 
 
+@pytest.mark.slow
+def test_new_singular_cells_marked_in_the_joint_space_as_it_is_leave_it_holding_their_image():
+    """The 3-RRR example at depth 6, whose first joint space does not hold the image of the singular cells its
+    workspace refinement reveals: the leaves ``image_touches`` names, marked by ``marked_also``, make it hold
+    them (the rebuild's own test), every singular pose's joint vector stays marked, and off the marked set the
+    FK count is the component's (the solver's counts)."""
+    geometry, depth = RRR_EXAMPLE, 6
+    workspace, space, known = _first_pass(geometry, depth)
+    leaves = workspace.singular_leaves()
+    new = leaves[~np.isin(workspace.leaf_ids(leaves), known)]
+    refine = functools.partial(straddling_children, geometry)
+    cells = workspace.singular_cells(new)
+    touched = space.image_touches(*cells, refine)
+    assert touched.any() and not space.holds_image_of(*cells, refine)
+    assert not (touched & space.on_image).any()
+    remarked = space.marked_also(touched, np.random.default_rng(4))
+    assert remarked.holds_image_of(*cells, refine)
+    assert np.all(remarked.component[touched] < 0)
+    np.testing.assert_array_equal(remarked.on_image, space.on_image | touched)
+    rng = np.random.default_rng(9)
+    joints = inverse_kinematics(geometry, _singular_poses(geometry, 3000, rng))
+    assert len(joints) > 1000 and np.all(remarked.component_of(joints) < 0)
+    low, high = geometry.joint_box()
+    sample = low + rng.random((40000, 3)) * (high - low)
+    component = remarked.component_of(sample)
+    labelled = component >= 0
+    agree = remarked.solutions[component[labelled]] == forward_kinematics(geometry, sample[labelled]).count
+    assert agree.mean() > 0.995, agree.mean()
+
+
 def test_joint_space_does_not_hold_the_image_of_a_cell_inside_a_component():
     # A workspace cell far from the singular surface: its image lies inside a
     # basic component, off the marked image, so marking it would change the joint space.
