@@ -299,11 +299,17 @@ class JointSpace:
         touched = mark_boxes(geometry, depth, lower, upper)
         free = self.free if self.free is not None else np.zeros(touched.shape, bool)
         at_base = tree.levels == depth
-        hit = np.zeros(tree.n_leaves, bool)
-        hit[at_base] = (touched & ~free)[tuple(tree.coords[at_base].T)]
+        marked = np.zeros(touched.shape, bool)
+        marked[tuple(tree.coords[self.on_image & at_base].T)] = True
         below = tree.levels > depth
         refined = np.zeros(touched.shape, bool)
         refined[tuple((tree.coords[below] >> (tree.levels[below] - depth)[:, None].astype(np.int64)).T)] = True
+        hit = np.zeros(tree.n_leaves, bool)
+        # A voxel of the base grid lies in a leaf of its level or in a coarser one (the tree merges unmarked voxels).
+        low, high = geometry.joint_box()
+        unmarked = np.argwhere(touched & ~marked & ~refined & ~free)
+        leaves = tree.locate(low + (unmarked + 0.5) * ((high - low) / 2**depth))
+        hit[leaves[leaves >= 0]] = True
         relevant = _boxes_touching(geometry, depth, touched & refined, lower, upper)
         cells = (centres[relevant], half_sizes[relevant], lower[relevant], upper[relevant])
         certified = self.certified if self.certified is not None else np.zeros(tree.n_leaves, bool)
