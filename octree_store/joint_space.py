@@ -45,6 +45,8 @@ __all__ = ["JointSpace", "CrossingRays", "PINCH_LEVELS", "leg_variation", "mark_
 # joint box, one level finer for each level a marked leaf is refined below
 # the octree's depth.
 _MARCH_VOXELS = 48
+# FK samples that give each component its solution count (the build's and a new marking's alike).
+SAMPLES_PER_COMPONENT = 48
 _BIN_LEVEL = 4
 _MIN_RAYS_PER_PAIR = 24
 # Joint paths advance a quarter voxel per continuation step.
@@ -322,7 +324,7 @@ class JointSpace:
             hit[cleared] = touched_voxels(geometry, level, cells[2], cells[3], keys)[0]
         return hit & ~self.on_image
 
-    def marked_also(self, leaves, rng, samples_per_component=48):
+    def marked_also(self, leaves, rng, samples_per_component=SAMPLES_PER_COMPONENT):
         """This joint space with some more leaves marked (bool (m,)), its components labelled again.
 
         For a few leaves that the image of new workspace cells touches
@@ -436,7 +438,7 @@ def certified_free(geometry: Manipulator, depth, marked):
 
 
 def build_joint_space(geometry: Manipulator, depth, singular_centres, singular_half_sizes, refine_singular, *,
-                      rng, samples_per_component=48):
+                      rng, samples_per_component=SAMPLES_PER_COMPONENT):
     """Mark the singular image, refine it where it pinches a component, label the basic components.
 
     The rigorous joint bounds of every singular workspace cell's singular poses
